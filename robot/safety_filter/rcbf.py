@@ -111,6 +111,7 @@ from typing import Literal, NamedTuple
 
 import numpy as np
 import numpy.typing as npt
+import scipy.optimize
 
 from robot.safety_filter.osqp_backend import PolygonQp
 from safenav.errors import ConfigError
@@ -577,9 +578,13 @@ def solve_halfplanes(
     the line (aᵢ − aⱼ)·u = bᵢ − bⱼ), three (the 3 × 3 system aᵢ·u + δ = bᵢ);
     with the circle: V·r̂, V·(r + ρaᵢ)/‖·‖, and the circle's intersections
     with the lines above — gives a finite candidate list containing the
-    optimum, so the feasible candidate of least F is exact. Cost O(k⁴) in
-    numpy (k = 32: 4,960 triples × 32 rows); the δ > 0 candidates are
-    skipped when slack is False. Status: OK (u = u_ref), ACTIVE, RELAXED
+    optimum, so the feasible candidate of least F is exact. Shortcut: the hard
+    problem (δ = 0 candidates only, O(k²) candidates × k rows) is solved first;
+    if it is feasible and its KKT multipliers (non-negative least squares over
+    the active rows and the disc) sum to at most ρ, it is the slack problem's
+    optimum too (the penalty is exact) and the O(k⁴) slack enumeration is
+    skipped. The δ > 0 candidates are always skipped when slack is False.
+    Status: OK (u = u_ref), ACTIVE, RELAXED
     (δ > 1e-9 m/s), INFEASIBLE (slack=False and no feasible u: u = 0),
     INVALID_INPUT. ``h`` is NaN; ``residual = minᵢ(aᵢ·u − bᵢ)``.
     """
@@ -605,6 +610,42 @@ def solve_halfplanes(
 
 
 def _halfplanes_impl(
+    r: FloatArray, A: FloatArray, b: FloatArray, p: RcbfParams, use_slack: bool
+) -> FilterResult:
+    if use_slack and A.shape[0] > 2:
+        hard = _halfplanes_enumerate(r, A, b, p, use_slack=False)
+        if hard.status != FilterStatus.INFEASIBLE and _penalty_exact(r, hard.u, A, b, p):
+            return hard
+    return _halfplanes_enumerate(r, A, b, p, use_slack=use_slack)
+
+
+def _penalty_exact(
+    r: FloatArray, u: FloatArray, A: FloatArray, b: FloatArray, p: RcbfParams
+) -> bool:
+    """True if the hard optimum ``u`` is also the optimum with the shared slack.
+
+    KKT of the slack problem at δ = 0: ``u − r = Σλᵢaᵢ − νu`` over the active
+    rows (and the disc), λ, ν ≥ 0, and ``Σλᵢ ≤ ρ`` (the slack's multiplier is
+    ρ − Σλᵢ ≥ 0). The multipliers come from a non-negative least-squares fit;
+    a poor fit or ``Σλᵢ > ρ`` sends the caller to the full enumeration.
+    """
+    scale = 1.0 + float(np.max(np.abs(b)))
+    act = np.flatnonzero(A @ u - b <= 1e-9 * scale)
+    cols = [A[act].T]
+    vmax = p.v_max_mps
+    disc = vmax is not None and math.hypot(u[0], u[1]) >= vmax * (1.0 - 1e-9)
+    if disc:
+        cols.append(-u.reshape(2, 1))
+    M = np.concatenate(cols, axis=1)
+    g = u - r
+    if M.shape[1] == 0:
+        return bool(math.hypot(g[0], g[1]) <= 1e-9)
+    lam, resid = scipy.optimize.nnls(M, g)
+    lam_rows = float(np.sum(lam[: len(act)]))
+    return bool(resid <= 1e-7 * (1.0 + math.hypot(g[0], g[1]))) and lam_rows <= p.slack_weight
+
+
+def _halfplanes_enumerate(
     r: FloatArray, A: FloatArray, b: FloatArray, p: RcbfParams, use_slack: bool
 ) -> FilterResult:
     k = A.shape[0]

@@ -410,6 +410,29 @@ def test_halfplanes_match_clarabel() -> None:
     assert np.all(errs_arr <= 5e-4)
 
 
+def test_halfplanes_hard_first_pass_equals_the_full_enumeration() -> None:
+    """The hard-first shortcut (exact-penalty check by KKT multipliers) changes nothing."""
+    from robot.safety_filter.rcbf import _halfplanes_enumerate
+
+    rng = np.random.default_rng(7)
+    shortcut = 0
+    for _ in range(300):
+        k = int(rng.integers(3, 40))
+        ang = rng.uniform(0, 2 * math.pi, size=k)
+        A = np.stack([np.cos(ang), np.sin(ang)], axis=1)
+        b = rng.uniform(-0.6, 0.1, size=k)
+        vmax = None if rng.random() < 0.3 else float(rng.uniform(0.2, 1.5))
+        p = RcbfParams(epsilon=0.25, beta=0.0, gamma=GAMMA, alpha=1.0, v_max_mps=vmax)
+        r = rng.normal(size=2)
+        fast = solve_halfplanes(r, A, b, p)
+        full = _halfplanes_enumerate(r, A, b, p, use_slack=True)
+        shortcut += fast.slack == 0.0
+        assert objective(fast.u, fast.slack, r, p) <= objective(full.u, full.slack, r, p) + 1e-9
+        assert fast.slack == pytest.approx(full.slack, abs=1e-9)
+        assert np.allclose(fast.u, full.u, atol=1e-7)
+    assert 30 <= shortcut < 300  # both paths are exercised
+
+
 def test_halfplanes_hard_infeasible_stops() -> None:
     p = RcbfParams(epsilon=0.25, beta=0.0, gamma=GAMMA, alpha=1.0)
     A = [[1.0, 0.0], [-1.0, 0.0]]
