@@ -256,7 +256,7 @@ def _ring(n: int) -> tuple[FloatArray, FloatArray]:
 class _Features:
     """Samples of the field around x̂: points, gradients, found obstacle points, vertices."""
 
-    __slots__ = ("d", "g", "ok", "p", "vertices")
+    __slots__ = ("corner", "d", "g", "ok", "p", "vertices")
 
     def __init__(self, field: DistanceField, x: float, y: float, eps_m: float, n: int) -> None:
         rho = eps_m / math.cos(math.pi / n)
@@ -271,6 +271,7 @@ class _Features:
         p = self.p[self.ok]
         g = self.g[self.ok]
         m = len(p)
+        self.corner = np.zeros(m, dtype=bool)
         if m == 0:
             self.vertices = np.zeros((0, 2))
             return
@@ -281,6 +282,7 @@ class _Features:
         on_line = np.abs(np.einsum("ijk,ik->ij", dp, g)) <= _TOL_P_M * (1.0 + abs(x) + abs(y))
         confirmed = np.any(same_g & on_line & ~same_p, axis=1)
         corner = np.any(same_p & ~same_g, axis=1)
+        self.corner = corner
         vert = p[corner | ~confirmed]
         # one representative per distinct point
         keep: list[FloatArray] = []
@@ -356,8 +358,11 @@ def _features_rows(
 ) -> tuple[list[tuple[float, float]], list[float], int, int]:
     a = params.alpha
     gam = params.gamma + params.field_margin_m + gamma_extra_m
-    g = feats.g[feats.ok]
-    p = feats.p[feats.ok]
+    # A point two samples saw with different gradients is a vertex (an edge-interior
+    # point has one normal): its cone covers it and its samples' lines are no edges.
+    edge = ~feats.corner
+    g = feats.g[feats.ok][edge]
+    p = feats.p[feats.ok][edge]
     off = (x - p[:, 0]) * g[:, 0] + (y - p[:, 1]) * g[:, 1]  # g·(x̂ − p), m
     rows = [(float(r[0]), float(r[1])) for r in g]
     bs = [float(v) for v in (-a * (off - eps_m - gam) + margin_mps)]
