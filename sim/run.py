@@ -376,7 +376,12 @@ def run(
     follower = PathFollower(
         path,
         FollowerParams(
-            fol.lookahead_m, fol.speed_mps, fol.goal_tolerance_m, fol.slowdown_gain_per_s
+            fol.lookahead_m,
+            fol.speed_mps,
+            fol.goal_tolerance_m,
+            fol.slowdown_gain_per_s,
+            blocked_time_s=fol.blocked_time_s,
+            blocked_distance_m=fol.blocked_distance_m,
         ),
     )
     active = active_zones(zones, 0.0)
@@ -439,7 +444,7 @@ def run(
                 follower.set_path(new)
                 plans.append((t, new))
         if k % n_follow == 0:
-            u_ref = follower.command(*xh)
+            u_ref = follower.command(xh[0], xh[1], t)
         if k % n_filter == 0:
             v = plant.velocity_mps
             res = fstep(xh[0], xh[1], u_ref, age_s, (float(v[0]), float(v[1])))

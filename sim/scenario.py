@@ -55,6 +55,9 @@ class FollowerSpec(_Model):
     speed_mps: PosFloat = 0.5
     goal_tolerance_m: PosFloat = 0.1
     slowdown_gain_per_s: PosFloat = 1.0
+    #: Progress check of the follower (robot/path_follower/core.py); null: off.
+    blocked_time_s: PosFloat | None = None
+    blocked_distance_m: PosFloat = 0.05
 
 
 class ConstantBiasSpec(_Model):

@@ -8,6 +8,8 @@ YAML (``--config FILE``), every key optional::
     goal_tolerance_m: 0.1      # arrival radius, m
     slowdown_gain_per_s: 1.0   # k in min(v, k·dist_to_goal), 1/s
     search_window_m: 2.0       # how far ahead the projection may jump, m
+    blocked_time_s: null       # progress check: skip ahead after this long within
+    blocked_distance_m: 0.05   #   this distance of one point (null: off), s / m
     pose_timeout_s: 0.25       # no u_ref from a pose older than this, s
 
 :meth:`PathFollowerConfig.from_scenario` takes the scenario's ``follower``
@@ -39,6 +41,8 @@ class PathFollowerConfig(BaseModel):
     goal_tolerance_m: PosFloat = 0.1
     slowdown_gain_per_s: PosFloat = 1.0
     search_window_m: PosFloat = 2.0
+    blocked_time_s: PosFloat | None = None
+    blocked_distance_m: PosFloat = 0.05
     pose_timeout_s: PosFloat = 0.25
 
     @classmethod
@@ -56,6 +60,8 @@ class PathFollowerConfig(BaseModel):
             "speed_mps": f.speed_mps,
             "goal_tolerance_m": f.goal_tolerance_m,
             "slowdown_gain_per_s": f.slowdown_gain_per_s,
+            "blocked_time_s": f.blocked_time_s,
+            "blocked_distance_m": f.blocked_distance_m,
             "pose_timeout_s": scn.stack.pose_timeout_s,
         }
 
@@ -77,4 +83,6 @@ class PathFollowerConfig(BaseModel):
             goal_tolerance_m=self.goal_tolerance_m,
             slowdown_gain_per_s=self.slowdown_gain_per_s,
             search_window_m=self.search_window_m,
+            blocked_time_s=self.blocked_time_s,
+            blocked_distance_m=self.blocked_distance_m,
         )

@@ -26,24 +26,37 @@ class FollowerParams:
     """``lookahead_m`` carrot distance, ``speed_mps`` cruise speed,
     ``goal_tolerance_m`` arrival radius, ``slowdown_gain_per_s`` the ``k`` in
     ``min(v, k·dist_to_goal)``, ``search_window_m`` how far ahead of the last
-    progress the projection may jump."""
+    progress the projection may jump.
+
+    Progress check (off when ``blocked_time_s`` is None): if the estimate has
+    stayed within ``blocked_distance_m`` of one point for ``blocked_time_s``
+    while the follower commanded motion, the part of the path that the safety
+    filter does not let the robot follow is skipped: the progress advances by
+    one look-ahead (and again after every further ``blocked_time_s``). This is
+    what frees a look-ahead follower whose carrot lies in a corner the filter
+    certifies as closed (docs/robust_constraint.md §8)."""
 
     lookahead_m: float = 0.5
     speed_mps: float = 0.5
     goal_tolerance_m: float = 0.1
     slowdown_gain_per_s: float = 1.0
     search_window_m: float = 2.0
+    blocked_time_s: float | None = None
+    blocked_distance_m: float = 0.05
 
     def __post_init__(self) -> None:
         for name in ("lookahead_m", "speed_mps", "goal_tolerance_m", "slowdown_gain_per_s"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0):
                 raise ConfigError("must be a positive number", field=f"follower.{name}", value=v)
-        if not (math.isfinite(self.search_window_m) and self.search_window_m > 0):
+        for name in ("search_window_m", "blocked_distance_m"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v > 0):
+                raise ConfigError("must be a positive number", field=f"follower.{name}", value=v)
+        b = self.blocked_time_s
+        if b is not None and not (math.isfinite(b) and b > 0):
             raise ConfigError(
-                "must be a positive number",
-                field="follower.search_window_m",
-                value=self.search_window_m,
+                "must be a positive number or null", field="follower.blocked_time_s", value=b
             )
 
 
@@ -53,6 +66,9 @@ class PathFollower:
     def __init__(self, path_xy_m: FloatArray, params: FollowerParams) -> None:
         self.params = params
         self.progress_m = 0.0
+        #: How often the progress check skipped ahead (counted over the follower's life).
+        self.skips = 0
+        self._anchor: tuple[float, float, float] | None = None  # x, y (m), since t (s)
         self.set_path(path_xy_m)
 
     def set_path(self, path_xy_m: FloatArray, *, keep_progress: bool = False) -> None:
@@ -75,6 +91,7 @@ class PathFollower:
         self.length_m = float(self._cum[-1])
         if not keep_progress:
             self.progress_m = 0.0
+        self._anchor = None
 
     @property
     def goal(self) -> tuple[float, float]:
@@ -120,10 +137,25 @@ class PathFollower:
     def reached(self, x: float, y: float) -> bool:
         return self.distance_to_goal(x, y) <= self.params.goal_tolerance_m
 
-    def command(self, x: float, y: float) -> tuple[float, float]:
-        """``u_ref`` (m/s) for the estimate ``(x, y)``; zero once the goal is reached."""
+    def _check_progress(self, x: float, y: float, t_s: float) -> None:
+        limit = self.params.blocked_time_s
+        a = self._anchor
+        if limit is None or not math.isfinite(t_s):
+            return
+        if a is None or math.hypot(x - a[0], y - a[1]) > self.params.blocked_distance_m:
+            self._anchor = (x, y, t_s)
+        elif t_s - a[2] >= limit:
+            self.progress_m = min(self.length_m, self.progress_m + self.params.lookahead_m)
+            self.skips += 1
+            self._anchor = (x, y, t_s)
+
+    def command(self, x: float, y: float, t_s: float | None = None) -> tuple[float, float]:
+        """``u_ref`` (m/s) for the estimate ``(x, y)`` at time ``t_s`` (s; needed by the
+        progress check only); zero once the goal is reached."""
         if not (math.isfinite(x) and math.isfinite(y)) or self.reached(x, y):
             return 0.0, 0.0
+        if t_s is not None:
+            self._check_progress(x, y, t_s)
         self.progress_m = self.project(x, y)
         cx, cy = self.point_at(self.progress_m + self.params.lookahead_m)
         dx, dy = cx - x, cy - y

@@ -104,7 +104,7 @@ class PathFollowerNode:
         if self.follower is None or pose is None or not self.pose.fresh(now):
             self.counts["idle"] += 1
             return
-        vx, vy = self.follower.command(pose.x_m, pose.y_m)
+        vx, vy = self.follower.command(pose.x_m, pose.y_m, now)
         self._seq += 1
         cmd = VelocityCommand(vx_mps=vx, vy_mps=vy, source=SERVICE, seq=self._seq, stamp_s=now)
         self.last_command = cmd

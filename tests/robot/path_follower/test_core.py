@@ -63,3 +63,47 @@ def test_a_single_point_path_commands_toward_it() -> None:
     vx, vy = f.command(0.0, 0.0)
     assert vx > 0
     assert vy == 0.0
+
+
+def test_progress_check_skips_the_part_of_the_path_the_robot_cannot_follow() -> None:
+    path = np.array([[0.0, 0.0], [10.0, 0.0]])
+    params = FollowerParams(lookahead_m=0.5, blocked_time_s=3.0, blocked_distance_m=0.05)
+    f = PathFollower(path, params)
+    # held at x = 2 m (e.g. by the safety filter) while the carrot stays ahead
+    for k in range(29):
+        f.command(2.0, 0.0, 0.1 * k)
+    assert f.skips == 0
+    assert f.progress_m == pytest.approx(2.0)
+    f.command(2.0, 0.01, 3.0)  # 3 s within 5 cm: one look-ahead skipped
+    assert f.skips == 1
+    assert f.progress_m == pytest.approx(2.5, abs=1e-9)
+    for k in range(1, 61):  # still held: one more skip every 3 s
+        f.command(2.0, 0.0, 3.0 + 0.1 * k)
+    assert f.skips == 3
+    assert f.progress_m == pytest.approx(3.5, abs=1e-9)
+    # moving again: no more skips, and the carrot is ahead of the skipped part
+    ux, _ = f.command(2.0, 0.0, 9.1)
+    assert ux == pytest.approx(0.5)  # carrot at 4.0 m
+    for k in range(1, 50):
+        f.command(2.0 + 0.05 * k, 0.0, 9.1 + 0.1 * k)
+    assert f.skips == 3
+
+
+def test_progress_check_is_off_by_default_and_without_time() -> None:
+    path = np.array([[0.0, 0.0], [4.0, 0.0]])
+    f = PathFollower(path, FollowerParams(lookahead_m=0.5))
+    g = PathFollower(path, FollowerParams(lookahead_m=0.5, blocked_time_s=1.0))
+    for k in range(100):
+        f.command(1.0, 0.0, 0.1 * k)
+        g.command(1.0, 0.0)  # no time given: no check
+    assert f.skips == g.skips == 0
+    assert f.progress_m == g.progress_m == pytest.approx(1.0)
+
+
+@pytest.mark.parametrize(
+    ("name", "value"),
+    [("blocked_time_s", 0.0), ("blocked_time_s", math.inf), ("blocked_distance_m", -1.0)],
+)
+def test_progress_check_settings_are_validated(name: str, value: float) -> None:
+    with pytest.raises(ConfigError, match=name):
+        FollowerParams(**{name: value})
