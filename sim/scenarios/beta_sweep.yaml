@@ -5,7 +5,7 @@
 # {d ≥ γ + ε} has an acute inside corner there. The path is deliberately bad
 # (as in the paper): it runs 0.3 m from the wall and the board — closer than
 # γ + ε — into the corner, back along the board, around its lower end through
-# a 1.1 m opening between the board and a pillar, to the goal. The estimate is
+# a 1.1 m opening between the board and a square pillar, to the goal. The estimate is
 # biased by −ε in x₂ (x̂ = x − (0, 0.25)), so the true robot is always 0.25 m
 # closer to the wall above than the filter thinks.
 name: beta_sweep
@@ -19,8 +19,8 @@ map:
   walls: true
   polygons:
     - [[6.025, 0.9567], [3.4269, -0.5433], [3.3769, -0.4567], [5.975, 1.0433]]  # board at 30°
-  circles:
-    - [2.0788, -0.9816, 0.3]   # pillar: its surface is 1.1 m from the board's end
+    # square pillar (0.6 m, turned 30°): its face is 1.100 m from the board's end face
+    - [[2.0797, -1.6098], [2.5993, -1.3098], [2.2993, -0.7902], [1.7797, -1.0902]]
 start: [0.3, 0.2]
 goal: [3.9, -1.7]
 path:
@@ -40,6 +40,9 @@ follower:
   lookahead_m: 0.75
   speed_mps: 0.5
   goal_tolerance_m: 0.1
+  # progress check: after 3 s within 5 cm of one point the follower skips one
+  # look-ahead of the path (the part the filter does not let it follow)
+  blocked_time_s: 3.0
 localization:
   model: constant_bias
   bias_m: [0.0, -0.25]

@@ -72,12 +72,13 @@ def test_beta_sweep_reproduces_the_papers_pattern(tmp_path: Path) -> None:
     for beta in (0.0, 0.5, 0.8):
         assert runs[beta]["outcome"] == "violated", beta
         assert runs[beta]["min_true_h_m"] < 0
-    for beta in (0.9, 0.95):
+    for beta in (0.9, 0.95, 1.0, 1.05):
         assert runs[beta]["outcome"] == "reached", beta
         assert runs[beta]["min_true_h_m"] >= 0
-    for beta in (1.0, 1.05, 2.0):
-        assert runs[beta]["outcome"] == "stuck", beta
-        assert runs[beta]["min_true_h_m"] >= 0
+    # the map-independent bound: stuck on the boundary of {d ≥ γ + ε}, even with
+    # the follower's progress check offering it every later carrot
+    assert runs[2.0]["outcome"] == "stuck"
+    assert runs[2.0]["min_true_h_m"] >= 0
     on_disk = json.loads((tmp_path / "results.json").read_text())
     assert on_disk["runs"] == doc["runs"]
     assert (tmp_path / "beta_sweep.png").stat().st_size > 10_000
