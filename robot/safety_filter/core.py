@@ -41,10 +41,16 @@ class SafetyFilterCore:
         self.params = params
         self.field = field
         self.options = None if options is None or options.is_paper else options
+        #: Braking check: the last applied command was certified on this field.
+        self.brake_certified = False
 
     def set_field(self, field: DistanceField) -> None:
-        """Swap in a new field whole (one reference assignment: atomic for readers)."""
+        """Swap in a new field whole (one reference assignment: atomic for readers).
+
+        A new field may hold new obstacles: the braking check's certificate lapses.
+        """
         self.field = field
+        self.brake_certified = False
 
     def step(
         self,

@@ -158,7 +158,9 @@ class FilterResult(NamedTuple):
     defined); ``multiplier`` — λ of the robust constraint (the largest for
     several barriers; 0 when inactive); ``residual`` — ``∇h·u − β‖u‖ −
     εL_α + α(h)`` without the slack (m/s, the smallest for several
-    barriers): the robust constraint holds iff ``residual + slack ≥ 0``.
+    barriers): the robust constraint holds iff ``residual + slack ≥ 0``;
+    ``certified`` — with the braking check (robot/safety_filter/braking.py):
+    whether the applied u is covered by its theorem (None without the check).
     """
 
     u: FloatArray
@@ -167,6 +169,7 @@ class FilterResult(NamedTuple):
     h: float
     multiplier: float
     residual: float
+    certified: bool | None = None
 
 
 _BACKENDS = ("exact", "osqp")

@@ -57,6 +57,8 @@ from typing import TYPE_CHECKING, Literal
 import numpy as np
 import numpy.typing as npt
 
+from robot.safety_filter import braking
+from robot.safety_filter.braking import inertia_drift_m
 from robot.safety_filter.rcbf import (
     FilterResult,
     FilterStatus,
@@ -132,6 +134,7 @@ class FilterOptions:
     dt_s: float = 0.0
     lag_tau_s: float = 0.0
     accel_max_mps2: float | None = None
+    braking: bool = False
 
     def __post_init__(self) -> None:
         if self.constraint not in _CONSTRAINTS:
@@ -149,7 +152,7 @@ class FilterOptions:
                 field="ball_samples",
                 value=n,
             )
-        for name in ("latency_aware", "sampled_data"):
+        for name in ("latency_aware", "sampled_data", "braking"):
             if not isinstance(getattr(self, name), bool):
                 raise ConfigError(
                     "must be true or false",
@@ -163,9 +166,9 @@ class FilterOptions:
         _num("lag_tau_s", self.lag_tau_s, low=0.0, strict=False)
         if self.accel_max_mps2 is not None:
             _num("accel_max_mps2", self.accel_max_mps2, low=0.0, strict=True)
-        if self.sampled_data and self.dt_s <= 0.0:
+        if (self.sampled_data or self.braking) and self.dt_s <= 0.0:
             raise ConfigError(
-                "must be > 0 when sampled_data is on",
+                "must be > 0 when sampled_data or braking is on",
                 source="FilterOptions",
                 field="dt_s",
                 value=self.dt_s,
@@ -191,10 +194,11 @@ def make_filter(
         raise ConfigError(
             "must be a FilterOptions", source="make_filter", field="options", value=options
         )
-    if (options.latency_aware or options.sampled_data) and _speed_bound(params, options) is None:
+    timed = options.latency_aware or options.sampled_data or options.braking
+    if timed and _speed_bound(params, options) is None:
         raise ConfigError(
             "needs a speed bound (options.v_max_mps or params.v_max_mps) "
-            "for latency_aware / sampled_data",
+            "for latency_aware / sampled_data / braking",
             source="FilterOptions",
             field="v_max_mps",
             value=None,
@@ -209,38 +213,6 @@ def _speed_bound(params: RcbfParams, options: FilterOptions) -> float | None:
 
 # ---------------------------------------------------------------------------
 # Inertia
-
-
-def inertia_drift_m(
-    w0_mps: float, dt_s: float, tau_s: float, accel_max_mps2: float | None
-) -> float:
-    r"""Bound E(dt) (m) on ‖x(dt) − x(0) − u·dt‖ for a plant tracking a held u.
-
-    Plant: ``v̇ = (u − v)/τ`` with ``‖v̇‖ ≤ a_max`` (τ = 0: ``v̇ = a_max·(u − v)/‖u − v‖``
-    until v = u; τ = 0 and no limit: v = u at once, E = 0). ``v`` moves on the
-    segment from v(0) to u, and ``w = ‖v − u‖`` obeys ``ẇ = −min(w/τ, a_max)``,
-    so ``E = ∫₀^dt w``:
-
-    * no limit: ``E = W τ (1 − e^{−dt/τ})``;
-    * with a limit, ``W > a_max τ``: linear until ``t₁ = (W − a_max τ)/a_max``,
-      ``E = W t − a_max t²/2`` for ``t ≤ t₁``, then ``+ a_max τ²(1 − e^{−(dt − t₁)/τ})``;
-    * τ = 0: ``E = W t' − a_max t'²/2``, ``t' = min(dt, W/a_max)``.
-    """
-    w = max(0.0, float(w0_mps))
-    if w == 0.0 or dt_s <= 0.0:
-        return 0.0
-    if tau_s <= 0.0:
-        if accel_max_mps2 is None:
-            return 0.0
-        t = min(dt_s, w / accel_max_mps2)
-        return w * t - 0.5 * accel_max_mps2 * t * t
-    if accel_max_mps2 is None or w <= accel_max_mps2 * tau_s:
-        return -w * tau_s * math.expm1(-dt_s / tau_s)
-    t1 = (w - accel_max_mps2 * tau_s) / accel_max_mps2
-    if dt_s <= t1:
-        return w * dt_s - 0.5 * accel_max_mps2 * dt_s * dt_s
-    lin = w * t1 - 0.5 * accel_max_mps2 * t1 * t1
-    return lin - accel_max_mps2 * tau_s * tau_s * math.expm1(-(dt_s - t1) / tau_s)
 
 
 # ---------------------------------------------------------------------------
@@ -518,6 +490,10 @@ def filter_step(
     if r is None or not math.isfinite(pose_age_s):
         return _stop(FilterStatus.INVALID_INPUT)
     vb = _speed_bound(params, opts)
+    if opts.braking and vb is not None:
+        # the inner filter keeps the estimate where the braking check can pass
+        extra = braking.inner_gamma_extra_m(vb, _lag_model(opts))
+        params = dataclasses.replace(params, gamma=params.gamma + extra)
     eps = params.epsilon
     if opts.latency_aware and vb is not None:
         eps += vb * max(0.0, pose_age_s)
@@ -532,7 +508,7 @@ def filter_step(
     d0, grad0 = field.query(x_m, y_m)
     if not math.isfinite(d0):
         return _stop(FilterStatus.INVALID_INPUT)
-    h0 = d0 - params.field_margin_m - params.gamma
+    h0 = d0 - params.field_margin_m - core.params.gamma
     beta = params.beta
     if opts.constraint == "local_beta":
         assert feats is not None
@@ -551,7 +527,7 @@ def filter_step(
 
     res1 = first_pass()
     if not inertia or res1.status in (FilterStatus.INVALID_INPUT, FilterStatus.SOLVER_ERROR):
-        return res1
+        return _braked(core, (x_m, y_m), res1, pose_age_s=pose_age_s, v_now=vn)
     # Second pass: the inertia margins for a trust region around the plant velocity.
     u1 = (float(res1.u[0]), float(res1.u[1]))
     vmax_b = vb if vb is not None else 0.0
@@ -581,4 +557,47 @@ def filter_step(
         rows += tr
         bs += tb
     A, b = _prune(rows, bs, params.v_max_mps)
-    return solve_halfplanes(r, A, b, params)._replace(h=h0)
+    res2 = solve_halfplanes(r, A, b, params)._replace(h=h0)
+    return _braked(core, (x_m, y_m), res2, pose_age_s=pose_age_s, v_now=vn)
+
+
+def _lag_model(opts: FilterOptions) -> braking.LagModel:
+    return braking.LagModel(opts.dt_s, opts.lag_tau_s, opts.accel_max_mps2)
+
+
+def _braked(
+    core: SafetyFilterCore,
+    xy_m: tuple[float, float],
+    res: FilterResult,
+    *,
+    pose_age_s: float,
+    v_now: tuple[float, float] | None,
+) -> FilterResult:
+    """``res`` through the braking check (:mod:`robot.safety_filter.braking`) if it is on.
+
+    The check's radius is ε + V·age whatever ``latency_aware`` says (the check
+    is about the true position now). Without ``v_now`` it cannot run: ``res``.
+    """
+    opts = core.options
+    assert opts is not None
+    if not opts.braking or v_now is None or core.field is None:
+        return res
+    if res.status in (FilterStatus.INVALID_INPUT, FilterStatus.SOLVER_ERROR):
+        return res
+    vb = _speed_bound(core.params, opts) or 0.0
+    eps = core.params.epsilon + vb * max(0.0, pose_age_s)
+    u = (float(res.u[0]), float(res.u[1]))
+    g = braking.gate(
+        core.field,
+        xy_m,
+        u,
+        eps_m=eps,
+        gamma_m=core.params.gamma,
+        v_now=v_now,
+        model=_lag_model(opts),
+        certified_before=core.brake_certified,
+    )
+    core.brake_certified = g.certified
+    if g.scale == 1.0:
+        return res._replace(certified=g.certified)
+    return res._replace(u=np.array(g.u), status=FilterStatus.ACTIVE, certified=g.certified)
