@@ -93,6 +93,8 @@ class RunResult:
     zones: list[TimedZone] = dc_field(default_factory=list)
     plans: list[tuple[float, FloatArray]] = dc_field(default_factory=list)
     labels: dict[str, Any] = dc_field(default_factory=dict)
+    #: Filter steps whose command the braking check could not certify (None: no check).
+    uncertified_steps: int | None = None
 
     def summary(self) -> dict[str, Any]:
         """The JSON-ready record (no per-step arrays)."""
@@ -108,6 +110,7 @@ class RunResult:
             "time_s": round(self.time_s, 4),
             "path_length_m": round(self.path_length_m, 4),
             "max_slack": round(float(np.max(self.slack, initial=0.0)), 6),
+            "uncertified_steps": self.uncertified_steps,
             "first_violation": (
                 None
                 if self.first_violation is None
@@ -185,11 +188,11 @@ def make_filter_core(scn: Scenario, fspec: FilterSpec, field_: DistanceField) ->
     ``(x̂, ŷ, u_ref, pose_age_s, v_now) -> FilterResult``.
 
     The paper's filter is :class:`SafetyFilterCore`; the options beyond the paper
-    (``constraint``, ``latency_aware``, ``sampled_data``) come from
+    (``constraint``, ``latency_aware``, ``sampled_data``, ``braking``) come from
     ``robot.safety_filter.variants`` with the sampling period of the filter and
     the plant's lag and acceleration limit.
     """
-    if (fspec.latency_aware or fspec.sampled_data) and fspec.v_max_mps is None:
+    if (fspec.latency_aware or fspec.sampled_data or fspec.braking) and fspec.v_max_mps is None:
         # these margins need a speed bound V; the solver then enforces ‖u‖ ≤ V
         fspec = fspec.model_copy(update={"v_max_mps": SPEED_BOUND_FACTOR * scn.follower.speed_mps})
     params = rcbf_params(fspec, field_.margin)
@@ -218,6 +221,7 @@ def make_filter_core(scn: Scenario, fspec: FilterSpec, field_: DistanceField) ->
         latency_aware=fspec.latency_aware,
         v_max_mps=fspec.v_max_mps,
         sampled_data=fspec.sampled_data,
+        braking=fspec.braking,
         dt_s=1.0 / fspec.rate_hz,
         lag_tau_s=plant.tau_s if isinstance(plant, FirstOrderLagSpec) else 0.0,
         accel_max_mps2=plant.accel_max_mps2 if isinstance(plant, FirstOrderLagSpec) else None,
@@ -408,6 +412,7 @@ def run(
     goal = (float(path[-1, 0]), float(path[-1, 1]))
     replan_at = math.inf
     plans: list[tuple[float, FloatArray]] = [(0.0, path)]
+    uncertified: int | None = None
     k = 0
     for k in range(n_max + 1):
         t = k * dt
@@ -449,6 +454,8 @@ def run(
             v = plant.velocity_mps
             res = fstep(xh[0], xh[1], u_ref, age_s, (float(v[0]), float(v[1])))
             u, slack = res.u, float(res.slack)
+            if res.certified is not None:
+                uncertified = (uncertified or 0) + (not res.certified)
         UR[k], U[k], S[k] = u_ref, u, slack
         plant.step(u, dt)
         if progress is not None and k % 1000 == 0:
@@ -490,4 +497,5 @@ def run(
         zones=zones,
         plans=plans,
         labels={**(labels or {}), "replans": len(plans) - 1},
+        uncertified_steps=uncertified,
     )

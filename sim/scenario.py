@@ -42,11 +42,15 @@ class FilterSpec(_Model):
     ball_samples: Annotated[int, Field(ge=3, le=4096)] = 16
     latency_aware: bool = False
     sampled_data: bool = False
+    #: The braking check (robot/safety_filter/braking.py) with the scenario's plant.
+    braking: bool = False
 
     @property
     def is_paper_filter(self) -> bool:
-        """True for the paper's RCBF (β constraint, no latency or sampled-data margin)."""
-        return self.constraint == "beta" and not (self.latency_aware or self.sampled_data)
+        """True for the paper's RCBF (β constraint, no latency, sampled-data or braking option)."""
+        return self.constraint == "beta" and not (
+            self.latency_aware or self.sampled_data or self.braking
+        )
 
 
 class FollowerSpec(_Model):

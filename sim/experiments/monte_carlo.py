@@ -241,6 +241,11 @@ def summarize(records: Iterable[dict[str, Any]]) -> list[dict[str, Any]]:
                 "violations_assumption_ok": sum(r["true_violation"] for r in rs)
                 - sum(r["true_violation"] for r in bad),
                 "runs_with_slack": sum(r.get("max_slack", 0.0) > 0 for r in rs),
+                "runs_uncertified": (
+                    None
+                    if all(r.get("uncertified_steps") is None for r in rs)
+                    else sum((r.get("uncertified_steps") or 0) > 0 for r in rs)
+                ),
                 "violation_rate_estimate": round(sum(r["estimate_violation"] for r in rs) / n, 4),
                 "min_true_h_m": {
                     "min": _pct(h, 0),
@@ -265,7 +270,7 @@ def table(rows: list[dict[str, Any]]) -> str:
         f"{'scenario':14} | {'config':21} | {'runs':>4} | {'viol x':>6} | {'viol x̂':>6} |"
         f" {'min h mm':>8} | {'p5 h mm':>8} | {'med h mm':>8} | {'success':>7} |"
         f" {'t med s':>7} | {'t p95 s':>7} | {'(Z) viol.':>9} | {'viol | (Z) ok':>13} |"
-        f" {'slack':>5}"
+        f" {'slack':>5} | {'uncert.':>7}"
     )
     lines = [head, "-" * len(head)]
     for r in rows:
@@ -279,7 +284,8 @@ def table(rows: list[dict[str, Any]]) -> str:
             f" {_f(tg['p95'], 1, '7.1f')} |"
             f" {r.get('assumption_violated_runs', 0):9d} |"
             f" {r.get('violations_assumption_ok', 0):4d} / {r.get('runs_assumption_ok', 0):4d}  |"
-            f" {r.get('runs_with_slack', 0):5d}"
+            f" {r.get('runs_with_slack', 0):5d} |"
+            f" {'—' if r.get('runs_uncertified') is None else r['runs_uncertified']:>7}"
         )
     return "\n".join(lines)
 

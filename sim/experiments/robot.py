@@ -48,6 +48,20 @@ CONFIGS: dict[str, dict[str, Any]] = {
         "latency_aware": True,
         "sampled_data": True,
     },
+    # the braking check: every command is one the robot can still stop safely after
+    "braking": {
+        "epsilon_m": PAPER_EPSILON_M,
+        "beta": PAPER_BETA,
+        "latency_aware": True,
+        "braking": True,
+    },
+    "ball+braking": {
+        "epsilon_m": PAPER_EPSILON_M,
+        "beta": 0.0,
+        "constraint": "ball",
+        "latency_aware": True,
+        "braking": True,
+    },
 }
 ROBOT_CONFIGS = ("nominal", "robust")
 

@@ -92,3 +92,22 @@ def test_zone_reported_closer_than_the_stopping_distance_is_counted_separately()
     assert row["assumption_violated_runs"] == 2
     assert row["violations_assumption_violated"] == 1
     assert (row["violations_assumption_ok"], row["runs_assumption_ok"]) == (0, 1)
+
+
+def test_braking_configuration_reports_its_uncertified_steps(tmp_path: Path) -> None:
+    doc = monte_carlo.campaign(
+        [builtin_scenario("robot_fig7")],
+        tmp_path,
+        runs=2,
+        workers=2,
+        configs=["robust", "ball+braking"],
+        echo=False,
+    )
+    rows = {r["config"]: r for r in doc["summary"]}  # type: ignore[attr-defined]
+    assert rows["robust"]["runs_uncertified"] is None  # no braking check: nothing claimed
+    assert isinstance(rows["ball+braking"]["runs_uncertified"], int)
+    recs = [json.loads(x) for x in (tmp_path / "runs.jsonl").read_text().splitlines()]
+    for r in recs:
+        assert (r["uncertified_steps"] is None) == (r["config"] == "robust")
+    assert all(not r["true_violation"] for r in recs if r["config"] == "ball+braking")
+    assert "uncert." in monte_carlo.table(doc["summary"])  # type: ignore[arg-type]
