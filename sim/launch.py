@@ -273,13 +273,6 @@ class Stack:
         self.scenario_faults = scenario_faults(self.scn, self.path)
         self.cert_dir = Path(secure) if secure is not None else None
         self.record_path = Path(record) if record is not None else None
-        if self.cert_dir is not None and self.record_path is not None:
-            raise ConfigError(
-                "recording a secure stack is not supported yet"
-                " (safenav.ros2.record has no --tls-dir)",
-                field="--record",
-                value=str(self.record_path),
-            )
         self.out = Path(out)
         self.extra_args = {k: list(v) for k, v in (extra_args or {}).items()}
         self.env = dict(env or {})
@@ -336,6 +329,7 @@ class Stack:
                 self.endpoint,
                 "--out",
                 str(self.record_path),
+                *tls,
             ]
         common = ["--robot", self.robot, "--mode", "client", "--connect", self.endpoint]
         common += ["--fault-t0", repr(self.t0), *tls]

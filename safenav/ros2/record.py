@@ -1,7 +1,8 @@
 """Record every ``safenav/**`` message of a run to MCAP with ROS 2 schemas (Foxglove-ready).
 
 ``python -m safenav.ros2.record --out FILE.mcap --connect tcp/127.0.0.1:7447
-[--robot r1] [--mode client]`` subscribes to ``safenav/**`` and writes each
+[--robot r1] [--mode client] [--tls-dir DIR [--identity recorder]]``
+subscribes to ``safenav/<robot>/**`` and writes each
 sample, converted to a standard ROS 2 message, as CDR with a ``ros2msg``
 schema (the full ``.msg`` text with its dependencies, as rosbag2 writes it),
 on the topic ``/<key>`` (e.g. ``/safenav/r1/pose/estimate``), log time = the
@@ -61,7 +62,7 @@ from safenav.messages import (
 )
 from safenav.messages import Path as PathMsg
 from safenav.ros2 import convert, wire
-from safenav.topics import ALL, Topics
+from safenav.topics import ALL, Topics, validate_name
 
 log = logging.getLogger(__name__)
 
@@ -251,7 +252,10 @@ class RecorderNode:
         self._handles: list[Closeable] = []
 
     def start(self) -> None:
-        self._handles.append(self.bus.subscribe(ALL, self._on_sample))
+        # one robot's namespace when it is given (all an access-controlled
+        # router lets the recorder identity see), else every robot
+        key = ALL if self.robot is None else Topics(self.robot).all
+        self._handles.append(self.bus.subscribe(key, self._on_sample))
         if self.robot is not None:
             self._handles.append(self.bus.declare_liveliness(Topics(self.robot).alive(SERVICE)))
 
@@ -267,16 +271,22 @@ class RecorderNode:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Record until SIGINT/SIGTERM; 0 on success, 2 on a bad option."""
-    from safenav.bus.zenoh_bus import ZenohBus, ZenohBusConfig  # noqa: PLC0415
     from safenav.errors import SafenavError  # noqa: PLC0415
+    from services.common import (  # noqa: PLC0415 (light start for --help)
+        CommonOptions,
+        add_security_args,
+        load_zenoh_entries,
+        open_bus,
+    )
 
     ap = argparse.ArgumentParser(prog="python -m safenav.ros2.record", description=__doc__)
     ap.add_argument("--out", required=True, help="MCAP file to write")
     ap.add_argument("--connect", action="append", default=[], metavar="ENDPOINT")
     ap.add_argument("--mode", default="client")
-    ap.add_argument("--robot", default="r1", help="robot whose liveliness namespace to join")
+    ap.add_argument("--robot", default="r1", help="robot whose namespace to record")
     ap.add_argument("--distro", default="jazzy")
     ap.add_argument("--log-level", default="INFO")
+    add_security_args(ap, default_identity=SERVICE)
     args = ap.parse_args(list(argv) if argv is not None else None)
     logging.basicConfig(level=getattr(logging, args.log_level.upper(), logging.INFO))
     stop = threading.Event()
@@ -288,7 +298,20 @@ def main(argv: Sequence[str] | None = None) -> int:
     signal.signal(signal.SIGINT, on_signal)
     signal.signal(signal.SIGTERM, on_signal)
     try:
-        bus = ZenohBus.open(ZenohBusConfig.from_dict({"mode": args.mode, "connect": args.connect}))
+        validate_name(args.robot, what="--robot")
+        if args.mode not in ("peer", "client"):
+            raise SafenavError(f"--mode: must be peer or client (got {args.mode!r})")
+        if args.tls_dir and any(not ep.startswith("tls/") for ep in args.connect):
+            raise SafenavError("--connect: with --tls-dir every endpoint must be tls/HOST:PORT")
+        opts = CommonOptions(
+            robot=args.robot,
+            mode=args.mode,
+            connect=tuple(args.connect),
+            zenoh_extra=load_zenoh_entries(args.zenoh_config) if args.zenoh_config else {},
+            tls_dir=Path(args.tls_dir) if args.tls_dir else None,
+            identity=args.identity,
+        )
+        bus = open_bus(opts, service=SERVICE)
         node = RecorderNode(bus, McapRecorder(args.out, distro=args.distro), robot=args.robot)
     except SafenavError as exc:
         print(

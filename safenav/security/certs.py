@@ -44,6 +44,7 @@ IDENTITIES: Final = (
     "path_follower",
     "sim",
     "launcher",
+    "recorder",
 )
 CA_NAME: Final = "safenav development CA"
 #: Default validity of the CA and the leaves, days.

@@ -29,6 +29,8 @@ sim                pose_estimate, pose_true,            cmd_safe
                    world_status
 launcher           goal, map                            world_status, filter_status, cmd_safe,
                                                         pose_true, path, field, zones
+recorder           —                                    everything of the robot (``<robot>/**``,
+                                                        read-only: the MCAP recorder)
 =================  ===================================  ==========================================
 
 Every identity may declare its own liveliness token ``alive/<identity>``
@@ -64,6 +66,9 @@ class Grant:
     queryables: tuple[str, ...] = ()
     queries: tuple[str, ...] = ()
     extra_keys: dict[str, tuple[str, ...]] = field(default_factory=dict)
+    #: Read-only view of the robot's whole namespace (the MCAP recorder): may
+    #: subscribe to ``safenav/<robot>/**`` and receive what is published there.
+    observes_all: bool = False
 
 
 #: The access policy of the stack by identity (CN); see the module docstring.
@@ -95,6 +100,7 @@ POLICY: Final[Mapping[str, Grant]] = {
         latched_subscribes=("path", "field", "zones"),
         queries=("field_query",),
     ),
+    "recorder": Grant(observes_all=True),
 }
 
 _ING: Final = ["ingress"]
@@ -190,6 +196,9 @@ def grant_rules(name: str, grant: Grant, topics: Topics) -> list[dict[str, Any]]
     add("alive-see", ["liveliness_token", "reply"], _EGR, [topics.alive_any])
     for suffix, ks in grant.extra_keys.items():
         add(suffix, ["put"], _ING, ks)
+    if grant.observes_all:
+        add("observe", ["declare_subscriber"], _ING, [topics.all])
+        add("observe-recv", ["put", "delete"], _EGR, [topics.all])
     return rules
 
 

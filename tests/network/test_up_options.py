@@ -104,3 +104,13 @@ def test_the_up_command_takes_secure_and_record() -> None:
     assert args.record == "r.mcap"
     args = build_parser().parse_args(["up", "fig1_room", "--secure", "my/certs"])
     assert (args.scenario, args.secure, args.record) == ("fig1_room", "my/certs", None)
+
+
+def test_a_secure_recording_uses_the_recorder_identity(tmp_path: Path) -> None:
+    st = Stack(CORRIDOR, tmp_path, secure=tmp_path / "certs", record=tmp_path / "run.mcap")
+    st.endpoint = "tls/127.0.0.1:7447"
+    module, args = st.command(RECORDER)
+    assert module == "safenav.ros2.record"
+    assert args[args.index("--connect") + 1] == "tls/127.0.0.1:7447"
+    assert args[args.index("--tls-dir") + 1] == str(tmp_path / "certs")
+    assert "--identity" not in args  # its default is "recorder"

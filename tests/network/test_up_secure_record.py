@@ -24,11 +24,31 @@ pytestmark = [pytest.mark.network, pytest.mark.slow, pytest.mark.timeout(300)]
 T = Topics("r1")
 
 
+def _read_mcap(path: Path) -> tuple[dict[str, int], dict[str, str], bytes | None]:
+    """Counts and schema names by topic, and the last cmd_vel/safe payload."""
+    counts: dict[str, int] = {}
+    schemas: dict[str, str] = {}
+    last_cmd: bytes | None = None
+    with path.open("rb") as fh:
+        for schema, channel, message in make_reader(fh).iter_messages():
+            assert schema is not None
+            assert schema.encoding == "ros2msg"
+            counts[channel.topic] = counts.get(channel.topic, 0) + 1
+            schemas[channel.topic] = schema.name
+            if channel.topic == "/" + T.cmd_safe:
+                last_cmd = message.data
+    return counts, schemas, last_cmd
+
+
 def test_up_secure_runs_the_default_scenario_to_the_goal_under_mtls_and_acl(
     tmp_path: Path,
 ) -> None:
+    """…and records it: the recorder joins the access-controlled router as ``recorder``."""
     certs = tmp_path / "certs"
-    doc = launch.up(None, tmp_path / "up", secure=certs, ready_timeout_s=60.0, echo=False)
+    mcap = tmp_path / "secure.mcap"
+    doc = launch.up(
+        None, tmp_path / "up", secure=certs, record=mcap, ready_timeout_s=60.0, echo=False
+    )
     assert (certs / "ca.pem").is_file()  # created because missing
     assert (certs / "launcher.pem").is_file()
     assert doc["outcome"] == "reached"
@@ -40,6 +60,13 @@ def test_up_secure_runs_the_default_scenario_to_the_goal_under_mtls_and_acl(
     for name in launch.SERVICES:  # each service opened its session with its own certificate
         log_text = (tmp_path / "up" / "logs" / f"{name}.log").read_text()
         assert f"mutual TLS as '{name}'" in log_text, name
+    log_text = (tmp_path / "up" / "logs" / "recorder.log").read_text()
+    assert "mutual TLS as 'recorder'" in log_text
+    counts, _, last_cmd = _read_mcap(mcap)
+    for key in (T.pose_estimate, T.pose_true, T.cmd_safe, T.cmd_ref, T.filter_status, T.path):
+        assert "/" + key in counts, sorted(counts)  # the ACL let the recorder see everything
+    assert counts["/" + T.cmd_safe] >= 0.5 * 20.0 * doc["time_s"]  # fig1_room: filter at 20 Hz
+    assert last_cmd is not None
 
 
 def test_up_record_writes_an_mcap_that_reads_back(tmp_path: Path) -> None:
@@ -52,17 +79,7 @@ def test_up_record_writes_an_mcap_that_reads_back(tmp_path: Path) -> None:
         echo=False,
     )
     assert doc["outcome"] == "reached"
-    counts: dict[str, int] = {}
-    schemas: dict[str, str] = {}
-    last_cmd: bytes | None = None
-    with out.open("rb") as fh:
-        for schema, channel, message in make_reader(fh).iter_messages():
-            assert schema is not None
-            assert schema.encoding == "ros2msg"
-            counts[channel.topic] = counts.get(channel.topic, 0) + 1
-            schemas[channel.topic] = schema.name
-            if channel.topic == "/" + T.cmd_safe:
-                last_cmd = message.data
+    counts, schemas, last_cmd = _read_mcap(out)
     for key in (T.pose_estimate, T.pose_true, T.cmd_safe, T.cmd_ref, T.filter_status, T.path):
         assert "/" + key in counts, sorted(counts)
     run_s = doc["time_s"]
