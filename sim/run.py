@@ -95,6 +95,8 @@ class RunResult:
     labels: dict[str, Any] = dc_field(default_factory=dict)
     #: Filter steps whose command the braking check could not certify (None: no check).
     uncertified_steps: int | None = None
+    #: Times (s) of the first and the last of those steps.
+    uncertified_span_s: tuple[float, float] | None = None
 
     def summary(self) -> dict[str, Any]:
         """The JSON-ready record (no per-step arrays)."""
@@ -111,6 +113,11 @@ class RunResult:
             "path_length_m": round(self.path_length_m, 4),
             "max_slack": round(float(np.max(self.slack, initial=0.0)), 6),
             "uncertified_steps": self.uncertified_steps,
+            "uncertified_span_s": (
+                None
+                if self.uncertified_span_s is None
+                else [round(v, 3) for v in self.uncertified_span_s]
+            ),
             "first_violation": (
                 None
                 if self.first_violation is None
@@ -413,6 +420,7 @@ def run(
     replan_at = math.inf
     plans: list[tuple[float, FloatArray]] = [(0.0, path)]
     uncertified: int | None = None
+    unc_span: tuple[float, float] | None = None
     k = 0
     for k in range(n_max + 1):
         t = k * dt
@@ -456,6 +464,8 @@ def run(
             u, slack = res.u, float(res.slack)
             if res.certified is not None:
                 uncertified = (uncertified or 0) + (not res.certified)
+                if not res.certified:
+                    unc_span = (t, t) if unc_span is None else (unc_span[0], t)
         UR[k], U[k], S[k] = u_ref, u, slack
         plant.step(u, dt)
         if progress is not None and k % 1000 == 0:
@@ -498,4 +508,5 @@ def run(
         plans=plans,
         labels={**(labels or {}), "replans": len(plans) - 1},
         uncertified_steps=uncertified,
+        uncertified_span_s=unc_span,
     )

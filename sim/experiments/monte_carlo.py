@@ -214,6 +214,19 @@ def _pct(v: np.ndarray[Any, np.dtype[np.float64]], q: float) -> float | None:
     return None if v.size == 0 else round(float(np.percentile(v, q)), 4)
 
 
+#: An uncertified braking step this soon after a zone report (s) is the report's doing.
+ZONE_WINDOW_S = 1.0
+
+
+def _at_zone_report(rec: dict[str, Any]) -> bool:
+    """True if the run has no uncertified step, or its first one came right after a report."""
+    span = rec.get("uncertified_span_s")
+    if not span:
+        return True
+    first = float(span[0])
+    return any(0.0 <= first - float(z) <= ZONE_WINDOW_S for z in rec.get("zone_appear_s") or ())
+
+
 def summarize(records: Iterable[dict[str, Any]]) -> list[dict[str, Any]]:
     """One row per (scenario, configuration), in first-seen order (one record per seed)."""
     groups: dict[tuple[str, str], dict[int, dict[str, Any]]] = {}
@@ -246,6 +259,12 @@ def summarize(records: Iterable[dict[str, Any]]) -> list[dict[str, Any]]:
                     if all(r.get("uncertified_steps") is None for r in rs)
                     else sum((r.get("uncertified_steps") or 0) > 0 for r in rs)
                 ),
+                # uncertified steps that did not start within ZONE_WINDOW_S of a zone report
+                "runs_uncertified_not_at_zone_report": (
+                    None
+                    if all(r.get("uncertified_steps") is None for r in rs)
+                    else sum(not _at_zone_report(r) for r in rs)
+                ),
                 "violation_rate_estimate": round(sum(r["estimate_violation"] for r in rs) / n, 4),
                 "min_true_h_m": {
                     "min": _pct(h, 0),
@@ -265,12 +284,19 @@ def _f(v: float | None, scale: float = 1.0, fmt: str = "8.1f") -> str:
     return f"{'—':>{width}}" if v is None else format(v * scale, fmt)
 
 
+def _uncert(row: dict[str, Any]) -> str:
+    n = row.get("runs_uncertified")
+    if n is None:
+        return "—"
+    return f"{n} ({row.get('runs_uncertified_not_at_zone_report', 0)})"
+
+
 def table(rows: list[dict[str, Any]]) -> str:
     head = (
         f"{'scenario':14} | {'config':21} | {'runs':>4} | {'viol x':>6} | {'viol x̂':>6} |"
         f" {'min h mm':>8} | {'p5 h mm':>8} | {'med h mm':>8} | {'success':>7} |"
         f" {'t med s':>7} | {'t p95 s':>7} | {'(Z) viol.':>9} | {'viol | (Z) ok':>13} |"
-        f" {'slack':>5} | {'uncert.':>7}"
+        f" {'slack':>5} | {'uncert. (other)':>15}"
     )
     lines = [head, "-" * len(head)]
     for r in rows:
@@ -285,7 +311,7 @@ def table(rows: list[dict[str, Any]]) -> str:
             f" {r.get('assumption_violated_runs', 0):9d} |"
             f" {r.get('violations_assumption_ok', 0):4d} / {r.get('runs_assumption_ok', 0):4d}  |"
             f" {r.get('runs_with_slack', 0):5d} |"
-            f" {'—' if r.get('runs_uncertified') is None else r['runs_uncertified']:>7}"
+            f" {_uncert(r):>15}"
         )
     return "\n".join(lines)
 

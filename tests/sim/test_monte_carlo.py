@@ -106,8 +106,13 @@ def test_braking_configuration_reports_its_uncertified_steps(tmp_path: Path) -> 
     rows = {r["config"]: r for r in doc["summary"]}  # type: ignore[attr-defined]
     assert rows["robust"]["runs_uncertified"] is None  # no braking check: nothing claimed
     assert isinstance(rows["ball+braking"]["runs_uncertified"], int)
+    # in robot_fig7 the braking check loses its certificate only at the zone report
+    assert rows["ball+braking"]["runs_uncertified_not_at_zone_report"] == 0
     recs = [json.loads(x) for x in (tmp_path / "runs.jsonl").read_text().splitlines()]
     for r in recs:
         assert (r["uncertified_steps"] is None) == (r["config"] == "robust")
+        if r["uncertified_steps"]:
+            first, last = r["uncertified_span_s"]
+            assert first <= last
     assert all(not r["true_violation"] for r in recs if r["config"] == "ball+braking")
     assert "uncert." in monte_carlo.table(doc["summary"])  # type: ignore[arg-type]
