@@ -218,12 +218,16 @@ def _pct(v: np.ndarray[Any, np.dtype[np.float64]], q: float) -> float | None:
 ZONE_WINDOW_S = 1.0
 
 
-def _at_zone_report(rec: dict[str, Any]) -> bool:
-    """True if the run has no uncertified step, or its first one came right after a report."""
+def _explained(rec: dict[str, Any]) -> bool:
+    """True if the run has no uncertified braking step, or its first one was at the
+    start (no certificate yet: the start pose is inside the check's band) or right
+    after a zone report (the certificate lapses with the new obstacle)."""
     span = rec.get("uncertified_span_s")
     if not span:
         return True
     first = float(span[0])
+    if first <= 0.0:
+        return True
     return any(0.0 <= first - float(z) <= ZONE_WINDOW_S for z in rec.get("zone_appear_s") or ())
 
 
@@ -259,11 +263,11 @@ def summarize(records: Iterable[dict[str, Any]]) -> list[dict[str, Any]]:
                     if all(r.get("uncertified_steps") is None for r in rs)
                     else sum((r.get("uncertified_steps") or 0) > 0 for r in rs)
                 ),
-                # uncertified steps that did not start within ZONE_WINDOW_S of a zone report
-                "runs_uncertified_not_at_zone_report": (
+                # uncertified steps that started neither at t = 0 nor at a zone report
+                "runs_uncertified_other": (
                     None
                     if all(r.get("uncertified_steps") is None for r in rs)
-                    else sum(not _at_zone_report(r) for r in rs)
+                    else sum(not _explained(r) for r in rs)
                 ),
                 "violation_rate_estimate": round(sum(r["estimate_violation"] for r in rs) / n, 4),
                 "min_true_h_m": {
@@ -288,7 +292,7 @@ def _uncert(row: dict[str, Any]) -> str:
     n = row.get("runs_uncertified")
     if n is None:
         return "—"
-    return f"{n} ({row.get('runs_uncertified_not_at_zone_report', 0)})"
+    return f"{n} ({row.get('runs_uncertified_other', 0)})"
 
 
 def table(rows: list[dict[str, Any]]) -> str:

@@ -107,7 +107,7 @@ def test_braking_configuration_reports_its_uncertified_steps(tmp_path: Path) -> 
     assert rows["robust"]["runs_uncertified"] is None  # no braking check: nothing claimed
     assert isinstance(rows["ball+braking"]["runs_uncertified"], int)
     # in robot_fig7 the braking check loses its certificate only at the zone report
-    assert rows["ball+braking"]["runs_uncertified_not_at_zone_report"] == 0
+    assert rows["ball+braking"]["runs_uncertified_other"] == 0
     recs = [json.loads(x) for x in (tmp_path / "runs.jsonl").read_text().splitlines()]
     for r in recs:
         assert (r["uncertified_steps"] is None) == (r["config"] == "robust")
