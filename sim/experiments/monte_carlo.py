@@ -354,8 +354,9 @@ def figure(records: list[dict[str, Any]], out: Path) -> Path:
     of x̂, of x in runs where (Z) holds, success) and the minimum true h as box plots."""
     import matplotlib.pyplot as plt  # noqa: PLC0415 (only the figure needs it)
 
-    rows = summarize(records)
-    scns = list(dict.fromkeys(r["scenario"] for r in rows))
+    order = {c: i for i, c in enumerate(CONFIGS)}
+    rows = sorted(summarize(records), key=lambda r: order.get(r["config"], len(order)))
+    scns = list(dict.fromkeys(r["scenario"] for r in summarize(records)))
     fig, axes = plt.subplots(
         len(scns), 2, figsize=(14, 4.2 * len(scns)), constrained_layout=True, squeeze=False
     )
@@ -380,13 +381,13 @@ def figure(records: list[dict[str, Any]], out: Path) -> Path:
             ax1.bar(xs + (i - 1.5) * w, np.array(vals) * 100, w, label=lab, color=col)
         ax1.set_xticks(xs, names, rotation=25, ha="right", fontsize=8)
         ax1.set_ylabel("% of runs")
-        ax1.set_ylim(0, 105)
+        ax1.set_ylim(0, 125)
         ax1.set_title(
             f"{sname}: {min(r['runs'] for r in rs)}–{max(r['runs'] for r in rs)} seeded runs"
             " per configuration",
             fontsize=10,
         )
-        ax1.legend(fontsize=7, loc="upper right")
+        ax1.legend(fontsize=7, loc="upper center", ncol=4)
         data = [
             [
                 1e3 * x["min_true_h_m"]
