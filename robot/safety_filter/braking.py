@@ -49,14 +49,14 @@ FloatArray = npt.NDArray[np.float64]
 #: Fractions of the filter's command tried in order; u = 0 (braking) after the last.
 SCALES = (1.0, 0.75, 0.5, 0.3, 0.15)
 #: Largest arc (m) between consecutive path samples (σ).
-SPACING_M = 0.005
+SPACING_M = 0.002
 #: Integration allowance A (m): relative to the path length, plus a constant. The
 #: simulator's plant (exact exponential step, clip, trapezoid at 100 Hz) meets
 #: the closed form to < 0.3 mm over a 1 m braking path (tests/robot/safety_filter).
 ALLOW_REL = 0.01
-ALLOW_ABS_M = 5e-4
+ALLOW_ABS_M = 2e-4
 #: How far inside the check's bound the inner filter keeps the estimate (m).
-BUFFER_M = 1e-3
+BUFFER_M = 5e-4
 
 
 def inertia_drift_m(
@@ -174,29 +174,15 @@ def clearance_m(
     gamma_m: float,
     v_now: tuple[float, float],
     model: LagModel,
-) -> float:
-    """The check's margin (m) for u at the estimate ``xy_m``: ≥ 0 means accepted."""
-    return _margins(field, xy_m, u, eps_m=eps_m, gamma_m=gamma_m, v_now=v_now, model=model)[0]
-
-
-def _margins(
-    field: DistanceField,
-    xy_m: tuple[float, float],
-    u: tuple[float, float],
-    *,
-    eps_m: float,
-    gamma_m: float,
-    v_now: tuple[float, float],
-    model: LagModel,
 ) -> tuple[float, float]:
-    """The check's margin (m) and the path's smallest field distance (m)."""
+    """The check for u at the estimate ``xy_m``: its margin (m; ≥ 0 means accepted)
+    and the smallest field distance along the path (m)."""
     path, length, sigma = motion_path(v_now, u, model)
     d, _, _ = field.query_many(xy_m[0] + path[:, 0], xy_m[1] + path[:, 1])
     if not np.all(np.isfinite(d)):
-        return -math.inf, math.inf
+        return -math.inf, -math.inf
     d_min = float(np.min(d))
-    margin = d_min - required_m(eps_m, gamma_m, field.margin, sigma, length)
-    return margin, d_min
+    return d_min - required_m(eps_m, gamma_m, field.margin, sigma, length), d_min
 
 
 def required_m(
@@ -254,7 +240,7 @@ def gate(
         cand = (s * float(u[0]), s * float(u[1]))
         if 0.0 < s < 1.0 and math.hypot(*cand) < 1e-6:
             continue
-        c, d_min = _margins(
+        c, d_min = clearance_m(
             field, xy_m, cand, eps_m=eps_m, gamma_m=gamma_m, v_now=v_now, model=model
         )
         if c >= 0.0:

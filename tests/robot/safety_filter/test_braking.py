@@ -86,12 +86,12 @@ def test_the_check_refuses_what_cannot_stop_in_time_and_accepts_what_can() -> No
     far = (5.0, need + stop + 0.05 + 0.05)
     near = (5.0, need + stop - 0.05)
     for xy, ok in ((far, True), (near, False)):
-        c = clearance_m(
+        c, _ = clearance_m(
             field, xy, (0.0, -0.5), eps_m=EPS, gamma_m=GAMMA, v_now=(0.0, -0.5), model=model
         )
         assert (c >= 0.0) is ok, (xy, c)
     # along the wall at the same height: accepted
-    c = clearance_m(
+    c, _ = clearance_m(
         field, near, (0.5, 0.0), eps_m=EPS, gamma_m=GAMMA, v_now=(0.5, 0.0), model=model
     )
     assert c >= 0.0
@@ -102,29 +102,12 @@ def test_gate_brakes_when_certified_and_steers_away_when_not() -> None:
     model = LagModel(0.1, 0.6, 0.3)
     xy = (5.0, 0.8)  # too close to certify a 0.5 m/s approach
     toward = (0.0, -0.5)
-    g = gate(
-        field,
-        xy,
-        toward,
-        eps_m=EPS,
-        gamma_m=GAMMA,
-        v_now=toward,
-        model=model,
-        certified_before=True,
-    )
+    kw = {"eps_m": EPS, "gamma_m": GAMMA, "v_now": toward, "model": model}
+    g = gate(field, xy, toward, **kw, certified_before=True)  # type: ignore[arg-type]
     assert g.u == (0.0, 0.0)
     assert g.certified
     # no certificate (e.g. a zone just appeared): the command that brakes hardest
-    g = gate(
-        field,
-        xy,
-        toward,
-        eps_m=EPS,
-        gamma_m=GAMMA,
-        v_now=toward,
-        model=model,
-        certified_before=False,
-    )
+    g = gate(field, xy, toward, **kw, certified_before=False)  # type: ignore[arg-type]
     # (with a_max = 0.3 m/s² every command ≤ 0.25 m/s brakes at the same limit: a tie,
     # broken towards the longer command)
     assert g.scale <= 0.5
