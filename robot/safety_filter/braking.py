@@ -105,13 +105,7 @@ def _gap(w0: float, t: float, tau: float, a_max: float | None) -> float:
 
 def stopping_m(speed_mps: float, tau_s: float, accel_max_mps2: float | None) -> float:
     """Distance (m) the plant travels after u = 0 from ``speed_mps`` (``∫₀^∞ w``)."""
-    w = max(0.0, float(speed_mps))
-    if tau_s <= 0.0:
-        return 0.0 if accel_max_mps2 is None else w * w / (2.0 * accel_max_mps2)
-    if accel_max_mps2 is None or w <= accel_max_mps2 * tau_s:
-        return w * tau_s
-    t1 = (w - accel_max_mps2 * tau_s) / accel_max_mps2
-    return w * t1 - 0.5 * accel_max_mps2 * t1 * t1 + accel_max_mps2 * tau_s * tau_s
+    return inertia_drift_m(speed_mps, math.inf, tau_s, accel_max_mps2)
 
 
 @dataclass(frozen=True)
@@ -189,7 +183,12 @@ def required_m(
     eps_m: float, gamma_m: float, margin_m: float, sigma_m: float, length_m: float
 ) -> float:
     """Distance (m) every path sample must keep: ``γ + ε' + m_f + σ/2 + A``."""
-    return gamma_m + eps_m + margin_m + 0.5 * sigma_m + ALLOW_REL * length_m + ALLOW_ABS_M
+    return gamma_m + eps_m + margin_m + _sampling_allowance_m(sigma_m, length_m)
+
+
+def _sampling_allowance_m(sigma_m: float, length_m: float) -> float:
+    """``σ/2 + A`` (m): between samples, and the plant's integration allowance."""
+    return 0.5 * sigma_m + ALLOW_REL * length_m + ALLOW_ABS_M
 
 
 def inner_gamma_extra_m(v_max_mps: float, model: LagModel) -> float:
@@ -201,7 +200,7 @@ def inner_gamma_extra_m(v_max_mps: float, model: LagModel) -> float:
     brake = stopping_m(v_max_mps, model.tau_s, model.accel_max_mps2)
     length = v_max_mps * model.dt_s + brake
     sigma = SPACING_M if brake > 0.0 else min(SPACING_M, v_max_mps * model.dt_s)
-    return 0.5 * sigma + ALLOW_REL * length + ALLOW_ABS_M + BUFFER_M
+    return _sampling_allowance_m(sigma, length) + BUFFER_M
 
 
 class Gate(NamedTuple):

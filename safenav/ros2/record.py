@@ -62,7 +62,7 @@ from safenav.messages import (
 )
 from safenav.messages import Path as PathMsg
 from safenav.ros2 import convert, wire
-from safenav.topics import ALL, Topics, validate_name
+from safenav.topics import ALL, Topics
 
 log = logging.getLogger(__name__)
 
@@ -273,22 +273,17 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Record until SIGINT/SIGTERM; 0 on success, 2 on a bad option."""
     from safenav.errors import SafenavError  # noqa: PLC0415
     from services.common import (  # noqa: PLC0415 (light start for --help)
-        CommonOptions,
-        add_security_args,
-        load_zenoh_entries,
+        add_common_args,
+        common_options,
         open_bus,
     )
 
     ap = argparse.ArgumentParser(prog="python -m safenav.ros2.record", description=__doc__)
     ap.add_argument("--out", required=True, help="MCAP file to write")
-    ap.add_argument("--connect", action="append", default=[], metavar="ENDPOINT")
-    ap.add_argument("--mode", default="client")
-    ap.add_argument("--robot", default="r1", help="robot whose namespace to record")
     ap.add_argument("--distro", default="jazzy")
-    ap.add_argument("--log-level", default="INFO")
-    add_security_args(ap, default_identity=SERVICE)
+    add_common_args(ap)  # --robot, --mode, --connect, --tls-dir/--identity, …
+    ap.set_defaults(mode="client")
     args = ap.parse_args(list(argv) if argv is not None else None)
-    logging.basicConfig(level=getattr(logging, args.log_level.upper(), logging.INFO))
     stop = threading.Event()
 
     def on_signal(signum: int, _frame: FrameType | None) -> None:
@@ -298,21 +293,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     signal.signal(signal.SIGINT, on_signal)
     signal.signal(signal.SIGTERM, on_signal)
     try:
-        validate_name(args.robot, what="--robot")
-        if args.mode not in ("peer", "client"):
-            raise SafenavError(f"--mode: must be peer or client (got {args.mode!r})")
-        if args.tls_dir and any(not ep.startswith("tls/") for ep in args.connect):
-            raise SafenavError("--connect: with --tls-dir every endpoint must be tls/HOST:PORT")
-        opts = CommonOptions(
-            robot=args.robot,
-            mode=args.mode,
-            connect=tuple(args.connect),
-            zenoh_extra=load_zenoh_entries(args.zenoh_config) if args.zenoh_config else {},
-            tls_dir=Path(args.tls_dir) if args.tls_dir else None,
-            identity=args.identity,
-        )
+        # only --fault rules given here: $SAFENAV_FAULTS is meant for the services
+        opts = common_options(args, environ={})
+        logging.basicConfig(level=getattr(logging, opts.log_level, logging.INFO))
         bus = open_bus(opts, service=SERVICE)
-        node = RecorderNode(bus, McapRecorder(args.out, distro=args.distro), robot=args.robot)
+        node = RecorderNode(bus, McapRecorder(args.out, distro=args.distro), robot=opts.robot)
     except SafenavError as exc:
         print(
             f"python -m safenav.ros2.record: error: {' '.join(str(exc).split())}", file=sys.stderr

@@ -66,9 +66,6 @@ class Grant:
     queryables: tuple[str, ...] = ()
     queries: tuple[str, ...] = ()
     extra_keys: dict[str, tuple[str, ...]] = field(default_factory=dict)
-    #: Read-only view of the robot's whole namespace (the MCAP recorder): may
-    #: subscribe to ``safenav/<robot>/**`` and receive what is published there.
-    observes_all: bool = False
 
 
 #: The access policy of the stack by identity (CN); see the module docstring.
@@ -100,7 +97,8 @@ POLICY: Final[Mapping[str, Grant]] = {
         latched_subscribes=("path", "field", "zones"),
         queries=("field_query",),
     ),
-    "recorder": Grant(observes_all=True),
+    # read-only view of the whole namespace (Topics.all = safenav/<robot>/**)
+    "recorder": Grant(subscribes=("all",)),
 }
 
 _ING: Final = ["ingress"]
@@ -196,9 +194,6 @@ def grant_rules(name: str, grant: Grant, topics: Topics) -> list[dict[str, Any]]
     add("alive-see", ["liveliness_token", "reply"], _EGR, [topics.alive_any])
     for suffix, ks in grant.extra_keys.items():
         add(suffix, ["put"], _ING, ks)
-    if grant.observes_all:
-        add("observe", ["declare_subscriber"], _ING, [topics.all])
-        add("observe-recv", ["put", "delete"], _EGR, [topics.all])
     return rules
 
 

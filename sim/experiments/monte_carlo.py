@@ -132,17 +132,16 @@ def stopping_distance_m(prep: Prepared, speed_mps: float) -> float:
     One filter period plus the pose latency of travel at that speed (the zone reaches
     the filter at its next update, acting on a pose of age L), then the plant's
     braking: ``∫₀^∞ w``, ``ẇ = −min(w/τ, a_max)``, ``w(0) = ‖v‖``
-    (:func:`robot.safety_filter.variants.inertia_drift_m` over an unbounded horizon);
-    0 for the single integrator.
+    (:func:`robot.safety_filter.braking.stopping_m`); 0 for the single integrator.
     """
-    from robot.safety_filter.variants import inertia_drift_m  # noqa: PLC0415
+    from robot.safety_filter.braking import stopping_m  # noqa: PLC0415
 
     scn = prep.scenario
     plant = scn.plant
     react_s = 1.0 / scn.filter.rate_hz + scn.run.pose_latency_s
     brake = 0.0
     if isinstance(plant, FirstOrderLagSpec):
-        brake = inertia_drift_m(speed_mps, 1e3, plant.tau_s, plant.accel_max_mps2)
+        brake = stopping_m(speed_mps, plant.tau_s, plant.accel_max_mps2)
     return speed_mps * react_s + brake
 
 
@@ -245,6 +244,7 @@ def summarize(records: Iterable[dict[str, Any]]) -> list[dict[str, Any]]:
         tg = np.array([r["time_s"] for r in rs if r["outcome"] == "reached"], dtype=float)
         seeds = sorted(by_seed)
         bad = [r for r in rs if not r.get("zone_assumption_ok", True)]
+        braked = any(r.get("uncertified_steps") is not None for r in rs)
         rows.append(
             {
                 "scenario": s,
@@ -259,16 +259,10 @@ def summarize(records: Iterable[dict[str, Any]]) -> list[dict[str, Any]]:
                 - sum(r["true_violation"] for r in bad),
                 "runs_with_slack": sum(r.get("max_slack", 0.0) > 0 for r in rs),
                 "runs_uncertified": (
-                    None
-                    if all(r.get("uncertified_steps") is None for r in rs)
-                    else sum((r.get("uncertified_steps") or 0) > 0 for r in rs)
+                    sum((r.get("uncertified_steps") or 0) > 0 for r in rs) if braked else None
                 ),
                 # uncertified steps that started neither at t = 0 nor at a zone report
-                "runs_uncertified_other": (
-                    None
-                    if all(r.get("uncertified_steps") is None for r in rs)
-                    else sum(not _explained(r) for r in rs)
-                ),
+                "runs_uncertified_other": (sum(not _explained(r) for r in rs) if braked else None),
                 "violation_rate_estimate": round(sum(r["estimate_violation"] for r in rs) / n, 4),
                 "min_true_h_m": {
                     "min": _pct(h, 0),
