@@ -131,17 +131,15 @@ class TruePose(Message):
     frame: Name = "map"
 
 
-class VelocityCommand(Message):
-    """A planar velocity command (map frame, m/s); ``source`` names the sender.
+class _PlanarVelocity(Message):
+    """A planar velocity ``(vx_mps, vy_mps)`` (m/s) whose norm is bounded.
 
     ``‖(vx, vy)‖ ≤ MAX_SPEED_MPS``, or the tighter ``max_speed_mps`` in the
     validation context (:func:`decode`'s keyword).
     """
 
-    TAG: ClassVar[str] = "velocity_command"
     vx_mps: Speed
     vy_mps: Speed
-    source: Name = "unknown"
 
     @model_validator(mode="after")
     def _check_speed(self, info: ValidationInfo) -> Self:
@@ -154,6 +152,26 @@ class VelocityCommand(Message):
             msg = f"speed {speed:.6g} m/s exceeds the limit of {limit:g} m/s"
             raise ValueError(msg)
         return self
+
+
+class VelocityCommand(_PlanarVelocity):
+    """A planar velocity command (map frame, m/s); ``source`` names the sender."""
+
+    TAG: ClassVar[str] = "velocity_command"
+    source: Name = "unknown"
+
+
+class MeasuredVelocity(_PlanarVelocity):
+    """The robot's measured velocity (odometry's twist), rotated into the map frame (m/s).
+
+    ``stamp_s`` is when it was measured (sender clock). The safety filter's
+    options that model the base (``sampled_data`` with a lag, ``braking``)
+    need it; ``source`` names the sender (``sim``, ``ros2_adapter``).
+    """
+
+    TAG: ClassVar[str] = "measured_velocity"
+    frame: Name = "map"
+    source: Name = "unknown"
 
 
 class FilterMode(StrEnum):
@@ -350,6 +368,7 @@ REGISTRY: Final[dict[str, type[Message]]] = {
         Pose2D,
         TruePose,
         VelocityCommand,
+        MeasuredVelocity,
         FilterStatus,
         Path,
         Goal,

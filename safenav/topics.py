@@ -11,6 +11,7 @@ attribute              key                                    message
 ``pose_true``          ``safenav/<r>/pose/true``              ``TruePose`` (eval)
 ``cmd_ref``            ``safenav/<r>/cmd_vel/ref``            ``VelocityCommand``
 ``cmd_safe``           ``safenav/<r>/cmd_vel/safe``           ``VelocityCommand``
+``velocity``           ``safenav/<r>/velocity/measured``      ``MeasuredVelocity``
 ``filter_status``      ``safenav/<r>/filter/status``          ``FilterStatus``
 ``path``               ``safenav/<r>/path``                   ``Path``
 ``goal``               ``safenav/<r>/goal``                   ``Goal``
@@ -69,6 +70,7 @@ class Topics:
     pose_true: str = dataclasses.field(init=False)
     cmd_ref: str = dataclasses.field(init=False)
     cmd_safe: str = dataclasses.field(init=False)
+    velocity: str = dataclasses.field(init=False)
     filter_status: str = dataclasses.field(init=False)
     path: str = dataclasses.field(init=False)
     goal: str = dataclasses.field(init=False)
@@ -88,6 +90,7 @@ class Topics:
             "pose_true": f"{base}/pose/true",
             "cmd_ref": f"{base}/cmd_vel/ref",
             "cmd_safe": f"{base}/cmd_vel/safe",
+            "velocity": f"{base}/velocity/measured",
             "filter_status": f"{base}/filter/status",
             "path": f"{base}/path",
             "goal": f"{base}/goal",

@@ -15,6 +15,7 @@ safenav          ROS 2 type written
 Pose2D           geometry_msgs/PoseWithCovarianceStamped
 TruePose, Goal   geometry_msgs/PoseStamped
 VelocityCommand  geometry_msgs/TwistStamped (map frame)
+MeasuredVelocity geometry_msgs/TwistStamped (map frame)
 FilterStatus     diagnostic_msgs/DiagnosticArray
 WorldStatus      diagnostic_msgs/DiagnosticArray
 Path             nav_msgs/Path
@@ -52,6 +53,7 @@ from safenav.messages import (
     FilterStatus,
     Goal,
     MapMsg,
+    MeasuredVelocity,
     Message,
     Pose2D,
     TruePose,
@@ -112,7 +114,7 @@ def to_ros(msg: Message, distro: str = "jazzy") -> list[tuple[str, Any]]:
                 ),
             )
         ]
-    if isinstance(msg, VelocityCommand):
+    if isinstance(msg, VelocityCommand | MeasuredVelocity):
         tw = convert.twist_msg(
             msg.vx_mps, msg.vy_mps, 0.0, stamped=True, ts_ns=ts, frame="map", distro=distro
         )

@@ -23,10 +23,10 @@ external_sensor    zones                                —
 edf_server         field (+ answers field_query)        zones
 planner            path                                 map, goal, zones, pose_estimate
 path_follower      cmd_ref                              path, pose_estimate
-safety_filter      cmd_safe, filter_status              field, pose_estimate, cmd_ref (queries
-                                                        field_query)
+safety_filter      cmd_safe, filter_status              field, pose_estimate, cmd_ref, velocity
+                                                        (queries field_query)
 sim                pose_estimate, pose_true,            cmd_safe
-                   world_status
+                   velocity, world_status
 launcher           goal, map                            world_status, filter_status, cmd_safe,
                                                         pose_true, path, field, zones
 recorder           —                                    everything of the robot (``<robot>/**``,
@@ -85,11 +85,12 @@ POLICY: Final[Mapping[str, Grant]] = {
     "safety_filter": Grant(
         publishes=("cmd_safe", "filter_status"),
         latched_subscribes=("field",),
-        subscribes=("pose_estimate", "cmd_ref"),
+        subscribes=("pose_estimate", "cmd_ref", "velocity"),
         queries=("field_query",),
     ),
     "sim": Grant(
-        publishes=("pose_estimate", "pose_true", "world_status"), subscribes=("cmd_safe",)
+        publishes=("pose_estimate", "pose_true", "velocity", "world_status"),
+        subscribes=("cmd_safe",),
     ),
     "launcher": Grant(
         latched_publishes=("goal", "map"),

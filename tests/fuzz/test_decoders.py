@@ -29,6 +29,7 @@ from safenav.messages import (
     MapMsg,
     Message,
     Path,
+    MeasuredVelocity,
     Pose2D,
     VelocityCommand,
     ZoneList,
@@ -55,7 +56,7 @@ def check_accepted(msg: Message) -> None:
     assert msg.schema_version == SCHEMA_VERSION
     dump = msg.model_dump(mode="python")
     assert all(math.isfinite(f) for f in _floats(dump))
-    if isinstance(msg, VelocityCommand):
+    if isinstance(msg, VelocityCommand | MeasuredVelocity):
         assert math.hypot(msg.vx_mps, msg.vy_mps) <= MAX_SPEED_MPS
     if isinstance(msg, Pose2D):
         assert abs(msg.x_m) <= MAX_COORD_M
