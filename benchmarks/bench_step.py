@@ -18,9 +18,9 @@ import numpy as np
 from scipy.interpolate import RegularGridInterpolator
 
 from benchmarks.bench_filter import _clarabel
-from robot.safety_filter.core import SafetyFilterCore
+from robot.safety_filter.build import build_filter
 from safenav.io import atomic_write_json
-from sim.run import prepare, rcbf_params
+from sim.run import prepare
 from sim.scenario import builtin_scenario, load_scenario
 
 
@@ -38,8 +38,8 @@ def main(argv: list[str] | None = None) -> int:
 
     prep = prepare(load_scenario(builtin_scenario("beta_sweep")))
     field = prep.field
-    params = rcbf_params(prep.scenario.filter, field.margin)
-    core = SafetyFilterCore(params, field)
+    core = build_filter(prep.scenario.filter, prep.scenario.plant, field)
+    params = core.params
     rng = np.random.default_rng(0)
     x0, y0, x1, y1 = field.bounds
     pts = rng.uniform((x0, y0), (x1, y1), size=(args.n, 2))

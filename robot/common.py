@@ -241,9 +241,12 @@ class Intake:
             self.reject(what, exc)
             return None
 
-    def offer(self, inbox: Inbox[M], msg: M, now_s: float) -> None:
+    def offer(self, inbox: Inbox[M], msg: M, now_s: float) -> bool:
+        """Offer ``msg`` to ``inbox``; True if accepted (an old one is counted)."""
         if inbox.offer(msg, now_s) == "old":
             self.counts["old"] += 1
+            return False
+        return True
 
     def pose(self, payload: bytes, inbox: Inbox[Pose2D], now_s: float) -> None:
         """A pose estimate: decoded, in the map frame, newer than the held one."""

@@ -56,3 +56,18 @@ class MessageError(SafenavError):
 
 class TrajectoryError(SafenavError):
     """A trajectory file cannot be read or is unusable."""
+
+
+class RuleError(ValueError):
+    """A cross-field rule of a config model failed (raised inside a pydantic validator).
+
+    ``field`` is the dotted field the rule is about, relative to the model that
+    raised it; the pydantic-to-ConfigError conversion appends it to the model's
+    location, so the ConfigError names e.g. ``filter.v_max_mps``.
+    """
+
+    def __init__(self, field: str, problem: str, value: object = None) -> None:
+        self.field = field
+        self.problem = problem
+        self.value = value
+        super().__init__(f"{field}: {problem}")

@@ -81,6 +81,14 @@ Speed = Annotated[float, Strict(), AllowInfNan(False), Field(ge=-MAX_SPEED_MPS, 
 """A finite velocity component within ±MAX_SPEED_MPS, m/s."""
 Point = tuple[Coord, Coord]
 """A point ``(x_m, y_m)``."""
+ConfigValue = (
+    Annotated[bool, Strict()]
+    | Annotated[int, Strict(), Field(ge=-(2**63), le=2**63 - 1)]
+    | Float
+    | Annotated[str, Strict(), Field(max_length=64)]
+    | None
+)
+"""A scalar configuration value as reported on the wire."""
 
 
 class Message(BaseModel):
@@ -180,6 +188,7 @@ class FilterMode(StrEnum):
     NO_FIELD = "no_field"  # no valid distance field yet: stop
     STALE_POSE = "stale_pose"  # pose older than its timeout: stop
     STALE_REF = "stale_ref"  # reference older than its timeout: stop
+    STALE_VELOCITY = "stale_velocity"  # an option needs the measured velocity; none fresh: stop
     FILTERING = "filtering"  # normal operation
     INVALID = "invalid"  # non-finite input or solver failure: stop
 
@@ -189,8 +198,11 @@ class FilterStatus(Message):
 
     ``h_m`` is the barrier ``h(x̂) = d(x̂) − γ`` (m) or None without a field;
     ``slack`` the relaxation δ ≥ 0 used; ages are receiver-side ages (s) of
-    the last field, pose and reference, or None if never received. ``counts``
-    are cumulative event counters (e.g. ``commands``, ``stops``, ``rejected``).
+    the last field, pose, reference and measured velocity, or None if never
+    received. ``counts`` are cumulative event counters (e.g. ``commands``,
+    ``stops``, ``rejected``). ``config`` is the filter configuration the node
+    runs (the keys of ``robot.safety_filter.config.FilterConfig``, and the
+    plant as ``plant_model``, ``plant_tau_s``, ``plant_accel_max_mps2``).
     """
 
     TAG: ClassVar[str] = "filter_status"
@@ -201,7 +213,9 @@ class FilterStatus(Message):
     field_age_s: NonNegFloat | None = None
     pose_age_s: NonNegFloat | None = None
     ref_age_s: NonNegFloat | None = None
+    velocity_age_s: NonNegFloat | None = None
     counts: Annotated[dict[Name, NonNegInt], Field(max_length=64)] = Field(default_factory=dict)
+    config: Annotated[dict[Name, ConfigValue], Field(max_length=64)] = Field(default_factory=dict)
 
 
 class Path(Message):

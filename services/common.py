@@ -48,7 +48,7 @@ import yaml
 from pydantic import BaseModel, ValidationError
 
 from safenav.bus import Bus, FaultSpec, wrap
-from safenav.errors import ConfigError, SafenavError
+from safenav.errors import ConfigError, RuleError, SafenavError
 from safenav.topics import validate_name
 
 log = logging.getLogger(__name__)
@@ -288,22 +288,52 @@ def model_from_dict(cls: type[ModelT], data: object, *, source: str | Path | Non
     try:
         return cls.model_validate(data)
     except ValidationError as exc:
-        err = exc.errors(include_url=False)[0]
-        parts: list[str] = []
-        for p in err["loc"]:
-            if isinstance(p, int) and parts:
-                parts[-1] = f"{parts[-1]}[{p}]"
-            else:
-                parts.append(str(p))
-        value = err.get("input")
-        shown = not isinstance(value, dict) and "input" in err
-        raise ConfigError(
-            err["msg"],
-            source=source,
-            field=".".join(parts) or None,
-            value=value if shown else None,
-            has_value=shown,
-        ) from None
+        raise config_error(exc, data, source=source) from None
+
+
+def config_error(exc: ValidationError, data: object, *, source: str | Path | None) -> ConfigError:
+    """The first problem of a pydantic ValidationError (of ``data``) as a ConfigError.
+
+    The field is the dotted location (list indices as ``name[i]``) as the user
+    wrote it: the tags pydantic adds for the members of a union (the
+    discriminator's value, a ``...Spec`` class name) are left out; a
+    :class:`RuleError` raised by a model's cross-field rule adds the field it
+    names.
+    """
+    err = exc.errors(include_url=False)[0]
+    parts: list[str] = []
+    node: object = data
+    for p in err["loc"]:
+        if isinstance(node, dict) and p not in node:
+            continue  # a union member's tag, not a key of the input
+        if isinstance(p, int) and parts:
+            parts[-1] = f"{parts[-1]}[{p}]"
+        else:
+            parts.append(str(p))
+        node = _child(node, p)
+    problem = err["msg"]
+    value = err.get("input")
+    shown = not isinstance(value, dict) and "input" in err
+    rule = (err.get("ctx") or {}).get("error")
+    if isinstance(rule, RuleError):
+        parts.append(rule.field)
+        problem, value, shown = rule.problem, rule.value, True
+    return ConfigError(
+        problem,
+        source=source,
+        field=".".join(parts) or None,
+        value=value if shown else None,
+        has_value=shown,
+    )
+
+
+def _child(node: object, key: int | str) -> object:
+    """``node[key]`` for a mapping or a list, or None when there is no such item."""
+    if isinstance(node, dict):
+        return node.get(key)
+    if isinstance(node, list) and isinstance(key, int) and -len(node) <= key < len(node):
+        return node[key]
+    return None
 
 
 def run_node(

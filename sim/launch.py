@@ -52,8 +52,10 @@ from pathlib import Path
 from typing import Any, TypeVar
 
 import numpy as np
+from pydantic import ValidationError
 from shapely.geometry import Polygon
 
+from robot.safety_filter.config import FilterConfig
 from safenav.bus import Closeable, FaultSpec, ZenohBus, ZenohBusConfig
 from safenav.bus.faults import ENV_VAR as FAULTS_ENV
 from safenav.errors import ConfigError, MessageError, SafenavError
@@ -215,6 +217,22 @@ def service_args(name: str, scn_path: Path, scn: Scenario, out: Path, t0: float)
     raise KeyError(name)
 
 
+def filter_config_reported(f: FilterStatus | None) -> dict[str, Any] | None:
+    """The filter configuration a FilterStatus says the node runs (its plant keys aside)."""
+    if f is None or not f.config:
+        return None
+    return {k: v for k, v in f.config.items() if not k.startswith("plant_")}
+
+
+def option_set(f: FilterStatus) -> str:
+    """The option set a FilterStatus reports, e.g. ``ball+latency_aware+braking``."""
+    try:
+        cfg = FilterConfig.model_validate(filter_config_reported(f) or {})
+    except ValidationError:
+        return "?"
+    return "+".join(cfg.option_names()) or "paper beta"
+
+
 def _status_line(m: Monitor, t_s: float) -> str:
     w, f = m.world, m.filter
     parts = [f"t = {t_s:5.1f} s"]
@@ -222,7 +240,8 @@ def _status_line(m: Monitor, t_s: float) -> str:
         parts.append(f"world {w.t_s:5.1f} s, min d(x) {w.min_distance_m or math.nan:5.2f} m")
     if f is not None:
         parts.append(
-            f"filter {f.mode.value}: h {f.h_m if f.h_m is not None else math.nan:+.2f} m,"
+            f"filter [{option_set(f)}] {f.mode.value}:"
+            f" h {f.h_m if f.h_m is not None else math.nan:+.2f} m,"
             f" field v{f.field_version}, slack {f.slack:.3f}"
         )
     return " | ".join(parts)
@@ -697,6 +716,9 @@ def results(
         "time_s": float(t[-1]) if len(t) else 0.0,
         "samples": len(t),
         "filter_status": f.model_dump(mode="json") if f else None,
+        # what the filter node reported it runs, and the plant the world ran
+        "filter_config": filter_config_reported(f),
+        "plant": rec.get("plant"),
         "exit_codes": codes,
     }
     plans = [np.asarray(m.poses, dtype=float) for _t, m in mon.path_history]

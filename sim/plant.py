@@ -33,6 +33,7 @@ from typing import Protocol
 import numpy as np
 from numpy.typing import NDArray
 
+from robot.safety_filter.config import FirstOrderLagSpec, SingleIntegratorSpec
 from safenav.errors import ConfigError
 
 FloatArray = NDArray[np.float64]
@@ -105,3 +106,25 @@ class FirstOrderLag:
         v1 = v0 + dv
         self.position_m = self.position_m + 0.5 * (v0 + v1) * dt_s
         self.velocity_mps = v1
+
+
+def make_plant(spec: SingleIntegratorSpec | FirstOrderLagSpec) -> Plant:
+    """The plant a scenario's ``plant`` section names (the simulator loop and the world node)."""
+    if isinstance(spec, FirstOrderLagSpec):
+        return FirstOrderLag(spec.tau_s, spec.accel_max_mps2)
+    return SingleIntegrator()
+
+
+def advance(plant: Plant, u_mps: FloatArray, dt_s: float, max_step_s: float) -> None:
+    """Hold ``u_mps`` for ``dt_s`` seconds in equal steps of at most ``max_step_s``.
+
+    The world node integrates between events of arbitrary spacing (ticks,
+    command arrivals); equal sub-steps no longer than the simulator's step keep
+    its plant the same discretisation as :mod:`sim.run`'s.
+    """
+    if dt_s <= 0.0:
+        return
+    n = max(1, math.ceil(dt_s / max_step_s - 1e-9))
+    h = dt_s / n
+    for _ in range(n):
+        plant.step(u_mps, h)

@@ -28,7 +28,6 @@ made before any zone is reported) with :mod:`services.planner.core`.
 
 from __future__ import annotations
 
-import importlib
 import logging
 import math
 from collections.abc import Callable, Sequence
@@ -40,8 +39,10 @@ import numpy as np
 from numpy.typing import NDArray
 
 from robot.path_follower.core import FollowerParams, PathFollower
+from robot.safety_filter.build import build_filter
+from robot.safety_filter.config import FilterConfig
 from robot.safety_filter.core import SafetyFilterCore
-from robot.safety_filter.rcbf import FilterResult, RcbfParams
+from robot.safety_filter.rcbf import FilterResult
 from safenav.errors import ConfigError, SafenavError
 from safenav.field import DistanceField
 from safenav.localization.analysis import analyze
@@ -50,11 +51,9 @@ from safenav.messages import Zone
 from services.planner.core import PlannerCore, PlannerParams
 from sim.error_models import ClippedOU, OuFit, fit_ou, load_error_series
 from sim.localization import BoundedRandomWalk, ConstantBias, ErrorModel, ReplayError
-from sim.plant import FirstOrderLag, Plant, SingleIntegrator
+from sim.plant import make_plant
 from sim.scenario import (
     ConstantBiasSpec,
-    FilterSpec,
-    FirstOrderLagSpec,
     FittedOuSpec,
     NoErrorSpec,
     RandomWalkSpec,
@@ -175,85 +174,22 @@ def make_error_model(
     return ConstantBias((0.0, 0.0))
 
 
-def make_plant(scn: Scenario) -> Plant:
-    """The scenario's plant: ideal single integrator or first-order lag (inertia)."""
-    spec = scn.plant
-    if isinstance(spec, FirstOrderLagSpec):
-        return FirstOrderLag(spec.tau_s, spec.accel_max_mps2)
-    return SingleIntegrator()
-
-
-#: Without ``filter.v_max_mps``, the latency and sampled-data options bound the
-#: speed at this multiple of the follower's speed (the solver enforces it).
-SPEED_BOUND_FACTOR = 1.2
-
 StepFn = Callable[[float, float, tuple[float, float], float, tuple[float, float]], FilterResult]
 
 
-def make_filter_core(scn: Scenario, fspec: FilterSpec, field_: DistanceField) -> tuple[Any, StepFn]:
-    """The onboard filter core for ``fspec`` and a step function
-    ``(x̂, ŷ, u_ref, pose_age_s, v_now) -> FilterResult``.
+def make_filter_core(
+    scn: Scenario, fspec: FilterConfig, field_: DistanceField
+) -> tuple[SafetyFilterCore, StepFn]:
+    """The onboard filter for ``fspec`` on the scenario's plant (:func:`build_filter`) and a
+    step function ``(x̂, ŷ, u_ref, pose_age_s, v_now) -> FilterResult``."""
+    core = build_filter(fspec, scn.plant, field_)
 
-    The paper's filter is :class:`SafetyFilterCore`; the options beyond the paper
-    (``constraint``, ``latency_aware``, ``sampled_data``, ``braking``) come from
-    ``robot.safety_filter.variants`` with the sampling period of the filter and
-    the plant's lag and acceleration limit.
-    """
-    if (fspec.latency_aware or fspec.sampled_data or fspec.braking) and fspec.v_max_mps is None:
-        # these margins need a speed bound V; the solver then enforces ‖u‖ ≤ V
-        fspec = fspec.model_copy(update={"v_max_mps": SPEED_BOUND_FACTOR * scn.follower.speed_mps})
-    params = rcbf_params(fspec, field_.margin)
-    if fspec.is_paper_filter:
-        core = SafetyFilterCore(params, field_)
-
-        def step(
-            x: float, y: float, u: tuple[float, float], age: float, v: tuple[float, float]
-        ) -> FilterResult:
-            del age, v
-            return core.step(x, y, u)
-
-        return core, step
-    try:
-        variants: Any = importlib.import_module("robot.safety_filter.variants")
-    except ImportError:
-        raise ConfigError(
-            "needs robot.safety_filter.variants (not installed)",
-            field="filter.constraint",
-            value=fspec.constraint,
-        ) from None
-    plant = scn.plant
-    opts = variants.FilterOptions(
-        constraint=fspec.constraint,
-        ball_samples=fspec.ball_samples,
-        latency_aware=fspec.latency_aware,
-        v_max_mps=fspec.v_max_mps,
-        sampled_data=fspec.sampled_data,
-        braking=fspec.braking,
-        dt_s=1.0 / fspec.rate_hz,
-        lag_tau_s=plant.tau_s if isinstance(plant, FirstOrderLagSpec) else 0.0,
-        accel_max_mps2=plant.accel_max_mps2 if isinstance(plant, FirstOrderLagSpec) else None,
-    )
-    vcore = variants.make_filter(params, opts, field_)
-
-    def vstep(
+    def step(
         x: float, y: float, u: tuple[float, float], age: float, v: tuple[float, float]
     ) -> FilterResult:
-        res: FilterResult = vcore.step(x, y, u, pose_age_s=age, v_now=v)
-        return res
+        return core.step(x, y, u, pose_age_s=age, v_now=v)
 
-    return vcore, vstep
-
-
-def rcbf_params(spec: FilterSpec, field_margin_m: float) -> RcbfParams:
-    return RcbfParams(
-        epsilon=spec.epsilon_m,
-        beta=spec.beta,
-        gamma=spec.gamma_m,
-        alpha=spec.alpha_per_s,
-        field_margin_m=field_margin_m,
-        v_max_mps=spec.v_max_mps,
-        backend=spec.backend,
-    )
+    return core, step
 
 
 def _every(sim_rate: float, rate: float, name: str) -> int:
@@ -358,7 +294,7 @@ class Variation:
 def run(
     prep: Prepared,
     *,
-    filter_spec: FilterSpec | None = None,
+    filter_spec: FilterConfig | None = None,
     seed: int | None = None,
     labels: dict[str, Any] | None = None,
     progress: Callable[[float], None] | None = None,
@@ -399,7 +335,7 @@ def run(
     core, fstep = make_filter_core(scn, fspec, prep.field_for(active))
     err = make_error_model(scn, prep.error_fit, None if variation is None else variation.bias_m)
     err.reset(rs.seed if seed is None else seed)
-    plant = make_plant(scn)
+    plant = make_plant(scn.plant)
     plant.reset(start)
 
     n_max = math.ceil(rs.max_time_s / dt)

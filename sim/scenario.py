@@ -1,4 +1,7 @@
-"""Scenario files (YAML): map, start, goal, path, filter, follower, error model.
+"""Scenario files (YAML): map, start, goal, path, filter, follower, plant, error model.
+
+The ``filter`` section is :class:`robot.safety_filter.config.FilterConfig` and the
+``plant`` section its :data:`~robot.safety_filter.config.PlantSpec`.
 
 A scenario is validated completely when it is loaded; a bad value raises
 :class:`safenav.errors.ConfigError` naming the file, the field (as a dotted
@@ -12,10 +15,12 @@ from pathlib import Path
 from typing import Annotated, Any, Literal
 
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
-from safenav.errors import ConfigError
+from robot.safety_filter.config import SINGLE_INTEGRATOR, FilterConfig, PlantSpec
+from safenav.errors import ConfigError, RuleError
 from safenav.mapspec import MapSpec
+from services.common import model_from_dict
 
 Point = tuple[float, float]
 PosFloat = Annotated[float, Field(gt=0, allow_inf_nan=False)]
@@ -25,32 +30,6 @@ Finite = Annotated[float, Field(allow_inf_nan=False)]
 
 class _Model(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
-
-
-class FilterSpec(_Model):
-    """The onboard RCBF (DESIGN.md §1). ``alpha_per_s`` is the linear class-K gain."""
-
-    kind: Literal["rcbf"] = "rcbf"
-    rate_hz: PosFloat = 100.0
-    epsilon_m: NonNegFloat = 0.25
-    beta: Annotated[float, Field(ge=0, le=2, allow_inf_nan=False)] = 0.95
-    gamma_m: NonNegFloat = 0.29
-    alpha_per_s: PosFloat = 1.0
-    v_max_mps: PosFloat | None = None
-    backend: Literal["exact", "osqp"] = "exact"
-    constraint: Literal["beta", "ball", "local_beta"] = "beta"
-    ball_samples: Annotated[int, Field(ge=3, le=4096)] = 16
-    latency_aware: bool = False
-    sampled_data: bool = False
-    #: The braking check (robot/safety_filter/braking.py) with the scenario's plant.
-    braking: bool = False
-
-    @property
-    def is_paper_filter(self) -> bool:
-        """True for the paper's RCBF (β constraint, no latency, sampled-data or braking option)."""
-        return self.constraint == "beta" and not (
-            self.latency_aware or self.sampled_data or self.braking
-        )
 
 
 class FollowerSpec(_Model):
@@ -130,23 +109,6 @@ class RunSpec(_Model):
     replan_delay_s: NonNegFloat = 0.0
 
 
-class SingleIntegratorSpec(_Model):
-    """The paper's model ``ẋ = u`` (no inertia)."""
-
-    model: Literal["single_integrator"]
-
-
-class FirstOrderLagSpec(_Model):
-    """Inertia: the velocity tracks the command with lag ``tau_s`` and ``‖v̇‖ ≤ accel_max_mps2``."""
-
-    model: Literal["first_order_lag"]
-    tau_s: NonNegFloat
-    accel_max_mps2: PosFloat | None = None
-
-
-PlantSpec = Annotated[SingleIntegratorSpec | FirstOrderLagSpec, Field(discriminator="model")]
-
-
 class MonteCarloSpec(_Model):
     """How ``safenav experiment monte-carlo`` varies a scenario per seed.
 
@@ -202,6 +164,8 @@ class StackSpec(_Model):
     pose_timeout_s: PosFloat = 0.5
     ref_timeout_s: PosFloat = 0.5
     watchdog_s: PosFloat = 0.5
+    #: The filter stops when the measured velocity it needs is older than this (s).
+    velocity_timeout_s: PosFloat = 0.5
     planner_inflation_m: PosFloat = 0.35
 
 
@@ -212,14 +176,14 @@ class Scenario(_Model):
     start: tuple[Finite, Finite]
     goal: tuple[Finite, Finite]
     path: list[tuple[Finite, Finite]] | None = None
-    filter: FilterSpec = FilterSpec()
+    filter: FilterConfig = FilterConfig()
     follower: FollowerSpec = FollowerSpec()
     localization: LocalizationSpec = NoErrorSpec(model="none")
     run: RunSpec = RunSpec()
     sweep: SweepSpec = SweepSpec()
     zones: list[ZoneSpec] = Field(default_factory=list)
     stack: StackSpec = StackSpec()
-    plant: PlantSpec = SingleIntegratorSpec(model="single_integrator")
+    plant: PlantSpec = SINGLE_INTEGRATOR
     monte_carlo: MonteCarloSpec = MonteCarloSpec()
     #: Networked stack only: per service name, fault rules (FaultSpec.from_dict rule maps)
     #: whose partition windows are s since the stack's t0 (checked by the launcher).
@@ -232,6 +196,13 @@ class Scenario(_Model):
             raise ValueError("path needs at least 2 points")
         return self
 
+    @model_validator(mode="after")
+    def _filter_on_plant(self) -> Scenario:
+        problem = self.filter.plant_problem(self.plant)
+        if problem is not None:
+            raise RuleError(f"filter.{problem[0]}", problem[1], getattr(self.filter, problem[0]))
+        return self
+
     def resolve(self, rel: str) -> Path:
         """A path named in the scenario, relative to the scenario file."""
         p = Path(rel)
@@ -240,26 +211,13 @@ class Scenario(_Model):
         return Path(self.source).parent / p
 
 
-def _loc(err: Any) -> str:
-    return ".".join(str(p) for p in err["loc"] if not (isinstance(p, str) and p.endswith("Spec")))
-
-
 def scenario_from_dict(data: object, *, source: str | Path | None = None) -> Scenario:
     """Validate a scenario mapping; raises ConfigError naming the first bad field."""
     if not isinstance(data, dict):
         raise ConfigError("a scenario must be a mapping", source=source, value=type(data).__name__)
-    try:
-        scn = Scenario.model_validate({**data, "source": str(source) if source else None})
-    except ValidationError as exc:
-        first = exc.errors()[0]
-        raise ConfigError(
-            first["msg"],
-            source=source,
-            field=_loc(first) or None,
-            value=first.get("input"),
-            has_value="input" in first and not isinstance(first.get("input"), dict),
-        ) from None
-    return scn
+    return model_from_dict(
+        Scenario, {**data, "source": str(source) if source else None}, source=source
+    )
 
 
 def load_scenario(path: str | Path) -> Scenario:

@@ -3,14 +3,19 @@
 On its timer (``rate_hz``; the bus clock — wall clock when networked) each
 tick at time ``t`` (s since :meth:`WorldNode.start`):
 
-1. integrates the plant ``ẋ = u`` (:class:`SingleIntegrator`, exact ZOH) up to
-   ``t``. The base executes a ``u_safe`` from ``Topics.cmd_safe`` when it
-   *arrives* (the plant is integrated up to the arrival time with the old
-   velocity, then switches); nothing else ever moves the plant;
+1. integrates the scenario's plant (``plant:`` — the ideal single integrator
+   or the first-order lag with an acceleration limit, the same
+   :mod:`sim.plant` classes and steps as :mod:`sim.run`: equal sub-steps of at
+   most 1 / ``rate_hz``) up to ``t``. The base executes a ``u_safe`` from
+   ``Topics.cmd_safe`` when it *arrives* (the plant is integrated up to the
+   arrival time with the old command, then switches); nothing else ever moves
+   the plant;
 2. drive watchdog: when the last ``u_safe`` is older than ``watchdog_s``
    (or none came yet) the velocity is set to zero;
 3. samples the error model, publishes ``x̂ = x + e(t)`` (Pose2D) on
-   ``Topics.pose_estimate`` and ``x`` (TruePose) on ``Topics.pose_true``;
+   ``Topics.pose_estimate``, ``x`` (TruePose) on ``Topics.pose_true`` and the
+   plant's velocity (MeasuredVelocity, map frame: the base's odometry) on
+   ``Topics.velocity``;
 4. evaluates the truth: ``d(x)`` against the exact world geometry and the
    forbidden zones active at ``t`` (the scenario's timeline, in the same time
    base as the external sensor when both get the same ``--t0``), ``h = d − γ``;
@@ -23,8 +28,8 @@ tick at time ``t`` (s since :meth:`WorldNode.start`):
 After done the plant stays put (u = 0) and estimates keep flowing. A
 WorldStatus (``t_s``, ``done``, ``outcome``, ``min_distance_m`` = the smallest
 true ``d(x)`` so far) goes out at ``status_rate_hz`` and at once when done.
-``close()`` writes the record (:meth:`WorldNode.record`) atomically as JSON
-when a ``record_path`` was given.
+``close()`` writes the record (:meth:`WorldNode.record`, with the plant it
+ran) atomically as JSON when a ``record_path`` was given.
 """
 
 from __future__ import annotations
@@ -38,15 +43,24 @@ from typing import Any
 
 import numpy as np
 
+from robot.safety_filter.config import SINGLE_INTEGRATOR, FirstOrderLagSpec, SingleIntegratorSpec
 from safenav.bus import Bus, Closeable
 from safenav.clock import TimerHandle
 from safenav.errors import MessageError
 from safenav.io import atomic_write_json
-from safenav.messages import Pose2D, TruePose, VelocityCommand, WorldStatus, decode, encode
+from safenav.messages import (
+    MeasuredVelocity,
+    Pose2D,
+    TruePose,
+    VelocityCommand,
+    WorldStatus,
+    decode,
+    encode,
+)
 from safenav.topics import Topics
 from services.common import DEFAULT_ROBOT
 from sim.localization import ErrorModel
-from sim.plant import SingleIntegrator
+from sim.plant import advance, make_plant
 from sim.run import make_error_model
 from sim.scenario import Scenario
 from sim.world import TimedZone, World, build_world, true_distance_at, zones_of
@@ -61,7 +75,8 @@ class WorldNode:
     """The world for ``robot`` on ``bus``: ``world`` is the truth, ``error_model`` e(t).
 
     ``on_done`` is called once when the run is done; ``record_path`` is where
-    :meth:`close` writes the trajectories (JSON), if given.
+    :meth:`close` writes the trajectories (JSON), if given; ``plant`` the base's
+    dynamics (default the ideal single integrator).
     """
 
     def __init__(
@@ -77,6 +92,7 @@ class WorldNode:
         record_path: str | Path | None = None,
         zones: list[TimedZone] | None = None,
         t0_s: float | None = None,
+        plant: SingleIntegratorSpec | FirstOrderLagSpec = SINGLE_INTEGRATOR,
     ) -> None:
         self.bus = bus
         self.zones = list(zones or [])
@@ -89,8 +105,10 @@ class WorldNode:
         self.name = name
         self.on_done = on_done
         self.record_path = None if record_path is None else Path(record_path)
-        self.plant = SingleIntegrator()
+        self.plant_spec = plant
+        self.plant = make_plant(plant)
         self.plant.reset(config.start)
+        self._max_step_s = 1.0 / config.rate_hz
         self.error_model.reset(config.seed)
         self.cmd: VelocityCommand | None = None
         self.cmd_rx_s = -math.inf
@@ -140,6 +158,7 @@ class WorldNode:
             record_path=record_path,
             zones=zones_of(scn),
             t0_s=t0_s,
+            plant=scn.plant,
         )
 
     # --- lifecycle ------------------------------------------------------------------
@@ -225,6 +244,7 @@ class WorldNode:
             "min_true_h_m": None if not h else round(min(h), 6),
             "gamma_m": self.config.gamma_m,
             "rate_hz": self.config.rate_hz,
+            "plant": self.plant_spec.model_dump(),
             "counts": dict(self.counts),
             "t_s": [round(t, 6) for t in self._t],
             "x_m": [[round(a, 6), round(b, 6)] for a, b in self._x],
@@ -261,6 +281,19 @@ class WorldNode:
         self.bus.publish(
             self.topics.pose_true, encode(TruePose(x_m=x, y_m=y, seq=self._seq, stamp_s=now))
         )
+        v = self.plant.velocity_mps
+        self.bus.publish(
+            self.topics.velocity,
+            encode(
+                MeasuredVelocity(
+                    vx_mps=float(v[0]),
+                    vy_mps=float(v[1]),
+                    source=SERVICE,
+                    seq=self._seq,
+                    stamp_s=now,
+                )
+            ),
+        )
         if self.done:
             return
         d = float(
@@ -290,7 +323,7 @@ class WorldNode:
         """Move the plant to ``now`` with the velocity held since the last change (ZOH)."""
         dt = now - self._last_s
         if dt > 0.0 and not self.done:
-            self.plant.step(self.u_mps, dt)
+            advance(self.plant, self.u_mps, dt, self._max_step_s)
         self._last_s = max(self._last_s, now)
 
     def _cmd_fresh(self, now: float) -> bool:

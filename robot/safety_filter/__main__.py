@@ -5,10 +5,11 @@ Usage::
     python -m robot.safety_filter [--scenario PATH_OR_NAME] [--config FILE]
         [--rate HZ] [--status-rate HZ] [--epsilon M] [--beta B] [--gamma M]
         [--alpha PER_S] [--v-max MPS] [--pose-timeout S] [--ref-timeout S]
-        [--check-stamps] [common bus options]
+        [--velocity-timeout S] [--refilter-max HZ] [--check-stamps] [common bus options]
 
-Layers, later wins: defaults, the scenario's ``filter`` section, the config
-YAML (see :mod:`robot.safety_filter.config`), the flags. Common options: see
+Layers, later wins: defaults, the scenario's ``filter`` section (every
+option: constraint, braking, …), its ``stack`` timeouts and its ``plant``,
+the config YAML (see :mod:`robot.safety_filter.config`), the flags. Common options: see
 :mod:`services.common`. Exit 0 on SIGINT/SIGTERM, 2 on a configuration error
 (one line on stderr).
 """
@@ -43,6 +44,18 @@ FLAGS = (
     ("--v-max", "v_max", "v_max_mps", "speed limit, m/s"),
     ("--pose-timeout", "pose_timeout", "pose_timeout_s", "stop when the pose is older, s"),
     ("--ref-timeout", "ref_timeout", "ref_timeout_s", "filtered stop when u_ref is older, s"),
+    (
+        "--velocity-timeout",
+        "velocity_timeout",
+        "velocity_timeout_s",
+        "stop when the measured velocity an option needs is older, s",
+    ),
+    (
+        "--refilter-max",
+        "refilter_max",
+        "refilter_max_hz",
+        "re-filter the held u_ref on a newer pose at most this often, Hz",
+    ),
 )
 
 

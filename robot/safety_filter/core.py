@@ -7,13 +7,15 @@ status ``NO_FIELD``; the node adds the staleness rules around it.
 Without options (or with the default :class:`~robot.safety_filter.variants.FilterOptions`)
 the step is the paper's filter exactly: one field query at x̂ and
 :func:`~robot.safety_filter.rcbf.solve`. Other options (the "ball" and
-"local_beta" constraints, latency-aware ε, sampled-data and inertia margins)
-are computed by :mod:`robot.safety_filter.variants` (build with
-:func:`~robot.safety_filter.variants.make_filter`).
+"local_beta" constraints, latency-aware ε, sampled-data and inertia margins,
+the braking gate) are computed by :mod:`robot.safety_filter.variants`. Build
+the core from a :class:`~robot.safety_filter.config.FilterConfig` with
+:func:`robot.safety_filter.build.build_filter`.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
 from typing import TYPE_CHECKING
@@ -30,7 +32,10 @@ _log = logging.getLogger(__name__)
 
 
 class SafetyFilterCore:
-    """``step(x̂, u_ref) → u_safe`` against the last swapped-in field."""
+    """``step(x̂, u_ref) → u_safe`` against the last swapped-in field.
+
+    The solver's ``field_margin_m`` always is the field's ``margin`` (set with the field).
+    """
 
     def __init__(
         self,
@@ -39,18 +44,31 @@ class SafetyFilterCore:
         options: FilterOptions | None = None,
     ) -> None:
         self.params = params
-        self.field = field
+        self.field: DistanceField | None = None
         self.options = None if options is None or options.is_paper else options
         #: Braking check: the last applied command was certified on this field.
         self.brake_certified = False
+        if field is not None:
+            self.set_field(field)
 
     def set_field(self, field: DistanceField) -> None:
-        """Swap in a new field whole (one reference assignment: atomic for readers).
+        """Swap in a new field whole, with the solver's margin for it (``field.margin``).
 
         A new field may hold new obstacles: the braking check's certificate lapses.
         """
+        if field.margin != self.params.field_margin_m:
+            self.params = dataclasses.replace(self.params, field_margin_m=field.margin)
         self.field = field
         self.brake_certified = False
+
+    @property
+    def needs_velocity(self) -> bool:
+        """Whether a step reads the base's measured velocity (braking, inertia margins)."""
+        o = self.options
+        if o is None:
+            return False
+        lag = o.lag_tau_s > 0.0 or o.accel_max_mps2 is not None
+        return o.braking or (o.sampled_data and lag)
 
     def step(
         self,

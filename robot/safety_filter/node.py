@@ -1,36 +1,49 @@
-"""The safety filter node: binds :class:`SafetyFilterCore` to a Bus and a Clock.
+"""The safety filter node: binds the running filter (:func:`build_filter`) to a Bus and a Clock.
 
 Inputs: ``Topics.pose_estimate`` (Pose2D x̂), ``Topics.cmd_ref``
-(VelocityCommand u_ref) and ``Topics.field`` (FieldMsg, subscribed with
-history for latched fields); at start, and every ``field_query_period_s``
-while it has no field, it also queries ``Topics.field_query``.
+(VelocityCommand u_ref), ``Topics.field`` (FieldMsg, subscribed with history
+for latched fields) and, when an option reads the base's velocity
+(``braking``; ``sampled_data`` on a lagging plant), ``Topics.velocity``
+(MeasuredVelocity). At start, and every ``field_query_period_s`` while it has
+no field, it also queries ``Topics.field_query``.
 
-On its **own** timer (``rate_hz``) it publishes one VelocityCommand u_safe on
-``Topics.cmd_safe``; at ``status_rate_hz`` a FilterStatus on
-``Topics.filter_status``. Rules, first match wins (ages on the bus clock):
+**Filtering on arrival.** A new reference is filtered and published at once;
+a newer pose re-filters the held reference, at most ``refilter_max_hz``
+times a second; and when nothing was published for one period
+(1 / ``rate_hz``) the heartbeat publishes, applying the stale-input rules,
+so the base never holds a command longer than one period (what
+``sampled_data`` and ``braking`` assume). Every published command is filtered
+at the newest pose. A FilterStatus goes out at ``status_rate_hz`` on
+``Topics.filter_status``, with the filter configuration it runs
+(``config``: :meth:`FilterConfig.filter_values` plus the plant). Rules, first
+match wins (ages on the bus clock):
 
 1. no valid field yet → u = 0, mode ``no_field``;
 2. no pose, or pose age > ``pose_timeout_s`` → u = 0, mode ``stale_pose``;
-3. no reference, or its age > ``ref_timeout_s`` → the filter is applied to
+3. an option reads the velocity and none came, or it is older than
+   ``velocity_timeout_s`` → u = 0, mode ``stale_velocity`` (counted, logged
+   at most once per 5 s);
+4. no reference, or its age > ``ref_timeout_s`` → the filter is applied to
    u_ref = 0 and its result is sent (inside the margin a filtered zero
    backs the robot out), mode ``stale_ref``;
-4. otherwise u = filter(u_ref) at x̂, mode ``filtering``;
+5. otherwise u = filter(u_ref) at x̂ (with the pose's age and the measured
+   velocity), mode ``filtering``;
 
 and a solver result with status invalid_input / solver_error / infeasible
 is replaced by u = 0, mode ``invalid``. Nothing unfiltered is ever sent.
 
 Fields are swapped in whole or not at all: decode (checksum of the message),
 :meth:`DistanceField.from_bytes` (its own checksum), then one swap of the
-field and the solver parameters (its ``margin``). A field that fails any
-step is counted in ``rejected`` and the old one kept; a version older than
-the current one is counted in ``old`` and ignored; the current version again
-(a latched re-send) is ignored. Messages that fail decode are counted in
-``rejected``; an older or equal ``seq`` than the last accepted is counted in
-``old`` and ignored (see :class:`robot.common.Inbox`).
+field and the solver's margin for it. A field that fails any step is counted
+in ``rejected`` and the old one kept; a version older than the current one
+is counted in ``old`` and ignored; the current version again (a latched
+re-send) is ignored. Messages that fail decode are counted in ``rejected``;
+an older or equal ``seq`` than the last accepted is counted in ``old`` and
+ignored (see :class:`robot.common.Inbox`).
 
 On a WallClock, field decoding and the blocking field query run on a worker
-thread (:class:`robot.common.Offloader`) so the timer keeps its rate; on a
-SimClock everything is inline and deterministic.
+thread (:class:`robot.common.Offloader`); on a SimClock everything is inline
+and deterministic.
 """
 
 from __future__ import annotations
@@ -41,8 +54,8 @@ from collections import Counter
 from dataclasses import dataclass
 
 from robot.common import Inbox, Intake, Offloader
+from robot.safety_filter.build import build_filter
 from robot.safety_filter.config import SafetyFilterConfig
-from robot.safety_filter.core import SafetyFilterCore
 from robot.safety_filter.rcbf import FilterResult
 from robot.safety_filter.rcbf import FilterStatus as SolveStatus
 from safenav.bus import Bus, Closeable
@@ -53,11 +66,13 @@ from safenav.messages import (
     FieldMsg,
     FilterMode,
     FilterStatus,
+    MeasuredVelocity,
     Pose2D,
     VelocityCommand,
     decode,
     encode,
 )
+from safenav.ratelog import RateLimitedLog
 from safenav.topics import Topics
 from services.common import DEFAULT_ROBOT
 
@@ -73,6 +88,7 @@ COUNT_NAMES = (
     "old",
     "field_swaps",
     "field_queries",
+    "stale_velocity",
 )
 
 
@@ -104,11 +120,24 @@ class SafetyFilterNode:
         self.config = config
         self.topics = Topics(robot)
         self.clock = bus.clock
-        self.core = SafetyFilterCore(config.rcbf_params(0.0))
+        self.core = build_filter(config.filter, config.plant)
         self.pose: Inbox[Pose2D] = Inbox(config.pose_timeout_s, check_stamps=config.check_stamps)
         self.ref: Inbox[VelocityCommand] = Inbox(
             config.ref_timeout_s, check_stamps=config.check_stamps
         )
+        self.velocity: Inbox[MeasuredVelocity] = Inbox(
+            config.velocity_timeout_s, check_stamps=config.check_stamps
+        )
+        #: What the node runs, as it reports it (FilterStatus.config).
+        self.running_config: dict[str, bool | int | float | str | None] = {
+            **config.filter.filter_values(),
+            **{f"plant_{k}": v for k, v in config.plant.model_dump().items()},
+        }
+        self._period_s = 1.0 / config.rate_hz
+        self._refilter_s = 1.0 / config.refilter_max_hz
+        self._published_s = -math.inf
+        self._heartbeat: TimerHandle | None = None
+        self._ratelog = RateLimitedLog(log)
         self.field_msg: FieldMsg | None = None
         self.field_rx_s = -math.inf
         self.mode = FilterMode.NO_FIELD
@@ -137,21 +166,23 @@ class SafetyFilterNode:
         self._handles.append(self.bus.subscribe(t.field, self._on_field, history=True))
         self._handles.append(self.bus.subscribe(t.pose_estimate, self._on_pose))
         self._handles.append(self.bus.subscribe(t.cmd_ref, self._on_ref))
+        if self.core.needs_velocity:
+            self._handles.append(self.bus.subscribe(t.velocity, self._on_velocity))
         self.request_field()
         self._timers.append(
             self.clock.call_every(self.config.field_query_period_s, self._maybe_query)
         )
-        self._timers.append(self.clock.call_every(1.0 / self.config.rate_hz, self.tick))
+        self._arm_heartbeat()
         self._timers.append(
             self.clock.call_every(1.0 / self.config.status_rate_hz, self.publish_status)
         )
         self._handles.append(self.bus.declare_liveliness(t.alive(SERVICE)))
         log.info(
-            "safety_filter up: %g Hz, eps %g m, beta %g, gamma %g m",
+            "safety_filter up: %g Hz, %s, plant %s%s",
             self.config.rate_hz,
-            self.config.epsilon_m,
-            self.config.beta,
-            self.config.gamma_m,
+            self.config.label(),
+            self.config.plant.model,
+            ", reads the measured velocity" if self.core.needs_velocity else "",
         )
 
     def close(self) -> None:
@@ -161,6 +192,8 @@ class SafetyFilterNode:
         self._closed = True
         for tm in self._timers:
             tm.cancel()
+        if self._heartbeat is not None:
+            self._heartbeat.cancel()
         self._offload.close()
         for h in reversed(self._handles):
             h.close()
@@ -178,7 +211,7 @@ class SafetyFilterNode:
         """Version of the field in use, or None."""
         return None if self.field_msg is None else self.field_msg.version
 
-    # --- the timer ------------------------------------------------------------------
+    # --- filtering ------------------------------------------------------------------
 
     def compute(self) -> tuple[FilterMode, FilterResult | None, tuple[float, float]]:
         """Apply the rules (module docstring) now: ``(mode, solver result, u_safe)``."""
@@ -186,36 +219,59 @@ class SafetyFilterNode:
         if self.core.field is None:
             return FilterMode.NO_FIELD, None, (0.0, 0.0)
         pose = self.pose.msg
-        if pose is None or not self.pose.fresh(now):
+        pose_age = self.pose.age_s(now)
+        if pose is None or pose_age is None or pose_age > self.pose.timeout_s:
             return FilterMode.STALE_POSE, None, (0.0, 0.0)
+        v_now: tuple[float, float] | None = None
+        if self.core.needs_velocity:
+            vel = self.velocity.msg
+            if vel is None or not self.velocity.fresh(now):
+                return FilterMode.STALE_VELOCITY, None, (0.0, 0.0)
+            v_now = (vel.vx_mps, vel.vy_mps)
         ref = self.ref.msg
         if ref is not None and self.ref.fresh(now):
             mode, u_ref = FilterMode.FILTERING, (ref.vx_mps, ref.vy_mps)
         else:
             mode, u_ref = FilterMode.STALE_REF, (0.0, 0.0)
-        res = self.core.step(pose.x_m, pose.y_m, u_ref)
+        res = self.core.step(pose.x_m, pose.y_m, u_ref, pose_age_s=pose_age, v_now=v_now)
         ux, uy = float(res.u[0]), float(res.u[1])
         if res.status in _BAD or not (math.isfinite(ux) and math.isfinite(uy)):
             return FilterMode.INVALID, res, (0.0, 0.0)
         return mode, res, (ux, uy)
 
     def tick(self) -> None:
-        """One filter period: compute u_safe and publish it."""
+        """Filter now and publish u_safe (the heartbeat, a new reference, a newer pose)."""
         if self._closed:
             return
         mode, res, (ux, uy) = self.compute()
         if mode != self.mode:
             log.info("filter mode %s -> %s", self.mode.value, mode.value)
+        if mode is FilterMode.STALE_VELOCITY:
+            self.counts["stale_velocity"] += 1
+            age = self.velocity.age_s(self.clock.now())
+            self._ratelog.warning(
+                "velocity",
+                "stopping: the measured velocity (%s) is %s",
+                self.topics.velocity,
+                "missing" if age is None else f"{age:.3f} s old",
+            )
         self.mode, self.last_result = mode, res
         if mode is not FilterMode.FILTERING:
             self.counts["stops"] += 1
         self._seq += 1
-        cmd = VelocityCommand(
-            vx_mps=ux, vy_mps=uy, source=SERVICE, seq=self._seq, stamp_s=self.clock.now()
-        )
+        now = self.clock.now()
+        cmd = VelocityCommand(vx_mps=ux, vy_mps=uy, source=SERVICE, seq=self._seq, stamp_s=now)
         self.last_command = cmd
         self.counts["commands"] += 1
         self.bus.publish(self.topics.cmd_safe, encode(cmd))
+        self._published_s = now
+        self._arm_heartbeat()
+
+    def _arm_heartbeat(self) -> None:
+        """Publish again one period after the last command, whatever arrives meanwhile."""
+        if self._heartbeat is not None:
+            self._heartbeat.cancel()
+        self._heartbeat = None if self._closed else self.clock.call_later(self._period_s, self.tick)
 
     def status(self) -> FilterStatus:
         """The current FilterStatus message."""
@@ -232,7 +288,9 @@ class SafetyFilterNode:
             field_age_s=None if self.field_msg is None else max(0.0, now - self.field_rx_s),
             pose_age_s=self.pose.age_s(now),
             ref_age_s=self.ref.age_s(now),
+            velocity_age_s=self.velocity.age_s(now),
             counts=dict(self.counts),
+            config=self.running_config,
             seq=self._status_seq,
             stamp_s=now,
         )
@@ -248,12 +306,29 @@ class SafetyFilterNode:
         self.intake.reject(what, exc)
 
     def _on_pose(self, _key: str, payload: bytes) -> None:
-        self.intake.pose(payload, self.pose, self.clock.now())
+        now = self.clock.now()
+        held = self.pose.msg
+        self.intake.pose(payload, self.pose, now)
+        if (
+            self.pose.msg is not held
+            and self.ref.fresh(now)
+            and now - self._published_s >= self._refilter_s
+        ):
+            self.tick()  # the held reference at the newer pose
 
     def _on_ref(self, _key: str, payload: bytes) -> None:
         msg = self.intake.decode(payload, VelocityCommand, "u_ref")
-        if msg is not None:
-            self.intake.offer(self.ref, msg, self.clock.now())
+        if msg is not None and self.intake.offer(self.ref, msg, self.clock.now()):
+            self.tick()  # filter on arrival
+
+    def _on_velocity(self, _key: str, payload: bytes) -> None:
+        msg = self.intake.decode(payload, MeasuredVelocity, "velocity")
+        if msg is None:
+            return
+        if msg.frame != "map":
+            self.intake.reject("velocity", f"frame {msg.frame!r} is not 'map'")
+            return
+        self.intake.offer(self.velocity, msg, self.clock.now())
 
     def _on_field(self, _key: str, payload: bytes) -> None:
         if self._closed:
@@ -283,13 +358,11 @@ class SafetyFilterNode:
         field = dec.field
         assert field is not None
         try:
-            params = self.config.rcbf_params(field.margin)
+            # One swap: the field and the solver's margin for it, on the clock thread.
+            self.core.set_field(field)
         except Exception as exc:  # a field with an unusable margin
             self._reject("field", f"unusable margin {field.margin!r}: {exc}")
             return
-        # One swap: parameters and field together, on the clock thread (no tick between).
-        self.core.params = params
-        self.core.set_field(field)
         self.field_msg = msg
         self.field_rx_s = self.clock.now()
         self.counts["field_swaps"] += 1

@@ -69,7 +69,7 @@ from robot.safety_filter.rcbf import (
 from safenav.errors import ConfigError
 
 if TYPE_CHECKING:
-    from robot.safety_filter.core import SafetyFilterCore
+    from robot.safety_filter.core import SafetyFilterCore  # the step's state, typing only
     from safenav.field import DistanceField
 
 __all__ = [
@@ -78,7 +78,6 @@ __all__ = [
     "ball_constraints",
     "inertia_drift_m",
     "local_beta",
-    "make_filter",
 ]
 
 _log = logging.getLogger(__name__)
@@ -178,33 +177,6 @@ class FilterOptions:
     def is_paper(self) -> bool:
         """True for the defaults: the paper's filter, bit for bit."""
         return self == FilterOptions()
-
-
-def make_filter(
-    params: RcbfParams, options: FilterOptions, field: DistanceField | None = None
-) -> SafetyFilterCore:
-    """A :class:`SafetyFilterCore` with ``options`` (validated: ConfigError naming the field).
-
-    latency_aware and sampled_data need a speed bound: ``options.v_max_mps``
-    or ``params.v_max_mps``.
-    """
-    from robot.safety_filter.core import SafetyFilterCore  # noqa: PLC0415 (import cycle)
-
-    if not isinstance(options, FilterOptions):
-        raise ConfigError(
-            "must be a FilterOptions", source="make_filter", field="options", value=options
-        )
-    timed = options.latency_aware or options.sampled_data or options.braking
-    if timed and _speed_bound(params, options) is None:
-        raise ConfigError(
-            "needs a speed bound (options.v_max_mps or params.v_max_mps) "
-            "for latency_aware / sampled_data / braking",
-            source="FilterOptions",
-            field="v_max_mps",
-            value=None,
-            has_value=True,
-        )
-    return SafetyFilterCore(params, field, options=options)
 
 
 def _speed_bound(params: RcbfParams, options: FilterOptions) -> float | None:

@@ -35,11 +35,12 @@ from typing import Any
 import numpy as np
 from shapely.geometry import Point
 
+from robot.safety_filter.config import FirstOrderLagSpec
 from safenav.errors import ConfigError, SafenavError
 from safenav.io import atomic_write_json
 from sim.experiments.robot import CONFIGS, filter_for, resolve_scenario
 from sim.run import Prepared, RunResult, Variation, plan_path, prepare, run
-from sim.scenario import ConstantBiasSpec, FirstOrderLagSpec, load_scenario
+from sim.scenario import ConstantBiasSpec, load_scenario
 
 log = logging.getLogger(__name__)
 DEFAULT_SCENARIOS = ("robot_fig7", "beta_sweep")

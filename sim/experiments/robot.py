@@ -21,18 +21,19 @@ from typing import Any
 import matplotlib.pyplot as plt
 import numpy as np
 
+from robot.safety_filter.config import TIMED_OPTIONS, FilterConfig
 from safenav.errors import ConfigError
 from safenav.io import atomic_write_json
 from sim import plots
 from sim.run import Prepared, RunResult, prepare, run
-from sim.scenario import FilterSpec, Scenario, builtin_scenario, load_scenario
+from sim.scenario import Scenario, builtin_scenario, load_scenario
 
 log = logging.getLogger(__name__)
 DEFAULT_SCENARIO = "robot_fig7"
 PAPER_EPSILON_M = 0.25
 PAPER_BETA = 0.95
 
-#: Filter configurations by name: updates of the scenario's FilterSpec.
+#: Filter configurations by name: updates of the scenario's FilterConfig.
 CONFIGS: dict[str, dict[str, Any]] = {
     "nominal": {"epsilon_m": 0.0, "beta": 0.0},
     "robust": {"epsilon_m": PAPER_EPSILON_M, "beta": PAPER_BETA},
@@ -66,11 +67,24 @@ CONFIGS: dict[str, dict[str, Any]] = {
 ROBOT_CONFIGS = ("nominal", "robust")
 
 
-def filter_for(scn: Scenario, name: str) -> FilterSpec:
-    """The scenario's filter with configuration ``name`` (see :data:`CONFIGS`)."""
+#: A configuration with a timed option on a scenario without ``filter.v_max_mps`` bounds the
+#: speed at this multiple of the follower's speed (the solver then enforces it).
+SPEED_BOUND_FACTOR = 1.2
+
+
+def filter_for(scn: Scenario, name: str) -> FilterConfig:
+    """The scenario's filter with configuration ``name`` (see :data:`CONFIGS`), validated.
+
+    The timed options need a speed bound V; where the scenario sets none,
+    V = :data:`SPEED_BOUND_FACTOR` × the follower's speed.
+    """
     if name not in CONFIGS:
         raise ConfigError(f"unknown configuration; known: {', '.join(CONFIGS)}", value=name)
-    return scn.filter.model_copy(update=CONFIGS[name])
+    changes = dict(CONFIGS[name])
+    timed = any(changes.get(k) for k in TIMED_OPTIONS)
+    if timed and scn.filter.v_max_mps is None:
+        changes["v_max_mps"] = SPEED_BOUND_FACTOR * scn.follower.speed_mps
+    return scn.filter.replace(**changes)
 
 
 def resolve_scenario(scenario: str | None, default: str) -> Path:

@@ -7,6 +7,7 @@ import math
 from pathlib import Path as FsPath
 from typing import Any
 
+import numpy as np
 import pytest
 
 from robot.path_follower.config import PathFollowerConfig
@@ -16,6 +17,7 @@ from robot.safety_filter.node import SafetyFilterNode
 from safenav.bus import MemoryBus, MemoryNetwork
 from safenav.messages import (
     FieldMsg,
+    MeasuredVelocity,
     Path,
     Pose2D,
     TruePose,
@@ -26,6 +28,7 @@ from safenav.messages import (
 )
 from safenav.topics import Topics
 from sim.__main__ import main
+from sim.plant import FirstOrderLag, advance, make_plant
 from sim.run import prepare
 from sim.scenario import Scenario, builtin_scenario, load_scenario, scenario_from_dict
 from sim.world_config import WorldConfig
@@ -224,3 +227,39 @@ def test_closed_loop_on_the_memory_bus(beta: float, outcome: str) -> None:
     assert filt.counts["rejected"] == 0
     assert filt.counts["stops"] == 0  # inputs never went stale on the lossless bus
     assert filt.field_version == 1
+
+
+def test_the_world_runs_the_scenarios_plant_as_the_simulator_does(tmp_path: FsPath) -> None:
+    lag = {"model": "first_order_lag", "tau_s": 0.4, "accel_max_mps2": 0.5}
+    scn = room(plant=lag, run={"rate_hz": 100, "max_time_s": 20})
+    rig = Rig(scn, record_path=tmp_path / "rec.json")
+    vel: list[MeasuredVelocity] = []
+    rig.probe.subscribe(T.velocity, lambda _k, p: vel.append(decode(p, MeasuredVelocity)))
+    rig.start()
+    rig.cmd(0.5, 0.2)
+    arrivals = []
+    for _ in range(100):  # commands arrive mid-period, as over a network
+        rig.clock.advance(0.0137)
+        rig.cmd(0.5, 0.2)
+        arrivals.append(rig.clock.now())
+    rig.node.close()
+    # the same plant class and step as sim.run, stepped at most at the simulator's step
+    # between the world's events (ticks and command arrivals)
+    ref = make_plant(scn.plant)
+    ref.reset(scn.start)
+    t_prev = 0.0
+    ticks = {p.stamp_s: p for p in rig.true}
+    for t in sorted({*ticks, *arrivals}):
+        advance(ref, np.array([0.5, 0.2]), t - t_prev, 0.01)
+        t_prev = t
+        if (p := ticks.get(t)) is not None:
+            assert (p.x_m, p.y_m) == pytest.approx(tuple(ref.position_m), abs=1e-12)
+    assert isinstance(rig.node.plant, FirstOrderLag)
+    # inertia: the base speeds up at most a_max, never jumps to the command
+    speeds = [math.hypot(v.vx_mps, v.vy_mps) for v in vel]
+    assert speeds[1] < 0.05
+    assert max(np.diff(speeds)) <= 0.5 * 0.01 + 1e-9
+    assert speeds[-1] == pytest.approx(math.hypot(0.5, 0.2), abs=0.05)
+    assert all(v.frame == "map" and v.source == "sim" for v in vel)
+    rec = json.loads((tmp_path / "rec.json").read_text())
+    assert rec["plant"] == {"model": "first_order_lag", "tau_s": 0.4, "accel_max_mps2": 0.5}

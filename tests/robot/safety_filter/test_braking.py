@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
 import math
 
 import numpy as np
@@ -12,8 +11,8 @@ from shapely.geometry import Point, box
 
 from robot.safety_filter import braking
 from robot.safety_filter.braking import LagModel, clearance_m, gate, motion_path, stopping_m
-from robot.safety_filter.rcbf import RcbfParams
-from robot.safety_filter.variants import FilterOptions, make_filter
+from robot.safety_filter.build import build_filter
+from robot.safety_filter.config import FilterConfig, FirstOrderLagSpec
 from safenav.errors import ConfigError
 from safenav.field import DistanceField
 from sim.plant import FirstOrderLag
@@ -128,10 +127,12 @@ def test_gate_brakes_when_certified_and_steers_away_when_not() -> None:
     assert not g.certified
 
 
-def _approach(opts: FilterOptions, p: RcbfParams, tau: float, amax: float | None):
+def _approach(cfg: FilterConfig, tau: float, amax: float | None):
     """Drive at the wall (y ≤ 0) at 10 Hz through a lagged plant, estimate ε farther away."""
     field, obst = _wall()
-    core = make_filter(p, opts, field)
+    core = build_filter(
+        cfg, FirstOrderLagSpec(model="first_order_lag", tau_s=tau, accel_max_mps2=amax), field
+    )
     plant = FirstOrderLag(tau, amax)
     plant.reset((1.0, 2.5))
     min_h, certified = math.inf, []
@@ -155,24 +156,21 @@ def test_braking_check_keeps_a_robot_with_weak_brakes_safe_at_10hz(
     Plain "ball" violates (inertia); with the braking check every step is certified and
     the true h stays ≥ 0 (robot_fig7's brakes: a_max = 0.3 m/s² < α·V), and "ball" still
     moves along the wall."""
-    p = RcbfParams(epsilon=EPS, beta=0.95, gamma=GAMMA, alpha=2.0, v_max_mps=0.6)
-    plain_h, _, plain_cert = _approach(FilterOptions(constraint="ball"), p, tau, amax)
+    cfg = FilterConfig(
+        rate_hz=10.0, epsilon_m=EPS, beta=0.95, gamma_m=GAMMA, alpha_per_s=2.0, v_max_mps=0.6
+    )
+    plain_h, _, plain_cert = _approach(cfg.replace(constraint="ball"), tau, amax)
     assert plain_cert == [None] * len(plain_cert)  # no check, nothing claimed
     assert plain_h < 0.0  # the certified ball constraint alone: broken by the inertia
-    opts = FilterOptions(
-        latency_aware=True, braking=True, dt_s=0.1, lag_tau_s=tau, accel_max_mps2=amax
-    )
-    for o in (opts, dataclasses.replace(opts, constraint="ball")):
-        h, x_end, cert = _approach(o, p, tau, amax)
+    opts = cfg.replace(latency_aware=True, braking=True)
+    for o in (opts, opts.replace(constraint="ball")):
+        h, x_end, cert = _approach(o, tau, amax)
         assert all(cert), cert.index(False)
         assert h >= 0.0
         if o.constraint == "ball":
             assert x_end > 2.5  # still moving along the wall (β = 0.95 cannot slide)
 
 
-def test_braking_needs_a_period_and_a_speed_bound() -> None:
-    with pytest.raises(ConfigError, match="dt_s"):
-        FilterOptions(braking=True)
-    p = RcbfParams(epsilon=EPS, beta=0.95, gamma=GAMMA, alpha=2.0)
-    with pytest.raises(ConfigError, match="v_max_mps"):
-        make_filter(p, FilterOptions(braking=True, dt_s=0.1))
+def test_braking_needs_a_speed_bound() -> None:
+    with pytest.raises(ConfigError, match="v_max_mps: must be set"):
+        FilterConfig.from_dict({"braking": True})

@@ -2,13 +2,16 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import msgpack
 import numpy as np
 import pytest
+import yaml
 from shapely.geometry import box
 
 from robot.safety_filter.__main__ import main
-from robot.safety_filter.config import SafetyFilterConfig
+from robot.safety_filter.config import FilterConfig, SafetyFilterConfig
 from robot.safety_filter.node import SafetyFilterNode
 from safenav.bus import MemoryBus, MemoryNetwork
 from safenav.errors import ConfigError
@@ -17,6 +20,7 @@ from safenav.messages import (
     FieldMsg,
     FilterMode,
     FilterStatus,
+    MeasuredVelocity,
     Pose2D,
     VelocityCommand,
     decode,
@@ -340,3 +344,173 @@ def test_cli_bad_value_exits_2_with_one_line(capsys: pytest.CaptureFixture[str])
     assert len(err.splitlines()) == 1
     assert "beta" in err
     assert main(["--scenario", "no_such_scenario"]) == 2
+
+
+# --- filtering on arrival, the heartbeat, the options onboard ---------------------------
+
+SLOW = CONFIG.model_copy(update={"rate_hz": 10.0})
+
+
+def test_a_new_reference_is_filtered_and_published_at_once(field_payload: bytes) -> None:
+    rig = Rig(SafetyFilterConfig.from_dict({**SLOW.model_dump(), "refilter_max_hz": 10.0}))
+    rig.start()
+    rig.field(field_payload)
+    rig.pose(0.0, 0.0)
+    rig.clock.advance(0.05)
+    n = len(rig.cmds)
+    rig.pose(0.0, 0.0)
+    rig.ref(0.4, 0.0)
+    rig.clock.advance(0.0)  # no time passes: the command goes out on arrival, not at a tick
+    assert len(rig.cmds) == n + 1
+    assert rig.last == pytest.approx((0.4, 0.0))
+    assert rig.cmds[-1].stamp_s == rig.clock.now()
+
+
+def test_a_newer_pose_refilters_the_held_reference_at_most_at_the_set_rate(
+    field_payload: bytes,
+) -> None:
+    cfg = SafetyFilterConfig.from_dict(
+        {**SLOW.model_dump(), "refilter_max_hz": 50.0, "ref_timeout_s": 1.0}
+    )
+    rig = Rig(cfg)
+    rig.start()
+    rig.field(field_payload)
+    rig.pose(0.0, 0.0)
+    rig.ref(0.4, 0.0)
+    rig.clock.advance(0.0)
+    t0, n0 = rig.clock.now(), len(rig.cmds)
+    # poses at 200 Hz for 0.5 s, no new reference: re-filtered at 50 Hz (+ nothing from the
+    # heartbeat, which only speaks after one quiet period)
+    for _ in range(100):
+        rig.clock.advance(0.005)
+        rig.pose(1.0, 0.0)  # nearer the wall: the held 0.4 m/s is filtered at the new pose
+    rig.clock.advance(0.0)
+    sent = [c for c in rig.cmds[n0:] if c.stamp_s > t0]
+    assert 24 <= len(sent) <= 26
+    gaps = np.diff([c.stamp_s for c in sent])
+    assert np.all(gaps >= 0.02 - 1e-9)
+    assert rig.node.pose.msg is not None
+    assert rig.node.pose.msg.x_m == 1.0  # every command was filtered at the newest pose
+
+
+def test_the_heartbeat_publishes_one_period_after_the_last_command(field_payload: bytes) -> None:
+    rig = Rig(SLOW)
+    rig.start()
+    rig.field(field_payload)
+    rig.pose(0.0, 0.0)
+    rig.ref(0.3, 0.0)
+    rig.clock.advance(0.0)
+    t_ref = rig.cmds[-1].stamp_s
+    rig.clock.advance(0.35)  # inputs stop
+    stamps = [c.stamp_s - t_ref for c in rig.cmds if c.stamp_s > t_ref]
+    assert stamps == pytest.approx([0.1, 0.2, 0.3])  # never longer than one period held
+    # the heartbeat applies the stale-input rules: pose older than 0.1 s → stop
+    assert rig.last == (0.0, 0.0)
+    assert rig.node.mode is FilterMode.STALE_POSE
+
+
+def _braking_config(**changes: object) -> SafetyFilterConfig:
+    data = {
+        **SLOW.model_dump(),
+        "constraint": "ball",
+        "braking": True,
+        "latency_aware": True,
+        "v_max_mps": 0.6,
+        "plant": {"model": "first_order_lag", "tau_s": 0.6, "accel_max_mps2": 0.3},
+        "velocity_timeout_s": 0.2,
+        **changes,
+    }
+    return SafetyFilterConfig.from_dict(data)
+
+
+def test_options_need_the_measured_velocity_and_stop_without_it(field_payload: bytes) -> None:
+    rig = Rig(_braking_config())
+    assert rig.node.core.needs_velocity
+    opts = rig.node.core.options
+    assert opts is not None
+    assert (opts.constraint, opts.braking, opts.latency_aware) == ("ball", True, True)
+    assert (opts.dt_s, opts.lag_tau_s, opts.accel_max_mps2) == (0.1, 0.6, 0.3)
+    rig.start()
+    rig.field(field_payload)
+    rig.pose(0.0, 0.0)
+    rig.ref(0.3, 0.0)
+    rig.clock.advance(0.0)
+    assert rig.node.mode is FilterMode.STALE_VELOCITY
+    assert rig.last == (0.0, 0.0)
+    seq = 0
+
+    def drive(duration_s: float, v: tuple[float, float] | None) -> None:
+        nonlocal seq
+        for _ in range(round(duration_s / 0.02)):
+            if v is not None:
+                seq += 1
+                rig.probe.publish(
+                    T.velocity,
+                    encode(MeasuredVelocity(vx_mps=v[0], vy_mps=v[1], seq=seq, source="sim")),
+                )
+            rig.pose(0.0, 0.0)
+            rig.ref(0.3, 0.0)
+            rig.clock.advance(0.02)
+
+    drive(0.2, (0.1, 0.0))
+    assert rig.node.mode is FilterMode.FILTERING
+    assert rig.last[0] > 0.0
+    drive(0.5, None)  # the velocity stream stops: stop within velocity_timeout_s
+    assert rig.node.mode is FilterMode.STALE_VELOCITY
+    assert rig.last == (0.0, 0.0)
+    st = rig.node.status()
+    assert st.counts["stale_velocity"] >= 10
+    assert st.velocity_age_s is not None
+    assert st.velocity_age_s > 0.2
+
+
+def test_the_status_says_which_filter_and_plant_run() -> None:
+    rig = Rig(_braking_config())
+    rig.start()
+    rig.clock.advance(0.11)
+    st = rig.statuses[-1]
+    assert st.config["constraint"] == "ball"
+    assert st.config["braking"] is True
+    assert st.config["latency_aware"] is True
+    assert st.config["sampled_data"] is False
+    assert st.config["epsilon_m"] == CONFIG.epsilon_m
+    assert st.config["plant_model"] == "first_order_lag"
+    assert st.config["plant_tau_s"] == 0.6
+    assert set(FilterConfig.model_fields) <= set(st.config)
+
+
+def test_every_option_of_the_scenarios_filter_section_reaches_the_node(tmp_path: Path) -> None:
+    data = yaml.safe_load(builtin_scenario("robot_fig7").read_text())
+    data["filter"].update(constraint="ball", ball_samples=12, braking=True, latency_aware=True)
+    data["localization"] = {"model": "none"}
+    path = tmp_path / "certified.yaml"
+    path.write_text(yaml.safe_dump(data))
+    scn = load_scenario(path)
+    cfg = SafetyFilterConfig.from_scenario(scn)
+    assert cfg.filter == scn.filter
+    assert cfg.plant == scn.plant
+    node = SafetyFilterNode(MemoryNetwork().bus("f"), cfg)
+    opts = node.core.options
+    assert opts is not None
+    assert (opts.constraint, opts.ball_samples, opts.braking) == ("ball", 12, True)
+    assert (opts.lag_tau_s, opts.accel_max_mps2) == (0.6, 0.3)
+    assert node.running_config["ball_samples"] == 12
+
+
+def test_an_option_that_cannot_run_fails_before_anything_runs(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    data = yaml.safe_load(builtin_scenario("robot_fig7").read_text())
+    data["filter"].update(sampled_data=True, backend="osqp")  # osqp: no inertia margins
+    path = tmp_path / "bad.yaml"
+    path.write_text(yaml.safe_dump(data))
+    with pytest.raises(ConfigError, match=r"bad.yaml: filter\.backend: osqp cannot"):
+        load_scenario(path)
+    assert main(["--scenario", str(path)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "filter.backend" in err
+    assert len(err.splitlines()) == 1
+    data["filter"].update(sampled_data=False, backend="exact", braking=True, v_max_mps=None)
+    path.write_text(yaml.safe_dump(data))
+    assert main(["--scenario", str(path)]) == 2
+    assert "filter.v_max_mps: must be set" in capsys.readouterr().err

@@ -11,15 +11,17 @@ import pytest
 import shapely
 from shapely.geometry import Point, Polygon, box
 
+from robot.safety_filter.build import build_filter
+from robot.safety_filter.config import (
+    SINGLE_INTEGRATOR,
+    FilterConfig,
+    FirstOrderLagSpec,
+    SafetyFilterConfig,
+    SingleIntegratorSpec,
+)
 from robot.safety_filter.core import SafetyFilterCore
 from robot.safety_filter.rcbf import FilterStatus, RcbfParams
-from robot.safety_filter.variants import (
-    FilterOptions,
-    ball_constraints,
-    inertia_drift_m,
-    local_beta,
-    make_filter,
-)
+from robot.safety_filter.variants import ball_constraints, inertia_drift_m, local_beta
 from safenav.errors import ConfigError
 from safenav.field import DistanceField
 from sim.plant import FirstOrderLag
@@ -29,6 +31,22 @@ GAMMA = 0.29
 #: Numerical tolerance of the true CBF condition (m/s): rounding of the field and the solver.
 TOL_MPS = 1e-7
 PARAMS = RcbfParams(epsilon=EPS, beta=0.95, gamma=GAMMA, alpha=1.0, v_max_mps=0.5)
+#: The same filter as a configuration (what the builder takes).
+CFG = FilterConfig(epsilon_m=EPS, beta=0.95, gamma_m=GAMMA, alpha_per_s=1.0, v_max_mps=0.5)
+
+
+def make(
+    field: DistanceField | None,
+    plant: SingleIntegratorSpec | FirstOrderLagSpec = SINGLE_INTEGRATOR,
+    cfg: FilterConfig = CFG,
+    **options: Any,
+) -> SafetyFilterCore:
+    """The running filter of ``cfg`` with ``options`` on ``plant`` (the one builder)."""
+    return build_filter(cfg.replace(**options), plant, field)
+
+
+def lag(tau: float, amax: float | None) -> FirstOrderLagSpec:
+    return FirstOrderLagSpec(model="first_order_lag", tau_s=tau, accel_max_mps2=amax)
 
 
 def _true_condition(obst: Any, pts: np.ndarray, u: np.ndarray, p: RcbfParams) -> np.ndarray:
@@ -62,7 +80,7 @@ def test_ball_moves_along_a_1_1m_corridor_where_beta_2_is_stuck() -> None:
     field, obst = _corridor()
     rng = np.random.default_rng(0)
     p2 = dataclasses.replace(PARAMS, beta=2.0)
-    ball = make_filter(PARAMS, FilterOptions(constraint="ball"), field)
+    ball = make(field, constraint="ball")
     stuck = SafetyFilterCore(p2, field)
     for x in (2.0, 5.0, 8.0):
         for y in (0.55, 0.545, 0.555):
@@ -90,7 +108,7 @@ def test_ball_holds_the_true_cbf_condition_over_the_ball_in_random_worlds() -> N
             polys.append(poly.buffer(0) if rng.random() < 0.5 else poly.convex_hull)
         field = DistanceField.from_polygons(polys, bounds=bounds, resolution=0.1)
         obst = shapely.union_all([*polys, box(-1, -1, 7, 7).difference(box(*bounds))])
-        core = make_filter(p, FilterOptions(constraint="ball"), field)
+        core = make(field, constraint="ball")
         for _ in range(10):
             while True:  # an estimate near the robust boundary d = γ + ε, the ball in free space
                 xh = rng.uniform(0.3, 5.7, 2)
@@ -114,7 +132,7 @@ def test_ball_holds_the_true_cbf_condition_over_the_ball_in_random_worlds() -> N
 def test_default_options_reproduce_the_paper_filter_exactly() -> None:
     field, _ = _corridor()
     old = SafetyFilterCore(PARAMS, field)
-    new = make_filter(PARAMS, FilterOptions(), field)
+    new = make(field)
     rng = np.random.default_rng(3)
     for _ in range(200):
         x, y = float(rng.uniform(0, 10)), float(rng.uniform(0.1, 1.0))
@@ -142,17 +160,16 @@ def test_local_beta_is_zero_at_a_flat_wall_and_two_inside_a_1_1m_opening() -> No
 
 def test_latency_aware_widens_the_ball_by_v_max_times_age() -> None:
     field, obst = _corridor()
-    opts = FilterOptions(constraint="ball", latency_aware=True)
-    core = make_filter(PARAMS, opts, field)
+    core = make(field, constraint="ball", latency_aware=True)
     # 0.2 s old at 0.5 m/s: the true robot may be 0.35 m away; near the wall that needs moving away.
     res = core.step(5.0, 0.7, (0.0, -0.5), pose_age_s=0.2)
     rng = np.random.default_rng(1)
     pts = _disc(rng, np.array((5.0, 0.7)), EPS + 0.5 * 0.2, 2000)
     if res.slack == 0.0:
         assert np.min(_true_condition(obst, pts, res.u, PARAMS)) >= -TOL_MPS
-    fresh = make_filter(PARAMS, FilterOptions(constraint="ball"), field).step(5.0, 0.7, (0.0, -0.5))
+    fresh = make(field, constraint="ball").step(5.0, 0.7, (0.0, -0.5))
     assert res.u[1] > fresh.u[1]  # the late pose is treated more cautiously
-    beta = make_filter(PARAMS, FilterOptions(latency_aware=True), field)
+    beta = make(field, latency_aware=True)
     ref = SafetyFilterCore(dataclasses.replace(PARAMS, epsilon=EPS + 0.1), field)
     a = beta.step(5.0, 0.7, (0.3, -0.4), pose_age_s=0.2)
     b = ref.step(5.0, 0.7, (0.3, -0.4))
@@ -183,9 +200,7 @@ def test_inertia_drift_bounds_the_plants_deviation_from_u_dt(
             assert worst <= bound * (1 + rel) + abs_m
 
 
-def _wall_run(
-    opts: FilterOptions, p: RcbfParams, tau: float, amax: float | None
-) -> tuple[float, float]:
+def _wall_run(cfg: FilterConfig, tau: float, amax: float | None) -> tuple[float, float]:
     """Drive at a wall (y ≤ 0) at 10 Hz through a lagged plant; estimate ε farther away.
 
     Returns (min true h over the run (m), final x (m)).
@@ -194,7 +209,7 @@ def _wall_run(
     bounds = (-1.0, -1.0, 11.0, 4.0)
     field = DistanceField.from_polygons(wall, bounds=bounds, resolution=0.1)
     obst = shapely.union_all([*wall, box(-2, -2, 12, 5).difference(box(*bounds))])
-    core = make_filter(p, opts, field)
+    core = build_filter(cfg, lag(tau, amax), field)
     plant = FirstOrderLag(tau, amax)
     plant.reset((1.0, 2.0))
     dt = 0.1
@@ -214,39 +229,54 @@ def test_sampled_data_margin_keeps_a_robot_with_inertia_safe_at_10hz(
     tau: float, amax: float | None
 ) -> None:
     """α = 2/s, v_max = 0.5 m/s (a_max ≥ α·v_max): plain "ball" violates, the margin does not."""
-    p = dataclasses.replace(PARAMS, alpha=2.0)
-    plain_h, _ = _wall_run(FilterOptions(constraint="ball"), p, tau, amax)
-    opts = FilterOptions(
-        constraint="ball", sampled_data=True, dt_s=0.1, lag_tau_s=tau, accel_max_mps2=amax
-    )
-    safe_h, x_end = _wall_run(opts, p, tau, amax)
+    cfg = CFG.replace(alpha_per_s=2.0, rate_hz=10.0)
+    plain_h, _ = _wall_run(cfg.replace(constraint="ball"), tau, amax)
+    opts = cfg.replace(constraint="ball", sampled_data=True)
+    safe_h, x_end = _wall_run(opts, tau, amax)
     assert plain_h < 0.0
     assert safe_h >= 0.0
     assert x_end > 2.5  # it still moves along the wall
-    beta_h, _ = _wall_run(dataclasses.replace(opts, constraint="beta"), p, tau, amax)
+    beta_h, _ = _wall_run(opts.replace(constraint="beta"), tau, amax)
     assert beta_h >= 0.0
 
 
-def test_options_are_validated_naming_the_field() -> None:
-    with pytest.raises(ConfigError, match="constraint"):
-        FilterOptions(constraint="cone")  # type: ignore[arg-type]
-    with pytest.raises(ConfigError, match="ball_samples"):
-        FilterOptions(ball_samples=2)
-    with pytest.raises(ConfigError, match="dt_s"):
-        FilterOptions(sampled_data=True)
-    with pytest.raises(ConfigError, match="lag_tau_s"):
-        FilterOptions(lag_tau_s=-1.0)
-    with pytest.raises(ConfigError, match="accel_max_mps2"):
-        FilterOptions(accel_max_mps2=0.0)
-    with pytest.raises(ConfigError, match="v_max_mps"):
-        make_filter(
-            dataclasses.replace(PARAMS, v_max_mps=None), FilterOptions(latency_aware=True), None
-        )
+@pytest.mark.parametrize(
+    ("changes", "field"),
+    [
+        ({"constraint": "cone"}, "constraint"),
+        ({"ball_samples": 2}, "ball_samples"),
+        ({"ball_samples": 257}, "ball_samples"),
+        ({"latency_aware": True, "v_max_mps": None}, "v_max_mps"),
+        ({"braking": True, "v_max_mps": None}, "v_max_mps"),
+        ({"sampled_data": True, "v_max_mps": None}, "v_max_mps"),
+        ({"backend": "osqp", "constraint": "ball"}, "backend"),
+        ({"plant": {"model": "first_order_lag", "tau_s": -1.0}}, "plant.tau_s"),
+        ({"plant": {"model": "first_order_lag", "tau_s": 0.2, "accel_max_mps2": 0.0}},
+         "plant.accel_max_mps2"),
+        ({"backend": "osqp", "sampled_data": True,
+          "plant": {"model": "first_order_lag", "tau_s": 0.3}}, "backend"),
+    ],
+)  # fmt: skip
+def test_options_are_validated_naming_the_field(changes: dict[str, Any], field: str) -> None:
+    data = {**CFG.model_dump(), **changes}
+    with pytest.raises(ConfigError, match=f"cfg.yaml: {field}: ") as err:
+        SafetyFilterConfig.from_dict(data, source="cfg.yaml")
+    assert err.value.field == field
+    if "plant" not in changes:  # the filter section alone (a scenario's filter:)
+        with pytest.raises(ConfigError, match=field):
+            FilterConfig.from_dict(data, source="cfg.yaml")
+
+
+def test_the_builder_refuses_an_option_the_plant_cannot_run() -> None:
+    cfg = CFG.replace(backend="osqp", sampled_data=True)
+    build_filter(cfg, SINGLE_INTEGRATOR, None)  # no lag: the β margins only, osqp solves them
+    with pytest.raises(ConfigError, match=r"filter\.backend"):
+        build_filter(cfg, lag(0.3, None), None)
 
 
 def test_variant_step_never_raises_and_stops_on_bad_input() -> None:
     field, _ = _corridor()
-    core = make_filter(PARAMS, FilterOptions(constraint="ball", latency_aware=True), field)
+    core = make(field, constraint="ball", latency_aware=True)
     assert core.step(5.0, 0.55, (math.nan, 0.0)).status is FilterStatus.INVALID_INPUT
     assert core.step(5.0, 0.55, (0.1, 0.0), pose_age_s=math.inf).status is (
         FilterStatus.INVALID_INPUT
