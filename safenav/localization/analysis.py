@@ -31,6 +31,21 @@ log = logging.getLogger(__name__)
 FloatArray = NDArray[np.float64]
 
 DEFAULT_LEVELS_M = (0.10, 0.15, 0.25)
+#: What the analysis does with a pose whose timestamp repeats its predecessor's.
+DUPLICATE_RULE = (
+    "kept as a pose of its own, as evo does (each paired by evo's nearest-time rule: "
+    "a stamp at or after the repeated time goes to the later pose, one before it to the earlier)"
+)
+
+
+def duplicate_stamps(tr: Trajectory) -> dict[str, Any]:
+    """``{"count", "first": [{"where", "t_s"}, …] (at most 5), "rule"}`` for ``tr``."""
+    idx = tr.duplicates
+    return {
+        "count": int(idx.size),
+        "first": [{"where": tr.where(int(i)), "t_s": float(tr.t_s[i])} for i in idx[:5]],
+        "rule": DUPLICATE_RULE if idx.size else None,
+    }
 
 
 @dataclass(frozen=True)
@@ -75,6 +90,10 @@ class Analysis:
                 "description": a.describe(),
             },
             "error_dimensions": 2 if self.planar else 3,
+            "duplicate_stamps": {
+                "reference": duplicate_stamps(self.reference),
+                "estimate": duplicate_stamps(self.estimate),
+            },
         }
 
 

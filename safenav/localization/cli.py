@@ -16,7 +16,13 @@ import numpy as np
 
 from safenav.errors import SafenavError, TrajectoryError
 from safenav.io import atomic_write_json, atomic_write_text
-from safenav.localization.analysis import DEFAULT_LEVELS_M, Analysis, analyze
+from safenav.localization.analysis import (
+    DEFAULT_LEVELS_M,
+    DUPLICATE_RULE,
+    Analysis,
+    analyze,
+    duplicate_stamps,
+)
 from safenav.localization.plot import plot_analysis
 from safenav.localization.readers import read_trajectory
 from safenav.localization.stats import EpsilonRule
@@ -109,6 +115,19 @@ def report(a: Analysis) -> str:
     lines = [
         f"reference: {a.reference.source} ({len(a.reference)} poses)",
         f"estimate:  {a.estimate.source} ({len(a.estimate)} poses)",
+    ]
+    met = False
+    for name, tr in (("reference", a.reference), ("estimate", a.estimate)):
+        d = duplicate_stamps(tr)
+        if d["count"]:
+            met = True
+            at = ", ".join(f"{f['where']} (t = {f['t_s']:.6f})" for f in d["first"])
+            rest = d["count"] - len(d["first"])
+            more = f" and {rest} more" if rest else ""
+            lines.append(f"{name}: {d['count']} repeated timestamp(s) at {at}{more}")
+    if met:
+        lines.append(f"  each repeated pose is {DUPLICATE_RULE}")
+    lines += [
         f"associated pairs: {s.n} (max time difference {a.association.max_diff_s:g} s)",
         f"alignment: {a.alignment.describe()}",
         f"position error ({'planar x, y' if a.planar else 'x, y, z'}) [m]:",
@@ -126,9 +145,12 @@ def write_outputs(a: Analysis, out: Path, levels_m: tuple[float, ...]) -> None:
     """``results.json``, ``error_series.csv`` and ``localization.png`` in ``out``."""
     atomic_write_json(out / "results.json", a.results())
     t = a.t_s - a.t_s[0]
+    # The series feeds the simulator, which needs strictly increasing times: of pairs at
+    # one time (repeated timestamps) the last is written.
+    last = np.append(np.diff(t) > 0, True)
     rows = "\n".join(
         f"{ti:.6f},{ex:.6f},{ey:.6f}"
-        for ti, ex, ey in zip(t, a.error_m[:, 0], a.error_m[:, 1], strict=True)
+        for ti, ex, ey in zip(t[last], a.error_m[last, 0], a.error_m[last, 1], strict=True)
     )
     atomic_write_text(out / "error_series.csv", "t_s,ex_m,ey_m\n" + rows + "\n")
     plot_analysis(a, out / "localization.png", levels_m=levels_m)

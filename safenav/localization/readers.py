@@ -18,7 +18,7 @@ from rosbags.highlevel import AnyReader, AnyReaderError
 from rosbags.typesys import Stores, get_typestore
 
 from safenav.errors import TrajectoryError
-from safenav.localization.trajectory import Trajectory, check_finite, check_sorted
+from safenav.localization.trajectory import Trajectory
 
 log = logging.getLogger(__name__)
 
@@ -49,10 +49,7 @@ def _finish(src: str, t: list[float], p: list[list[float]], lines: list[int]) ->
         raise TrajectoryError(f"{src}: no poses in the file")
     ta = np.asarray(t, dtype=np.float64)
     pa = np.asarray(p, dtype=np.float64)
-    la = _lines_array(lines)
-    check_finite(src, ta, pa, la)
-    check_sorted(src, ta, la)
-    return Trajectory(ta, pa, source=src)
+    return Trajectory(ta, pa, source=src, lines=_lines_array(lines))
 
 
 def _float(src: str, lineno: int, text: str, what: str) -> float:
@@ -232,10 +229,8 @@ def read_bag(path: str | Path, topic: str | None) -> Trajectory:
         raise TrajectoryError(f"{p}: cannot read the bag: {exc}") from None
     if not t:
         raise TrajectoryError(f"{src}: the topic has no messages")
-    ta, pa = np.asarray(t), np.asarray(pos)
-    check_finite(src, ta, pa)  # "pose i" = the i-th message on the topic
-    check_sorted(src, ta)
-    return Trajectory(ta, pa, source=src)
+    # "pose i" in messages = the i-th message on the topic
+    return Trajectory(np.asarray(t), np.asarray(pos), source=src)
 
 
 def _topic_list(usable: dict[str, str]) -> str:

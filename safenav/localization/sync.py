@@ -1,9 +1,15 @@
 """Association of two trajectories by timestamp (nearest stamp within ``max_diff_s``).
 
 Same rule as evo's ``associate_trajectories`` (nearest-time): the trajectory
-with fewer poses is the base; each of its stamps is paired with the nearest
-stamp of the other if ``|Δt| ≤ max_diff_s`` (a tie goes to the earlier
-stamp). A pose of the longer trajectory may be used more than once.
+with fewer poses is the base (the estimate when both have as many); each of
+its stamps is paired with the nearest stamp of the other if
+``|Δt| ≤ max_diff_s`` (a tie goes to the earlier stamp). A pose of the longer
+trajectory may be used more than once.
+
+Repeated timestamps (two poses at one time) are paired as evo pairs them:
+a repeated base stamp makes two pairs; in the other trajectory a stamp equal
+to or after the repeated time goes to the later of the two poses, a stamp
+before it to the earlier one (binary search with ``side="right"``).
 """
 
 from __future__ import annotations
@@ -66,7 +72,7 @@ def associate(reference: Trajectory, estimate: Trajectory, max_diff_s: float = 0
             f"{reference.source} spans [{r0:.6f}, {r1:.6f}] s "
             "(different clocks? shift the stamps to a common time base)"
         )
-    if len(estimate) < len(reference):
+    if len(estimate) <= len(reference):  # evo: the reference is the base only if shorter
         i_est, i_ref = nearest_indices(estimate.t_s, reference.t_s, max_diff_s)
     else:
         i_ref, i_est = nearest_indices(reference.t_s, estimate.t_s, max_diff_s)

@@ -64,8 +64,9 @@ def test_no_overlap_and_too_few_pairs_are_explained() -> None:
 def test_trajectory_rejects_nan_and_unsorted() -> None:
     with pytest.raises(TrajectoryError, match="pose 1: NaN"):
         Trajectory(np.array([0.0, 1.0]), np.array([[0, 0, 0], [np.nan, 0, 0]]), source="m")
-    with pytest.raises(TrajectoryError, match="pose 2: timestamps are not strictly increasing"):
-        Trajectory(np.array([0.0, 1.0, 1.0]), np.zeros((3, 3)), source="m")
+    with pytest.raises(TrajectoryError, match="pose 2: timestamps go backwards"):
+        Trajectory(np.array([0.0, 1.0, 0.5]), np.zeros((3, 3)), source="m")
+    assert Trajectory(np.array([0.0, 1.0, 1.0]), np.zeros((3, 3))).duplicates.tolist() == [2]
 
 
 def test_statistics_and_epsilon_rule() -> None:

@@ -94,3 +94,23 @@ def test_bad_input_is_one_line_naming_the_file(
         == 2
     )
     assert "no overlap in time" in capsys.readouterr().err
+
+
+def test_repeated_timestamps_are_reported_and_the_series_stays_usable(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from sim.error_models import fit_ou, load_error_series
+    from tests.safenav.localization.repeated_stamp import write_pair
+
+    ref, est = write_pair(tmp_path)
+    argv = ["analyze", "--estimate", str(est), "--reference", str(ref)]
+    assert localization_main([*argv, "--out", str(tmp_path / "out")]) == 0
+    out = capsys.readouterr().out
+    assert "reference: 2 repeated timestamp(s) at line 61 (t = 1311868229.576000)" in out
+    assert "estimate: 1 repeated timestamp(s)" in out
+    assert "each repeated pose is kept as a pose of its own, as evo does" in out
+    res = json.loads((tmp_path / "out" / "results.json").read_text())
+    assert res["duplicate_stamps"]["reference"]["count"] == 2
+    assert res["duplicate_stamps"]["estimate"]["count"] == 1
+    t, e = load_error_series(tmp_path / "out" / "error_series.csv")
+    fit_ou(t, e)  # the simulator's fit needs strictly increasing times

@@ -13,6 +13,7 @@ from pathlib import Path
 import pytest
 
 from safenav.localization import analyze, read_tum
+from tests.safenav.localization.repeated_stamp import REPEATED_S, write_pair
 
 pytest.importorskip("evo")
 from evo.core import metrics, sync
@@ -85,3 +86,39 @@ def test_matches_evo_ape(ref_f: Path, est_f: Path, mode: str, scale: bool) -> No
     assert abs(ours.stats.max_m - theirs["max"]) <= 1e-6
     assert abs(ours.stats.mean_m - theirs["mean"]) <= 1e-6
     assert abs(ours.stats.median_m - theirs["median"]) <= 1e-6
+
+
+@pytest.mark.parametrize("mode", ["se2", "se3"])
+@pytest.mark.parametrize("swap", [False, True], ids=["gt-longer", "estimate-as-reference"])
+def test_repeated_timestamps_are_read_and_paired_as_evo_does(
+    tmp_path: Path, mode: str, swap: bool
+) -> None:
+    """Ground truth with repeated stamps (freiburg2_desk's structure): same APE as evo."""
+    ref_f, est_f = write_pair(tmp_path)
+    if swap:  # the file with more repeats as the base of the association
+        ref_f, est_f = est_f, ref_f
+    ref, est = read_tum(ref_f), read_tum(est_f)
+    assert ref.duplicates.size
+    assert est.duplicates.size
+    assert REPEATED_S in ref.t_s[ref.duplicates] or REPEATED_S in est.t_s[est.duplicates]
+    ours = analyze(ref, est, max_diff_s=0.01, align_mode=mode)  # type: ignore[arg-type]
+    theirs = _evo_ape(ref_f, est_f, mode, False, 0.01)
+    assert ours.stats.n == theirs["n"]
+    for key in ("rmse", "max", "mean", "median"):
+        assert abs(getattr(ours.stats, f"{key}_m") - theirs[key]) <= 1e-6, key
+
+
+def test_equal_lengths_use_evos_base(tmp_path: Path) -> None:
+    """With as many poses on both sides evo pairs from the estimate; so does the analysis."""
+    ref_f, est_f = write_pair(tmp_path)
+    est = read_tum(est_f)
+    ref_all = read_tum(ref_f)
+    keep = slice(0, len(est))
+    short = tmp_path / "gt_short.txt"
+    rows = [r for r in ref_f.read_text().splitlines() if not r.startswith("#")]
+    short.write_text("\n".join(rows[keep]) + "\n")
+    assert len(read_tum(short)) == len(est) < len(ref_all)
+    ours = analyze(read_tum(short), est, max_diff_s=0.02, align_mode="se3")
+    theirs = _evo_ape(short, est_f, "se3", False, 0.02)
+    assert ours.stats.n == theirs["n"]
+    assert abs(ours.stats.rmse_m - theirs["rmse"]) <= 1e-6

@@ -30,7 +30,10 @@ def test_tum_reads_times_and_positions(tmp_path: Path) -> None:
     ("text", "match"),
     [
         ("1 0 0 0 0 0 0 1\n2 nan 0 0 0 0 0 1\n", r"line 2: NaN"),
-        ("1 0 0 0 0 0 0 1\n# c\n3 0 0 0 0 0 0 1\n2 0 0 0 0 0 0 1\n", r"line 4: timestamps are not"),
+        (
+            "1 0 0 0 0 0 0 1\n# c\n3 0 0 0 0 0 0 1\n2 0 0 0 0 0 0 1\n",
+            r"line 4: timestamps go backwards",
+        ),
         ("1 0 0 0 0 0 0 1\n2 0 0 0\n", r"line 2: a TUM line has 8 fields"),
         ("1 0 0 0 0 0 0 1\n2 0 zero 0 0 0 0 1\n", r"line 2: a field is not a number: 'zero'"),
         ("# only comments\n", r"no poses"),
@@ -41,6 +44,16 @@ def test_tum_bad_input_names_file_and_line(tmp_path: Path, text: str, match: str
     with pytest.raises(TrajectoryError, match=match) as exc:
         read_tum(p)
     assert str(p) in str(exc.value)
+
+
+def test_tum_repeated_timestamp_is_kept_and_named(tmp_path: Path) -> None:
+    # as in TUM RGB-D freiburg2_desk: two consecutive poses at one time, different poses
+    text = "1.0 0 0 0 0 0 0 1\n# c\n2.5760 1 0 0 0 0 0 1\n2.5760 1.1 0 0 0 0 0 1\n3 2 0 0 0 0 0 1\n"
+    tr = read_tum(_write(tmp_path, "gt.txt", text))
+    assert tr.t_s.tolist() == [1.0, 2.576, 2.576, 3.0]
+    assert tr.xyz_m[:, 0].tolist() == [0.0, 1.0, 1.1, 2.0]
+    assert tr.duplicates.tolist() == [2]
+    assert tr.where(2) == "line 4"
 
 
 def test_missing_file_is_named(tmp_path: Path) -> None:
@@ -60,7 +73,7 @@ def test_csv_without_header_or_columns_is_explained(tmp_path: Path) -> None:
         read_csv(_write(tmp_path, "n.csv", "1.0,2.0,3.0\n"))
     with pytest.raises(TrajectoryError, match=r"line 1: header has no column for y"):
         read_csv(_write(tmp_path, "h.csv", "t,x,q\n1,2,3\n"))
-    with pytest.raises(TrajectoryError, match=r"u\.csv: line 3: timestamps are not"):
+    with pytest.raises(TrajectoryError, match=r"u\.csv: line 3: timestamps go backwards"):
         read_csv(_write(tmp_path, "u.csv", "t,x,y\n2,0,0\n1,0,0\n"))
     with pytest.raises(TrajectoryError, match=r"line 2: NaN"):
         read_csv(_write(tmp_path, "nan.csv", "t,x,y\n1,nan,0\n"))
