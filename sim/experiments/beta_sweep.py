@@ -1,16 +1,31 @@
 """The paper's numerical experiment: the same scenario for several β (Fig. 5/6).
 
 Single integrator, filter and simulation at 100 Hz, ε = 0.25 m, γ = 0.29 m,
-estimate biased by −ε in x₂, a path that violates safety if followed. Writes
-``results.json`` (``{"runs": [{"beta", "outcome", "min_true_h_m", "time_s", …}]}``),
-``beta_sweep.png`` (all trajectories, safety margin dashed, zoom on the
-narrow part) and ``beta_sweep_h.png`` (true h over time per β).
+estimate biased by −ε in x₂, a path that violates safety if followed.
+
+Two sweeps, each with its own table and figures:
+
+- ``paper`` (the default, first): the paper's setting — the follower *without*
+  the progress check (``follower.blocked_time_s`` off whatever the scenario
+  says), so a β that cannot slide along the wall it is pushed onto stays stuck;
+- ``progress_check``: the same runs with the follower's progress check
+  (the scenario's ``follower.blocked_time_s``, else
+  :data:`PROGRESS_CHECK_S`), which skips the part of the path the filter does
+  not let the robot follow.
+
+Writes ``results.json`` (``{"runs": [...paper...], "runs_progress_check":
+[...], "sweeps": {name: {"blocked_time_s", "runs"}}}``; each run ``{"beta",
+"outcome", "min_true_h_m", "time_s", …}``), ``beta_sweep.png`` /
+``beta_sweep_h.png`` (paper: trajectories with the safety margin dashed and a
+zoom on the narrow part; true h over time per β) and
+``beta_sweep_progress.png`` / ``beta_sweep_progress_h.png`` (progress check).
 """
 
 from __future__ import annotations
 
 import logging
 import time
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -24,6 +39,40 @@ from sim.scenario import Scenario, builtin_scenario, load_scenario
 
 log = logging.getLogger(__name__)
 DEFAULT_SCENARIO = "beta_sweep"
+#: The progress check's time when the scenario sets none, s (Nav2-like).
+PROGRESS_CHECK_S = 3.0
+
+
+@dataclass(frozen=True)
+class Sweep:
+    """One labelled sweep: which follower, and the file names of its figures."""
+
+    name: str
+    title: str
+    blocked_time_s: float | None
+    figure_stem: str
+
+
+def sweeps(scn: Scenario) -> tuple[Sweep, Sweep]:
+    """The paper's sweep (no progress check) first, then the progress-check sweep."""
+    blocked = scn.follower.blocked_time_s or PROGRESS_CHECK_S
+    return (
+        Sweep("paper", "paper's setting: follower without progress check", None, "beta_sweep"),
+        Sweep(
+            "progress_check",
+            f"follower with progress check (blocked_time_s = {blocked:g} s)",
+            blocked,
+            "beta_sweep_progress",
+        ),
+    )
+
+
+def with_follower(scn: Scenario, blocked_time_s: float | None) -> Scenario:
+    """``scn`` with the follower's progress check set to ``blocked_time_s`` (None: off)."""
+    fol = scn.follower.model_copy(update={"blocked_time_s": blocked_time_s})
+    return scn.model_copy(update={"follower": fol})
+
+
 OUTCOME_MARK = {
     "reached": ("o", "tab:green"),
     "stuck": ("X", "tab:orange"),
@@ -66,8 +115,17 @@ def table(results: list[RunResult]) -> str:
     return "\n".join(lines)
 
 
-def figure(prep: Prepared, results: list[RunResult], out: Path) -> list[Path]:
+def figure(
+    prep: Prepared,
+    results: list[RunResult],
+    out: Path,
+    *,
+    stem: str = "beta_sweep",
+    label: str = "",
+) -> list[Path]:
+    """``out/<stem>.png`` (trajectories) and ``out/<stem>_h.png`` (true h over time)."""
     scn = prep.scenario
+    suffix = f" — {label}" if label else ""
     eps, gamma = scn.filter.epsilon_m, scn.filter.gamma_m
     cmap = plt.get_cmap("viridis")
     n = len(results)
@@ -104,7 +162,7 @@ def figure(prep: Prepared, results: list[RunResult], out: Path) -> list[Path]:
             ax.set_xlim(x0, x1)
             ax.set_ylim(y0, y1)
             ax.set_title(
-                f"{scn.name}: true trajectories x (estimate x̂ = x + e, e = bias)\n"
+                f"{scn.name}{suffix}\ntrue trajectories x (estimate x̂ = x + e, e = bias)\n"
                 f"dashed: d = γ = {gamma} m (safety margin), dotted: d = γ + ε"
             )
             ax.legend(loc="lower left", fontsize=7)
@@ -115,7 +173,7 @@ def figure(prep: Prepared, results: list[RunResult], out: Path) -> list[Path]:
             ax.set_title("zoom on the narrow part (★ violation, ✕ stuck, ● reached)")
         ax.set_xlabel("x₁ (m)")
         ax.set_ylabel("x₂ (m)")
-    p1 = out / "beta_sweep.png"
+    p1 = out / f"{stem}.png"
     plots.save(fig, p1)
 
     fig, ax = plt.subplots(figsize=(9, 4), constrained_layout=True)
@@ -130,14 +188,17 @@ def figure(prep: Prepared, results: list[RunResult], out: Path) -> list[Path]:
     ax.set_ylim(-300, 300)
     ax.set_xlabel("t (s)")
     ax.set_ylabel("true h(x) = d(x) − γ (mm)")
-    ax.set_title("true safety margin over time (below 0 = violation)")
+    ax.set_title(
+        "true safety margin over time (below 0 = violation)" + (f"\n{label}" if label else "")
+    )
     ax.legend(fontsize=7, ncol=4)
-    p2 = out / "beta_sweep_h.png"
+    p2 = out / f"{stem}_h.png"
     plots.save(fig, p2)
     return [p1, p2]
 
 
 def main(scenario: str | None, out: Path, betas: list[float] | None = None) -> dict[str, Any]:
+    """Both sweeps (see the module docstring): print the tables, write JSON and figures."""
     path = (
         Path(scenario)
         if scenario and Path(scenario).suffix in (".yaml", ".yml")
@@ -148,18 +209,29 @@ def main(scenario: str | None, out: Path, betas: list[float] | None = None) -> d
         f"β-sweep on {path} ({scn.filter.rate_hz:g} Hz, ε = {scn.filter.epsilon_m} m,"
         f" γ = {scn.filter.gamma_m} m)"
     )
-    prep, results = run_sweep(scn, betas)
-    print(table(results))
     out.mkdir(parents=True, exist_ok=True)
-    doc = {
+    doc: dict[str, Any] = {
         "experiment": "beta-sweep",
         "scenario": str(path),
         "filter": scn.filter.model_dump(),
         "localization": scn.localization.model_dump(),
-        "runs": [r.summary() for r in results],
+        "sweeps": {},
+        "figures": [],
     }
-    figs = figure(prep, results, out)
-    doc["figures"] = [p.name for p in figs]
+    for sw in sweeps(scn):
+        print(f"\n{sw.title}:")
+        prep, results = run_sweep(with_follower(scn, sw.blocked_time_s), betas)
+        print(table(results))
+        runs = [r.summary() for r in results]
+        doc["sweeps"][sw.name] = {
+            "title": sw.title,
+            "blocked_time_s": sw.blocked_time_s,
+            "runs": runs,
+        }
+        figs = figure(prep, results, out, stem=sw.figure_stem, label=sw.title)
+        doc["figures"] += [p.name for p in figs]
+    doc["runs"] = doc["sweeps"]["paper"]["runs"]
+    doc["runs_progress_check"] = doc["sweeps"]["progress_check"]["runs"]
     atomic_write_json(out / "results.json", doc)
-    print(f"wrote {out / 'results.json'} and {', '.join(str(p) for p in figs)}")
+    print(f"wrote {out / 'results.json'} and {', '.join(doc['figures'])} in {out}")
     return doc

@@ -67,21 +67,33 @@ def test_nominal_filter_violates_under_bias_where_the_robust_one_does_not() -> N
 
 @pytest.mark.slow
 def test_beta_sweep_reproduces_the_papers_pattern(tmp_path: Path) -> None:
-    doc = beta_sweep.main(None, tmp_path)
-    runs = {r["beta"]: r for r in doc["runs"]}
-    for beta in (0.0, 0.5, 0.8):
-        assert runs[beta]["outcome"] == "violated", beta
-        assert runs[beta]["min_true_h_m"] < 0
-    for beta in (0.9, 0.95, 1.0, 1.05):
-        assert runs[beta]["outcome"] == "reached", beta
-        assert runs[beta]["min_true_h_m"] >= 0
-    # the map-independent bound: stuck on the boundary of {d ≥ γ + ε}, even with
-    # the follower's progress check offering it every later carrot
-    assert runs[2.0]["outcome"] == "stuck"
-    assert runs[2.0]["min_true_h_m"] >= 0
+    doc = beta_sweep.main(None, tmp_path, [0.0, 0.8, 0.95, 1.0, 1.05, 2.0])
+    # the default table is the paper's setting: the follower without the progress check
+    assert doc["sweeps"]["paper"]["blocked_time_s"] is None
+    paper = {r["beta"]: r for r in doc["runs"]}
+    for beta in (0.0, 0.8):
+        assert paper[beta]["outcome"] == "violated", beta
+        assert paper[beta]["min_true_h_m"] < 0
+    assert paper[0.95]["outcome"] == "reached"
+    assert paper[0.95]["min_true_h_m"] >= 0
+    # β ≥ 1 cannot slide along the wall the reference pushes it onto
+    for beta in (1.0, 1.05, 2.0):
+        assert paper[beta]["outcome"] == "stuck", beta
+        assert paper[beta]["min_true_h_m"] >= 0
+    # the second, labelled table: the progress check lets 1.0 and 1.05 creep along the
+    # wall; the map-independent bound stays stuck even when offered every later carrot
+    progress = {r["beta"]: r for r in doc["runs_progress_check"]}
+    assert doc["sweeps"]["progress_check"]["blocked_time_s"] == 3.0
+    for beta in (0.95, 1.0, 1.05):
+        assert progress[beta]["outcome"] == "reached", beta
+        assert progress[beta]["min_true_h_m"] >= 0
+    assert progress[2.0]["outcome"] == "stuck"
+    assert progress[0.0]["outcome"] == "violated"
     on_disk = json.loads((tmp_path / "results.json").read_text())
     assert on_disk["runs"] == doc["runs"]
-    assert (tmp_path / "beta_sweep.png").stat().st_size > 10_000
+    assert on_disk["runs_progress_check"] == doc["runs_progress_check"]
+    for name in ("beta_sweep", "beta_sweep_h", "beta_sweep_progress", "beta_sweep_progress_h"):
+        assert (tmp_path / f"{name}.png").stat().st_size > 10_000, name
 
 
 def test_scenario_driven_by_an_error_model_fitted_from_a_measurement(tmp_path: Path) -> None:
