@@ -62,6 +62,10 @@ __all__ = ["FORMAT_VERSION", "MAGIC", "DistanceField"]
 
 MAGIC = b"SNDF"
 FORMAT_VERSION = 2
+#: Deepest nesting of unions :meth:`DistanceField.from_bytes` accepts (writers flatten
+#: unions, so real fields have one level); deeper input is a FieldFormatError, never a
+#: RecursionError.
+_MAX_UNION_DEPTH = 8
 _HEADER = struct.Struct("<4sHH32sQ")  # magic, version, reserved, sha256(body), len(payload)
 # zlib level of every table: 1 keeps a 100 m random map's encode well under a
 # second (level 6 took ~2 s for ~30 % less).
@@ -404,7 +408,9 @@ class DistanceField:
         try:
             obj = msgpack.unpackb(body, raw=False)
         except Exception as exc:  # msgpack raises several types
-            raise FieldFormatError(f"distance field: undecodable body ({exc})") from exc
+            raise FieldFormatError(
+                f"distance field: undecodable body ({type(exc).__name__}: {exc})"
+            ) from exc
         if version == 1:
             return _from_obj_v1(obj)
         field = _from_obj(obj)
@@ -1066,16 +1072,25 @@ def to_bytes_v1(f: DistanceField) -> bytes:
     return _HEADER.pack(MAGIC, 1, 0, digest, len(payload)) + payload
 
 
-def _from_obj_v1(obj: Any) -> DistanceField:
+def _check_union_depth(depth: int) -> None:
+    if depth >= _MAX_UNION_DEPTH:
+        raise FieldFormatError(
+            f"distance field: unions nested deeper than {_MAX_UNION_DEPTH} levels "
+            "(a writer flattens unions: one level)"
+        )
+
+
+def _from_obj_v1(obj: Any, depth: int = 0) -> DistanceField:
     """Format-1 body (occupancy bits: recomputes the EDT; raw polygon tables)."""
     if not isinstance(obj, dict):
         raise FieldFormatError(f"distance field: body must be a map (got {type(obj).__name__})")
     kind = _get(obj, "kind", str)
     if kind == "union":
+        _check_union_depth(depth)
         children = _get(obj, "children", list)
         if not children:
             raise FieldFormatError("distance field: union with no children")
-        fields = [_from_obj_v1(c) for c in children]
+        fields = [_from_obj_v1(c, depth + 1) for c in children]
         for f in fields[1:]:
             if f.shape != fields[0].shape:
                 raise FieldFormatError(
@@ -1238,16 +1253,17 @@ def _polygons_v2(
     return _PolygonField(None, bounds, res, arrays=(segs.astype(np.float64), ptr, idx), shape=shape)
 
 
-def _from_obj(obj: Any) -> DistanceField:
+def _from_obj(obj: Any, depth: int = 0) -> DistanceField:
     """Format-2 body: tables only, no distance transform, no geometry."""
     if not isinstance(obj, dict):
         raise FieldFormatError(f"distance field: body must be a map (got {type(obj).__name__})")
     kind = _get(obj, "kind", str)
     if kind == "union":
+        _check_union_depth(depth)
         children = _get(obj, "children", list)
         if not children:
             raise FieldFormatError("distance field: union with no children")
-        fields = [_from_obj(c) for c in children]
+        fields = [_from_obj(c, depth + 1) for c in children]
         f0 = fields[0]
         for f in fields[1:]:
             if (

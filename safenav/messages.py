@@ -7,8 +7,11 @@ counter, ≥ 0) and ``stamp_s`` (sender's clock, s, finite). Floats are finite
 
 Wire format: ``msgpack([tag, body])`` with ``use_bin_type=True``, where ``tag``
 names the message class (:attr:`Message.TAG`) and ``body`` is the model's
-field map. :func:`decode` bounds the size *before* unpacking, checks the tag
-and the schema version, validates every field, and raises only
+field map. :func:`decode` bounds the size *before* unpacking, reads the tag
+from the first bytes and checks it (and the class's size bound) before the
+body is unpacked, unpacks the body with per-class bounds on every declared
+length (strings, byte strings, lists, maps), checks the schema version and the
+total vertex count of a ZoneList, then validates every field, and raises only
 :class:`safenav.errors.MessageError`.
 
 Hostile input (every bound is checked at decode, before any node sees the
@@ -16,9 +19,10 @@ message): sizes (:data:`MAX_MESSAGE_BYTES`, per-class ``MAX_BYTES``), list
 lengths, finite numbers only, coordinates within ±:data:`MAX_COORD_M`,
 speeds within :data:`MAX_SPEED_MPS` (per component and in norm; a caller may
 tighten it with ``decode(..., max_speed_mps=v)``), positive resolutions, map
-data of exactly ``width × height`` valid cells, zone polygons with at most
-:data:`MAX_POLYGON_VERTICES` vertices that are valid, simple and of positive
-area (shapely), field data matching its SHA-256 checksum. A distance field's
+data of exactly ``width × height`` valid cells, at most :data:`MAX_ZONES`
+zones with at most :data:`MAX_POLYGON_VERTICES` vertices each and
+:data:`MAX_ZONE_VERTICES_TOTAL` in all, polygons that are valid, simple and of
+positive area (shapely), field data matching its SHA-256 checksum. A distance field's
 inner shape, resolution and checksum are checked by
 :meth:`safenav.field.DistanceField.from_bytes`, which every consumer calls
 before using a field.
@@ -31,8 +35,10 @@ from __future__ import annotations
 
 import hashlib
 import math
+import re
+from collections.abc import Callable
 from enum import StrEnum
-from typing import Annotated, Any, ClassVar, Final, Self, TypeVar, overload
+from typing import Annotated, Any, ClassVar, Final, Self, TypedDict, TypeVar, overload
 
 import msgpack
 from pydantic import (
@@ -55,8 +61,13 @@ SCHEMA_VERSION: Final = 1
 MAX_MESSAGE_BYTES: Final = 64 * 1024 * 1024
 #: Largest polygon (zone) accepted, vertices.
 MAX_POLYGON_VERTICES: Final = 1_000
-#: Largest number of zones in one ZoneList.
-MAX_ZONES: Final = 1_000
+#: Largest number of zones in one ZoneList (each costs a shapely validity check).
+MAX_ZONES: Final = 250
+#: Most vertices of all zones of one ZoneList together. Checked on the unpacked
+#: body before any polygon is validated, so that a ZoneList at both caps validates
+#: in well under 50 ms on 2 cores (measured: 37 ms for 250 zones × 40 vertices,
+#: 11 ms for 10 × 1,000, on a loaded machine; tests/fuzz/test_decode_cost.py).
+MAX_ZONE_VERTICES_TOTAL: Final = 10_000
 #: Longest path accepted, poses.
 MAX_PATH_POSES: Final = 100_000
 #: Largest serialized distance field or map, bytes.
@@ -279,7 +290,8 @@ class ZoneList(Message):
     """The complete current set of forbidden zones (replaces the previous set)."""
 
     TAG: ClassVar[str] = "zone_list"
-    MAX_BYTES: ClassVar[int] = 32 * 1024 * 1024
+    #: MAX_ZONE_VERTICES_TOTAL float pairs (19 bytes each) + MAX_ZONES zone headers, rounded up.
+    MAX_BYTES: ClassVar[int] = 256 * 1024
     zones: Annotated[list[Zone], Field(max_length=MAX_ZONES)]
     frame: Name = "map"
 
@@ -423,6 +435,138 @@ def decode(
         raise MessageError(msg) from exc
 
 
+#: Longest tag accepted in the header, bytes.
+_MAX_TAG_BYTES: Final = 64
+
+
+class _Limits(TypedDict):
+    """Declared-length bounds for unpacking a body (msgpack checks them before allocating)."""
+
+    max_str_len: int
+    max_bin_len: int
+    max_array_len: int
+    max_map_len: int
+    max_ext_len: int
+
+
+_DEFAULT_LIMITS: Final = _Limits(
+    max_str_len=256, max_bin_len=0, max_array_len=16, max_map_len=128, max_ext_len=0
+)
+_BODY_LIMITS: Final[dict[type[Message], _Limits]] = {
+    Path: {**_DEFAULT_LIMITS, "max_array_len": MAX_PATH_POSES},
+    ZoneList: {**_DEFAULT_LIMITS, "max_array_len": max(MAX_ZONES, MAX_POLYGON_VERTICES)},
+    FieldMsg: {**_DEFAULT_LIMITS, "max_bin_len": MAX_GRID_BYTES},
+    MapMsg: {**_DEFAULT_LIMITS, "max_bin_len": MAX_GRID_BYTES},
+}
+
+
+def _header(data: memoryview) -> tuple[str, int]:
+    """``(tag, offset of the body)`` of ``[tag, body]``, read from the first bytes only.
+
+    Accepts the array header of 2 as fixarray, array 16 or array 32 and the tag as
+    fixstr, str 8, str 16 or str 32 of at most ``_MAX_TAG_BYTES`` bytes.
+    """
+    n = len(data)
+    if n < 2:
+        msg = "not a safenav message (expected [tag, body])"
+        raise MessageError(msg)
+    b0 = data[0]
+    if b0 == 0x92:
+        off = 1
+    elif b0 == 0xDC and n >= 3 and bytes(data[1:3]) == b"\x00\x02":
+        off = 3
+    elif b0 == 0xDD and n >= 5 and bytes(data[1:5]) == b"\x00\x00\x00\x02":
+        off = 5
+    else:
+        msg = "not a safenav message (expected [tag, body])"
+        raise MessageError(msg)
+    t0 = data[off] if off < n else -1
+    if 0xA0 <= t0 <= 0xBF:
+        size, off = t0 & 0x1F, off + 1
+    elif t0 in (0xD9, 0xDA, 0xDB):
+        width = {0xD9: 1, 0xDA: 2, 0xDB: 4}[t0]
+        size = int.from_bytes(data[off + 1 : off + 1 + width], "big")
+        off += 1 + width
+    else:
+        msg = "not a safenav message (expected [tag, body] with a string tag)"
+        raise MessageError(msg)
+    if size > _MAX_TAG_BYTES or off + size > n:
+        msg = f"bad message tag: {size} bytes declared, at most {_MAX_TAG_BYTES}"
+        raise MessageError(msg)
+    try:
+        tag = bytes(data[off : off + size]).decode("utf-8")
+    except UnicodeDecodeError as exc:
+        msg = f"bad message tag: not UTF-8 ({exc})"
+        raise MessageError(msg) from exc
+    return tag, off + size
+
+
+_LIMIT_NAMES: Final = {
+    "max_array_len": "a list",
+    "max_map_len": "a map",
+    "max_str_len": "a string",
+    "max_bin_len": "a byte string",
+    "max_ext_len": "an extension",
+}
+
+
+def _unpack_problem(exc: Exception) -> str:
+    """msgpack's error in words: ``"1001 exceeds max_array_len(1000)"`` names the bound."""
+    m = re.fullmatch(r"(\d+) exceeds (max_\w+_len)\((\d+)\)", str(exc))
+    if m is not None:
+        what = _LIMIT_NAMES.get(m[2], m[2])
+        return f"{what} of length {m[1]} exceeds this message's limit of {m[3]}"
+    return f"body is not msgpack: {type(exc).__name__} {exc}".rstrip()
+
+
+def _check_zone_vertices(body: memoryview) -> None:
+    """Refuse a ZoneList body declaring over MAX_ZONES zones or MAX_ZONE_VERTICES_TOTAL vertices.
+
+    Reads only msgpack headers (the polygons' declared lengths) and skips the
+    rest, stopping as soon as the total is over the cap, so the cost is bounded
+    by the cap, not by the message: nothing is unpacked into Python objects.
+    Malformed input ends the scan; the full unpack then reports it.
+    """
+    up = msgpack.Unpacker(raw=False, max_buffer_size=max(len(body), 1), **_BODY_LIMITS[ZoneList])
+    up.feed(body)
+    total = n_zones = 0
+
+    def header(read: Callable[[], int]) -> int | None:
+        try:
+            return read()
+        except ValueError:  # not a map/list here: skip the value, the validator says why
+            up.skip()
+            return None
+
+    try:
+        for _ in range(up.read_map_header()):
+            if up.unpack() != "zones" or (nz := header(up.read_array_header)) is None:
+                up.skip()
+                continue
+            if nz > MAX_ZONES:
+                msg = f"ZoneList: {nz} zones exceed the limit of {MAX_ZONES} zones per message"
+                raise MessageError(msg)
+            for _ in range(nz):
+                n_zones += 1
+                for _ in range(header(up.read_map_header) or 0):
+                    if up.unpack() != "polygon" or (nv := header(up.read_array_header)) is None:
+                        up.skip()
+                        continue
+                    total += nv
+                    if total > MAX_ZONE_VERTICES_TOTAL:
+                        msg = (
+                            f"ZoneList: more than {MAX_ZONE_VERTICES_TOTAL} vertices per message "
+                            f"(over the limit after {total} vertices in {n_zones} zones)"
+                        )
+                        raise MessageError(msg)
+                    for _ in range(nv):
+                        up.skip()
+    except MessageError:
+        raise
+    except Exception:  # malformed or truncated: msgpack.unpackb reports it next
+        return
+
+
 def _decode(
     data: bytes | bytearray | memoryview,
     expected: type[Message] | None,
@@ -436,18 +580,11 @@ def _decode(
         what = expected.__name__ if expected is not None else "message"
         msg = f"{what} of {len(data)} bytes exceeds the limit of {limit} bytes"
         raise MessageError(msg)
-    try:
-        obj = msgpack.unpackb(data, raw=False, strict_map_key=True, use_list=True)
-    except Exception as exc:
-        msg = f"not msgpack: {type(exc).__name__} {exc}".rstrip()
-        raise MessageError(msg) from exc
-    if not (isinstance(obj, list) and len(obj) == 2 and isinstance(obj[0], str)):
-        msg = "not a safenav message (expected [tag, body])"
-        raise MessageError(msg)
-    tag, body = obj
+    view = memoryview(data).cast("B")
+    tag, off = _header(view)
     cls = REGISTRY.get(tag)
     if cls is None:
-        msg = f"unknown message type tag {tag!r}"
+        msg = f"unknown message type tag {tag[:64]!r}"
         raise MessageError(msg)
     if expected is not None and cls is not expected:
         msg = f"expected {expected.__name__}, got {cls.__name__}"
@@ -455,6 +592,18 @@ def _decode(
     if len(data) > cls.MAX_BYTES:
         msg = f"{cls.__name__} of {len(data)} bytes exceeds the limit of {cls.MAX_BYTES} bytes"
         raise MessageError(msg)
+    if cls is ZoneList:
+        _check_zone_vertices(view[off:])
+    try:
+        body = msgpack.unpackb(
+            view[off:],
+            raw=False,
+            strict_map_key=True,
+            use_list=True,
+            **_BODY_LIMITS.get(cls, _DEFAULT_LIMITS),
+        )
+    except Exception as exc:
+        raise MessageError(f"{cls.__name__}: {_unpack_problem(exc)}") from exc
     if not isinstance(body, dict):
         msg = f"{cls.__name__}: body must be a map"
         raise MessageError(msg)

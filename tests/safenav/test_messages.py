@@ -120,7 +120,7 @@ def test_size_is_bounded_before_unpacking() -> None:
 
 def test_list_lengths_are_bounded() -> None:
     poly = [[float(i), float(i % 7)] for i in range(MAX_POLYGON_VERTICES + 1)]
-    with pytest.raises(MessageError, match="polygon"):
+    with pytest.raises(MessageError, match=r"ZoneList: a list of length 1001 exceeds this message's limit of 1000"):
         decode(_raw("zone_list", zones=[{"zone_id": "z", "polygon": poly}]))
     path = [[0.0, 0.0]] * (MAX_PATH_POSES + 1)
     with pytest.raises(MessageError):
@@ -139,3 +139,14 @@ def test_field_message_checks_its_checksum() -> None:
 def test_error_message_names_field_and_value() -> None:
     with pytest.raises(MessageError, match=r"Pose2D: x_m: .*finite.*nan"):
         decode(_raw("pose2d", x_m=math.nan, y_m=0.0))
+
+
+def test_other_encoders_headers_are_read() -> None:
+    """Array 16/32 headers and str 8/16/32 tags (other msgpack encoders) decode alike."""
+    body = msgpack.packb({"schema_version": 1, "x_m": 1.0, "y_m": 2.0}, use_bin_type=True)
+    for arr in (b"\x92", b"\xdc\x00\x02", b"\xdd\x00\x00\x00\x02"):
+        for tag in (b"\xa6pose2d", b"\xd9\x06pose2d", b"\xda\x00\x06pose2d"):
+            assert decode(arr + tag + body, Pose2D).y_m == 2.0
+    for bad in (b"\x93\xa6pose2d" + body, b"\x92\xc4\x06pose2d" + body, b"\x92\xd9\xffpose2d"):
+        with pytest.raises(MessageError, match="tag"):
+            decode(bad)
