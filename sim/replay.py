@@ -1,26 +1,45 @@
 """``safenav replay BAG``: run the safety filter offline on a ROS 2 recording.
 
-Reads a bag (rosbag2 MCAP or sqlite3, via rosbags' AnyReader): the pose topic
-(PoseWithCovarianceStamped, PoseStamped or Odometry; default the first of
-``/amcl_pose``, ``/pose``, ``/odom`` present), the command topic (Twist or
-TwistStamped; default ``/cmd_vel``) and the map (``/map`` OccupancyGrid in the
-bag, else ``--map MAP.yaml``). Each command is rotated into the map frame with
-the yaw of the latest pose at or before it (zero-order hold; commands more
-than ``pose_timeout_s`` after their pose are counted ``stale_pose`` and not
-filtered) and passed through :class:`SafetyFilterCore` at that pose.
+The bag is a bare ``.mcap`` file or a rosbag2 folder (MCAP or sqlite3), read
+by :mod:`safenav.ros2.bag`. For every command:
 
-Output (``--out DIR``): ``replay.json`` — counts, the fraction of commands the
-filter changed by more than ``threshold_mps``, max / mean ``‖u_safe − u_ref‖``
-and every changed command (t, x̂, u_ref, u_safe, h) — and ``replay.png``: the
-map with the trajectory and where (colour: how much) the filter intervened,
-and ``‖u_ref‖``, ``‖u_safe‖`` and ``h(x̂)`` over time.
+- **its time** is its header stamp (TwistStamped, Odometry), else its log time;
+- **the robot's pose** at that time comes from TF the way Nav2 composes it:
+  ``map→odom`` (localization: AMCL's correction, held between its updates for
+  at most ``pose_timeout_s``) ∘ ``odom→base_link`` (odometry, interpolated
+  between samples at most ``odom_timeout_s`` apart), both interpolated to the
+  command's time (:class:`safenav.ros2.tf.PlanarTf`). Where TF does not give
+  it, the latest message of the pose topic (default the first of
+  ``/amcl_pose``, ``/pose``, ``/odom`` present) at or before the command, if
+  not older than ``pose_timeout_s``; else the command is counted
+  (``no_pose``/``stale_pose``) and not filtered. The defaults suit AMCL-rate
+  localization (≈ 1–2 Hz): a 2 s hold, 0.25 s odometry gaps;
+- **the command** is ``cmd_topic``: Twist or TwistStamped (``/cmd_vel``), or,
+  when it names an Odometry topic (``--cmd-topic /odom``), its twist — the
+  *measured* velocity, not what was commanded (said in the output); body frame,
+  rotated into the map frame with the pose's yaw;
+
+and is passed through :class:`SafetyFilterCore` at that pose.
+
+The map is ``--map MAP.yaml`` or ``/map`` in the bag. Before filtering, the
+replay checks that the map is the robot's: it refuses (ConfigError naming the
+map and the numbers) when fewer than ``min_map_coverage`` (0.9) of the
+command poses lie within the map's extent or more than ``max_in_obstacles``
+(0.5) of them lie inside obstacles (d ≤ 0); ``check_map=False``
+(``--no-map-check``) replays anyway.
+
+Output (``--out DIR``): ``replay.json`` — the sources (pose, commands), counts,
+the map check, the fraction of commands the filter changed by more than
+``threshold_mps``, max / mean ``‖u_safe − u_ref‖`` and every changed command
+(t, x̂, u_ref, u_safe, h) — and ``replay.png``: the map with the trajectory and
+where (colour: how much) the filter intervened, and ``‖u_ref‖``, ``‖u_safe‖``
+and ``h(x̂)`` over time.
 """
 
 from __future__ import annotations
 
 import argparse
 import bisect
-import json
 import logging
 import math
 from collections.abc import Sequence
@@ -35,8 +54,12 @@ from robot.safety_filter.rcbf import FilterStatus as SolveStatus
 from robot.safety_filter.rcbf import RcbfParams
 from safenav.errors import ConfigError, SafenavError, TrajectoryError
 from safenav.field import DistanceField
+from safenav.io import atomic_write_json
 from safenav.maps import OccupancyMap, load_map_yaml
+from safenav.messages import Pose2D
 from safenav.ros2 import convert
+from safenav.ros2.bag import Bag, open_bag
+from safenav.ros2.tf import PlanarTf
 
 log = logging.getLogger(__name__)
 
@@ -46,13 +69,16 @@ POSE_TYPES = (
     "nav_msgs/msg/Odometry",
 )
 CMD_TYPES = ("geometry_msgs/msg/Twist", "geometry_msgs/msg/TwistStamped")
+ODOM_TYPE = "nav_msgs/msg/Odometry"
+TF_TYPE = "tf2_msgs/msg/TFMessage"
 DEFAULT_POSE_TOPICS = ("/amcl_pose", "/pose", "/odom")
+MEASURED = "measured velocity (Odometry twist), not commands"
 _BAD = (SolveStatus.INVALID_INPUT, SolveStatus.SOLVER_ERROR, SolveStatus.INFEASIBLE)
 
 
 @dataclass(frozen=True)
 class ReplayOptions:
-    """What to read and how to filter (ε, β, γ in m / – / m; α in 1/s)."""
+    """What to read and how to filter (ε, β, γ in m / – / m; α in 1/s; times in s)."""
 
     pose_topic: str | None = None
     cmd_topic: str = "/cmd_vel"
@@ -63,8 +89,26 @@ class ReplayOptions:
     gamma_m: float = 0.29
     alpha_per_s: float = 1.0
     v_max_mps: float | None = None
-    pose_timeout_s: float = 0.5
+    pose_timeout_s: float = 2.0
+    odom_timeout_s: float = 0.25
     threshold_mps: float = 0.01
+    use_tf: bool = True
+    map_frame: str = "map"
+    odom_frame: str = "odom"
+    base_frame: str = "base_link"
+    check_map: bool = True
+    min_map_coverage: float = 0.9
+    max_in_obstacles: float = 0.5
+
+    def __post_init__(self) -> None:
+        for name in ("pose_timeout_s", "odom_timeout_s"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v > 0.0):
+                raise ConfigError("must be a time > 0 s", field=f"replay.{name}", value=v)
+        for name in ("min_map_coverage", "max_in_obstacles"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and 0.0 <= v <= 1.0):
+                raise ConfigError("must be a fraction in [0, 1]", field=f"replay.{name}", value=v)
 
 
 @dataclass
@@ -83,6 +127,9 @@ class ReplayReport:
     counts: dict[str, int] = field(default_factory=dict)
     poses_xy_m: list[tuple[float, float]] = field(default_factory=list)
     threshold_mps: float = 0.01
+    pose_source: str = ""
+    cmd_source: str = "commands"
+    map_check: dict[str, Any] = field(default_factory=dict)
 
     def delta(self) -> np.ndarray[Any, np.dtype[np.float64]]:
         """``‖u_safe − u_ref‖`` (m/s) per filtered command."""
@@ -97,8 +144,11 @@ class ReplayReport:
         return {
             "bag": self.bag,
             "pose_topic": self.pose_topic,
+            "pose_source": self.pose_source,
             "cmd_topic": self.cmd_topic,
+            "cmd_source": self.cmd_source,
             "map": self.map_source,
+            "map_check": self.map_check,
             "counts": {**self.counts, "filtered": len(d), "changed": len(changed)},
             "changed_fraction": float(len(changed) / len(d)) if len(d) else 0.0,
             "max_change_mps": float(d.max()) if len(d) else 0.0,
@@ -120,43 +170,80 @@ class ReplayReport:
         }
 
 
-def _read(bag: Path, opts: ReplayOptions) -> tuple[list[Any], list[Any], Any | None, str, str]:
-    from rosbags.highlevel import AnyReader, AnyReaderError  # noqa: PLC0415
+@dataclass
+class _Recording:
+    """What the replay needs from the bag, read once."""
 
-    if not bag.exists():
-        raise TrajectoryError(f"{bag}: no such bag file or folder")
-    try:
-        reader = AnyReader([bag])
-        reader.open()
-    except (AnyReaderError, OSError) as exc:
-        raise TrajectoryError(f"{bag}: not a readable ROS bag: {exc}") from exc
-    try:
-        topics = {c.topic: c.msgtype for c in reader.connections}
-        pose_topic = opts.pose_topic or next((t for t in DEFAULT_POSE_TOPICS if t in topics), "")
-        if topics.get(pose_topic) not in POSE_TYPES:
-            have = ", ".join(f"{t} ({m})" for t, m in sorted(topics.items()))
-            raise TrajectoryError(
-                f"{bag}: no pose topic {pose_topic or '/amcl_pose'} (topics: {have})"
-            )
-        if topics.get(opts.cmd_topic) not in CMD_TYPES:
-            raise TrajectoryError(f"{bag}: no Twist/TwistStamped topic {opts.cmd_topic}")
-        poses: list[Any] = []
-        cmds: list[Any] = []
-        grid: Any | None = None
-        wanted = [
-            c for c in reader.connections if c.topic in (pose_topic, opts.cmd_topic, opts.map_topic)
-        ]
-        for conn, t_ns, raw in reader.messages(connections=wanted):
-            msg = reader.deserialize(raw, conn.msgtype)
-            if conn.topic == pose_topic:
-                poses.append((t_ns * 1e-9, msg))
-            elif conn.topic == opts.cmd_topic:
-                cmds.append((t_ns * 1e-9, msg))
-            elif grid is None and conn.msgtype == "nav_msgs/msg/OccupancyGrid":
-                grid = msg
-        return poses, cmds, grid, pose_topic, opts.cmd_topic
-    finally:
-        reader.close()
+    bag: Bag
+    cmd_topic: str
+    cmd_source: str
+    pose_topic: str
+    cmds: list[tuple[float, Any]] = field(default_factory=list)
+    poses: list[tuple[float, Pose2D]] = field(default_factory=list)
+    tf: PlanarTf = field(default_factory=PlanarTf)
+    grid: Any | None = None
+
+
+def _msg_time(msg: Any, log_time_ns: int) -> float:
+    header = getattr(msg, "header", None)
+    if header is not None and (header.stamp.sec or header.stamp.nanosec):
+        return convert.stamp_s(header)
+    return log_time_ns * 1e-9
+
+
+def _read(path: Path, opts: ReplayOptions) -> _Recording:
+    bag = open_bag(path)
+    have = bag.describe()
+    cmd_type = bag.topics.get(opts.cmd_topic)
+    if cmd_type not in (*CMD_TYPES, ODOM_TYPE):
+        odoms = bag.of_type(ODOM_TYPE)
+        hint = f"; to replay the measured velocity, --cmd-topic {odoms[0]}" if odoms else ""
+        raise TrajectoryError(
+            f"{bag.path}: no Twist/TwistStamped (or Odometry) topic {opts.cmd_topic}; "
+            f"topics in the bag: {have}{hint}"
+        )
+    pose_topic = opts.pose_topic or next(
+        (t for t in DEFAULT_POSE_TOPICS if bag.topics.get(t) in POSE_TYPES), ""
+    )
+    if opts.pose_topic is not None and bag.topics.get(pose_topic) not in POSE_TYPES:
+        raise TrajectoryError(
+            f"{bag.path}: no pose topic {pose_topic} (PoseWithCovarianceStamped, PoseStamped "
+            f"or Odometry); topics in the bag: {have}"
+        )
+    tf_topics = (
+        [t for t in ("/tf", "/tf_static") if bag.topics.get(t) == TF_TYPE] if opts.use_tf else []
+    )
+    if not tf_topics and not pose_topic:
+        raise TrajectoryError(
+            f"{bag.path}: no pose: neither /tf nor a pose topic "
+            f"({', '.join(DEFAULT_POSE_TOPICS)}); topics in the bag: {have}"
+        )
+    rec = _Recording(
+        bag, opts.cmd_topic, MEASURED if cmd_type == ODOM_TYPE else "commands", pose_topic
+    )
+    grid_topic = (
+        opts.map_topic if bag.topics.get(opts.map_topic) == "nav_msgs/msg/OccupancyGrid" else None
+    )
+    wanted = {opts.cmd_topic, *tf_topics, *([pose_topic] if pose_topic else [])}
+    if grid_topic and opts.map_yaml is None:
+        wanted.add(grid_topic)
+    n_pose = 0
+    for m in bag.messages(wanted):
+        if m.topic in tf_topics:
+            rec.tf.add_message(m.msg, static=m.topic == "/tf_static")
+        if m.topic == opts.cmd_topic:
+            rec.cmds.append((_msg_time(m.msg, m.log_time_ns), m.msg))
+        if m.topic == pose_topic:
+            t = _msg_time(m.msg, m.log_time_ns)
+            pose = convert.pose_from_ros(m.msg, seq=n_pose, stamp=t)
+            n_pose += 1
+            if pose is not None:
+                rec.poses.append((t, pose))
+        if m.topic == grid_topic and rec.grid is None:
+            rec.grid = m.msg
+    rec.cmds.sort(key=lambda c: c[0])
+    rec.poses.sort(key=lambda p: p[0])
+    return rec
 
 
 def _field(
@@ -174,52 +261,131 @@ def _field(
     return DistanceField.from_map(occ), occ, f"{opts.map_topic} (in the bag)"
 
 
+def _pose_at(
+    rec: _Recording, t: float, opts: ReplayOptions, times: list[float]
+) -> tuple[tuple[float, float, float] | None, str]:
+    """``((x, y, yaw), source)`` at ``t``; source ``tf``, the pose topic, ``stale`` or ``none``."""
+    if rec.tf.has(opts.map_frame, opts.odom_frame) and rec.tf.has(opts.odom_frame, opts.base_frame):
+        p = rec.tf.pose(
+            t,
+            map_frame=opts.map_frame,
+            odom_frame=opts.odom_frame,
+            base_frame=opts.base_frame,
+            localization_hold_s=opts.pose_timeout_s,
+            odom_gap_s=opts.odom_timeout_s,
+        )
+        if p is not None:
+            return p, "tf"
+    i = bisect.bisect_right(times, t) - 1
+    if i < 0:
+        return None, "none"
+    tp, pose = rec.poses[i]
+    if t - tp > opts.pose_timeout_s:
+        return None, "stale"
+    return (pose.x_m, pose.y_m, pose.yaw_rad), rec.pose_topic
+
+
+def check_map(
+    xy_m: np.ndarray[Any, np.dtype[np.float64]],
+    occ: OccupancyMap,
+    field_: DistanceField,
+    opts: ReplayOptions,
+    source: str,
+) -> dict[str, Any]:
+    """The map check (see the module docstring); raises ConfigError when it fails."""
+    n = len(xy_m)
+    if n == 0:
+        return {"poses": 0}
+    x0, y0, x1, y1 = occ.bounds
+    inside = (xy_m[:, 0] >= x0) & (xy_m[:, 0] <= x1) & (xy_m[:, 1] >= y0) & (xy_m[:, 1] <= y1)
+    d = field_.query_many(xy_m[:, 0], xy_m[:, 1])[0]
+    in_obst = inside & (np.asarray(d) <= 0.0)
+    res = {
+        "poses": n,
+        "in_map_fraction": round(float(inside.mean()), 4),
+        "in_obstacles_fraction": round(float(in_obst.mean()), 4),
+        "min_map_coverage": opts.min_map_coverage,
+        "max_in_obstacles": opts.max_in_obstacles,
+        "checked": opts.check_map,
+    }
+    if not opts.check_map:
+        return res
+    why = []
+    if res["in_map_fraction"] < opts.min_map_coverage:
+        why.append(
+            f"only {100 * res['in_map_fraction']:.1f} % of the {n} poses lie within its extent "
+            f"[{x0:g}, {x1:g}] × [{y0:g}, {y1:g}] m (needs ≥ {100 * opts.min_map_coverage:g} %)"
+        )
+    if res["in_obstacles_fraction"] > opts.max_in_obstacles:
+        why.append(
+            f"the robot sits inside obstacles at {100 * res['in_obstacles_fraction']:.1f} % of "
+            f"the poses (at most {100 * opts.max_in_obstacles:g} %)"
+        )
+    if why:
+        raise ConfigError(
+            f"is not the map of this recording: {'; '.join(why)}. Give the robot's map with "
+            "--map, or --no-map-check to replay anyway",
+            source=source,
+            field="--map",
+        )
+    return res
+
+
 def replay(bag: str | Path, opts: ReplayOptions | None = None) -> tuple[ReplayReport, OccupancyMap]:
     """Filter every recorded command offline; see the module docstring."""
     opts = opts if opts is not None else ReplayOptions()
     bag = Path(bag)
-    poses, cmds, grid, pose_topic, cmd_topic = _read(bag, opts)
-    field_, occ, src = _field(grid, opts, bag)
+    rec = _read(bag, opts)
+    field_, occ, src = _field(rec.grid, opts, bag)
+    times = [t for t, _ in rec.poses]
+    counts = {
+        "commands": len(rec.cmds),
+        "poses": len(rec.poses),
+        "no_pose": 0,
+        "stale_pose": 0,
+        "invalid": 0,
+        "pose_from_tf": 0,
+        "pose_from_topic": 0,
+    }
+    steps: list[tuple[float, tuple[float, float, float], tuple[float, float]]] = []
+    for t, msg in rec.cmds:
+        pose, how = _pose_at(rec, t, opts, times)
+        if pose is None:
+            counts["stale_pose" if how == "stale" else "no_pose"] += 1
+            continue
+        counts["pose_from_tf" if how == "tf" else "pose_from_topic"] += 1
+        parts = convert.twist_parts(msg.twist if rec.cmd_source == MEASURED else msg)
+        if parts is None:
+            counts["invalid"] += 1
+            continue
+        steps.append((t, pose, convert.body_to_map(parts[0], parts[1], pose[2])))
+    xy = np.asarray([p[:2] for _, p, _ in steps], dtype=np.float64).reshape(-1, 2)
+    map_check = check_map(xy, occ, field_, opts, src)
     params = RcbfParams(
         epsilon=opts.epsilon_m, beta=opts.beta, gamma=opts.gamma_m, alpha=opts.alpha_per_s,
         field_margin_m=field_.margin, v_max_mps=opts.v_max_mps,
     )  # fmt: skip
     core = SafetyFilterCore(params, field_)
-    rep = ReplayReport(str(bag), pose_topic, cmd_topic, src, threshold_mps=opts.threshold_mps)
-    est = [(t, convert.pose_from_ros(m, seq=i, stamp=t)) for i, (t, m) in enumerate(poses)]
-    est2 = [(t, p) for t, p in est if p is not None]
-    rep.poses_xy_m = [(p.x_m, p.y_m) for _, p in est2]
-    times = [t for t, _ in est2]
-    counts = {
-        "commands": len(cmds),
-        "poses": len(est2),
-        "no_pose": 0,
-        "stale_pose": 0,
-        "invalid": 0,
-    }
-    for t, msg in cmds:
-        i = bisect.bisect_right(times, t) - 1
-        if i < 0:
-            counts["no_pose"] += 1
-            continue
-        tp, pose = est2[i]
-        assert pose is not None
-        if t - tp > opts.pose_timeout_s:
-            counts["stale_pose"] += 1
-            continue
-        parts = convert.twist_parts(msg)
-        if parts is None:
-            counts["invalid"] += 1
-            continue
-        u_ref = convert.body_to_map(parts[0], parts[1], pose.yaw_rad)
-        res = core.step(pose.x_m, pose.y_m, u_ref)
+    pose_source = (
+        f"tf {opts.map_frame}→{opts.odom_frame}→{opts.base_frame}"
+        + (f", {rec.pose_topic} where TF has no pose" if rec.pose_topic else "")
+        if counts["pose_from_tf"]
+        else rec.pose_topic
+    )
+    rep = ReplayReport(
+        str(bag), rec.pose_topic, rec.cmd_topic, src, threshold_mps=opts.threshold_mps,
+        pose_source=pose_source, cmd_source=rec.cmd_source, map_check=map_check,
+    )  # fmt: skip
+    rep.poses_xy_m = [(float(x), float(y)) for x, y in xy]
+    for t, (x, y, _yaw), u_ref in steps:
+        res = core.step(x, y, u_ref)
         if res.status in _BAD:
             counts["invalid"] += 1
             u = (0.0, 0.0)
         else:
             u = (float(res.u[0]), float(res.u[1]))
         rep.t_s.append(t)
-        rep.xy_m.append((pose.x_m, pose.y_m))
+        rep.xy_m.append((x, y))
         rep.u_ref.append(u_ref)
         rep.u_safe.append(u)
         rep.h_m.append(float(res.h) if math.isfinite(res.h) else math.nan)
@@ -301,7 +467,7 @@ def run(bag: str | Path, out: str | Path, opts: ReplayOptions | None = None) -> 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     doc = rep.to_json()
-    (out / "replay.json").write_text(json.dumps(doc, indent=2), encoding="utf-8")
+    atomic_write_json(out / "replay.json", doc)
     figure(rep, occ, out / "replay.png")
     return doc
 
@@ -310,11 +476,47 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="safenav replay", description="Run the filter offline on a ROS 2 bag."
     )
-    p.add_argument("bag", help="rosbag2 folder, .mcap or .db3")
+    p.add_argument("bag", help="a bare .mcap file, or a rosbag2 folder (or its .db3)")
     p.add_argument("--out", default="out/replay", help="output folder (replay.json, replay.png)")
     p.add_argument("--map", dest="map_yaml", help="map_server YAML (default: /map in the bag)")
-    p.add_argument("--pose-topic", help="pose topic (default: /amcl_pose, /pose or /odom)")
-    p.add_argument("--cmd-topic", default="/cmd_vel")
+    p.add_argument(
+        "--pose-topic",
+        help="pose where TF has none (default: /amcl_pose, /pose or /odom, the first present)",
+    )
+    p.add_argument(
+        "--cmd-topic",
+        default="/cmd_vel",
+        help="Twist/TwistStamped commands, or an Odometry topic: its measured velocity",
+    )
+    p.add_argument("--no-tf", action="store_true", help="ignore /tf: poses from --pose-topic only")
+    p.add_argument("--map-frame", default="map")
+    p.add_argument("--odom-frame", default="odom")
+    p.add_argument("--base-frame", default="base_link")
+    p.add_argument(
+        "--pose-timeout",
+        type=float,
+        default=2.0,
+        help="max age of the localization (map→odom or the pose topic) at a command, s (default 2)",
+    )
+    p.add_argument(
+        "--odom-timeout",
+        type=float,
+        default=0.25,
+        help="max gap between odom→base samples interpolated across, s (default 0.25)",
+    )
+    p.add_argument(
+        "--min-map-coverage",
+        type=float,
+        default=0.9,
+        help="refuse a map whose extent holds fewer of the poses than this fraction (0.9)",
+    )
+    p.add_argument(
+        "--max-in-obstacles",
+        type=float,
+        default=0.5,
+        help="refuse a map with more of the poses inside obstacles than this fraction (0.5)",
+    )
+    p.add_argument("--no-map-check", action="store_true", help="replay even on a map that fails")
     p.add_argument("--epsilon", type=float, default=0.25, help="ε, m")
     p.add_argument("--beta", type=float, default=0.95, help="β")
     p.add_argument("--gamma", type=float, default=0.29, help="γ, m")
@@ -324,23 +526,30 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """``safenav replay BAG [--out DIR] [...]``; prints a one-line summary, returns 0 (2 on error)."""  # noqa: E501
+    """``safenav replay BAG [--out DIR] [...]``; prints a summary, returns 0 (2 on error)."""
     args = build_parser().parse_args(list(argv) if argv is not None else None)
-    opts = ReplayOptions(
-        pose_topic=args.pose_topic, cmd_topic=args.cmd_topic,
-        map_yaml=Path(args.map_yaml) if args.map_yaml else None,
-        epsilon_m=args.epsilon, beta=args.beta, gamma_m=args.gamma, alpha_per_s=args.alpha,
-        v_max_mps=args.v_max,
-    )  # fmt: skip
     try:
+        opts = ReplayOptions(
+            pose_topic=args.pose_topic, cmd_topic=args.cmd_topic,
+            map_yaml=Path(args.map_yaml) if args.map_yaml else None,
+            epsilon_m=args.epsilon, beta=args.beta, gamma_m=args.gamma, alpha_per_s=args.alpha,
+            v_max_mps=args.v_max, pose_timeout_s=args.pose_timeout,
+            odom_timeout_s=args.odom_timeout, use_tf=not args.no_tf, map_frame=args.map_frame,
+            odom_frame=args.odom_frame, base_frame=args.base_frame,
+            check_map=not args.no_map_check, min_map_coverage=args.min_map_coverage,
+            max_in_obstacles=args.max_in_obstacles,
+        )  # fmt: skip
         doc = run(args.bag, args.out, opts)
     except SafenavError as exc:
         print(f"safenav replay: error: {' '.join(str(exc).split())}")
         return 2
     c = doc["counts"]
+    print(f"poses: {doc['pose_source']}; replayed: {doc['cmd_topic']} ({doc['cmd_source']})")
     print(
-        f"{c['filtered']} commands filtered, {c['changed']} changed"
-        f" ({100 * doc['changed_fraction']:.1f} %), max change {doc['max_change_mps']:.3f} m/s"
+        f"{c['commands']} messages, {c['filtered']} filtered, {c['stale_pose']} with a stale pose,"
+        f" {c['no_pose']} without a pose; {c['changed']} changed"
+        f" ({100 * doc['changed_fraction']:.1f} %), max change {doc['max_change_mps']:.3f} m/s,"
+        f" min h(x̂) {doc['min_h_m'] if doc['min_h_m'] is None else round(doc['min_h_m'], 3)} m"
         f" -> {Path(args.out) / 'replay.json'}"
     )
     return 0

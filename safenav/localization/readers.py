@@ -14,11 +14,10 @@ from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
-from rosbags.highlevel import AnyReader, AnyReaderError
-from rosbags.typesys import Stores, get_typestore
 
 from safenav.errors import TrajectoryError
 from safenav.localization.trajectory import Trajectory
+from safenav.ros2.bag import open_bag
 
 log = logging.getLogger(__name__)
 
@@ -186,47 +185,40 @@ def read_bag(path: str | Path, topic: str | None) -> Trajectory:
 
     The topic must carry ``geometry_msgs/msg/PoseStamped``,
     ``geometry_msgs/msg/PoseWithCovarianceStamped`` or ``nav_msgs/msg/Odometry``;
-    times are the messages' header stamps (s). ``path`` is the bag directory
-    (or its ``.mcap`` / ``.db3`` file, or a ROS 1 ``.bag``).
+    times are the messages' header stamps (s). ``path`` is a bare ``.mcap``
+    file (no ``metadata.yaml`` needed), a rosbag2 folder (or its ``.db3``), or
+    a ROS 1 ``.bag`` (:func:`safenav.ros2.bag.open_bag`).
     """
     p = Path(path)
-    if not p.exists():
-        raise TrajectoryError(f"{p}: bag not found")
-    bag_path = p.parent if p.is_file() and p.suffix in (".mcap", ".db3") else p
-    try:
-        reader = AnyReader([bag_path], default_typestore=get_typestore(Stores.ROS2_HUMBLE))
-        with reader:
-            usable = {c.topic: c.msgtype for c in reader.connections if c.msgtype in BAG_TYPES}
-            if topic is None:
-                if len(usable) != 1:
-                    raise TrajectoryError(
-                        f"{p}: name the topic with --topic; pose topics in the bag: "
-                        f"{_topic_list(usable)}"
-                    )
-                topic = next(iter(usable))
-            conns = [c for c in reader.connections if c.topic == topic]
-            if not conns:
-                raise TrajectoryError(
-                    f"{p}: unknown topic {topic!r}; pose topics in the bag: {_topic_list(usable)}"
-                )
-            msgtype = conns[0].msgtype
-            if msgtype not in BAG_TYPES:
-                raise TrajectoryError(
-                    f"{p}: topic {topic!r} carries {msgtype}, not one of {', '.join(BAG_TYPES)}"
-                )
-            src = f"{p} [{topic}]"
-            t: list[float] = []
-            pos: list[list[float]] = []
-            for conn, _ts, raw in reader.messages(connections=conns):
-                msg = reader.deserialize(raw, conn.msgtype)
-                pose: Any = msg
-                for attr in BAG_TYPES[msgtype]:
-                    pose = getattr(pose, attr)
-                q = pose.position
-                t.append(_stamp_s(msg))
-                pos.append([float(q.x), float(q.y), float(q.z)])
-    except AnyReaderError as exc:
-        raise TrajectoryError(f"{p}: cannot read the bag: {exc}") from None
+    bag = open_bag(p)
+    usable = {t: m for t, m in bag.topics.items() if m in BAG_TYPES}
+    if topic is None:
+        if len(usable) != 1:
+            raise TrajectoryError(
+                f"{p}: name the topic with --topic; pose topics in the bag: "
+                f"{_topic_list(usable)}; all topics: {bag.describe()}"
+            )
+        topic = next(iter(usable))
+    if topic not in bag.topics:
+        raise TrajectoryError(
+            f"{p}: unknown topic {topic!r}; pose topics in the bag: {_topic_list(usable)}; "
+            f"all topics: {bag.describe()}"
+        )
+    msgtype = bag.topics[topic]
+    if msgtype not in BAG_TYPES:
+        raise TrajectoryError(
+            f"{p}: topic {topic!r} carries {msgtype}, not one of {', '.join(BAG_TYPES)}"
+        )
+    src = f"{p} [{topic}]"
+    t: list[float] = []
+    pos: list[list[float]] = []
+    for m in bag.messages([topic]):
+        pose: Any = m.msg
+        for attr in BAG_TYPES[msgtype]:
+            pose = getattr(pose, attr)
+        q = pose.position
+        t.append(_stamp_s(m.msg))
+        pos.append([float(q.x), float(q.y), float(q.z)])
     if not t:
         raise TrajectoryError(f"{src}: the topic has no messages")
     # "pose i" in messages = the i-th message on the topic

@@ -1,0 +1,302 @@
+"""Generate the shipped *synthetic* Nav2 recording: a TurtleBot-4-like run as one bare MCAP file.
+
+Same structure as a real TurtleBot 4 run under Nav2 recorded with
+``ros2 bag record -s mcap`` and copied out of its folder (no ``metadata.yaml``):
+97 s, ``/amcl_pose`` (PoseWithCovarianceStamped, 135 messages ≈ 1.4 Hz,
+offered transient_local depth 1), ``/odom`` (Odometry, 2,639 ≈ 27 Hz, reliable,
+volatile), ``/tf`` (5,422 messages: ``map→odom`` ≈ 9.5 Hz, ``odom→base_link``
+≈ 27 Hz, the wheel joints), ``/tf_static`` (``base_link→base_footprint`` and
+sensor frames); no ``/cmd_vel``, no ``/map``. The robot (differential drive:
+turns in place, drives at 0.2 m/s) tours a 10 m × 8 m room at x ∈ [8, 18] m —
+a world the shipped TurtleBot3 map does not cover — and passes a shelf at
+0.4 m, inside γ + ε of the paper's filter (0.54 m). Odometry drifts (0.4 %/m in
+scale, a slow yaw drift); AMCL's estimate has ≈ 3 cm noise; ``map→odom`` is
+AMCL's correction, held between its updates. The room's map is written beside
+the bag (``map.yaml``, ``map.pgm``, 0.05 m). Deterministic: the same seed gives
+the same messages.
+
+    python scripts/make_nav2_example.py [--out sim/data/nav2] [--seed 13]
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import math
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from mcap.writer import CompressionType, Writer
+from shapely.geometry import box
+
+from safenav.maps import occupancy_from_polygons, save_map_yaml
+from safenav.ros2 import convert, wire
+from safenav.ros2.tf import Planar, compose
+
+OUT_DIR = Path(__file__).resolve().parent.parent / "sim" / "data" / "nav2"
+BAG_NAME = "turtlebot4_nav2_synthetic.mcap"
+T0_NS = 1_731_000_000_000_000_000
+DURATION_S = 97.0
+N_AMCL, N_ODOM, N_MAP_ODOM = 135, 2639, 922
+N_TF = 5422
+N_WHEELS = N_TF - N_ODOM - N_MAP_ODOM
+ROOM = (8.0, -2.0, 18.0, 6.0)
+WALL_M = 0.15
+OBSTACLES = [box(12.3, -0.6, 13.3, 2.6), box(15.3, 3.3, 15.9, 3.9)]  # shelf, pillar
+ROUTE = [(9.2, -1.0), (11.9, -1.0), (11.9, 4.6), (14.6, 4.6), (14.6, 0.9), (16.8, 0.9)]
+SPEED_MPS = 0.2
+TURN_RPS = 0.6
+START_PAUSE_S = 3.0
+
+QOS_VOLATILE = (
+    "- history: keep_last\n  depth: 10\n  reliability: reliable\n  durability: volatile\n"
+    "  deadline: {sec: 0, nsec: 0}\n  lifespan: {sec: 0, nsec: 0}\n  liveliness: automatic\n"
+    "  liveliness_lease_duration: {sec: 0, nsec: 0}\n  avoid_ros_namespace_conventions: false\n"
+)
+QOS_LATCHED_1 = QOS_VOLATILE.replace("depth: 10", "depth: 1").replace(
+    "durability: volatile", "durability: transient_local"
+)
+
+
+def route_pose(t_s: float) -> tuple[Planar, float, float]:
+    """The true base pose in the map at ``t_s`` and the body twist ``(v, ω)``."""
+    t = t_s - START_PAUSE_S
+    heading = 0.0
+    x, y = ROUTE[0]
+    if t <= 0:
+        return (x, y, heading), 0.0, 0.0
+    for (x0, y0), (x1, y1) in itertools.pairwise(ROUTE):
+        target = math.atan2(y1 - y0, x1 - x0)
+        d = math.atan2(math.sin(target - heading), math.cos(target - heading))
+        t_turn = abs(d) / TURN_RPS
+        if t < t_turn:
+            return (
+                (x0, y0, heading + math.copysign(TURN_RPS * t, d)),
+                0.0,
+                math.copysign(TURN_RPS, d),
+            )
+        t -= t_turn
+        heading = target
+        length = math.hypot(x1 - x0, y1 - y0)
+        if t < length / SPEED_MPS:
+            s = SPEED_MPS * t / length
+            return (x0 + s * (x1 - x0), y0 + s * (y1 - y0), heading), SPEED_MPS, 0.0
+        t -= length / SPEED_MPS
+    x, y = ROUTE[-1]
+    return (x, y, heading), 0.0, 0.0
+
+
+def _inverse(a: Planar) -> Planar:
+    c, s = math.cos(a[2]), math.sin(a[2])
+    return (-(c * a[0] + s * a[1]), s * a[0] - c * a[1], -a[2])
+
+
+def odom_drift(t_s: float) -> Planar:
+    """``map→odom`` of the true run: where the odometry frame has drifted to by ``t_s``."""
+    return (0.004 * t_s * 0.2, -0.002 * t_s * 0.2, 0.0006 * t_s)
+
+
+def _stamp(ts_ns: int) -> Any:
+    return convert.header(ts_ns, "").stamp
+
+
+def _quat(yaw: float) -> Any:
+    q = wire.msg_class("geometry_msgs/msg/Quaternion")
+    return q(x=0.0, y=0.0, z=math.sin(yaw / 2.0), w=math.cos(yaw / 2.0))
+
+
+def _transform(ts_ns: int, parent: str, child: str, p: Planar, z: float = 0.0) -> Any:
+    ts = wire.typestore("jazzy").types
+    return ts["geometry_msgs/msg/TransformStamped"](
+        header=convert.header(ts_ns, parent),
+        child_frame_id=child,
+        transform=ts["geometry_msgs/msg/Transform"](
+            translation=ts["geometry_msgs/msg/Vector3"](x=p[0], y=p[1], z=z), rotation=_quat(p[2])
+        ),
+    )
+
+
+def _tf(transforms: list[Any]) -> Any:
+    return wire.msg_class("tf2_msgs/msg/TFMessage")(transforms=transforms)
+
+
+def _pose(p: Planar) -> Any:
+    return wire.msg_class("geometry_msgs/msg/Pose")(
+        position=wire.msg_class("geometry_msgs/msg/Point")(x=p[0], y=p[1], z=0.0),
+        orientation=_quat(p[2]),
+    )
+
+
+def _odometry(ts_ns: int, p: Planar, v: float, w: float) -> Any:
+    ts = wire.typestore("jazzy").types
+    v3 = ts["geometry_msgs/msg/Vector3"]
+    cov = np.diag([1e-3, 1e-3, 1e6, 1e6, 1e6, 1e-2]).ravel()
+    return ts["nav_msgs/msg/Odometry"](
+        header=convert.header(ts_ns, "odom"),
+        child_frame_id="base_link",
+        pose=ts["geometry_msgs/msg/PoseWithCovariance"](pose=_pose(p), covariance=cov),
+        twist=ts["geometry_msgs/msg/TwistWithCovariance"](
+            twist=ts["geometry_msgs/msg/Twist"](
+                linear=v3(x=v, y=0.0, z=0.0), angular=v3(x=0.0, y=0.0, z=w)
+            ),
+            covariance=cov,
+        ),
+    )
+
+
+def _amcl(ts_ns: int, p: Planar, sigma_m: float) -> Any:
+    ts = wire.typestore("jazzy").types
+    cov = np.zeros(36)
+    cov[0] = cov[7] = sigma_m**2
+    cov[35] = 0.01
+    return ts["geometry_msgs/msg/PoseWithCovarianceStamped"](
+        header=convert.header(ts_ns, "map"),
+        pose=ts["geometry_msgs/msg/PoseWithCovariance"](pose=_pose(p), covariance=cov),
+    )
+
+
+def messages(seed: int) -> list[tuple[str, str, int, Any]]:
+    """Every message: ``(topic, type, stamp ns, message)``, in stamp order."""
+    rng = np.random.default_rng(seed)
+    out: list[tuple[str, str, int, Any]] = []
+    ns = 1_000_000_000
+
+    def at(k: int, n: int, offset_s: float = 0.0) -> int:
+        return T0_NS + round((offset_s + k * DURATION_S / n) * ns)
+
+    amcl_t = [at(k, N_AMCL, 0.3) for k in range(N_AMCL)]
+    # AMCL's estimate of the base, and the map→odom correction it implies
+    corrections: list[tuple[int, Planar]] = []
+    for t_ns in amcl_t:
+        t = (t_ns - T0_NS) / ns
+        true, _, _ = route_pose(t)
+        est = (
+            true[0] + rng.normal(0, 0.03),
+            true[1] + rng.normal(0, 0.03),
+            true[2] + rng.normal(0, 0.01),
+        )
+        odom_base = compose(_inverse(odom_drift(t)), true)
+        corrections.append((t_ns, compose(est, _inverse(odom_base))))
+        out.append(
+            (
+                "/amcl_pose",
+                "geometry_msgs/msg/PoseWithCovarianceStamped",
+                t_ns,
+                _amcl(t_ns, est, 0.03),
+            )
+        )
+    first_correction = compose(
+        route_pose(0.0)[0], _inverse(compose(_inverse(odom_drift(0.0)), route_pose(0.0)[0]))
+    )
+    for k in range(N_MAP_ODOM):
+        t_ns = at(k, N_MAP_ODOM, 0.05)
+        held = [c for tc, c in corrections if tc <= t_ns]
+        m_o = held[-1] if held else first_correction
+        out.append(
+            ("/tf", "tf2_msgs/msg/TFMessage", t_ns, _tf([_transform(t_ns, "map", "odom", m_o)]))
+        )
+    for k in range(N_ODOM):
+        t_ns = at(k, N_ODOM)
+        t = (t_ns - T0_NS) / ns
+        true, v, w = route_pose(t)
+        o_b = compose(_inverse(odom_drift(t)), true)
+        vm = v * (1.0 + rng.normal(0, 0.01))
+        out.append(("/odom", "nav_msgs/msg/Odometry", t_ns, _odometry(t_ns, o_b, vm, w)))
+        out.append(
+            (
+                "/tf",
+                "tf2_msgs/msg/TFMessage",
+                t_ns,
+                _tf([_transform(t_ns, "odom", "base_link", o_b)]),
+            )
+        )
+    for k in range(N_WHEELS):
+        t_ns = at(k, N_WHEELS, 0.01)
+        a = 2 * math.pi * ((t_ns - T0_NS) / ns) * 0.3
+        wheels = [
+            _transform(t_ns, "base_link", "wheel_left_link", (0.0, 0.117, 0.0), 0.036),
+            _transform(t_ns, "base_link", "wheel_right_link", (0.0, -0.117, 0.0), 0.036),
+        ]
+        wheels[0].transform.rotation = wire.msg_class("geometry_msgs/msg/Quaternion")(
+            x=0.0, y=math.sin(a / 2), z=0.0, w=math.cos(a / 2)
+        )
+        out.append(("/tf", "tf2_msgs/msg/TFMessage", t_ns, _tf(wheels)))
+    static = [
+        _transform(T0_NS, "base_link", "base_footprint", (0.0, 0.0, 0.0), -0.0125),
+        _transform(T0_NS, "base_link", "rplidar_link", (-0.04, 0.0, 0.0), 0.19),
+        _transform(T0_NS, "base_link", "oakd_link", (0.06, 0.0, 0.0), 0.24),
+    ]
+    out.append(("/tf_static", "tf2_msgs/msg/TFMessage", T0_NS, _tf(static)))
+    out.sort(key=lambda m: (m[2], m[0]))
+    return out
+
+
+def write_bag(path: Path, seed: int) -> int:
+    """Write the bare MCAP file; returns the number of messages."""
+    store = wire.typestore("jazzy")
+    qos = {"/amcl_pose": QOS_LATCHED_1, "/tf_static": QOS_LATCHED_1}
+    msgs = messages(seed)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(".mcap.tmp")
+    with tmp.open("wb") as fh:
+        w = Writer(fh, compression=CompressionType.ZSTD)
+        w.start(profile="ros2", library="safenav make_nav2_example")
+        schemas: dict[str, int] = {}
+        channels: dict[str, int] = {}
+        seq: dict[int, int] = {}
+        for topic, ros_type, t_ns, msg in msgs:
+            if ros_type not in schemas:
+                text, _ = store.generate_msgdef(ros_type, ros_version=2)
+                schemas[ros_type] = w.register_schema(
+                    name=ros_type, encoding="ros2msg", data=text.encode()
+                )
+            if topic not in channels:
+                channels[topic] = w.register_channel(
+                    topic=topic,
+                    message_encoding="cdr",
+                    schema_id=schemas[ros_type],
+                    metadata={"offered_qos_profiles": qos.get(topic, QOS_VOLATILE)},
+                )
+            ch = channels[topic]
+            seq[ch] = seq.get(ch, 0) + 1
+            w.add_message(
+                channel_id=ch,
+                log_time=t_ns + 3_000_000,  # the recorder receives 3 ms later
+                publish_time=t_ns,
+                data=bytes(store.serialize_cdr(msg, ros_type)),
+                sequence=seq[ch],
+            )
+        w.finish()  # type: ignore[no-untyped-call]
+    tmp.replace(path)
+    return len(msgs)
+
+
+def write_map(out: Path) -> None:
+    """The room's map (walls, shelf, pillar) as ``map.yaml`` + ``map.pgm`` at 0.05 m."""
+    x0, y0, x1, y1 = ROOM
+    walls = [
+        box(x0, y0, x1, y0 + WALL_M),
+        box(x0, y1 - WALL_M, x1, y1),
+        box(x0, y0, x0 + WALL_M, y1),
+        box(x1 - WALL_M, y0, x1, y1),
+    ]
+    occ = occupancy_from_polygons([*walls, *OBSTACLES], bounds=ROOM, resolution_m=0.05)
+    save_map_yaml(out / "map.yaml", occ)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--out", type=Path, default=OUT_DIR)
+    ap.add_argument("--seed", type=int, default=13)
+    args = ap.parse_args(argv)
+    n = write_bag(args.out / BAG_NAME, args.seed)
+    write_map(args.out)
+    print(f"wrote {n} messages to {args.out / BAG_NAME} and {args.out / 'map.yaml'}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
