@@ -5,12 +5,27 @@ ROS → safenav (every message converted by :mod:`safenav.ros2.convert`):
 =====================  ==========================================  =========================
 ROS topic (default)    type                                        safenav key
 =====================  ==========================================  =========================
-``/amcl_pose``         PoseWithCovarianceStamped (cov. kept)       ``Topics.pose_estimate``
+``/amcl_pose``         PoseWithCovarianceStamped (cov. kept),      ``Topics.pose_estimate``
+                       transient local, depth 1 (AMCL's QoS)
+``/tf``                TFMessage: ``map→odom`` ∘ ``odom→base_link``  ``Topics.pose_estimate``
+                       between AMCL updates
+``/odom``              Odometry: twist rotated into the map frame  ``Topics.velocity``
+                                                                   (MeasuredVelocity)
 ``/cmd_vel``           Twist (TwistStamped if ``cmd_in_stamped``)  ``Topics.cmd_ref`` (map frame)
 ``/map``               OccupancyGrid, transient local              ``Topics.map`` (+ field)
 ``/plan``              nav_msgs/Path                               ``Topics.path``
 ``/keepout_zone``      PolygonStamped (one zone; < 3 points clear) ``Topics.zones``
 =====================  ==========================================  =========================
+
+Pose between AMCL updates (≈ 1–2 Hz): as Nav2 composes it, the latest
+``map→odom`` (AMCL's correction, not older than ``localization_timeout_s``)
+∘ the latest ``odom→base_link`` (odometry, ≈ 20–50 Hz); every new
+``odom→base_link`` publishes that pose (with AMCL's last covariance). A
+subscription with AMCL's QoS (transient local, depth 1) receives AMCL's last
+pose even when the adapter starts after AMCL. ``/odom``'s twist (body frame)
+is rotated into the map frame with the current map-frame yaw and published as
+:class:`~safenav.messages.MeasuredVelocity`; until a pose is known it is not
+forwarded.
 
 safenav → ROS: ``Topics.cmd_safe`` → ``cmd_out`` (default ``/cmd_vel_safe``,
 body frame), ``Topics.filter_status`` → ``/diagnostics`` (DiagnosticArray).
@@ -50,6 +65,7 @@ from safenav.messages import (
     FieldMsg,
     FilterMode,
     FilterStatus,
+    MeasuredVelocity,
     Pose2D,
     VelocityCommand,
     decode,
@@ -57,12 +73,15 @@ from safenav.messages import (
 )
 from safenav.ros2 import convert, wire
 from safenav.ros2.graph import RosGraph
+from safenav.ros2.tf import Planar, compose, planar_transforms
 from safenav.topics import Topics
 
 log = logging.getLogger(__name__)
 
 SERVICE = "ros2_adapter"
 TopicName = Annotated[str, Field(pattern=r"^/?[A-Za-z_][A-Za-z0-9_/]*$", max_length=200)]
+#: A TF frame id as tf2 writes it (no leading ``/``).
+FrameName = Annotated[str, Field(pattern=r"^[A-Za-z_][A-Za-z0-9_/]*$", max_length=200)]
 
 
 class AdapterConfig(BaseModel):
@@ -81,6 +100,12 @@ class AdapterConfig(BaseModel):
     cmd_out_stamped: bool = False
     cmd_out_frame: str = "base_link"
     pose_topic: TopicName | None = "/amcl_pose"
+    tf_topic: TopicName | None = "/tf"
+    odom_topic: TopicName | None = "/odom"
+    map_frame: FrameName = "map"
+    odom_frame: FrameName = "odom"
+    base_frame: FrameName = "base_link"
+    localization_timeout_s: Annotated[float, Field(gt=0.0, allow_inf_nan=False)] = 2.0
     map_topic: TopicName | None = "/map"
     plan_topic: TopicName | None = "/plan"
     zones_topic: TopicName | None = "/keepout_zone"
@@ -115,6 +140,8 @@ class Ros2AdapterNode:
         self.clock = bus.clock
         self.counts: Counter[str] = Counter()
         self.pose: Pose2D | None = None
+        self.amcl: Pose2D | None = None  # the last pose from the pose topic
+        self.map_odom: tuple[float, Planar] | None = None  # (receive time s, transform)
         self.ref_wz = 0.0
         self.ref_rx_s = -math.inf
         self.field_payload: bytes | None = None
@@ -142,8 +169,15 @@ class Ros2AdapterNode:
         g.subscribe(c.cmd_in, c.cmd_in_type, self.on_ros_cmd)
         if c.pose_topic:
             g.subscribe(
-                c.pose_topic, "geometry_msgs/msg/PoseWithCovarianceStamped", self.on_ros_pose
+                c.pose_topic,
+                "geometry_msgs/msg/PoseWithCovarianceStamped",
+                self.on_ros_pose,
+                wire.QOS_AMCL_POSE,
             )
+        if c.tf_topic:
+            g.subscribe(c.tf_topic, "tf2_msgs/msg/TFMessage", self.on_ros_tf)
+        if c.odom_topic:
+            g.subscribe(c.odom_topic, "nav_msgs/msg/Odometry", self.on_ros_odom)
         if c.map_topic:
             g.subscribe(c.map_topic, "nav_msgs/msg/OccupancyGrid", self.on_ros_map, wire.QOS_MAP)
         if c.plan_topic:
@@ -174,7 +208,58 @@ class Ros2AdapterNode:
             self.counts["rejected"] += 1
             return
         self.pose = pose
+        self.amcl = pose
         self.bus.publish(self.topics.pose_estimate, encode(pose))
+
+    def on_ros_tf(self, msg: Any, _att: wire.Attachment | None) -> None:
+        c = self.config
+        for parent, child, _t, value in planar_transforms(msg):
+            if (parent, child) == (c.map_frame, c.odom_frame):
+                self.map_odom = (self.clock.now(), value)
+            elif (parent, child) == (c.odom_frame, c.base_frame):
+                self._pose_from_tf(value)
+
+    def _pose_from_tf(self, odom_base: Planar) -> None:
+        """Publish ``map→odom`` ∘ ``odom→base`` while the correction is fresh."""
+        if self.map_odom is None:
+            return
+        rx_s, map_odom = self.map_odom
+        now = self.clock.now()
+        if now - rx_s > self.config.localization_timeout_s:
+            self.counts["tf_stale_localization"] += 1
+            return
+        x, y, yaw = compose(map_odom, odom_base)
+        cov = self.amcl.covariance if self.amcl is not None else None
+        try:
+            pose = Pose2D(
+                x_m=x, y_m=y, yaw_rad=yaw, frame=self.config.map_frame, covariance=cov,
+                seq=self._next("pose"), stamp_s=now,
+            )  # fmt: skip
+        except ValueError:  # pydantic's ValidationError: out of bounds
+            self.counts["rejected"] += 1
+            return
+        self.pose = pose
+        self.counts["pose_from_tf"] += 1
+        self.bus.publish(self.topics.pose_estimate, encode(pose))
+
+    def on_ros_odom(self, msg: Any, _att: wire.Attachment | None) -> None:
+        parts = convert.twist_parts(msg.twist)
+        if parts is None:
+            self.counts["rejected"] += 1
+            return
+        if self.pose is None:
+            self.counts["odom_without_pose"] += 1
+            return
+        vx, vy = convert.body_to_map(parts[0], parts[1], self.pose.yaw_rad)
+        try:
+            mv = MeasuredVelocity(
+                vx_mps=vx, vy_mps=vy, frame=self.config.map_frame, source=SERVICE,
+                seq=self._next("velocity"), stamp_s=self.clock.now(),
+            )  # fmt: skip
+        except ValueError:  # beyond MAX_SPEED_MPS
+            self.counts["rejected"] += 1
+            return
+        self.bus.publish(self.topics.velocity, encode(mv))
 
     def on_ros_cmd(self, msg: Any, _att: wire.Attachment | None) -> None:
         parts = convert.twist_parts(msg)

@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import bisect
 import math
-from collections.abc import Iterable
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -49,6 +49,24 @@ def interpolate(a: Planar, b: Planar, w: float) -> Planar:
 
 def _frame(name: str) -> str:
     return name.lstrip("/")
+
+
+def planar_transforms(msg: Any) -> Iterator[tuple[str, str, float, Planar]]:
+    """``(parent, child, stamp_s, (x, y, yaw))`` of each transform of a ``tf2_msgs/TFMessage``.
+
+    Frame names lose a leading ``/``; the translation's z and roll/pitch are dropped.
+    """
+    for tr in msg.transforms:
+        t = tr.transform
+        q = t.rotation
+        yaw = convert.yaw_from_quaternion(q.x, q.y, q.z, q.w)
+        value = (float(t.translation.x), float(t.translation.y), yaw)
+        yield (
+            _frame(tr.header.frame_id),
+            _frame(tr.child_frame_id),
+            convert.stamp_s(tr.header),
+            value,
+        )
 
 
 @dataclass
@@ -89,17 +107,8 @@ class PlanarTf:
     def add_message(self, msg: Any, *, static: bool = False) -> int:
         """Add every transform of a ``tf2_msgs/TFMessage``; returns how many were added."""
         n = 0
-        for tr in msg.transforms:
-            t = tr.transform
-            q = t.rotation
-            yaw = convert.yaw_from_quaternion(q.x, q.y, q.z, q.w)
-            self.add(
-                tr.header.frame_id,
-                tr.child_frame_id,
-                convert.stamp_s(tr.header),
-                (float(t.translation.x), float(t.translation.y), yaw),
-                static=static,
-            )
+        for parent, child, t_s, value in planar_transforms(msg):
+            self.add(parent, child, t_s, value, static=static)
             n += 1
         return n
 

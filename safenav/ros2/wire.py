@@ -164,6 +164,9 @@ class Qos:
 QOS_DEFAULT_10: Final = Qos(depth=10)
 #: ``/map`` from map_server: reliable, transient local, depth 1.
 QOS_MAP: Final = Qos(durability=DURABILITY_TRANSIENT_LOCAL, depth=1)
+#: ``/amcl_pose`` as AMCL offers it: reliable, transient local, depth 1 (a late
+#: subscriber still gets the last pose).
+QOS_AMCL_POSE: Final = Qos(durability=DURABILITY_TRANSIENT_LOCAL, depth=1)
 
 
 def node_token(

@@ -12,7 +12,13 @@ YAML (``--config FILE``), every key optional (see
     cmd_in_stamped: false        # TwistStamped (Nav2 Kilted+ enable_stamped_cmd_vel)
     cmd_out: /cmd_vel_safe       # what the base listens to
     cmd_out_stamped: false
-    pose_topic: /amcl_pose
+    pose_topic: /amcl_pose       # subscribed as AMCL offers it: transient local, depth 1
+    tf_topic: /tf                # map→odom ∘ odom→base_link between AMCL updates
+    odom_topic: /odom            # twist → MeasuredVelocity (map frame) on Topics.velocity
+    map_frame: map
+    odom_frame: odom
+    base_frame: base_link
+    localization_timeout_s: 2.0  # oldest map→odom composed with odometry
     map_topic: /map
     plan_topic: /plan
     zones_topic: /keepout_zone
