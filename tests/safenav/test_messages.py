@@ -120,7 +120,8 @@ def test_size_is_bounded_before_unpacking() -> None:
 
 def test_list_lengths_are_bounded() -> None:
     poly = [[float(i), float(i % 7)] for i in range(MAX_POLYGON_VERTICES + 1)]
-    with pytest.raises(MessageError, match=r"ZoneList: a list of length 1001 exceeds this message's limit of 1000"):
+    too_long = r"ZoneList: a list of length 1001 exceeds this message's limit of 1000"
+    with pytest.raises(MessageError, match=too_long):
         decode(_raw("zone_list", zones=[{"zone_id": "z", "polygon": poly}]))
     path = [[0.0, 0.0]] * (MAX_PATH_POSES + 1)
     with pytest.raises(MessageError):

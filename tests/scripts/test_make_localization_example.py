@@ -2,20 +2,15 @@
 
 from __future__ import annotations
 
-import importlib.util
 from pathlib import Path
+
+from tests.scripts.generator import load_script
 
 ROOT = Path(__file__).resolve().parents[2]
 
 
 def test_generator_reproduces_the_shipped_files(tmp_path: Path) -> None:
-    spec = importlib.util.spec_from_file_location(
-        "make_localization_example", ROOT / "scripts" / "make_localization_example.py"
-    )
-    assert spec is not None
-    assert spec.loader is not None
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
+    mod = load_script("make_localization_example")
     assert mod.main(["--out", str(tmp_path)]) == 0
     for name in ("groundtruth.tum", "estimate.tum"):
         made = (tmp_path / name).read_text()

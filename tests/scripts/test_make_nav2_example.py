@@ -2,10 +2,11 @@
 
 from __future__ import annotations
 
-import importlib.util
 from pathlib import Path
 
 from mcap.reader import make_reader
+
+from tests.scripts.generator import load_script
 
 ROOT = Path(__file__).resolve().parents[2]
 SHIPPED = ROOT / "sim" / "data" / "nav2"
@@ -17,13 +18,7 @@ def _messages(path: Path) -> list[tuple[str, int, bytes]]:
 
 
 def test_generator_reproduces_the_shipped_files(tmp_path: Path) -> None:
-    spec = importlib.util.spec_from_file_location(
-        "make_nav2_example", ROOT / "scripts" / "make_nav2_example.py"
-    )
-    assert spec is not None
-    assert spec.loader is not None
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
+    mod = load_script("make_nav2_example")
     assert mod.main(["--out", str(tmp_path)]) == 0
     # compared message by message: the compressed bytes may differ between zstd versions
     assert _messages(tmp_path / mod.BAG_NAME) == _messages(SHIPPED / mod.BAG_NAME)

@@ -7,11 +7,9 @@ TurtleBot 4 run under Nav2: one bare .mcap file, /amcl_pose ≈ 1.4 Hz, /odom
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import math
 from pathlib import Path
-from types import ModuleType
 
 import numpy as np
 import pytest
@@ -23,6 +21,7 @@ from safenav.localization.cli import localization_main
 from safenav.maps import OccupancyMap, load_map_yaml, save_map_yaml
 from safenav.ros2 import wire
 from sim import replay
+from tests.scripts.generator import load_script
 
 ROOT = Path(__file__).resolve().parents[2]
 DATA = ROOT / "sim" / "data" / "nav2"
@@ -82,20 +81,9 @@ def test_odometry_twist_replays_with_poses_from_tf(tmp_path: Path) -> None:
     assert json.loads((tmp_path / "replay.json").read_text())["counts"] == c
 
 
-def _generator() -> ModuleType:
-    spec = importlib.util.spec_from_file_location(
-        "make_nav2_example", ROOT / "scripts" / "make_nav2_example.py"
-    )
-    assert spec is not None
-    assert spec.loader is not None
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
-
-
 def test_tf_composes_the_true_pose_from_drifting_odometry() -> None:
     """map→odom ∘ odom→base_link is the robot's pose to AMCL's accuracy; odometry alone drifts."""
-    gen = _generator()
+    gen = load_script("make_nav2_example")
     rec = replay._read(BAG, ODOM)
     composed, odom_only = [], []
     for t, _msg in rec.cmds[::10]:
