@@ -5,17 +5,18 @@ benchmark) ↔ ``python -m safenav.router`` ↔ a child process. Times are
 ``time.monotonic()``, which on Linux is one clock for every process of the
 host, so one-way times from a child's stamp to this process are meaningful.
 
-1. **pose → u_safe latency.** The benchmark publishes a Pose2D x̂ and a
+1. **u_ref → u_safe latency.** The benchmark publishes a Pose2D x̂ and a
    VelocityCommand u_ref (unique ``vx`` per sample, free space so u_safe =
    u_ref) to a real ``python -m robot.safety_filter`` process and times the
-   first VelocityCommand on ``cmd_safe`` that carries that ``vx``. The filter
-   publishes on its own timer, so the raw latency includes a wait of up to one
-   period T (uniform in [0, T) because samples are sent at random phases);
-   the filter's command stamp splits it into *to tick* (delivery + timer wait)
-   and *tick → rx* (the return leg). Reference: raw Zenoh round trip of a
+   first VelocityCommand on ``cmd_safe`` that carries that ``vx``, for filter
+   rates 10 and 100 Hz (samples at random phases of the filter's period). The
+   filter filters on arrival, so no timer wait is in it; the filter's command
+   stamp splits it into *to publish* (delivery + decode + filter) and
+   *publish → rx* (the return leg). Reference: raw Zenoh round trip of a
    message of the same size through the same router, via an echo process
    (raw zenoh subscriber that re-puts every sample). Ratio = cost of
-   decode + filter + timer.
+   decode + filter + encode. Goal: p99 ≤ 2 ms and ≤ 3 × the raw round trip's
+   p99, at any filter rate.
 2. **field delivery.** A child process publishes a FieldMsg (latched,
    reliable, BLOCK: exactly as the EDF server does) for a 20 m and a 100 m
    square map at 5 cm cells (structured building and 5 % random occupancy);
@@ -24,11 +25,12 @@ host, so one-way times from a child's stamp to this process are meaningful.
    validation) and build (``DistanceField.from_bytes``) separately, and their
    total. Reference: raw Zenoh (reliable, BLOCK) delivery of a bytes payload
    of the same size through the same router.
-3. **filter rate.** Arrivals of ``cmd_safe`` over ``--rate-s`` seconds at the
-   configured rate (100 Hz and 10 Hz) while the filter is filtering (pose and
-   u_ref fed at 50 Hz): achieved rate, per-second counts, and the jitter
-   ``|Δt − T|`` of inter-arrival times (receiver) and of the filter's own
-   stamps (sender). Reference: a bare raw-Zenoh periodic publisher process at
+3. **filter rate (the heartbeat).** Arrivals of ``cmd_safe`` over ``--rate-s``
+   seconds at the configured rate (100 Hz and 10 Hz) when only poses arrive
+   (50 Hz, no new reference: every command comes from the heartbeat, which
+   publishes one period after the last command): achieved rate, per-second
+   counts, and the jitter ``|Δt − T|`` of inter-arrival times (receiver) and
+   of the filter's own stamps (sender). Reference: a bare raw-Zenoh periodic publisher process at
    the same rate (absolute deadlines, ``time.sleep``).
 
 Usage::
@@ -83,6 +85,9 @@ RES_M = 0.05
 ROBOT = "bench"
 ECHO_ROBOT = "bench-echo"
 PERIODIC_ROBOT = "bench-periodic"
+#: Goal of the u_ref → u_safe latency: p99 at most this (ms) and this multiple of the raw RTT p99.
+GOAL_P99_MS = 2.0
+GOAL_RATIO = 3.0
 _SEQ = struct.Struct("<qd")  # seq, sender monotonic time (s): head of raw payloads
 #: Field samples sent first and not counted (the first ones through a new route are slow).
 WARMUP = 3
@@ -276,12 +281,13 @@ def _room(size_m: float) -> np.ndarray:
 
 
 class _Feeder:
-    """Publishes x̂ at the room centre and a constant u_ref at ``rate_hz`` in a thread."""
+    """Publishes x̂ at the room centre and (``refs``) a constant u_ref at ``rate_hz`` in a thread."""
 
-    def __init__(self, st: _Stack, rate_hz: float, *, centre_m: float) -> None:
+    def __init__(self, st: _Stack, rate_hz: float, *, centre_m: float, refs: bool = True) -> None:
         self.st = st
         self.period = 1.0 / rate_hz
         self.centre = centre_m
+        self.refs = refs
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name="feeder", daemon=True)
 
@@ -302,6 +308,8 @@ class _Feeder:
                 t.pose_estimate,
                 encode(Pose2D(x_m=self.centre, y_m=self.centre, seq=s, stamp_s=now)),
             )
+            if not self.refs:
+                continue
             self.st.bus.publish(
                 t.cmd_ref,
                 encode(VelocityCommand(vx_mps=0.1, vy_mps=0.0, source="bench", seq=s, stamp_s=now)),
@@ -352,7 +360,7 @@ def _start_filter(
 
 
 def _latency_filter(st: _Stack, n: int, period_s: float, centre_m: float) -> dict[str, list[float]]:
-    """Pose + u_ref → first u_safe carrying that u_ref; raw, to-tick and tick→rx times (s)."""
+    """Pose + u_ref → first u_safe carrying that u_ref; raw, to-publish and publish→rx (s)."""
     t = Topics(ROBOT)
     expect = [float("nan")]
     got: list[tuple[float, float]] = []
@@ -484,7 +492,7 @@ def _rate_filter(st: _Stack, rate_hz: float, dur_s: float, centre_m: float) -> d
             stamps.append(decode(payload, VelocityCommand).stamp_s)
 
     sub = st.bus.subscribe(t.cmd_safe, on_cmd)
-    with _Feeder(st, 50.0, centre_m=centre_m):
+    with _Feeder(st, 50.0, centre_m=centre_m, refs=False):
         time.sleep(0.5)
         rec.set()
         time.sleep(dur_s)
@@ -682,7 +690,7 @@ def _fmt(v: float | None, w: int = 9, nd: int = 2) -> str:
 def _bench(args: argparse.Namespace) -> int:
     quick = bool(args.quick)
     n_lat = 80 if quick else 300
-    n_lat10 = 20 if quick else 60
+    n_lat10 = n_lat
     dur = 3.0 if quick else float(args.rate_s)
     room_m = 20.0
     centre = room_m / 2.0
@@ -750,7 +758,7 @@ def _bench(args: argparse.Namespace) -> int:
         r50, r99 = _pct(echo["raw"], 50), _pct(echo["raw"], 99)
         lat_rows.append(
             {
-                "case": f"pose→u_safe, filter {hz:g} Hz (T = {1e3 / hz:g} ms)",
+                "case": f"u_ref→u_safe, filter {hz:g} Hz (T = {1e3 / hz:g} ms)",
                 "rate_hz": hz,
                 "timer_period_ms": 1e3 / hz,
                 "ours_p50_ms": o50,
@@ -763,6 +771,11 @@ def _bench(args: argparse.Namespace) -> int:
                 "ref_p99_ms": r99,
                 "ratio_p50": _ratio(o50, r50),
                 "ratio_p99": _ratio(o99, r99),
+                "goal": "p99 <= 2 ms and <= 3 x raw round trip p99",
+                "goal_met": o99 is not None
+                and r99 is not None
+                and o99 <= GOAL_P99_MS
+                and o99 <= GOAL_RATIO * r99,
                 "samples": len(lat["raw"]),
                 "missed": int(lat["missed"][0]),
                 "ref_missed": int(echo["missed"][0]),
@@ -803,17 +816,19 @@ def _bench(args: argparse.Namespace) -> int:
         )
 
     print(
-        f"\n{'pose → u_safe latency (ms)':<40} {'ours p50':>9} {'ours p99':>9} {'ref p50':>9}"
-        f" {'ref p99':>9} {'ratio50':>8} {'ratio99':>8}"
+        f"\n{'u_ref → u_safe latency (ms)':<40} {'ours p50':>9} {'ours p99':>9} {'ref p50':>9}"
+        f" {'ref p99':>9} {'ratio50':>8} {'ratio99':>8}  goal p99 <= {GOAL_P99_MS:g} ms"
+        f" and <= {GOAL_RATIO:g} x ref"
     )
     for row in lat_rows:
         print(
             f"{row['case']:<40} {_fmt(row['ours_p50_ms'])} {_fmt(row['ours_p99_ms'])}"
             f" {_fmt(row['ref_p50_ms'])} {_fmt(row['ref_p99_ms'])}"
             f" {_fmt(row['ratio_p50'], 8)} {_fmt(row['ratio_p99'], 8)}"
+            f"  {'met' if row['goal_met'] else 'MISSED'}"
         )
         print(
-            f"{'  of which to tick / tick→rx':<40} {_fmt(row['to_tick_p50_ms'])}"
+            f"{'  of which to publish / publish→rx':<40} {_fmt(row['to_tick_p50_ms'])}"
             f" {_fmt(row['to_tick_p99_ms'])}  /  p50 {_fmt(row['tick_to_rx_p50_ms'], 6)}"
             f"  p99 {_fmt(row['tick_to_rx_p99_ms'], 6)}   (n={row['samples']},"
             f" missed {row['missed']})"

@@ -32,7 +32,8 @@ The node's config (``python -m robot.safety_filter --config FILE``) adds::
     ref_timeout_s: 0.5        # u_ref older than this → filtered stop (stale_ref)
     velocity_timeout_s: 0.5   # measured velocity older than this → stop (stale_velocity),
                               # when an option needs it (sampled_data on a lagging plant, braking)
-    refilter_max_hz: 100      # re-filter the held u_ref on a newer pose at most this often, Hz
+    refilter_max_hz: null     # re-filter the held u_ref on a newer pose at most this often,
+                              # Hz (null: rate_hz)
     field_query_period_s: 0.5 # while no field: ask the EDF queryable this often
     field_query_timeout_s: 0.5
     check_stamps: false       # also age inputs by their sender stamp (shared clock only)
@@ -200,7 +201,7 @@ class SafetyFilterConfig(FilterConfig):
     pose_timeout_s: PosFloat = 0.25
     ref_timeout_s: PosFloat = 0.5
     velocity_timeout_s: PosFloat = 0.5
-    refilter_max_hz: PosFloat = 100.0
+    refilter_max_hz: PosFloat | None = None
     field_query_period_s: PosFloat = 0.5
     field_query_timeout_s: PosFloat = 0.5
     check_stamps: bool = False

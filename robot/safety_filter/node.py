@@ -9,7 +9,7 @@ no field, it also queries ``Topics.field_query``.
 
 **Filtering on arrival.** A new reference is filtered and published at once;
 a newer pose re-filters the held reference, at most ``refilter_max_hz``
-times a second; and when nothing was published for one period
+(default ``rate_hz``) times a second; and when nothing was published for one period
 (1 / ``rate_hz``) the heartbeat publishes, applying the stale-input rules,
 so the base never holds a command longer than one period (what
 ``sampled_data`` and ``braking`` assume). Every published command is filtered
@@ -134,9 +134,10 @@ class SafetyFilterNode:
             **{f"plant_{k}": v for k, v in config.plant.model_dump().items()},
         }
         self._period_s = 1.0 / config.rate_hz
-        self._refilter_s = 1.0 / config.refilter_max_hz
+        self._refilter_s = 1.0 / (config.refilter_max_hz or config.rate_hz)
         self._published_s = -math.inf
         self._heartbeat: TimerHandle | None = None
+        self._due_s = math.nan  # when the heartbeat is due (bus clock)
         self._ratelog = RateLimitedLog(log)
         self.field_msg: FieldMsg | None = None
         self.field_rx_s = -math.inf
@@ -240,7 +241,13 @@ class SafetyFilterNode:
         return mode, res, (ux, uy)
 
     def tick(self) -> None:
-        """Filter now and publish u_safe (the heartbeat, a new reference, a newer pose)."""
+        """Filter now and publish u_safe (a new reference, a newer pose, or a direct call)."""
+        self._publish(heartbeat=False)
+
+    def _on_heartbeat(self) -> None:
+        self._publish(heartbeat=True)
+
+    def _publish(self, *, heartbeat: bool) -> None:
         if self._closed:
             return
         mode, res, (ux, uy) = self.compute()
@@ -265,13 +272,25 @@ class SafetyFilterNode:
         self.counts["commands"] += 1
         self.bus.publish(self.topics.cmd_safe, encode(cmd))
         self._published_s = now
-        self._arm_heartbeat()
+        self._arm_heartbeat(heartbeat)
 
-    def _arm_heartbeat(self) -> None:
-        """Publish again one period after the last command, whatever arrives meanwhile."""
+    def _arm_heartbeat(self, after_heartbeat: bool = False) -> None:
+        """Publish again one period after the last command, whatever arrives meanwhile.
+
+        After a heartbeat the next one is due one period after the *due* time (a
+        late timer does not stretch the period), unless it fell a period behind.
+        """
         if self._heartbeat is not None:
             self._heartbeat.cancel()
-        self._heartbeat = None if self._closed else self.clock.call_later(self._period_s, self.tick)
+            self._heartbeat = None
+        if self._closed:
+            return
+        now = self.clock.now()
+        due = self._due_s + self._period_s if after_heartbeat else now + self._period_s
+        if not due > now:  # also NaN: the first arming
+            due = now + self._period_s
+        self._due_s = due
+        self._heartbeat = self.clock.call_later(due - now, self._on_heartbeat)
 
     def status(self) -> FilterStatus:
         """The current FilterStatus message."""

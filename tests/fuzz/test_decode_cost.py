@@ -42,10 +42,13 @@ TIMES: dict[str, dict[str, Any]] = {}
 
 
 @pytest.fixture(scope="module", autouse=True)
-def _report(request: pytest.FixtureRequest) -> Iterator[None]:
+def _report(
+    request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory
+) -> Iterator[None]:
     yield
     if TIMES:
-        folder = request.config.cache.mkdir("decode_cost")
+        cache = getattr(request.config, "cache", None)  # None with -p no:cacheprovider
+        folder = cache.mkdir("decode_cost") if cache else tmp_path_factory.mktemp("decode_cost")
         atomic_write_json(folder / "decode_cost.json", TIMES)
         log.warning("decode cost per case (ms): %s -> %s", _summary(), folder / "decode_cost.json")
 
