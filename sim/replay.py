@@ -19,7 +19,16 @@ by :mod:`safenav.ros2.bag`. For every command:
   *measured* velocity, not what was commanded (said in the output); body frame,
   rotated into the map frame with the pose's yaw;
 
-and is passed through :class:`SafetyFilterCore` at that pose.
+and is passed through the filter at that pose — the filter the node runs,
+built by :func:`robot.safety_filter.build.build_filter` from the same
+configuration (``--config`` the node's config YAML, or ``--scenario`` a
+scenario's ``filter`` and ``plant`` sections; the ε/β/γ/α/V flags override),
+with the pose's age (``latency_aware``) and, where an option reads the base's
+velocity (``braking``; ``sampled_data`` on a lagging plant), the twist of the
+bag's Odometry topic at the command's time (``--odom-topic``, default the
+first Odometry topic; a command without a velocity sample within
+``odom_timeout_s`` is counted ``stale_velocity`` and answered with a stop,
+as the node does).
 
 The map is ``--map MAP.yaml`` or ``/map`` in the bag. Before filtering, the
 replay checks that the map is the robot's: it refuses (ConfigError naming the
@@ -49,9 +58,15 @@ from typing import Any
 
 import numpy as np
 
-from robot.safety_filter.core import SafetyFilterCore
+from robot.safety_filter.build import build_filter
+from robot.safety_filter.config import (
+    SINGLE_INTEGRATOR,
+    FilterConfig,
+    FirstOrderLagSpec,
+    SafetyFilterConfig,
+    SingleIntegratorSpec,
+)
 from robot.safety_filter.rcbf import FilterStatus as SolveStatus
-from robot.safety_filter.rcbf import RcbfParams
 from safenav.errors import ConfigError, SafenavError, TrajectoryError
 from safenav.field import DistanceField
 from safenav.io import atomic_write_json
@@ -73,22 +88,22 @@ ODOM_TYPE = "nav_msgs/msg/Odometry"
 TF_TYPE = "tf2_msgs/msg/TFMessage"
 DEFAULT_POSE_TOPICS = ("/amcl_pose", "/pose", "/odom")
 MEASURED = "measured velocity (Odometry twist), not commands"
+#: The paper's filter with its defaults (ε 0.25 m, β 0.95, γ 0.29 m, α 1/s).
+DEFAULT_FILTER = FilterConfig()
 _BAD = (SolveStatus.INVALID_INPUT, SolveStatus.SOLVER_ERROR, SolveStatus.INFEASIBLE)
 
 
 @dataclass(frozen=True)
 class ReplayOptions:
-    """What to read and how to filter (ε, β, γ in m / – / m; α in 1/s; times in s)."""
+    """What to read and how to filter (``filter`` on a base with ``plant``; times in s)."""
 
     pose_topic: str | None = None
     cmd_topic: str = "/cmd_vel"
     map_topic: str = "/map"
     map_yaml: Path | None = None
-    epsilon_m: float = 0.25
-    beta: float = 0.95
-    gamma_m: float = 0.29
-    alpha_per_s: float = 1.0
-    v_max_mps: float | None = None
+    filter: FilterConfig = DEFAULT_FILTER
+    plant: SingleIntegratorSpec | FirstOrderLagSpec = SINGLE_INTEGRATOR
+    odom_topic: str | None = None
     pose_timeout_s: float = 2.0
     odom_timeout_s: float = 0.25
     threshold_mps: float = 0.01
@@ -180,6 +195,9 @@ class _Recording:
     pose_topic: str
     cmds: list[tuple[float, Any]] = field(default_factory=list)
     poses: list[tuple[float, Pose2D]] = field(default_factory=list)
+    #: Odometry twists ``(t, vx, vy)`` in the body frame, when the filter reads the velocity.
+    odom_topic: str = ""
+    odom: list[tuple[float, float, float]] = field(default_factory=list)
     tf: PlanarTf = field(default_factory=PlanarTf)
     grid: Any | None = None
 
@@ -191,7 +209,7 @@ def _msg_time(msg: Any, log_time_ns: int) -> float:
     return log_time_ns * 1e-9
 
 
-def _read(path: Path, opts: ReplayOptions) -> _Recording:
+def _read(path: Path, opts: ReplayOptions, *, needs_velocity: bool = False) -> _Recording:
     bag = open_bag(path)
     have = bag.describe()
     cmd_type = bag.topics.get(opts.cmd_topic)
@@ -218,13 +236,26 @@ def _read(path: Path, opts: ReplayOptions) -> _Recording:
             f"{bag.path}: no pose: neither /tf nor a pose topic "
             f"({', '.join(DEFAULT_POSE_TOPICS)}); topics in the bag: {have}"
         )
+    odom_topic = ""
+    if needs_velocity:
+        odom_topic = opts.odom_topic or next(iter(bag.of_type(ODOM_TYPE)), "")
+        if bag.topics.get(odom_topic) != ODOM_TYPE:
+            raise ConfigError(
+                f"{bag.path}: the filter's options ({'+'.join(opts.filter.option_names())}) read"
+                f" the base's measured velocity, and the bag has no Odometry topic"
+                f" {odom_topic or ''}; topics in the bag: {have}",
+                field="--odom-topic",
+            )
     rec = _Recording(
         bag, opts.cmd_topic, MEASURED if cmd_type == ODOM_TYPE else "commands", pose_topic
     )
+    rec.odom_topic = odom_topic
     grid_topic = (
         opts.map_topic if bag.topics.get(opts.map_topic) == "nav_msgs/msg/OccupancyGrid" else None
     )
     wanted = {opts.cmd_topic, *tf_topics, *([pose_topic] if pose_topic else [])}
+    if odom_topic:
+        wanted.add(odom_topic)
     if grid_topic and opts.map_yaml is None:
         wanted.add(grid_topic)
     n_pose = 0
@@ -241,8 +272,13 @@ def _read(path: Path, opts: ReplayOptions) -> _Recording:
                 rec.poses.append((t, pose))
         if m.topic == grid_topic and rec.grid is None:
             rec.grid = m.msg
+        if m.topic == odom_topic:
+            parts = convert.twist_parts(m.msg.twist)
+            if parts is not None:
+                rec.odom.append((_msg_time(m.msg, m.log_time_ns), parts[0], parts[1]))
     rec.cmds.sort(key=lambda c: c[0])
     rec.poses.sort(key=lambda p: p[0])
+    rec.odom.sort(key=lambda o: o[0])
     return rec
 
 
@@ -263,8 +299,9 @@ def _field(
 
 def _pose_at(
     rec: _Recording, t: float, opts: ReplayOptions, times: list[float]
-) -> tuple[tuple[float, float, float] | None, str]:
-    """``((x, y, yaw), source)`` at ``t``; source ``tf``, the pose topic, ``stale`` or ``none``."""
+) -> tuple[tuple[float, float, float] | None, str, float]:
+    """``((x, y, yaw), source, age_s)`` at ``t``; source ``tf``, the pose topic, ``stale`` or
+    ``none``. TF poses are interpolated to ``t`` (age 0); a pose message is as old as it is."""
     if rec.tf.has(opts.map_frame, opts.odom_frame) and rec.tf.has(opts.odom_frame, opts.base_frame):
         p = rec.tf.pose(
             t,
@@ -275,14 +312,26 @@ def _pose_at(
             odom_gap_s=opts.odom_timeout_s,
         )
         if p is not None:
-            return p, "tf"
+            return p, "tf", 0.0
     i = bisect.bisect_right(times, t) - 1
     if i < 0:
-        return None, "none"
+        return None, "none", math.nan
     tp, pose = rec.poses[i]
     if t - tp > opts.pose_timeout_s:
-        return None, "stale"
-    return (pose.x_m, pose.y_m, pose.yaw_rad), rec.pose_topic
+        return None, "stale", t - tp
+    return (pose.x_m, pose.y_m, pose.yaw_rad), rec.pose_topic, t - tp
+
+
+def _velocity_at(
+    rec: _Recording, t: float, yaw: float, opts: ReplayOptions, times: list[float]
+) -> tuple[float, float] | None:
+    """The odometry's velocity (map frame) at ``t``: the latest sample no older than
+    ``odom_timeout_s``, rotated with the pose's yaw; None without one."""
+    i = bisect.bisect_right(times, t) - 1
+    if i < 0 or t - rec.odom[i][0] > opts.odom_timeout_s:
+        return None
+    _, vx, vy = rec.odom[i]
+    return convert.body_to_map(vx, vy, yaw)
 
 
 def check_map(
@@ -335,9 +384,12 @@ def replay(bag: str | Path, opts: ReplayOptions | None = None) -> tuple[ReplayRe
     """Filter every recorded command offline; see the module docstring."""
     opts = opts if opts is not None else ReplayOptions()
     bag = Path(bag)
-    rec = _read(bag, opts)
+    core = build_filter(opts.filter, opts.plant)  # an option that cannot run fails here
+    rec = _read(bag, opts, needs_velocity=core.needs_velocity)
     field_, occ, src = _field(rec.grid, opts, bag)
+    core.set_field(field_)
     times = [t for t, _ in rec.poses]
+    odom_times = [o[0] for o in rec.odom]
     counts = {
         "commands": len(rec.cmds),
         "poses": len(rec.poses),
@@ -346,10 +398,11 @@ def replay(bag: str | Path, opts: ReplayOptions | None = None) -> tuple[ReplayRe
         "invalid": 0,
         "pose_from_tf": 0,
         "pose_from_topic": 0,
+        "stale_velocity": 0,
     }
-    steps: list[tuple[float, tuple[float, float, float], tuple[float, float]]] = []
+    steps: list[tuple[float, tuple[float, float, float], tuple[float, float], float]] = []
     for t, msg in rec.cmds:
-        pose, how = _pose_at(rec, t, opts, times)
+        pose, how, age = _pose_at(rec, t, opts, times)
         if pose is None:
             counts["stale_pose" if how == "stale" else "no_pose"] += 1
             continue
@@ -358,14 +411,9 @@ def replay(bag: str | Path, opts: ReplayOptions | None = None) -> tuple[ReplayRe
         if parts is None:
             counts["invalid"] += 1
             continue
-        steps.append((t, pose, convert.body_to_map(parts[0], parts[1], pose[2])))
-    xy = np.asarray([p[:2] for _, p, _ in steps], dtype=np.float64).reshape(-1, 2)
+        steps.append((t, pose, convert.body_to_map(parts[0], parts[1], pose[2]), age))
+    xy = np.asarray([p[:2] for _, p, _, _ in steps], dtype=np.float64).reshape(-1, 2)
     map_check = check_map(xy, occ, field_, opts, src)
-    params = RcbfParams(
-        epsilon=opts.epsilon_m, beta=opts.beta, gamma=opts.gamma_m, alpha=opts.alpha_per_s,
-        field_margin_m=field_.margin, v_max_mps=opts.v_max_mps,
-    )  # fmt: skip
-    core = SafetyFilterCore(params, field_)
     pose_source = (
         f"tf {opts.map_frame}→{opts.odom_frame}→{opts.base_frame}"
         + (f", {rec.pose_topic} where TF has no pose" if rec.pose_topic else "")
@@ -377,10 +425,15 @@ def replay(bag: str | Path, opts: ReplayOptions | None = None) -> tuple[ReplayRe
         pose_source=pose_source, cmd_source=rec.cmd_source, map_check=map_check,
     )  # fmt: skip
     rep.poses_xy_m = [(float(x), float(y)) for x, y in xy]
-    for t, (x, y, _yaw), u_ref in steps:
-        res = core.step(x, y, u_ref)
-        if res.status in _BAD:
-            counts["invalid"] += 1
+    for t, (x, y, yaw), u_ref, age in steps:
+        v_now = _velocity_at(rec, t, yaw, opts, odom_times) if core.needs_velocity else None
+        if core.needs_velocity and v_now is None:
+            counts["stale_velocity"] += 1  # the node's rule: no fresh velocity → stop
+            res = None
+        else:
+            res = core.step(x, y, u_ref, pose_age_s=age, v_now=v_now)
+        if res is None or res.status in _BAD:
+            counts["invalid"] += res is not None
             u = (0.0, 0.0)
         else:
             u = (float(res.u[0]), float(res.u[1]))
@@ -388,7 +441,7 @@ def replay(bag: str | Path, opts: ReplayOptions | None = None) -> tuple[ReplayRe
         rep.xy_m.append((x, y))
         rep.u_ref.append(u_ref)
         rep.u_safe.append(u)
-        rep.h_m.append(float(res.h) if math.isfinite(res.h) else math.nan)
+        rep.h_m.append(float(res.h) if res is not None and math.isfinite(res.h) else math.nan)
     rep.counts = counts
     return rep, occ
 
@@ -517,23 +570,60 @@ def build_parser() -> argparse.ArgumentParser:
         help="refuse a map with more of the poses inside obstacles than this fraction (0.5)",
     )
     p.add_argument("--no-map-check", action="store_true", help="replay even on a map that fails")
-    p.add_argument("--epsilon", type=float, default=0.25, help="ε, m")
-    p.add_argument("--beta", type=float, default=0.95, help="β")
-    p.add_argument("--gamma", type=float, default=0.29, help="γ, m")
-    p.add_argument("--alpha", type=float, default=1.0, help="α, 1/s")
-    p.add_argument("--v-max", type=float, default=None, help="speed limit of the filter, m/s")
+    src = p.add_mutually_exclusive_group()
+    src.add_argument(
+        "--config", help="the filter node's config YAML (robot.safety_filter.config): its filter"
+    )
+    src.add_argument("--scenario", help="a scenario (file or shipped name): its filter and plant")
+    p.add_argument(
+        "--odom-topic",
+        help="Odometry topic of the base's velocity, when an option reads it (default: the first)",
+    )
+    for flag, _name, what in _FILTER_FLAGS:
+        p.add_argument(flag, type=float, default=None, help=f"{what} (overrides the config)")
     return p
+
+
+#: Filter flags of the replay: (flag, FilterConfig field, help).
+_FILTER_FLAGS = (
+    ("--epsilon", "epsilon_m", "ε, m (default 0.25)"),
+    ("--beta", "beta", "β (default 0.95)"),
+    ("--gamma", "gamma_m", "γ, m (default 0.29)"),
+    ("--alpha", "alpha_per_s", "α, 1/s (default 1)"),
+    ("--v-max", "v_max_mps", "speed bound of the filter, m/s"),
+)
+
+
+def filter_from_args(
+    args: argparse.Namespace,
+) -> tuple[FilterConfig, SingleIntegratorSpec | FirstOrderLagSpec]:
+    """The filter and plant the replay runs: ``--config`` or ``--scenario``, then the flags."""
+    from robot.common import load_scenario_arg  # noqa: PLC0415
+    from services.common import load_yaml_mapping  # noqa: PLC0415
+
+    flags = {name: getattr(args, flag[2:].replace("-", "_")) for flag, name, _ in _FILTER_FLAGS}
+    flags = {k: v for k, v in flags.items() if v is not None}
+    if args.config:
+        base = SafetyFilterConfig.from_dict(load_yaml_mapping(args.config), source=args.config)
+        data, plant = base.filter.model_dump(), base.plant
+    elif args.scenario:
+        scn = load_scenario_arg(args.scenario)
+        data, plant = scn.filter.model_dump(), scn.plant
+    else:
+        data, plant = DEFAULT_FILTER.model_dump(), SINGLE_INTEGRATOR
+    cfg = FilterConfig.from_dict({**data, **flags}, source="command line" if flags else None)
+    return cfg, plant
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """``safenav replay BAG [--out DIR] [...]``; prints a summary, returns 0 (2 on error)."""
     args = build_parser().parse_args(list(argv) if argv is not None else None)
     try:
+        cfg, plant = filter_from_args(args)
         opts = ReplayOptions(
             pose_topic=args.pose_topic, cmd_topic=args.cmd_topic,
             map_yaml=Path(args.map_yaml) if args.map_yaml else None,
-            epsilon_m=args.epsilon, beta=args.beta, gamma_m=args.gamma, alpha_per_s=args.alpha,
-            v_max_mps=args.v_max, pose_timeout_s=args.pose_timeout,
+            filter=cfg, plant=plant, odom_topic=args.odom_topic, pose_timeout_s=args.pose_timeout,
             odom_timeout_s=args.odom_timeout, use_tf=not args.no_tf, map_frame=args.map_frame,
             odom_frame=args.odom_frame, base_frame=args.base_frame,
             check_map=not args.no_map_check, min_map_coverage=args.min_map_coverage,

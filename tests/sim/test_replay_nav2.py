@@ -16,6 +16,7 @@ import pytest
 from mcap.reader import make_reader
 from rosbags.rosbag2 import Writer
 
+from robot.safety_filter.config import FilterConfig, FirstOrderLagSpec
 from safenav.errors import ConfigError
 from safenav.localization.cli import localization_main
 from safenav.maps import OccupancyMap, load_map_yaml, save_map_yaml
@@ -28,7 +29,9 @@ DATA = ROOT / "sim" / "data" / "nav2"
 BAG = DATA / "turtlebot4_nav2_synthetic.mcap"
 MAP = DATA / "map.yaml"
 TB3_MAP = ROOT / "tests" / "data" / "turtlebot3_map" / "map.yaml"
-ODOM = replay.ReplayOptions(cmd_topic="/odom", map_yaml=MAP, v_max_mps=0.3)
+#: The paper's filter with a 0.3 m/s speed bound (the TurtleBot 4's top speed).
+V03 = FilterConfig(v_max_mps=0.3)
+ODOM = replay.ReplayOptions(cmd_topic="/odom", map_yaml=MAP, filter=V03)
 
 
 def test_the_shipped_recording_has_the_structure_of_the_real_one() -> None:
@@ -101,7 +104,7 @@ def test_tf_composes_the_true_pose_from_drifting_odometry() -> None:
 
 
 def test_amcl_rate_poses_need_the_longer_timeout() -> None:
-    amcl = replay.ReplayOptions(cmd_topic="/odom", map_yaml=MAP, use_tf=False, v_max_mps=0.3)
+    amcl = replay.ReplayOptions(cmd_topic="/odom", map_yaml=MAP, use_tf=False, filter=V03)
     short, _ = replay.replay(BAG, replay.ReplayOptions(**{**amcl.__dict__, "pose_timeout_s": 0.5}))
     default, _ = replay.replay(BAG, amcl)
     assert 0.25 < short.counts["stale_pose"] / 2639 < 0.4  # a third skipped with 0.5 s
@@ -150,3 +153,52 @@ def test_a_rosbag2_folder_replays_like_the_bare_file(tmp_path: Path) -> None:
     b, _ = replay.replay(folder, ODOM)
     assert b.counts == a.counts
     assert b.u_safe == a.u_safe
+
+
+def test_replay_runs_the_filter_the_node_would_run_with_its_options(tmp_path: Path) -> None:
+    """The certified filter on the recording: the braking check reads /odom's velocity."""
+    lag = FirstOrderLagSpec(model="first_order_lag", tau_s=0.3, accel_max_mps2=0.5)
+    cert = V03.replace(constraint="ball", beta=0.0, braking=True, latency_aware=True, rate_hz=10)
+    opts = replay.ReplayOptions(**{**ODOM.__dict__, "filter": cert, "plant": lag})
+    rep, _ = replay.replay(BAG, opts)
+    plain, _ = replay.replay(BAG, ODOM)
+    assert rep.counts["stale_velocity"] == 0  # /odom at 27 Hz, 0.25 s odometry timeout
+    assert len(rep.u_safe) == len(plain.u_safe) > 2000
+    assert rep.delta().max() > 0.0
+    assert not np.allclose(rep.delta(), plain.delta())  # another filter ran
+    # the same configuration from a node config file, as `safenav replay --config`
+    cfg = tmp_path / "filter.yaml"
+    cfg.write_text(
+        "constraint: ball\nbeta: 0.0\nbraking: true\nlatency_aware: true\nrate_hz: 10\n"
+        "v_max_mps: 0.3\nplant: {model: first_order_lag, tau_s: 0.3, accel_max_mps2: 0.5}\n"
+    )
+    out = tmp_path / "out"
+    code = replay.main(
+        [
+            str(BAG),
+            "--cmd-topic",
+            "/odom",
+            "--map",
+            str(MAP),
+            "--config",
+            str(cfg),
+            "--out",
+            str(out),
+        ]
+    )
+    assert code == 0
+    doc = json.loads((out / "replay.json").read_text())
+    assert doc["changed"] == rep.to_json()["changed"]
+
+
+def test_an_option_without_the_data_it_needs_fails_naming_it(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("braking: true\n")  # no speed bound
+    assert replay.main([str(BAG), "--cmd-topic", "/odom", "--config", str(bad)]) == 2
+    assert "v_max_mps: must be set" in capsys.readouterr().out
+    cert = V03.replace(braking=True)
+    opts = replay.ReplayOptions(**{**ODOM.__dict__, "filter": cert, "odom_topic": "/amcl_pose"})
+    with pytest.raises(ConfigError, match="measured velocity"):
+        replay.replay(BAG, opts)

@@ -10,6 +10,7 @@ import numpy as np
 from mcap.reader import make_reader
 from rosbags.rosbag2 import StoragePlugin, Writer
 
+from robot.safety_filter.config import FilterConfig
 from safenav.bus.memory import MemoryNetwork
 from safenav.maps import load_map_yaml
 from safenav.messages import FilterMode, FilterStatus, Pose2D, VelocityCommand, encode
@@ -110,7 +111,9 @@ def write_bag(path: Path, storage: StoragePlugin) -> None:
 def test_replay_reports_where_and_how_much_the_filter_changed_commands(tmp_path: Path) -> None:
     bag = tmp_path / "bag"
     write_bag(bag, StoragePlugin.MCAP)
-    doc = replay.run(bag, tmp_path / "out", replay.ReplayOptions(v_max_mps=0.5))
+    doc = replay.run(
+        bag, tmp_path / "out", replay.ReplayOptions(filter=FilterConfig(v_max_mps=0.5))
+    )
     assert doc["counts"]["commands"] == 60
     assert doc["counts"]["filtered"] == 60
     assert doc["map"].startswith("/map")
