@@ -129,6 +129,9 @@ class Monitor:
     )
     path_history: deque[tuple[float, PathMsg]] = field(default_factory=lambda: deque(maxlen=1000))
     done: threading.Event = field(default_factory=threading.Event)
+    #: Arrival time (monotonic s) of the world's first ``done`` status: its run ended then
+    #: (the world exits, estimates stop, and the filter goes ``stale_pose`` — as it should).
+    done_at: float | None = None
     lock: threading.Lock = field(default_factory=threading.Lock, repr=False)
 
     def since(
@@ -150,6 +153,8 @@ class Monitor:
         if msg is None:
             return
         self.world = msg
+        if msg.done and self.done_at is None:
+            self.done_at = time.monotonic()
         if msg.done:
             self.done.set()
 

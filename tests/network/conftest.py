@@ -26,6 +26,13 @@ CORRIDOR = SCENARIO_DIR / "net_corridor.yaml"
 ZONE_ON_ROUTE = SCENARIO_DIR / "net_zone_on_route.yaml"
 #: Generous bound on every wait: these tests must pass on a loaded 2-core machine.
 WAIT_S = 60.0
+#: Follower speed (m/s) of the tests that kill and restart a service mid-run. A restart
+#: (the Python process starting, its imports, the service's own start-up) took up to
+#: 7 s on a loaded 2-core machine and the stack's start-up eats into the world's time,
+#: so at the corridor's 0.7 m/s the robot could reach the goal — and the world stop, and
+#: the filter go stale_pose, as designed — before the restarted service was heard.
+#: At 0.35 m/s the 8 m path takes ≈ 25 s of driving.
+SLOW = ("--speed", "0.35")
 
 StartStack = Callable[..., Stack]
 
@@ -51,6 +58,7 @@ class Net:
     corridor = CORRIDOR
     zone_on_route = ZONE_ON_ROUTE
     wait_s = WAIT_S
+    slow = SLOW
 
     @staticmethod
     def moved_m(stack: Stack) -> float:
@@ -77,6 +85,24 @@ class Net:
         """Filter statuses that arrived in ``[t0, t1)`` (monotonic s)."""
         m: Monitor = stack.monitor
         return [s for t, s in m.since(m.filter_history, t0) if t < t1]
+
+    @staticmethod
+    def driving_statuses(stack: Stack, t0: float) -> list[FilterStatus]:
+        """Filter statuses from ``t0`` until the world's run ended (monotonic s).
+
+        When the run ends the world exits, the estimates stop and the filter stops
+        with ``stale_pose`` (its rule 2): statuses after that say nothing about a fault.
+        """
+        end = stack.monitor.done_at
+        return Net.statuses(stack, t0, math.inf if end is None else end)
+
+    @staticmethod
+    def assert_driving_at(stack: Stack, t: float, what: str) -> None:
+        """The world's run had not ended at monotonic time ``t`` (else the test proves nothing)."""
+        end = stack.monitor.done_at
+        assert end is None or t < end, (
+            f"{what} came {t - end:.2f} s after the run ended; logs in {stack.out / 'logs'}"
+        )
 
     @staticmethod
     def field_version(stack: Stack) -> int | None:

@@ -27,10 +27,20 @@ pytestmark = [pytest.mark.network, pytest.mark.timeout(240)]
 EDGE = ("planner", "edf_server", "external_sensor")
 
 
-def _with_faults(tmp_path: Path, scenario: Path, faults: dict[str, list[dict]]) -> Path:
-    """A copy of ``scenario`` (inline map, no files) with a ``faults:`` section."""
+def _with_faults(
+    tmp_path: Path,
+    scenario: Path,
+    faults: dict[str, list[dict]],
+    *,
+    zone_appear_s: float | None = None,
+) -> Path:
+    """A copy of ``scenario`` (inline map, no files) with a ``faults:`` section (and its
+    zones appearing at ``zone_appear_s``)."""
     data = yaml.safe_load(scenario.read_text())
     data["faults"] = faults
+    if zone_appear_s is not None:
+        for z in data["zones"]:
+            z["appear_s"] = zone_appear_s
     out = tmp_path / scenario.name
     out.write_text(yaml.safe_dump(data))
     return out
@@ -47,7 +57,7 @@ def test_planner_killed_mid_run_robot_keeps_being_filtered_on_last_path(start_st
     moved_at_kill = net.moved_m(st)
     net.wait_for_s(st, 3.0)
 
-    after = net.statuses(st, t_kill + 0.2)
+    after = net.driving_statuses(st, t_kill + 0.2)
     assert len(after) >= 5
     assert "planner" not in st.alive()
     assert all(net.filtering(s) for s in after), [s.mode.value for s in after]
@@ -63,7 +73,7 @@ def test_planner_killed_mid_run_robot_keeps_being_filtered_on_last_path(start_st
 
 
 def test_edf_server_killed_filter_keeps_field_and_picks_up_restarted_server(start_stack, net):
-    st = start_stack(net.corridor)
+    st = start_stack(net.corridor, extra_args={"path_follower": list(net.slow)})
     net.wait_moving(st, 0.5)
     v1 = net.field_version(st)
     assert v1 is not None
@@ -71,7 +81,7 @@ def test_edf_server_killed_filter_keeps_field_and_picks_up_restarted_server(star
     t_kill = time.monotonic()
     net.wait_for_s(st, 2.0)
 
-    during = net.statuses(st, t_kill)
+    during = net.driving_statuses(st, t_kill)
     assert len(during) >= 5
     assert {s.field_version for s in during} == {v1}
     assert all(net.filtering(s) for s in during), [s.mode.value for s in during]
@@ -80,7 +90,11 @@ def test_edf_server_killed_filter_keeps_field_and_picks_up_restarted_server(star
     assert st.wait_until(lambda _m: (net.field_version(st) or 0) > v1, net.wait_s)
     picked = [t for t, s in st.monitor.since(st.monitor.filter_history) if s.field_version != v1]
     st.say(f"restarted edf_server's field picked up {picked[0] - t_restart:.2f} s after start")
-    assert all(net.filtering(s) for s in net.statuses(st, picked[0]))
+    net.assert_driving_at(st, picked[0], "the restarted server's field")
+    net.wait_for_s(st, 1.0)
+    picked_up = net.driving_statuses(st, picked[0])
+    assert picked_up
+    assert all(net.filtering(s) for s in picked_up), [s.mode.value for s in picked_up]
 
     assert st.wait_done(net.wait_s)
     rec = st.record()
@@ -89,7 +103,7 @@ def test_edf_server_killed_filter_keeps_field_and_picks_up_restarted_server(star
 
 
 def test_pose_stream_dropped_filter_stops_within_pose_timeout(start_stack, net):
-    st = start_stack(net.corridor)
+    st = start_stack(net.corridor, extra_args={"path_follower": list(net.slow)})
     net.wait_moving(st, 0.5)
     # The filter again, now with its pose input cut from 8 s after this restart on
     # (partition windows are seconds since the stack's t0: --fault-t0).
@@ -110,6 +124,7 @@ def test_pose_stream_dropped_filter_stops_within_pose_timeout(start_stack, net):
     assert stale.pose_age_s is not None
     assert stale.pose_age_s > timeout_s
     last_pose_s = stale.stamp_s - stale.pose_age_s  # when the filter last got x̂
+    net.assert_driving_at(st, last_pose_s, "the pose cut")  # the cut, not the run's end
     net.wait_for_s(st, 2.0)
 
     cmds = [c for _t, c in st.monitor.since(st.monitor.cmd_history) if c.stamp_s > t_start]
@@ -149,14 +164,18 @@ def test_delay_and_loss_on_edge_links_run_completes_without_violation(start_stac
 
 
 def test_partition_that_heals_stack_recovers_without_restarts(start_stack, net, tmp_path):
-    # planner and EDF server cut off from everything from 4 s to 14 s of stack time (a
+    # planner and EDF server cut off from everything from 12 s to 22 s of stack time (a
     # scenario faults: section; windows count from the stack's t0, like the zone timeline),
-    # and the scenario's zone appears at 10 s inside the window.
-    window = (4.0, 14.0)
+    # and the zone appears at 18 s inside the window. The window opens late enough for the
+    # stack's start-up on a loaded machine (seen: up to 9.5 s), and the slow follower
+    # (0.3 m/s, ≈ 27 s of driving) is still on its way when the updates arrive.
+    window = (12.0, 22.0)
     rule = {"key_expr": "safenav/**", "partitions": [list(window)]}
-    scn = _with_faults(tmp_path, net.corridor, {"planner": [rule], "edf_server": [rule]})
-    st = start_stack(scn, extra_args={"path_follower": ["--speed", "0.4"]})
-    assert st.alive_at - st.t0 < window[0] + 1.0, "start-up too slow for the window"
+    scn = _with_faults(
+        tmp_path, net.corridor, {"planner": [rule], "edf_server": [rule]}, zone_appear_s=18.0
+    )
+    st = start_stack(scn, extra_args={"path_follower": ["--speed", "0.3"]})
+    assert st.alive_at - st.t0 < window[0] - 1.0, "start-up too slow for the window"
     assert st.wait_until(lambda _m: net.field_version(st) is not None, net.wait_s)
     v1 = net.field_version(st)
     heal = st.t0 + window[1]
@@ -179,6 +198,7 @@ def test_partition_that_heals_stack_recovers_without_restarts(start_stack, net, 
         lambda m: m.filter is not None and net.filtering(m.filter) and m.filter.stamp_s > t_field,
         net.wait_s,
     )
+    net.assert_driving_at(st, t_path, "the new path")
     assert st.restarts == {}
     assert set(st.alive()) >= {"planner", "edf_server", "safety_filter"}
 
@@ -189,7 +209,7 @@ def test_partition_that_heals_stack_recovers_without_restarts(start_stack, net, 
 
 
 def test_edf_server_restarted_while_a_zone_is_active_filter_never_loses_the_zone(start_stack, net):
-    st = start_stack(net.corridor)
+    st = start_stack(net.corridor, extra_args={"path_follower": list(net.slow)})
     zone = st.scn.zones[0]
     inside = Polygon(zone.polygon).representative_point()
     fields: list[FieldMsg] = []
@@ -225,7 +245,11 @@ def test_edf_server_restarted_while_a_zone_is_active_filter_never_loses_the_zone
     with_zone = {f.version for f in after} | {v_zone}
     held = {s.field_version for s in net.statuses(st, t_restart)}
     assert held <= with_zone, (held, with_zone)
-    assert all(net.filtering(s) for s in net.statuses(st, t_restart))
+    m = st.monitor
+    picked = next(t for t, s in m.since(m.filter_history) if (s.field_version or 0) > (v_zone or 0))
+    net.assert_driving_at(st, picked + 1.0, "the restarted server's field")
+    since = net.driving_statuses(st, t_restart)
+    assert all(net.filtering(s) for s in since), [s.mode.value for s in since]
     assert st.wait_done(net.wait_s)
     rec = st.record()
     net.assert_safe(rec)

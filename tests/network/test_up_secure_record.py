@@ -24,11 +24,13 @@ pytestmark = [pytest.mark.network, pytest.mark.slow, pytest.mark.timeout(300)]
 T = Topics("r1")
 
 
-def _read_mcap(path: Path) -> tuple[dict[str, int], dict[str, str], bytes | None]:
-    """Counts and schema names by topic, and the last cmd_vel/safe payload."""
+def _read_mcap(path: Path) -> tuple[dict[str, int], dict[str, str], bytes | None, float]:
+    """Counts and schema names by topic, the last cmd_vel/safe payload, and the time (s)
+    from the first to the last cmd_vel/safe (the filter's life in the recording)."""
     counts: dict[str, int] = {}
     schemas: dict[str, str] = {}
     last_cmd: bytes | None = None
+    cmd_ns: list[int] = []
     with path.open("rb") as fh:
         for schema, channel, message in make_reader(fh).iter_messages():
             assert schema is not None
@@ -37,7 +39,9 @@ def _read_mcap(path: Path) -> tuple[dict[str, int], dict[str, str], bytes | None
             schemas[channel.topic] = schema.name
             if channel.topic == "/" + T.cmd_safe:
                 last_cmd = message.data
-    return counts, schemas, last_cmd
+                cmd_ns.append(message.log_time)
+    span_s = (max(cmd_ns) - min(cmd_ns)) * 1e-9 if cmd_ns else 0.0
+    return counts, schemas, last_cmd, span_s
 
 
 def test_up_secure_runs_the_default_scenario_to_the_goal_under_mtls_and_acl(
@@ -62,10 +66,13 @@ def test_up_secure_runs_the_default_scenario_to_the_goal_under_mtls_and_acl(
         assert f"mutual TLS as '{name}'" in log_text, name
     log_text = (tmp_path / "up" / "logs" / "recorder.log").read_text()
     assert "mutual TLS as 'recorder'" in log_text
-    counts, _, last_cmd = _read_mcap(mcap)
+    counts, _, last_cmd, span_s = _read_mcap(mcap)
     for key in (T.pose_estimate, T.pose_true, T.cmd_safe, T.cmd_ref, T.filter_status, T.path):
         assert "/" + key in counts, sorted(counts)  # the ACL let the recorder see everything
-    assert counts["/" + T.cmd_safe] >= 0.5 * 20.0 * doc["time_s"]  # fig1_room: filter at 20 Hz
+    # most of the filter's commands while it ran (fig1_room: filter at 20 Hz); not per
+    # doc["time_s"], which includes the start-up before the filter was up
+    assert span_s > 5.0  # the robot drives ≈ 15 s
+    assert counts["/" + T.cmd_safe] >= 0.5 * 20.0 * span_s
     assert last_cmd is not None
 
 
@@ -79,12 +86,12 @@ def test_up_record_writes_an_mcap_that_reads_back(tmp_path: Path) -> None:
         echo=False,
     )
     assert doc["outcome"] == "reached"
-    counts, schemas, last_cmd = _read_mcap(out)
+    counts, schemas, last_cmd, span_s = _read_mcap(out)
     for key in (T.pose_estimate, T.pose_true, T.cmd_safe, T.cmd_ref, T.filter_status, T.path):
         assert "/" + key in counts, sorted(counts)
-    run_s = doc["time_s"]
     rate = 20.0  # net_corridor: filter at 20 Hz
-    assert counts["/" + T.cmd_safe] >= 0.5 * rate * run_s  # most of the run's commands
+    assert span_s > 5.0  # the robot drives ≈ 12 s (the world's time adds the start-up)
+    assert counts["/" + T.cmd_safe] >= 0.5 * rate * span_s  # most of the filter's commands
     assert schemas["/" + T.cmd_safe] == "geometry_msgs/msg/TwistStamped"
     assert schemas["/" + T.path] == "nav_msgs/msg/Path"
     assert last_cmd is not None
