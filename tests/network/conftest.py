@@ -17,13 +17,16 @@ from typing import Any
 
 import pytest
 
+from robot.safety_filter.config import FirstOrderLagSpec
 from safenav.messages import FilterMode, FilterStatus
 from sim.launch import Monitor, Stack
 from sim.scenario import SCENARIO_DIR
 
-#: Short runs made for these tests (sim/scenarios/).
+#: Short runs made for these tests (sim/scenarios/): the paper's filter on an ideal base, and
+#: the certified filter (ball + latency-aware + braking) on a base with inertia (``_certified``).
 CORRIDOR = SCENARIO_DIR / "net_corridor.yaml"
 ZONE_ON_ROUTE = SCENARIO_DIR / "net_zone_on_route.yaml"
+FILTERS = ("paper", "certified")
 #: Generous bound on every wait: these tests must pass on a loaded 2-core machine.
 WAIT_S = 60.0
 #: Follower speed (m/s) of the tests that kill and restart a service mid-run. A restart
@@ -110,6 +113,16 @@ class Net:
         return None if f is None else f.field_version
 
     @staticmethod
+    def settle_s(stack: Stack, speed_mps: float) -> float:
+        """How long the true robot may still move after its first zero command (s): 0.3 s of
+        delivery and a tick, plus braking from ``speed_mps`` on a base with inertia."""
+        plant = stack.scn.plant
+        if not isinstance(plant, FirstOrderLagSpec):
+            return 0.3
+        brake = speed_mps / plant.accel_max_mps2 if plant.accel_max_mps2 else 0.0
+        return 0.3 + brake + 5.0 * plant.tau_s
+
+    @staticmethod
     def assert_safe(rec: dict[str, Any]) -> None:
         """The world's record shows no true-state violation (h = d(x) − γ, zones included)."""
         assert rec["true_h_m"], "the world recorded no samples"
@@ -122,7 +135,15 @@ class Net:
         return s.mode is FilterMode.FILTERING
 
 
-@pytest.fixture
-def net() -> type[Net]:
-    """The helpers (a class: ``net.moved_m(stack)``)."""
-    return Net
+class CertifiedNet(Net):
+    """The same helpers on the certified-filter scenarios (the base has inertia)."""
+
+    corridor = SCENARIO_DIR / "net_corridor_certified.yaml"
+    zone_on_route = SCENARIO_DIR / "net_zone_on_route_certified.yaml"
+
+
+@pytest.fixture(params=FILTERS)
+def net(request: pytest.FixtureRequest) -> type[Net]:
+    """The helpers (a class: ``net.moved_m(stack)``), once per filter the stack runs: every
+    fault test runs with the paper's filter and with the certified one on a lagging base."""
+    return CertifiedNet if request.param == "certified" else Net

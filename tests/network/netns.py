@@ -77,6 +77,8 @@ class NetnsLab:
     """Two owned namespaces and a veth link between them (see the module docstring)."""
 
     log_dir: Path
+    #: A filter node config for the robot side's filter (None: the scenario's filter).
+    filter_config: Path | None = None
     run_id: str = field(default_factory=lambda: f"{random.getrandbits(24):06x}")
     netem: bool = False
     group: ProcessGroup = field(init=False)
@@ -235,7 +237,14 @@ def read_probe(path: Path) -> list[dict[str, object]]:
 
 def _probe(argv: Sequence[str]) -> int:
     from safenav.bus import ZenohBus, ZenohBusConfig
-    from safenav.messages import FilterStatus, Pose2D, VelocityCommand, decode, encode
+    from safenav.messages import (
+        FilterStatus,
+        MeasuredVelocity,
+        Pose2D,
+        VelocityCommand,
+        decode,
+        encode,
+    )
     from safenav.topics import Topics
 
     ap = argparse.ArgumentParser(prog="netns.py probe")
@@ -279,6 +288,11 @@ def _probe(argv: Sequence[str]) -> int:
             if not stop_pose.exists():
                 pose = Pose2D(seq=seq, stamp_s=now, x_m=a.x, y_m=a.y)
                 bus.publish(topics.pose_estimate, encode(pose))
+                # the probe's robot stands at its pose: its odometry says so
+                odom = MeasuredVelocity(
+                    seq=seq, stamp_s=now, vx_mps=0.0, vy_mps=0.0, source="probe"
+                )
+                bus.publish(topics.velocity, encode(odom))
             ref = VelocityCommand(seq=seq, stamp_s=now, vx_mps=a.vx, vy_mps=a.vy, source="probe")
             bus.publish(topics.cmd_ref, encode(ref))
     finally:

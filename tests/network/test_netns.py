@@ -36,11 +36,23 @@ POSE_TIMEOUT_S = 1.0
 Record = dict[str, object]
 
 
-@pytest.fixture
-def lab(tmp_path: Path) -> Iterator[NetnsLab]:
+#: The certified filter on a base with inertia, as a filter node config (--config).
+CERTIFIED = (
+    "constraint: ball\nbeta: 0.0\nlatency_aware: true\nbraking: true\nv_max_mps: 0.6\n"
+    "plant: {model: first_order_lag, tau_s: 0.3, accel_max_mps2: 0.5}\n"
+)
+
+
+@pytest.fixture(params=("paper", "certified"))
+def lab(request: pytest.FixtureRequest, tmp_path: Path) -> Iterator[NetnsLab]:
+    """The lab; its filter runs the paper's filter, or the certified one."""
     if reason := unavailable_reason():
         pytest.skip(reason)
-    with NetnsLab(tmp_path / "logs") as lab:
+    config = None
+    if request.param == "certified":
+        config = tmp_path / "certified.yaml"
+        config.write_text(CERTIFIED)
+    with NetnsLab(tmp_path / "logs", filter_config=config) as lab:
         yield lab
 
 
@@ -61,6 +73,7 @@ def _start(lab: NetnsLab, out: Path) -> None:
         [
             *("--mode", "peer", "--connect", router, "--listen", local),
             *("--scenario", SCENARIO, "--pose-timeout", str(POSE_TIMEOUT_S)),
+            *(("--config", str(lab.filter_config)) if lab.filter_config is not None else ()),
         ],
     )
     args = ["--connect", local, "--out", str(out)]

@@ -125,7 +125,8 @@ def test_pose_stream_dropped_filter_stops_within_pose_timeout(start_stack, net):
     assert stale.pose_age_s > timeout_s
     last_pose_s = stale.stamp_s - stale.pose_age_s  # when the filter last got x̂
     net.assert_driving_at(st, last_pose_s, "the pose cut")  # the cut, not the run's end
-    net.wait_for_s(st, 2.0)
+    settle_s = net.settle_s(st, st.scn.filter.v_max_mps or 1.0)
+    net.wait_for_s(st, max(2.0, settle_s + 1.0))
 
     cmds = [c for _t, c in st.monitor.since(st.monitor.cmd_history) if c.stamp_s > t_start]
     moving = [c for c in cmds if c.stamp_s < last_pose_s and (c.vx_mps or c.vy_mps)]
@@ -140,9 +141,9 @@ def test_pose_stream_dropped_filter_stops_within_pose_timeout(start_stack, net):
     statuses = net.statuses(st, time.monotonic() - 1.5)
     assert statuses
     assert all(s.mode is FilterMode.STALE_POSE for s in statuses)
-    # The true robot stands still once the zero commands arrive.
+    # The true robot stands still once the zero commands arrive (and, with inertia, it braked).
     poses = [p for _t, p in st.monitor.since(st.monitor.pose_history)]
-    still = [p for p in poses if p.stamp_s > first_zero.stamp_s + 0.3]
+    still = [p for p in poses if p.stamp_s > first_zero.stamp_s + settle_s]
     assert len(still) > 10
     spread = max(math.hypot(p.x_m - still[0].x_m, p.y_m - still[0].y_m) for p in still)
     assert spread < 0.01
