@@ -22,6 +22,18 @@ def _experiment(args: argparse.Namespace) -> int:
         doc = robot.main(args.scenario, Path(args.out), args.configs)
         del doc
         return 0
+    if args.name == "monte-carlo" and args.networked:
+        from sim.experiments import networked
+
+        networked.main(
+            args.scenario,
+            Path(args.out),
+            runs=args.runs,
+            configs=args.configs,
+            start_delay_s=args.start_delay,
+            workers=args.workers,
+        )
+        return 0
     if args.name == "monte-carlo":
         from sim.experiments import monte_carlo
 
@@ -70,6 +82,18 @@ def build_parser() -> argparse.ArgumentParser:
     )
     ex.add_argument("--runs", type=int, default=200, help="seeds per configuration (monte-carlo)")
     ex.add_argument("--workers", type=int, default=2, help="worker processes (monte-carlo)")
+    ex.add_argument(
+        "--networked",
+        action="store_true",
+        help="monte-carlo: every run is the whole stack as processes over Zenoh (one at a time),"
+        " beside the in-process runs of the same seeds",
+    )
+    ex.add_argument(
+        "--start-delay",
+        type=float,
+        default=10.0,
+        help="networked: the run starts this long after the processes are spawned, s",
+    )
     ex.set_defaults(func=_experiment)
 
     up = sub.add_parser("up", help="run the networked stack, one process per service")

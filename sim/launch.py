@@ -265,7 +265,9 @@ class Stack:
     kept as ``<name>.<n>.log``).
 
     Times (monotonic s): ``t0`` (the world's and the zone timeline's origin,
-    taken just before the services are spawned), ``alive_at`` (all alive),
+    taken just before the services are spawned, plus ``start_delay_s``: with a
+    delay longer than the start-up the robot is held at its start until every
+    service runs, and the run begins at t = 0 as in :mod:`sim.run`), ``alive_at`` (all alive),
     ``started_at[name]`` (last spawn of each process). ``restarts`` counts
     :meth:`restart` calls per service; ``codes`` holds exit codes of stopped
     processes. Fault windows (``--fault ...partition=t0-t1``, the scenario's
@@ -285,8 +287,12 @@ class Stack:
         say: Callable[[str], None] | None = None,
         secure: str | Path | None = None,
         record: str | Path | None = None,
+        start_delay_s: float = 0.0,
     ) -> None:
         self.path = scenario_path(scenario)
+        if not (math.isfinite(start_delay_s) and start_delay_s >= 0.0):
+            raise ConfigError("must be >= 0 s", field="start_delay_s", value=start_delay_s)
+        self.start_delay_s = float(start_delay_s)
         self.scn = load_scenario(self.path)  # fails before anything runs
         unknown = set(extra_args or {}) | set(service_env or {})
         unknown -= {*SERVICES, ROUTER}
@@ -417,7 +423,7 @@ class Stack:
             bus.subscribe(t.pose_true, m.on_true_pose),
             bus.subscribe(t.path, m.on_path, history=True),
         ]
-        self.t0 = time.monotonic()
+        self.t0 = time.monotonic() + self.start_delay_s
         for name in SERVICES:
             self._spawn(name)
         self.wait_alive(SERVICES, self.ready_timeout_s)

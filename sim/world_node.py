@@ -25,7 +25,11 @@ tick at time ``t`` (s since :meth:`WorldNode.start`):
    else ``stuck``;
 5. records ``(t, x, x̂, u)`` while not done.
 
-After done the plant stays put (u = 0) and estimates keep flowing. A
+After done the plant stays put (u = 0) and estimates keep flowing. A ``t0``
+in the future (the launcher's ``start_delay_s``) holds the robot at its start
+until then: estimates flow (with the error's first sample), commands are
+taken but the plant does not move, and nothing is recorded, so the run starts
+at t = 0 with every service up, as the in-process loop does. A
 WorldStatus (``t_s``, ``done``, ``outcome``, ``min_distance_m`` = the smallest
 true ``d(x)`` so far) goes out at ``status_rate_hz`` and at once when done.
 ``close()`` writes the record (:meth:`WorldNode.record`, with the plant it
@@ -123,6 +127,8 @@ class WorldNode:
         self.counts: Counter[str] = Counter({"ticks": 0, "watchdog": 0, "rejected": 0, "old": 0})
         self._last_s = math.nan
         self._last_tick_s = math.nan
+        #: The error held before t0 (its first sample), so x̂ does not wander at the start.
+        self._e_hold: tuple[float, float] | None = None
         self._t: list[float] = []
         self._x: list[tuple[float, float]] = []
         self._xh: list[tuple[float, float]] = []
@@ -270,7 +276,12 @@ class WorldNode:
             self.counts["watchdog"] += 1
             self.u_mps = np.zeros(2)
         x, y = self.position_m
-        ex, ey = self.error_model.sample(self.t_s, dt if dt > 0 else 1.0 / self.config.rate_hz)
+        if self.t_s >= 0.0:
+            ex, ey = self.error_model.sample(self.t_s, dt if dt > 0 else self._max_step_s)
+        else:
+            if self._e_hold is None:
+                self._e_hold = self.error_model.sample(0.0, self._max_step_s)
+            ex, ey = self._e_hold
         xh = (x + ex, y + ey)
         self.xhat_m = np.array(xh)
         self._seq += 1
@@ -294,8 +305,8 @@ class WorldNode:
                 )
             ),
         )
-        if self.done:
-            return
+        if self.done or self.t_s < 0.0:
+            return  # before t0 the robot is held at its start (nothing to record)
         d = float(
             true_distance_at(
                 self.world, self.zones, np.array([self.t_s]), np.array([x]), np.array([y])
@@ -320,10 +331,11 @@ class WorldNode:
             self._finish()
 
     def _integrate(self, now: float) -> None:
-        """Move the plant to ``now`` with the velocity held since the last change (ZOH)."""
-        dt = now - self._last_s
-        if dt > 0.0 and not self.done:
-            advance(self.plant, self.u_mps, dt, self._max_step_s)
+        """Move the plant to ``now`` with the velocity held since the last change (ZOH);
+        before ``t0`` the plant is held at the start."""
+        start = max(self._last_s, self.t0_s)
+        if now > start and not self.done:
+            advance(self.plant, self.u_mps, now - start, self._max_step_s)
         self._last_s = max(self._last_s, now)
 
     def _cmd_fresh(self, now: float) -> bool:

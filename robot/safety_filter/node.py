@@ -89,6 +89,8 @@ COUNT_NAMES = (
     "field_swaps",
     "field_queries",
     "stale_velocity",
+    "uncertified",
+    "relaxed",
 )
 
 
@@ -265,6 +267,10 @@ class SafetyFilterNode:
         self.mode, self.last_result = mode, res
         if mode is not FilterMode.FILTERING:
             self.counts["stops"] += 1
+        if res is not None and res.certified is False:
+            self.counts["uncertified"] += 1  # the braking check could not certify it
+        if res is not None and res.slack > 0.0:
+            self.counts["relaxed"] += 1  # the constraint needed slack: no guarantee claimed
         self._seq += 1
         now = self.clock.now()
         cmd = VelocityCommand(vx_mps=ux, vy_mps=uy, source=SERVICE, seq=self._seq, stamp_s=now)

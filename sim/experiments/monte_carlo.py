@@ -27,7 +27,7 @@ import math
 import os
 import sys
 import time
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from pathlib import Path
 from typing import Any
@@ -39,8 +39,9 @@ from robot.safety_filter.config import FirstOrderLagSpec
 from safenav.errors import ConfigError, SafenavError
 from safenav.io import atomic_write_json
 from sim.experiments.robot import CONFIGS, filter_for, resolve_scenario
-from sim.run import Prepared, RunResult, Variation, plan_path, prepare, run
+from sim.run import Prepared, Variation, plan_path, prepare, run
 from sim.scenario import ConstantBiasSpec, load_scenario
+from sim.world import TimedZone
 
 log = logging.getLogger(__name__)
 DEFAULT_SCENARIOS = ("robot_fig7", "beta_sweep")
@@ -93,7 +94,7 @@ def vary(prep: Prepared, seed: int) -> Variation:
 _PREPARED: dict[str, Prepared] = {}
 
 
-def _prepared(scenario_path: str) -> Prepared:
+def prepared_scenario(scenario_path: str) -> Prepared:
     prep = _PREPARED.get(scenario_path)
     if prep is None:
         prep = prepare(load_scenario(scenario_path))
@@ -103,7 +104,7 @@ def _prepared(scenario_path: str) -> Prepared:
 
 def run_one(scenario_path: str, config: str, seed: int) -> dict[str, Any]:
     """One Monte Carlo run: the JSON record (worker entry point)."""
-    prep = _prepared(scenario_path)
+    prep = prepared_scenario(scenario_path)
     scn = prep.scenario
     var = vary(prep, seed)
     t0 = time.perf_counter()
@@ -122,7 +123,7 @@ def run_one(scenario_path: str, config: str, seed: int) -> dict[str, Any]:
         k = int(np.searchsorted(res.t_s, min(var.zone_appear_s)))
         h_on = float(res.true_h_m[min(k, res.t_s.size - 1)])
         rec["true_h_at_zone_appear_m"] = round(h_on, 4)
-        rec.update(zone_report(prep, res, var.zone_appear_s))
+        rec.update(zone_report(prep, res.t_s, res.x_m, res.zones, var.zone_appear_s))
     rec["wall_s"] = round(time.perf_counter() - t0, 3)
     return rec
 
@@ -146,9 +147,16 @@ def stopping_distance_m(prep: Prepared, speed_mps: float) -> float:
     return speed_mps * react_s + brake
 
 
-def zone_report(prep: Prepared, res: RunResult, appear_s: tuple[float, ...]) -> dict[str, Any]:
+def zone_report(
+    prep: Prepared,
+    t_s: np.ndarray[Any, np.dtype[np.float64]],
+    x_m: np.ndarray[Any, np.dtype[np.float64]],
+    zones: Sequence[TimedZone],
+    appear_s: Sequence[float],
+) -> dict[str, Any]:
     """Assumption (Z) at each zone report: the true robot's margin to the zone
-    ``dist(x, zone) − γ`` (m) against :func:`stopping_distance_m` at its true speed.
+    ``dist(x, zone) − γ`` (m) against :func:`stopping_distance_m` at its true speed
+    (the true trajectory ``x_m`` at times ``t_s``, s since the run's start).
 
     ``zone_assumption_ok`` is False when some zone was reported closer than the
     robot can stop: no causal filter can then keep the true position out of it.
@@ -157,13 +165,13 @@ def zone_report(prep: Prepared, res: RunResult, appear_s: tuple[float, ...]) -> 
     worst = math.inf
     ok = True
     speed = 0.0
-    for tz, a in zip(res.zones, appear_s, strict=True):
-        k = min(int(np.searchsorted(res.t_s, a)), res.t_s.size - 1)
-        if res.t_s[k] < a - 1e-9:
+    for tz, a in zip(zones, appear_s, strict=True):
+        k = min(int(np.searchsorted(t_s, a)), t_s.size - 1)
+        if t_s.size == 0 or t_s[k] < a - 1e-9:
             continue  # the run ended before the report
-        x = res.x_m[k]
-        v = res.x_m[min(k + 1, res.t_s.size - 1)] - res.x_m[max(k - 1, 0)]
-        dt = res.t_s[min(k + 1, res.t_s.size - 1)] - res.t_s[max(k - 1, 0)]
+        x = x_m[k]
+        v = x_m[min(k + 1, t_s.size - 1)] - x_m[max(k - 1, 0)]
+        dt = t_s[min(k + 1, t_s.size - 1)] - t_s[max(k - 1, 0)]
         spd = float(math.hypot(*v) / dt) if dt > 0 else 0.0
         margin = float(Point(float(x[0]), float(x[1])).distance(tz.polygon)) - gamma
         need = stopping_distance_m(prep, spd)
@@ -206,7 +214,7 @@ def read_runs(path: Path) -> list[dict[str, Any]]:
     return out
 
 
-def _key(rec: dict[str, Any]) -> Key:
+def run_key(rec: dict[str, Any]) -> Key:
     return (str(rec["scenario"]), str(rec["config"]), int(rec["seed"]))
 
 
@@ -235,7 +243,7 @@ def summarize(records: Iterable[dict[str, Any]]) -> list[dict[str, Any]]:
     """One row per (scenario, configuration), in first-seen order (one record per seed)."""
     groups: dict[tuple[str, str], dict[int, dict[str, Any]]] = {}
     for r in records:
-        s, c, seed = _key(r)
+        s, c, seed = run_key(r)
         groups.setdefault((s, c), {})[seed] = r
     rows = []
     for (s, c), by_seed in groups.items():
@@ -258,7 +266,9 @@ def summarize(records: Iterable[dict[str, Any]]) -> list[dict[str, Any]]:
                 "runs_assumption_ok": n - len(bad),
                 "violations_assumption_ok": sum(r["true_violation"] for r in rs)
                 - sum(r["true_violation"] for r in bad),
-                "runs_with_slack": sum(r.get("max_slack", 0.0) > 0 for r in rs),
+                "runs_with_slack": sum(
+                    r.get("max_slack", 0.0) > 0 or (r.get("relaxed_steps") or 0) > 0 for r in rs
+                ),
                 "runs_uncertified": (
                     sum((r.get("uncertified_steps") or 0) > 0 for r in rs) if braked else None
                 ),
@@ -402,7 +412,7 @@ def figure(records: list[dict[str, Any]], out: Path) -> Path:
     return path
 
 
-def _append(fh: Any, rec: dict[str, Any]) -> None:
+def append_record(fh: Any, rec: dict[str, Any]) -> None:
     fh.write(json.dumps(rec, allow_nan=False) + "\n")
     fh.flush()
     os.fsync(fh.fileno())
@@ -431,7 +441,7 @@ def campaign(
         raise ConfigError("--runs and --workers must be >= 1", value=(runs, workers))
     out.mkdir(parents=True, exist_ok=True)
     jl = out / "runs.jsonl"
-    done = {_key(r) for r in read_runs(jl)}
+    done = {run_key(r) for r in read_runs(jl)}
     scn_names = {str(p): load_scenario(p).name for p in scenarios}
     # seed-major: an interrupted campaign has about as many runs in every row
     todo = [
@@ -456,7 +466,7 @@ def campaign(
         if workers == 1:
             for t in todo:
                 try:
-                    _append(fh, run_one(*t))
+                    append_record(fh, run_one(*t))
                 except Exception:  # a failed run is logged and retried on resume
                     log.exception("Monte Carlo run %s failed; not recorded", t)
                     failures += 1
@@ -473,7 +483,7 @@ def campaign(
                     fin, pending = wait(pending, return_when=FIRST_COMPLETED)
                     for f in fin:
                         try:
-                            _append(fh, f.result())
+                            append_record(fh, f.result())
                         except Exception:  # a failed run is logged and retried on resume
                             log.exception("a Monte Carlo run failed; not recorded")
                             failures += 1
