@@ -34,7 +34,7 @@ log = logging.getLogger(__name__)
 
 def router_extra(args: argparse.Namespace) -> dict[str, Any]:
     """The Zenoh config entries of the security options; ConfigError names the option."""
-    from services.common import load_zenoh_entries  # noqa: PLC0415 (light CLI start)
+    from safenav.runtime.options import load_zenoh_entries  # noqa: PLC0415 (light CLI start)
 
     extra: dict[str, Any] = load_zenoh_entries(args.zenoh_config) if args.zenoh_config else {}
     if args.acl and not args.tls_dir:

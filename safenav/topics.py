@@ -35,6 +35,8 @@ from typing import Final
 from safenav.errors import ConfigError
 
 PREFIX: Final = "safenav"
+#: Robot namespace used when none is given (``--robot``).
+DEFAULT_ROBOT: Final = "r1"
 
 #: A robot or service name: one key chunk without any Zenoh special character.
 NAME_RE: Final = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")

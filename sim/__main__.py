@@ -18,19 +18,15 @@ from __future__ import annotations
 import argparse
 import sys
 import threading
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
 
-from robot.common import add_layer_args, config_from_args, load_scenario_arg
 from safenav.bus import Bus
 from safenav.errors import ConfigError
-from services.common import (
-    CommonOptions,
-    add_common_args,
-    cli_main,
-    parse_float,
-    run_node,
-)
+from safenav.runtime.config import add_layer_args, config_from_args, parse_float
+from safenav.runtime.main import node_main
+from safenav.runtime.options import CommonOptions, add_common_args
+from sim.scenario import load_scenario, scenario_path
 from sim.world_config import WorldConfig
 from sim.world_node import SERVICE, WorldNode
 
@@ -63,35 +59,28 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def _run(args: argparse.Namespace, opts: CommonOptions) -> int:
-    scn = load_scenario_arg(args.scenario)
+def _make(
+    args: argparse.Namespace, opts: CommonOptions, stop: threading.Event
+) -> Callable[[Bus], WorldNode]:
+    args.scenario = str(scenario_path(args.scenario))  # a path, or a shipped scenario's name
+    scn = load_scenario(args.scenario)
     extra: dict[str, Any] = {}
     if args.seed is not None:
         try:
             extra["seed"] = int(args.seed)
         except ValueError:
             raise ConfigError("must be an integer", field="--seed", value=args.seed) from None
-    config = config_from_args(WorldConfig, args, FLAGS, scenario=scn, extra=extra)
-    stop = threading.Event()
+    config = config_from_args(WorldConfig, args, FLAGS, extra=extra)
     on_done = stop.set if args.exit_on_done else None
-
-    def make(bus: Bus) -> WorldNode:
-        return WorldNode.from_scenario(
-            bus,
-            scn,
-            config,
-            robot=opts.robot,
-            on_done=on_done,
-            record_path=args.record,
-            t0_s=parse_float(args.t0, "--t0"),
-        )
-
-    return run_node(SERVICE, opts, make, stop=stop)
+    t0 = parse_float(args.t0, "--t0")
+    return lambda bus: WorldNode.from_scenario(
+        bus, scn, config, robot=opts.robot, on_done=on_done, record_path=args.record, t0_s=t0
+    )
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the world node; returns the exit status."""
-    return cli_main(PROG, argv, build_parser(), _run)
+    return node_main(PROG, argv, build_parser(), SERVICE, _make)
 
 
 if __name__ == "__main__":

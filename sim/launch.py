@@ -72,7 +72,7 @@ from safenav.messages import Path as PathMsg
 from safenav.procs import Child, ProcessGroup, free_port
 from safenav.topics import Topics
 from sim import plots
-from sim.scenario import Scenario, builtin_scenario, load_scenario
+from sim.scenario import Scenario, load_scenario, scenario_path
 from sim.world import World, build_world, true_distance_at, zones_of
 
 log = logging.getLogger(__name__)
@@ -97,13 +97,6 @@ SERVICES = {
 }
 
 M = TypeVar("M", bound=Message)
-
-
-def scenario_path(arg: str | Path | None) -> Path:
-    """A scenario file from a path, or from a shipped scenario's name (default fig1_room)."""
-    if arg and (Path(arg).suffix in (".yaml", ".yml") or Path(arg).exists()):
-        return Path(arg)
-    return builtin_scenario(str(arg) if arg else DEFAULT_SCENARIO)
 
 
 @dataclass
@@ -289,7 +282,7 @@ class Stack:
         record: str | Path | None = None,
         start_delay_s: float = 0.0,
     ) -> None:
-        self.path = scenario_path(scenario)
+        self.path = scenario_path(scenario, DEFAULT_SCENARIO)
         if not (math.isfinite(start_delay_s) and start_delay_s >= 0.0):
             raise ConfigError("must be >= 0 s", field="start_delay_s", value=start_delay_s)
         self.start_delay_s = float(start_delay_s)

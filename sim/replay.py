@@ -598,8 +598,8 @@ def filter_from_args(
     args: argparse.Namespace,
 ) -> tuple[FilterConfig, SingleIntegratorSpec | FirstOrderLagSpec]:
     """The filter and plant the replay runs: ``--config`` or ``--scenario``, then the flags."""
-    from robot.common import load_scenario_arg  # noqa: PLC0415
-    from services.common import load_yaml_mapping  # noqa: PLC0415
+    from safenav.runtime.config import load_yaml_mapping  # noqa: PLC0415
+    from sim.scenario import load_scenario, scenario_path  # noqa: PLC0415
 
     flags = {name: getattr(args, flag[2:].replace("-", "_")) for flag, name, _ in _FILTER_FLAGS}
     flags = {k: v for k, v in flags.items() if v is not None}
@@ -607,7 +607,7 @@ def filter_from_args(
         base = SafetyFilterConfig.from_dict(load_yaml_mapping(args.config), source=args.config)
         data, plant = base.filter.model_dump(), base.plant
     elif args.scenario:
-        scn = load_scenario_arg(args.scenario)
+        scn = load_scenario(scenario_path(args.scenario))
         data, plant = scn.filter.model_dump(), scn.plant
     else:
         data, plant = DEFAULT_FILTER.model_dump(), SINGLE_INTEGRATOR

@@ -1,7 +1,12 @@
 """Scenario files (YAML): map, start, goal, path, filter, follower, plant, error model.
 
-The ``filter`` section is :class:`robot.safety_filter.config.FilterConfig` and the
-``plant`` section its :data:`~robot.safety_filter.config.PlantSpec`.
+A scenario is assembled from the components' own config models: the ``filter``
+section is :class:`robot.safety_filter.config.FilterConfig`, ``plant`` its
+:data:`~robot.safety_filter.config.PlantSpec`, ``follower``
+:class:`robot.path_follower.config.FollowerConfig`, ``stack``
+:class:`safenav.runtime.stack.StackSpec`, ``map``
+:class:`safenav.mapspec.MapSpec`; each node reads its own sections of the
+file (its config's ``scenario_values``), this module validates the whole.
 
 A scenario is validated completely when it is loaded; a bad value raises
 :class:`safenav.errors.ConfigError` naming the file, the field (as a dotted
@@ -17,10 +22,12 @@ from typing import Annotated, Any, Literal
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
+from robot.path_follower.config import FollowerConfig
 from robot.safety_filter.config import SINGLE_INTEGRATOR, FilterConfig, PlantSpec
 from safenav.errors import ConfigError, RuleError
 from safenav.mapspec import MapSpec
-from services.common import model_from_dict
+from safenav.runtime.config import model_from_dict
+from safenav.runtime.stack import StackSpec
 
 Point = tuple[float, float]
 PosFloat = Annotated[float, Field(gt=0, allow_inf_nan=False)]
@@ -30,17 +37,6 @@ Finite = Annotated[float, Field(allow_inf_nan=False)]
 
 class _Model(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
-
-
-class FollowerSpec(_Model):
-    rate_hz: PosFloat = 100.0
-    lookahead_m: PosFloat = 0.5
-    speed_mps: PosFloat = 0.5
-    goal_tolerance_m: PosFloat = 0.1
-    slowdown_gain_per_s: PosFloat = 1.0
-    #: Progress check of the follower (robot/path_follower/core.py); null: off.
-    blocked_time_s: PosFloat | None = None
-    blocked_distance_m: PosFloat = 0.05
 
 
 class ConstantBiasSpec(_Model):
@@ -158,17 +154,6 @@ class ZoneSpec(_Model):
         return self
 
 
-class StackSpec(_Model):
-    """Settings of the networked stack (``safenav up``): timeouts of the onboard nodes."""
-
-    pose_timeout_s: PosFloat = 0.5
-    ref_timeout_s: PosFloat = 0.5
-    watchdog_s: PosFloat = 0.5
-    #: The filter stops when the measured velocity it needs is older than this (s).
-    velocity_timeout_s: PosFloat = 0.5
-    planner_inflation_m: PosFloat = 0.35
-
-
 class Scenario(_Model):
     name: str
     description: str = ""
@@ -177,7 +162,7 @@ class Scenario(_Model):
     goal: tuple[Finite, Finite]
     path: list[tuple[Finite, Finite]] | None = None
     filter: FilterConfig = FilterConfig()
-    follower: FollowerSpec = FollowerSpec()
+    follower: FollowerConfig = FollowerConfig()
     localization: LocalizationSpec = NoErrorSpec(model="none")
     run: RunSpec = RunSpec()
     sweep: SweepSpec = SweepSpec()
@@ -233,6 +218,14 @@ def load_scenario(path: str | Path) -> Scenario:
 
 
 SCENARIO_DIR = Path(__file__).parent / "scenarios"
+
+
+def scenario_path(text: str | Path | None, default: str = "fig1_room") -> Path:
+    """The one resolver of a scenario argument: a YAML path, or a shipped scenario's name
+    (``beta_sweep`` → sim/scenarios/beta_sweep.yaml); ``default`` when empty."""
+    if text and (Path(text).suffix in (".yaml", ".yml") or Path(text).exists() or "/" in str(text)):
+        return Path(text)
+    return builtin_scenario(str(text) if text else default)
 
 
 def builtin_scenario(name: str) -> Path:

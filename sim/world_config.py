@@ -20,23 +20,21 @@ YAML (``--config FILE``), every key optional except where no scenario gives it::
 from __future__ import annotations
 
 from collections.abc import Mapping
-from pathlib import Path
 from typing import Annotated, Any
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import Field
 
-from services.common import model_from_dict
-from sim.scenario import Scenario
+from safenav.runtime.config import NodeConfig
+from sim.scenario import scenario_from_dict
 
 PosFloat = Annotated[float, Field(gt=0.0, allow_inf_nan=False)]
 NonNegFloat = Annotated[float, Field(ge=0.0, allow_inf_nan=False)]
 Finite = Annotated[float, Field(allow_inf_nan=False)]
 
 
-class WorldConfig(BaseModel):
+class WorldConfig(NodeConfig):
     """Validated world node settings (see the module docstring for units)."""
 
-    model_config = ConfigDict(frozen=True, extra="forbid")
     rate_hz: PosFloat = 100.0
     status_rate_hz: PosFloat = 10.0
     start: tuple[Finite, Finite]
@@ -47,14 +45,10 @@ class WorldConfig(BaseModel):
     watchdog_s: PosFloat = 0.25
     seed: Annotated[int, Field(ge=0)] = 0
 
-    @classmethod
-    def from_dict(cls, data: Any, *, source: str | Path | None = None) -> WorldConfig:
-        """Validate a mapping; ConfigError names the source and the field."""
-        return model_from_dict(cls, data, source=source)
-
     @staticmethod
-    def scenario_values(scn: Scenario) -> dict[str, Any]:
-        """The config keys a scenario sets."""
+    def scenario_values(data: Mapping[str, Any], source: str | None = None) -> dict[str, Any]:
+        """The config keys a scenario sets (the whole scenario is validated first)."""
+        scn = scenario_from_dict(dict(data), source=source)
         return {
             "rate_hz": scn.run.rate_hz,
             "start": scn.start,
@@ -65,12 +59,3 @@ class WorldConfig(BaseModel):
             "seed": scn.run.seed,
             "watchdog_s": scn.stack.watchdog_s,
         }
-
-    @classmethod
-    def from_scenario(
-        cls, scn: Scenario, overrides: Mapping[str, Any] | None = None
-    ) -> WorldConfig:
-        """The scenario's settings, then ``overrides``."""
-        return cls.from_dict(
-            {**cls.scenario_values(scn), **(overrides or {})}, source=scn.source or scn.name
-        )

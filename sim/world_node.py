@@ -61,8 +61,7 @@ from safenav.messages import (
     decode,
     encode,
 )
-from safenav.topics import Topics
-from services.common import DEFAULT_ROBOT
+from safenav.topics import DEFAULT_ROBOT, Topics
 from sim.localization import ErrorModel
 from sim.plant import advance, make_plant
 from sim.run import make_error_model

@@ -2,7 +2,7 @@
 
 Usage::
 
-    python -m robot.path_follower [--scenario PATH_OR_NAME] [--config FILE]
+    python -m robot.path_follower [--scenario FILE] [--config FILE]
         [--rate HZ] [--lookahead M] [--speed MPS] [--goal-tolerance M]
         [--pose-timeout S] [--scenario-path] [common bus options]
 
@@ -16,19 +16,16 @@ from __future__ import annotations
 
 import argparse
 import sys
-from collections.abc import Sequence
+import threading
+from collections.abc import Callable, Sequence
 
-from robot.common import add_layer_args, config_from_args, load_scenario_arg
 from robot.path_follower.config import PathFollowerConfig
 from robot.path_follower.node import SERVICE, PathFollowerNode
 from safenav.bus import Bus
 from safenav.errors import ConfigError
-from services.common import (
-    CommonOptions,
-    add_common_args,
-    cli_main,
-    run_node,
-)
+from safenav.runtime.config import add_layer_args, config_from_args, read_scenario
+from safenav.runtime.main import node_main
+from safenav.runtime.options import CommonOptions, add_common_args
 
 PROG = "python -m robot.path_follower"
 
@@ -60,27 +57,24 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def _run(args: argparse.Namespace, opts: CommonOptions) -> int:
+def _make(
+    args: argparse.Namespace, opts: CommonOptions, _stop: threading.Event
+) -> Callable[[Bus], PathFollowerNode]:
     path = None
-    scn = load_scenario_arg(args.scenario) if args.scenario else None
-    if scn is not None:
-        if args.scenario_path:
-            if scn.path is None:
-                raise ConfigError("scenario has no path", source=scn.source, field="path")
-            path = list(scn.path)
-    elif args.scenario_path:
-        raise ConfigError("needs --scenario", field="--scenario-path")
-    config = config_from_args(PathFollowerConfig, args, FLAGS, scenario=scn)
-
-    def make(bus: Bus) -> PathFollowerNode:
-        return PathFollowerNode(bus, config, robot=opts.robot, path=path)
-
-    return run_node(SERVICE, opts, make)
+    if args.scenario_path:
+        if not args.scenario:
+            raise ConfigError("needs --scenario", field="--scenario-path")
+        data, source = read_scenario(args.scenario)
+        if not data.get("path"):
+            raise ConfigError("scenario has no path", source=source, field="path")
+        path = PathFollowerConfig.scenario_path(data, source)
+    config = config_from_args(PathFollowerConfig, args, FLAGS)
+    return lambda bus: PathFollowerNode(bus, config, robot=opts.robot, path=path)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the path follower; returns the exit status."""
-    return cli_main(PROG, argv, build_parser(), _run)
+    return node_main(PROG, argv, build_parser(), SERVICE, _make)
 
 
 if __name__ == "__main__":

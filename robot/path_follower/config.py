@@ -1,4 +1,8 @@
-"""Path follower node configuration (frozen, validated at start).
+"""Path follower configuration (frozen, validated at start).
+
+:class:`FollowerConfig` is the follower — a scenario's ``follower:`` section;
+:class:`PathFollowerConfig` is the node's config: the follower plus the pose
+timeout (a scenario's ``stack.pose_timeout_s``).
 
 YAML (``--config FILE``), every key optional::
 
@@ -11,30 +15,27 @@ YAML (``--config FILE``), every key optional::
     blocked_time_s: null       # progress check: skip ahead after this long within
     blocked_distance_m: 0.05   #   this distance of one point (null: off), s / m
     pose_timeout_s: 0.25       # no u_ref from a pose older than this, s
-
-:meth:`PathFollowerConfig.from_scenario` takes the scenario's ``follower``
-section and ``stack.pose_timeout_s``.
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
-from pathlib import Path
 from typing import Annotated, Any
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import Field
 
 from robot.path_follower.core import FollowerParams
-from services.common import model_from_dict
-from sim.scenario import Scenario
+from safenav.errors import ConfigError
+from safenav.runtime.config import NodeConfig
+from safenav.runtime.stack import StackSpec
 
 PosFloat = Annotated[float, Field(gt=0.0, allow_inf_nan=False)]
 
 
-class PathFollowerConfig(BaseModel):
-    """Validated path follower settings (see the module docstring for units)."""
+class FollowerConfig(NodeConfig):
+    """The look-ahead follower (see the module docstring for units): a ``follower:`` section."""
 
-    model_config = ConfigDict(frozen=True, extra="forbid")
     rate_hz: PosFloat = 100.0
     lookahead_m: PosFloat = 0.5
     speed_mps: PosFloat = 0.5
@@ -43,36 +44,13 @@ class PathFollowerConfig(BaseModel):
     search_window_m: PosFloat = 2.0
     blocked_time_s: PosFloat | None = None
     blocked_distance_m: PosFloat = 0.05
-    pose_timeout_s: PosFloat = 0.25
-
-    @classmethod
-    def from_dict(cls, data: Any, *, source: str | Path | None = None) -> PathFollowerConfig:
-        """Validate a mapping; ConfigError names the source and the field."""
-        return model_from_dict(cls, data, source=source)
 
     @staticmethod
-    def scenario_values(scn: Scenario) -> dict[str, Any]:
-        """The config keys a scenario's ``follower`` section sets."""
-        f = scn.follower
-        return {
-            "rate_hz": f.rate_hz,
-            "lookahead_m": f.lookahead_m,
-            "speed_mps": f.speed_mps,
-            "goal_tolerance_m": f.goal_tolerance_m,
-            "slowdown_gain_per_s": f.slowdown_gain_per_s,
-            "blocked_time_s": f.blocked_time_s,
-            "blocked_distance_m": f.blocked_distance_m,
-            "pose_timeout_s": scn.stack.pose_timeout_s,
-        }
-
-    @classmethod
-    def from_scenario(
-        cls, scn: Scenario, overrides: Mapping[str, Any] | None = None
-    ) -> PathFollowerConfig:
-        """The scenario's follower settings, then ``overrides``."""
-        return cls.from_dict(
-            {**cls.scenario_values(scn), **(overrides or {})}, source=scn.source or scn.name
-        )
+    def scenario_values(data: Mapping[str, Any], source: str | None = None) -> dict[str, Any]:
+        """A scenario's ``follower`` section."""
+        section = data.get("follower") or {}
+        FollowerConfig.from_dict(section, source=source, prefix="follower")
+        return dict(section)
 
     @property
     def params(self) -> FollowerParams:
@@ -86,3 +64,31 @@ class PathFollowerConfig(BaseModel):
             blocked_time_s=self.blocked_time_s,
             blocked_distance_m=self.blocked_distance_m,
         )
+
+
+class PathFollowerConfig(FollowerConfig):
+    """The follower node's settings: :class:`FollowerConfig` plus the pose timeout."""
+
+    pose_timeout_s: PosFloat = 0.25
+
+    @staticmethod
+    def scenario_values(data: Mapping[str, Any], source: str | None = None) -> dict[str, Any]:
+        """A scenario's ``follower`` section and ``stack.pose_timeout_s``."""
+        return {
+            **FollowerConfig.scenario_values(data, source),
+            "pose_timeout_s": StackSpec.of(data, source).pose_timeout_s,
+        }
+
+    @staticmethod
+    def scenario_path(data: Mapping[str, Any], source: str) -> list[tuple[float, float]]:
+        """A scenario's fixed ``path`` (at least 2 finite points); ConfigError otherwise."""
+        raw = data.get("path")
+        try:
+            pts = [(float(x), float(y)) for x, y in raw]  # type: ignore[union-attr]
+        except (TypeError, ValueError):
+            raise ConfigError(
+                "must be a list of [x, y] points", source=source, field="path"
+            ) from None
+        if len(pts) < 2 or not all(math.isfinite(v) for p in pts for v in p):
+            raise ConfigError("needs at least 2 finite points", source=source, field="path")
+        return pts

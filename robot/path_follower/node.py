@@ -22,15 +22,14 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from robot.common import Inbox, Intake
 from robot.path_follower.config import PathFollowerConfig
 from robot.path_follower.core import PathFollower
 from safenav.bus import Bus, Closeable
 from safenav.clock import TimerHandle
 from safenav.errors import ConfigError, MessageError
 from safenav.messages import Path, Pose2D, VelocityCommand, decode, encode
-from safenav.topics import Topics
-from services.common import DEFAULT_ROBOT
+from safenav.runtime.intake import Inbox, Intake
+from safenav.topics import DEFAULT_ROBOT, Topics
 
 log = logging.getLogger(__name__)
 

@@ -2,7 +2,7 @@
 
 Usage::
 
-    python -m robot.safety_filter [--scenario PATH_OR_NAME] [--config FILE]
+    python -m robot.safety_filter [--scenario FILE] [--config FILE]
         [--rate HZ] [--status-rate HZ] [--epsilon M] [--beta B] [--gamma M]
         [--alpha PER_S] [--v-max MPS] [--pose-timeout S] [--ref-timeout S]
         [--velocity-timeout S] [--refilter-max HZ] [--check-stamps] [common bus options]
@@ -10,7 +10,7 @@ Usage::
 Layers, later wins: defaults, the scenario's ``filter`` section (every
 option: constraint, braking, …), its ``stack`` timeouts and its ``plant``,
 the config YAML (see :mod:`robot.safety_filter.config`), the flags. Common options: see
-:mod:`services.common`. Exit 0 on SIGINT/SIGTERM, 2 on a configuration error
+:mod:`safenav.runtime.options`. Exit 0 on SIGINT/SIGTERM, 2 on a configuration error
 (one line on stderr).
 """
 
@@ -18,18 +18,15 @@ from __future__ import annotations
 
 import argparse
 import sys
-from collections.abc import Sequence
+import threading
+from collections.abc import Callable, Sequence
 
-from robot.common import add_layer_args, config_from_args, load_scenario_arg
 from robot.safety_filter.config import SafetyFilterConfig
 from robot.safety_filter.node import SERVICE, SafetyFilterNode
 from safenav.bus import Bus
-from services.common import (
-    CommonOptions,
-    add_common_args,
-    cli_main,
-    run_node,
-)
+from safenav.runtime.config import add_layer_args, config_from_args
+from safenav.runtime.main import node_main
+from safenav.runtime.options import CommonOptions, add_common_args
 
 PROG = "python -m robot.safety_filter"
 
@@ -76,23 +73,20 @@ def build_parser() -> argparse.ArgumentParser:
 
 def load_config(args: argparse.Namespace) -> SafetyFilterConfig:
     """The config from the scenario, the config file and the flags."""
-    scn = load_scenario_arg(args.scenario) if args.scenario else None
     extra = {"check_stamps": True} if args.check_stamps else None
-    return config_from_args(SafetyFilterConfig, args, FLAGS, scenario=scn, extra=extra)
+    return config_from_args(SafetyFilterConfig, args, FLAGS, extra=extra)
 
 
-def _run(args: argparse.Namespace, opts: CommonOptions) -> int:
+def _make(
+    args: argparse.Namespace, opts: CommonOptions, _stop: threading.Event
+) -> Callable[[Bus], SafetyFilterNode]:
     config = load_config(args)
-
-    def make(bus: Bus) -> SafetyFilterNode:
-        return SafetyFilterNode(bus, config, robot=opts.robot)
-
-    return run_node(SERVICE, opts, make)
+    return lambda bus: SafetyFilterNode(bus, config, robot=opts.robot)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the safety filter; returns the exit status."""
-    return cli_main(PROG, argv, build_parser(), _run)
+    return node_main(PROG, argv, build_parser(), SERVICE, _make)
 
 
 if __name__ == "__main__":

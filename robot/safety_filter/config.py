@@ -46,17 +46,14 @@ The node's config (``python -m robot.safety_filter --config FILE``) adds::
 from __future__ import annotations
 
 from collections.abc import Mapping
-from pathlib import Path
-from typing import TYPE_CHECKING, Annotated, Any, Literal, Self
+from typing import Annotated, Any, Literal, Self
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from robot.safety_filter.rcbf import RcbfParams
-from safenav.errors import RuleError
-from services.common import model_from_dict
-
-if TYPE_CHECKING:
-    from sim.scenario import Scenario
+from safenav.errors import ConfigError, RuleError
+from safenav.runtime.config import NodeConfig, model_from_dict
+from safenav.runtime.stack import StackSpec
 
 PosFloat = Annotated[float, Field(gt=0.0, allow_inf_nan=False)]
 NonNegFloat = Annotated[float, Field(ge=0.0, allow_inf_nan=False)]
@@ -97,7 +94,7 @@ PlantSpec = Annotated[SingleIntegratorSpec | FirstOrderLagSpec, Field(discrimina
 SINGLE_INTEGRATOR = SingleIntegratorSpec()
 
 
-class FilterConfig(_Frozen):
+class FilterConfig(NodeConfig):
     """The onboard RCBF and its options (module docstring for units and meaning).
 
     Cross-field rules (checked here, so they fail at load):
@@ -132,10 +129,12 @@ class FilterConfig(_Frozen):
             raise RuleError("backend", msg, self.backend)
         return self
 
-    @classmethod
-    def from_dict(cls, data: Any, *, source: str | Path | None = None) -> Self:
-        """Validate a mapping; ConfigError names the source and the field."""
-        return model_from_dict(cls, data, source=source)
+    @staticmethod
+    def scenario_values(data: Mapping[str, Any], source: str | None = None) -> dict[str, Any]:
+        """A scenario's ``filter`` section (checked as such: errors name ``filter.<key>``)."""
+        section = data.get("filter") or {}
+        FilterConfig.from_dict(section, source=source, prefix="filter")
+        return dict(section)
 
     def replace(self, **changes: Any) -> Self:
         """A validated copy with ``changes`` (ConfigError names the field)."""
@@ -193,6 +192,12 @@ class FilterConfig(_Frozen):
 _FILTER_KEYS: set[str] = set(FilterConfig.model_fields)
 
 
+class _PlantSection(NodeConfig):
+    """A scenario's ``plant`` section, on its own."""
+
+    plant: PlantSpec = SINGLE_INTEGRATOR
+
+
 class SafetyFilterConfig(FilterConfig):
     """The filter node's settings: :class:`FilterConfig` plus rates, timeouts and the plant."""
 
@@ -220,21 +225,22 @@ class SafetyFilterConfig(FilterConfig):
         return FilterConfig.model_validate(self.model_dump(include=_FILTER_KEYS))
 
     @staticmethod
-    def scenario_values(scn: Scenario) -> dict[str, Any]:
-        """The config keys a scenario sets: its filter section, the stack's timeouts, the plant."""
+    def scenario_values(data: Mapping[str, Any], source: str | None = None) -> dict[str, Any]:
+        """The config keys a scenario sets: its filter section, the stack's timeouts, the plant
+        (each checked as its section, errors naming ``filter.…``, ``plant.…``, ``stack.…``)."""
+        filt = FilterConfig.from_dict(data.get("filter") or {}, source=source, prefix="filter")
+        plant = _PlantSection.from_dict({"plant": data.get("plant") or {}}, source=source).plant
+        problem = filt.plant_problem(plant)
+        if problem is not None:
+            name, text = problem
+            raise ConfigError(
+                text, source=source, field=f"filter.{name}", value=getattr(filt, name)
+            )
+        stack = StackSpec.of(data, source)
         return {
-            **scn.filter.model_dump(),
-            "pose_timeout_s": scn.stack.pose_timeout_s,
-            "ref_timeout_s": scn.stack.ref_timeout_s,
-            "velocity_timeout_s": scn.stack.velocity_timeout_s,
-            "plant": scn.plant.model_dump(),
+            **(data.get("filter") or {}),
+            "pose_timeout_s": stack.pose_timeout_s,
+            "ref_timeout_s": stack.ref_timeout_s,
+            "velocity_timeout_s": stack.velocity_timeout_s,
+            "plant": plant.model_dump(),
         }
-
-    @classmethod
-    def from_scenario(
-        cls, scn: Scenario, overrides: Mapping[str, Any] | None = None
-    ) -> SafetyFilterConfig:
-        """The scenario's filter settings, then ``overrides``."""
-        return cls.from_dict(
-            {**cls.scenario_values(scn), **(overrides or {})}, source=scn.source or scn.name
-        )

@@ -39,10 +39,10 @@ in ``rejected`` and the old one kept; a version older than the current one
 is counted in ``old`` and ignored; the current version again (a latched
 re-send) is ignored. Messages that fail decode are counted in ``rejected``;
 an older or equal ``seq`` than the last accepted is counted in ``old`` and
-ignored (see :class:`robot.common.Inbox`).
+ignored (see :class:`safenav.runtime.intake.Inbox`).
 
 On a WallClock, field decoding and the blocking field query run on a worker
-thread (:class:`robot.common.Offloader`); on a SimClock everything is inline
+thread (:class:`safenav.runtime.intake.Offloader`); on a SimClock everything is inline
 and deterministic.
 """
 
@@ -53,7 +53,6 @@ import math
 from collections import Counter
 from dataclasses import dataclass
 
-from robot.common import Inbox, Intake, Offloader
 from robot.safety_filter.build import build_filter
 from robot.safety_filter.config import SafetyFilterConfig
 from robot.safety_filter.rcbf import FilterResult
@@ -73,8 +72,8 @@ from safenav.messages import (
     encode,
 )
 from safenav.ratelog import RateLimitedLog
-from safenav.topics import Topics
-from services.common import DEFAULT_ROBOT
+from safenav.runtime.intake import Inbox, Intake, Offloader
+from safenav.topics import DEFAULT_ROBOT, Topics
 
 log = logging.getLogger(__name__)
 

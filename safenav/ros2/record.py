@@ -274,11 +274,7 @@ class RecorderNode:
 def main(argv: Sequence[str] | None = None) -> int:
     """Record until SIGINT/SIGTERM; 0 on success, 2 on a bad option."""
     from safenav.errors import SafenavError  # noqa: PLC0415
-    from services.common import (  # noqa: PLC0415 (light start for --help)
-        add_common_args,
-        common_options,
-        open_bus,
-    )
+    from safenav.runtime.options import add_common_args, common_options, open_bus  # noqa: PLC0415 (light start for --help)
 
     ap = argparse.ArgumentParser(prog="python -m safenav.ros2.record", description=__doc__)
     ap.add_argument("--out", required=True, help="MCAP file to write")

@@ -9,7 +9,7 @@ Usage::
 The first field is published once the external sensor's zone list arrived,
 or ``--zone-wait`` seconds after start (default 5) without one.
 
-Common options: see :mod:`services.common`. Exit 0 on SIGINT/SIGTERM,
+Common options: see :mod:`safenav.runtime.options`. Exit 0 on SIGINT/SIGTERM,
 2 on a configuration error (one line on stderr).
 """
 
@@ -22,7 +22,9 @@ from collections.abc import Sequence
 from typing import Any
 
 from safenav.bus import Bus
-from services.common import CommonOptions, add_common_args, cli_main, parse_float, run_node
+from safenav.runtime.config import parse_float
+from safenav.runtime.main import cli_main, run_node
+from safenav.runtime.options import CommonOptions, add_common_args
 from services.edf_server.config import load_config
 from services.edf_server.node import SERVICE, EdfServerNode
 from services.mapspec import load_static_map

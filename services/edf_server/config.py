@@ -23,7 +23,7 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from safenav.errors import ConfigError
 from safenav.mapspec import MapSpec
-from services.common import load_yaml_mapping, model_from_dict
+from safenav.runtime.config import load_yaml_mapping, model_from_dict
 
 PosFloat = Annotated[float, Field(gt=0.0, allow_inf_nan=False)]
 NonNegFloat = Annotated[float, Field(ge=0.0, allow_inf_nan=False)]

@@ -33,8 +33,7 @@ from safenav.bus import Bus, Closeable
 from safenav.clock import TimerHandle
 from safenav.errors import MessageError
 from safenav.messages import Zone, ZoneList, decode, encode
-from safenav.topics import Topics
-from services.common import DEFAULT_ROBOT
+from safenav.topics import DEFAULT_ROBOT, Topics
 from services.edf_server.config import EdfServerConfig
 from services.edf_server.core import EdfCore, FieldUpdate, next_zone_change_s
 from services.mapspec import StaticMap, load_static_map

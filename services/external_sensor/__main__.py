@@ -18,14 +18,9 @@ from collections.abc import Sequence
 from typing import Any
 
 from safenav.bus import Bus
-from services.common import (
-    CommonOptions,
-    add_common_args,
-    cli_main,
-    load_yaml_mapping,
-    parse_float,
-    run_node,
-)
+from safenav.runtime.config import load_yaml_mapping, parse_float
+from safenav.runtime.main import cli_main, run_node
+from safenav.runtime.options import CommonOptions, add_common_args
 from services.external_sensor.config import ExternalSensorConfig, load_config
 from services.external_sensor.node import SERVICE, ExternalSensorNode
 

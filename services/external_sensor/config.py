@@ -21,7 +21,7 @@ from typing import Annotated, Any, Self
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from safenav.messages import MAX_POLYGON_VERTICES, MAX_ZONES, Name
-from services.common import load_yaml_mapping, model_from_dict
+from safenav.runtime.config import load_yaml_mapping, model_from_dict
 
 Finite = Annotated[float, Field(allow_inf_nan=False)]
 PosFloat = Annotated[float, Field(gt=0.0, allow_inf_nan=False)]

@@ -13,8 +13,7 @@ import logging
 from safenav.bus import Bus, Closeable
 from safenav.clock import TimerHandle
 from safenav.messages import encode
-from safenav.topics import Topics
-from services.common import DEFAULT_ROBOT
+from safenav.topics import DEFAULT_ROBOT, Topics
 from services.external_sensor.config import ExternalSensorConfig
 from services.external_sensor.core import SensorCore, zone_list
 

@@ -19,14 +19,9 @@ from collections.abc import Sequence
 from typing import Any
 
 from safenav.bus import Bus
-from services.common import (
-    CommonOptions,
-    add_common_args,
-    cli_main,
-    parse_float,
-    parse_point,
-    run_node,
-)
+from safenav.runtime.config import parse_float, parse_point
+from safenav.runtime.main import cli_main, run_node
+from safenav.runtime.options import CommonOptions, add_common_args
 from services.mapspec import load_static_map
 from services.planner.config import load_config
 from services.planner.node import SERVICE, PlannerNode

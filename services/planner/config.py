@@ -29,7 +29,7 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from safenav.errors import ConfigError
 from safenav.mapspec import MapSpec
-from services.common import load_yaml_mapping, model_from_dict
+from safenav.runtime.config import load_yaml_mapping, model_from_dict
 from services.edf_server.config import resolve_map_file
 from services.planner.core import PlannerParams
 

@@ -24,8 +24,7 @@ from safenav.errors import MessageError
 from safenav.field import DistanceField
 from safenav.maps import OccupancyMap
 from safenav.messages import Goal, MapMsg, Path, Pose2D, ZoneList, decode, encode
-from safenav.topics import Topics
-from services.common import DEFAULT_ROBOT
+from safenav.topics import DEFAULT_ROBOT, Topics
 from services.mapspec import StaticMap, load_static_map
 from services.planner.config import PlannerConfig
 from services.planner.core import XY, PlannerCore, PlanResult

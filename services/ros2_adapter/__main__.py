@@ -19,7 +19,8 @@ from collections.abc import Sequence
 from typing import Any
 
 from safenav.bus import Bus
-from services.common import CommonOptions, add_common_args, cli_main, run_node
+from safenav.runtime.main import cli_main, run_node
+from safenav.runtime.options import CommonOptions, add_common_args
 from services.ros2_adapter.config import load_config
 from services.ros2_adapter.node import SERVICE, AdapterProcessNode
 

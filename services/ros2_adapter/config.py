@@ -34,7 +34,7 @@ from pathlib import Path
 from typing import Any
 
 from safenav.ros2.adapter import AdapterConfig
-from services.common import load_yaml_mapping, model_from_dict
+from safenav.runtime.config import load_yaml_mapping, model_from_dict
 
 __all__ = ["AdapterConfig", "load_config"]
 

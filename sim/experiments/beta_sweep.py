@@ -35,7 +35,7 @@ import numpy as np
 from safenav.io import atomic_write_json
 from sim import plots
 from sim.run import Prepared, RunResult, prepare, run
-from sim.scenario import Scenario, builtin_scenario, load_scenario
+from sim.scenario import Scenario, load_scenario, scenario_path
 
 log = logging.getLogger(__name__)
 DEFAULT_SCENARIO = "beta_sweep"
@@ -199,11 +199,7 @@ def figure(
 
 def main(scenario: str | None, out: Path, betas: list[float] | None = None) -> dict[str, Any]:
     """Both sweeps (see the module docstring): print the tables, write JSON and figures."""
-    path = (
-        Path(scenario)
-        if scenario and Path(scenario).suffix in (".yaml", ".yml")
-        else builtin_scenario(scenario or DEFAULT_SCENARIO)
-    )
+    path = scenario_path(scenario, DEFAULT_SCENARIO)
     scn = load_scenario(path)
     print(
         f"β-sweep on {path} ({scn.filter.rate_hz:g} Hz, ε = {scn.filter.epsilon_m} m,"

@@ -38,9 +38,9 @@ from shapely.geometry import Point
 from robot.safety_filter.config import FirstOrderLagSpec
 from safenav.errors import ConfigError, SafenavError
 from safenav.io import atomic_write_json
-from sim.experiments.robot import CONFIGS, filter_for, resolve_scenario
+from sim.experiments.robot import CONFIGS, filter_for
 from sim.run import Prepared, Variation, plan_path, prepare, run
-from sim.scenario import ConstantBiasSpec, load_scenario
+from sim.scenario import ConstantBiasSpec, load_scenario, scenario_path
 from sim.world import TimedZone
 
 log = logging.getLogger(__name__)
@@ -520,8 +520,8 @@ def main(
     configs: list[str] | None = None,
 ) -> dict[str, Any]:
     paths = (
-        [resolve_scenario(scenario, scenario)]
+        [scenario_path(scenario)]
         if scenario
-        else [resolve_scenario(None, s) for s in DEFAULT_SCENARIOS]
+        else [scenario_path(None, s) for s in DEFAULT_SCENARIOS]
     )
     return campaign(paths, out, runs=runs, workers=workers, configs=configs)

@@ -49,10 +49,16 @@ import yaml
 from safenav.errors import ConfigError, SafenavError
 from safenav.io import atomic_write_json
 from sim.experiments import monte_carlo
-from sim.experiments.robot import CONFIGS, filter_for, resolve_scenario
+from sim.experiments.robot import CONFIGS, filter_for
 from sim.launch import Stack
 from sim.run import Prepared, Variation
-from sim.scenario import ConstantBiasSpec, Scenario, load_scenario, scenario_from_dict
+from sim.scenario import (
+    ConstantBiasSpec,
+    Scenario,
+    load_scenario,
+    scenario_from_dict,
+    scenario_path,
+)
 from sim.world import zones_of
 
 log = logging.getLogger(__name__)
@@ -303,7 +309,7 @@ def main(
     workers: int = 2,
 ) -> dict[str, Any]:
     """``safenav experiment monte-carlo [SCENARIO] --networked``: default robot_fig7."""
-    path = resolve_scenario(scenario, "robot_fig7")
+    path = scenario_path(scenario, "robot_fig7")
     if not math.isfinite(start_delay_s) or start_delay_s < 0.0:
         raise ConfigError("must be >= 0 s", field="--start-delay", value=start_delay_s)
     return campaign(

@@ -26,7 +26,7 @@ from safenav.errors import ConfigError
 from safenav.io import atomic_write_json
 from sim import plots
 from sim.run import Prepared, RunResult, prepare, run
-from sim.scenario import Scenario, builtin_scenario, load_scenario
+from sim.scenario import Scenario, load_scenario, scenario_path
 
 log = logging.getLogger(__name__)
 DEFAULT_SCENARIO = "robot_fig7"
@@ -85,13 +85,6 @@ def filter_for(scn: Scenario, name: str) -> FilterConfig:
     if timed and scn.filter.v_max_mps is None:
         changes["v_max_mps"] = SPEED_BOUND_FACTOR * scn.follower.speed_mps
     return scn.filter.replace(**changes)
-
-
-def resolve_scenario(scenario: str | None, default: str) -> Path:
-    """A scenario YAML path, or a shipped scenario's name."""
-    if scenario and Path(scenario).suffix in (".yaml", ".yml"):
-        return Path(scenario)
-    return builtin_scenario(scenario or default)
 
 
 def run_configs(
@@ -243,7 +236,7 @@ def figure(prep: Prepared, results: list[RunResult], out: Path) -> list[Path]:
 def main(
     scenario: str | None, out: Path, configs: list[str] | None = None, seed: int | None = None
 ) -> dict[str, Any]:
-    path = resolve_scenario(scenario, DEFAULT_SCENARIO)
+    path = scenario_path(scenario, DEFAULT_SCENARIO)
     scn = load_scenario(path)
     names = list(configs or ROBOT_CONFIGS)
     for n in names:

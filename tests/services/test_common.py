@@ -7,7 +7,8 @@ import argparse
 import pytest
 
 from safenav.errors import ConfigError
-from services.common import CommonOptions, add_common_args, common_options, parse_point
+from safenav.runtime.config import parse_point
+from safenav.runtime.options import CommonOptions, add_common_args, common_options
 
 
 def _parse(argv: list[str], environ: dict[str, str] | None = None) -> CommonOptions:

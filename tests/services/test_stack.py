@@ -5,8 +5,8 @@ from __future__ import annotations
 from safenav.bus import FaultSpec, FaultyBus, MemoryNetwork
 from safenav.field import DistanceField
 from safenav.messages import FieldMsg, Path, decode
+from safenav.runtime.main import Node
 from safenav.topics import Topics
-from services.common import Node
 from services.edf_server.config import EdfServerConfig
 from services.edf_server.node import EdfServerNode
 from services.external_sensor.config import ExternalSensorConfig

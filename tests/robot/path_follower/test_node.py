@@ -128,7 +128,7 @@ def test_config_from_scenario_and_cli_errors(capsys: pytest.CaptureFixture[str])
     assert (cfg.lookahead_m, cfg.rate_hz) == (0.75, 100.0)
     with pytest.raises(ConfigError, match="speed_mps"):
         PathFollowerConfig.from_dict({"speed_mps": 0})
-    assert main(["--scenario", "beta_sweep", "--rate", "-3"]) == 2
+    assert main(["--scenario", str(builtin_scenario("beta_sweep")), "--rate", "-3"]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1
     assert "rate_hz" in err

@@ -339,7 +339,7 @@ def test_config_from_scenario_and_bad_values() -> None:
 
 
 def test_cli_bad_value_exits_2_with_one_line(capsys: pytest.CaptureFixture[str]) -> None:
-    assert main(["--scenario", "beta_sweep", "--beta", "7"]) == 2
+    assert main(["--scenario", str(builtin_scenario("beta_sweep")), "--beta", "7"]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1
     assert "beta" in err

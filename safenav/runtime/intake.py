@@ -1,66 +1,31 @@
-"""Plumbing shared by the onboard nodes and the simulator node.
+"""How a node takes its inputs and does slow work, in one place for every node.
 
-The bus options, signal handling and run loop come from :mod:`services.common`
-(``add_common_args``, ``cli_main``, ``run_node``); this module adds only what
-the robot-side nodes need on top of it:
-
-- :func:`load_scenario_arg` — ``--scenario PATH_OR_NAME`` (a YAML file, or the
-  name of a shipped scenario such as ``beta_sweep``).
-- :func:`layered_config` — a frozen config from layers (scenario → config file
-  → command line), each layer validated so a ConfigError names the layer's
-  source and the field.
-- :class:`Inbox` — the latest accepted message of one input with its
-  receive time: sequence and staleness rules in one place.
-- :class:`Offloader` — runs slow work (field decode, blocking queries) off the
-  clock thread on a WallClock and inline (deterministic) on a SimClock.
+- :class:`Inbox` — the latest accepted message of one input with its receive
+  time: the sequence and staleness rules.
+- :class:`Intake` — decode, validate, offer to an Inbox; every rejection
+  counted and logged at most once per input per period.
+- :class:`Offloader` — slow work (field decode, blocking queries) off the
+  clock thread on a WallClock, inline (deterministic) on a SimClock.
 """
 
 from __future__ import annotations
 
-import argparse
 import concurrent.futures
 import logging
 import math
 from collections import Counter
-from collections.abc import Callable, Mapping, Sequence
-from pathlib import Path
-from typing import Any, Generic, Literal, Protocol, TypeVar, cast
+from collections.abc import Callable
+from typing import Generic, Literal, TypeVar
 
 from safenav.clock import Clock, SimClock
 from safenav.errors import MessageError
 from safenav.messages import Message, Pose2D, decode
 from safenav.ratelog import RateLimitedLog
-from services.common import ModelT, load_yaml_mapping, model_from_dict, parse_float
-from sim.scenario import Scenario, builtin_scenario, load_scenario
 
 log = logging.getLogger(__name__)
 
 M = TypeVar("M", bound=Message)
 T = TypeVar("T")
-
-
-def load_scenario_arg(text: str) -> Scenario:
-    """A scenario from a YAML path, or from a shipped scenario's name (``beta_sweep``)."""
-    p = Path(text)
-    if p.suffix in (".yaml", ".yml") or p.exists() or "/" in text:
-        return load_scenario(p)
-    return load_scenario(builtin_scenario(text))
-
-
-def layered_config(
-    cls: type[ModelT], layers: Sequence[tuple[Mapping[str, Any], str | None]]
-) -> ModelT:
-    """Merge mappings left to right (later keys win) and validate after each layer.
-
-    A bad value raises ConfigError naming the source of the first layer that
-    made the merged mapping invalid, and the field.
-    """
-    data: dict[str, Any] = {}
-    result: ModelT | None = None
-    for layer, source in layers:
-        data = {**data, **layer}
-        result = model_from_dict(cls, data, source=source)
-    return result if result is not None else model_from_dict(cls, data, source=None)
 
 
 Accept = Literal["accepted", "old"]
@@ -157,63 +122,6 @@ class Offloader:
         self._closed = True
         if self._pool is not None:
             self._pool.shutdown(wait=False, cancel_futures=True)
-
-
-#: A numeric command-line flag: (flag, argparse dest, config field, help text).
-Flag = tuple[str, str, str, str]
-
-
-class FromScenario(Protocol):
-    @staticmethod
-    def scenario_values(scn: Scenario) -> dict[str, Any]: ...
-
-
-def add_layer_args(
-    parser: argparse.ArgumentParser,
-    flags: Sequence[Flag],
-    *,
-    section: str,
-    config_help: str,
-    scenario_required: bool = False,
-) -> None:
-    """``--scenario``, ``--config`` and the numeric ``flags`` of one node's CLI."""
-    parser.add_argument(
-        "--scenario",
-        required=scenario_required,
-        help=f"scenario YAML or shipped name; its {section} section is used",
-    )
-    parser.add_argument("--config", help=config_help)
-    for flag, dest, _field, text in flags:
-        parser.add_argument(flag, dest=dest, help=text)
-
-
-def flag_values(args: argparse.Namespace, flags: Sequence[Flag]) -> dict[str, Any]:
-    """The config values given as numeric flags (ConfigError names a bad flag)."""
-    out: dict[str, Any] = {}
-    for flag, dest, field, _text in flags:
-        value = parse_float(getattr(args, dest), flag)
-        if value is not None:
-            out[field] = value
-    return out
-
-
-def config_from_args(
-    cls: type[ModelT],
-    args: argparse.Namespace,
-    flags: Sequence[Flag],
-    *,
-    scenario: Scenario | None,
-    extra: Mapping[str, Any] | None = None,
-) -> ModelT:
-    """Layers, later wins: defaults, the scenario's section, ``--config``, the flags."""
-    layers: list[tuple[Mapping[str, Any], str | None]] = []
-    if scenario is not None:
-        values = cast("FromScenario", cls).scenario_values(scenario)
-        layers.append((values, scenario.source or scenario.name))
-    if args.config:
-        layers.append((load_yaml_mapping(args.config), args.config))
-    layers.append(({**flag_values(args, flags), **(extra or {})}, "command line"))
-    return layered_config(cls, layers)
 
 
 class Intake:

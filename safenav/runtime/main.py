@@ -1,0 +1,152 @@
+"""How a node process runs: the one run loop and the one command-line entry.
+
+Every node's ``__main__`` is :func:`node_main` (or :func:`cli_main` for a
+process that is not a bus node): parse the arguments, validate the common
+options, build the config — a user-fixable error (:class:`SafenavError`: a
+bad config value, a bad map file, an unusable endpoint) prints ``<prog>:
+error: <message>`` on one line to stderr and exits with status 2, before the
+bus opens — then :func:`run_node`: open the bus, build and start the node,
+wait for SIGINT/SIGTERM (or the node's own stop event), close the node and
+the bus, return 0. The router and the MCAP recorder use the same loop
+(:func:`run_until_stopped`).
+
+Nodes implement :class:`Node` (see :class:`safenav.runtime.node.NodeBase`):
+``start()`` subscribes, publishes and declares the liveliness token
+``Topics(robot).alive(<service>)`` once ready; ``close()`` undeclares
+everything (idempotent).
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import os
+import signal
+import sys
+import threading
+from collections.abc import Callable, Iterator, Mapping, Sequence
+from contextlib import contextmanager
+from types import FrameType
+from typing import Protocol
+
+from safenav.bus import Bus
+from safenav.errors import SafenavError
+from safenav.runtime.options import CommonOptions, common_options, open_bus
+
+log = logging.getLogger(__name__)
+
+#: Exit status for a configuration error (bad value, bad file).
+EXIT_CONFIG = 2
+
+
+class Node(Protocol):
+    """What :func:`run_node` drives."""
+
+    def start(self) -> None:
+        """Subscribe, publish initial state, declare the liveliness token."""
+        ...
+
+    def close(self) -> None:
+        """Undeclare everything; idempotent."""
+        ...
+
+
+@contextmanager
+def signals_stop(stop: threading.Event, name: str) -> Iterator[threading.Event]:
+    """SIGINT and SIGTERM set ``stop`` while inside (main thread only; restored after)."""
+
+    def on_signal(signum: int, _frame: FrameType | None) -> None:
+        log.info("%s: signal %d, stopping", name, signum)
+        stop.set()
+
+    previous = {}
+    if threading.current_thread() is threading.main_thread():
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            previous[sig] = signal.signal(sig, on_signal)
+    try:
+        yield stop
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+
+
+def run_until_stopped(stop: threading.Event, poll_s: float = 0.5) -> None:
+    """Block until ``stop`` is set (the run loop of every process)."""
+    while not stop.wait(poll_s):
+        pass
+
+
+def run_node(
+    service: str,
+    opts: CommonOptions,
+    make_node: Callable[[Bus], Node],
+    *,
+    stop: threading.Event | None = None,
+) -> int:
+    """Open the bus, start the node, run until SIGINT/SIGTERM (or ``stop``), close; return 0."""
+    stop = stop if stop is not None else threading.Event()
+    with signals_stop(stop, service):
+        bus = open_bus(opts, service=service)
+        node: Node | None = None
+        try:
+            node = make_node(bus)
+            node.start()
+            log.info("%s: running for robot %s", service, opts.robot)
+            run_until_stopped(stop)
+        finally:
+            if node is not None:
+                node.close()
+            bus.close()
+    log.info("%s: stopped", service)
+    return 0
+
+
+def setup_logging(level: str) -> None:
+    """Log to stderr at ``level`` with the service name in each line."""
+    logging.basicConfig(
+        level=getattr(logging, level, logging.INFO),
+        format="%(asctime)s %(levelname)s %(name)s: %(message)s",
+        stream=sys.stderr,
+    )
+
+
+def fail(prog: str, exc: SafenavError) -> int:
+    """``<prog>: error: <message>`` on one line to stderr; the exit status 2."""
+    print(f"{prog}: error: {' '.join(str(exc).split())}", file=sys.stderr)
+    return EXIT_CONFIG
+
+
+def cli_main(
+    prog: str,
+    argv: Sequence[str] | None,
+    parser: argparse.ArgumentParser,
+    run: Callable[[argparse.Namespace, CommonOptions], int],
+    *,
+    environ: Mapping[str, str] | None = None,
+) -> int:
+    """Parse ``argv``, validate the common options, call ``run``; errors → one line, exit 2."""
+    args = parser.parse_args(list(argv) if argv is not None else None)
+    try:
+        opts = common_options(args, os.environ if environ is None else environ)
+        setup_logging(opts.log_level)
+        return run(args, opts)
+    except SafenavError as exc:
+        return fail(prog, exc)
+
+
+def node_main(
+    prog: str,
+    argv: Sequence[str] | None,
+    parser: argparse.ArgumentParser,
+    service: str,
+    make: Callable[[argparse.Namespace, CommonOptions, threading.Event], Callable[[Bus], Node]],
+) -> int:
+    """The ``main`` of a node process. ``make(args, opts, stop)`` builds the config (an
+    error exits 2 before the bus opens) and returns the node's factory; setting ``stop``
+    ends the run (as SIGINT/SIGTERM do). Then :func:`run_node`."""
+
+    def run(args: argparse.Namespace, opts: CommonOptions) -> int:
+        stop = threading.Event()
+        return run_node(service, opts, make(args, opts, stop), stop=stop)
+
+    return cli_main(prog, argv, parser, run)
