@@ -19,10 +19,8 @@ from __future__ import annotations
 
 import argparse
 import logging
-import signal
 import sys
 import threading
-from types import FrameType
 from typing import Any
 
 from safenav.bus import run_router
@@ -30,11 +28,12 @@ from safenav.errors import ConfigError, SafenavError
 from safenav.topics import validate_name
 
 log = logging.getLogger(__name__)
+PROG = "python -m safenav.router"
 
 
 def router_extra(args: argparse.Namespace) -> dict[str, Any]:
     """The Zenoh config entries of the security options; ConfigError names the option."""
-    from safenav.runtime.options import load_zenoh_entries  # noqa: PLC0415 (light CLI start)
+    from safenav.runtime.options import load_zenoh_entries  # noqa: PLC0415 (light start)
 
     extra: dict[str, Any] = load_zenoh_entries(args.zenoh_config) if args.zenoh_config else {}
     if args.acl and not args.tls_dir:
@@ -58,7 +57,7 @@ def router_extra(args: argparse.Namespace) -> dict[str, Any]:
 
 def build_parser() -> argparse.ArgumentParser:
     """The router's argument parser."""
-    ap = argparse.ArgumentParser(prog="python -m safenav.router", description=__doc__)
+    ap = argparse.ArgumentParser(prog=PROG, description=__doc__)
     ap.add_argument("--listen", action="append", required=True, metavar="ENDPOINT")
     ap.add_argument("--log-level", default="INFO")
     ap.add_argument("--zenoh-config", metavar="FILE", help="JSON/YAML extra Zenoh config entries")
@@ -72,29 +71,22 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run the router until SIGINT/SIGTERM; 0, or 2 on a bad option (one line on stderr)."""
+    from safenav.runtime.main import fail, run_until_stopped, signals_stop  # noqa: PLC0415
+
     args = build_parser().parse_args(argv)
     logging.basicConfig(level=getattr(logging, args.log_level.upper(), logging.INFO))
-    stop = threading.Event()
-
-    def on_signal(signum: int, _frame: FrameType | None) -> None:
-        del signum
-        stop.set()
-
-    signal.signal(signal.SIGINT, on_signal)
-    signal.signal(signal.SIGTERM, on_signal)
-    try:
-        router = run_router(args.listen, extra=router_extra(args))
-    except SafenavError as exc:
-        one_line = " ".join(str(exc).split())
-        print(f"python -m safenav.router: error: {one_line}", file=sys.stderr)
-        return 2
-    mode = "mTLS + ACL" if args.acl else ("mTLS" if args.tls_dir else "plain")
-    log.info("router listening on %s (%s)", ", ".join(args.listen), mode)
-    try:
-        while not stop.wait(0.5):
-            pass
-    finally:
-        router.close()
+    with signals_stop(threading.Event(), "router") as stop:
+        try:
+            router = run_router(args.listen, extra=router_extra(args))
+        except SafenavError as exc:
+            return fail(PROG, exc)
+        mode = "mTLS + ACL" if args.acl else ("mTLS" if args.tls_dir else "plain")
+        log.info("router listening on %s (%s)", ", ".join(args.listen), mode)
+        try:
+            run_until_stopped(stop)
+        finally:
+            router.close()
     return 0
 
 

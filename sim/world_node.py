@@ -48,8 +48,7 @@ from typing import Any
 import numpy as np
 
 from robot.safety_filter.config import SINGLE_INTEGRATOR, FirstOrderLagSpec, SingleIntegratorSpec
-from safenav.bus import Bus, Closeable
-from safenav.clock import TimerHandle
+from safenav.bus import Bus
 from safenav.errors import MessageError
 from safenav.io import atomic_write_json
 from safenav.messages import (
@@ -61,7 +60,8 @@ from safenav.messages import (
     decode,
     encode,
 )
-from safenav.topics import DEFAULT_ROBOT, Topics
+from safenav.runtime.node import NodeBase
+from safenav.topics import DEFAULT_ROBOT
 from sim.localization import ErrorModel
 from sim.plant import advance, make_plant
 from sim.run import make_error_model
@@ -74,13 +74,15 @@ log = logging.getLogger(__name__)
 SERVICE = "sim"
 
 
-class WorldNode:
+class WorldNode(NodeBase):
     """The world for ``robot`` on ``bus``: ``world`` is the truth, ``error_model`` e(t).
 
     ``on_done`` is called once when the run is done; ``record_path`` is where
     :meth:`close` writes the trajectories (JSON), if given; ``plant`` the base's
     dynamics (default the ideal single integrator).
     """
+
+    SERVICE = SERVICE
 
     def __init__(
         self,
@@ -97,14 +99,12 @@ class WorldNode:
         t0_s: float | None = None,
         plant: SingleIntegratorSpec | FirstOrderLagSpec = SINGLE_INTEGRATOR,
     ) -> None:
-        self.bus = bus
+        super().__init__(bus, robot=robot)
         self.zones = list(zones or [])
         self._t0_given = t0_s
         self.config = config
         self.world = world
         self.error_model = error_model
-        self.topics = Topics(robot)
-        self.clock = bus.clock
         self.name = name
         self.on_done = on_done
         self.record_path = None if record_path is None else Path(record_path)
@@ -133,11 +133,7 @@ class WorldNode:
         self._xh: list[tuple[float, float]] = []
         self._u: list[tuple[float, float]] = []
         self._h: list[float] = []
-        self._handles: list[Closeable] = []
-        self._timers: list[TimerHandle] = []
         self._seq = 0
-        self._started = False
-        self._closed = False
 
     @classmethod
     def from_scenario(
@@ -168,35 +164,24 @@ class WorldNode:
 
     # --- lifecycle ------------------------------------------------------------------
 
-    def start(self) -> None:
+    def on_start(self) -> None:
         """Subscribe to u_safe, publish the first estimate, start the timers, declare liveliness."""
-        if self._started:
-            return
-        self._started = True
-        self._handles.append(self.bus.subscribe(self.topics.cmd_safe, self._on_cmd))
+        self.subscribe(self.topics.cmd_safe, self._on_cmd)
         self._last_s = self._last_tick_s = self.clock.now()
         self.t0_s = self._last_s if self._t0_given is None else self._t0_given
         self.tick()
-        self._timers.append(self.clock.call_every(1.0 / self.config.rate_hz, self.tick))
+        self.every(1.0 / self.config.rate_hz, self.tick)
         self._timers.append(
             self.clock.call_every(1.0 / self.config.status_rate_hz, self.publish_status)
         )
-        self._handles.append(self.bus.declare_liveliness(self.topics.alive(SERVICE)))
+        self.declare_alive()
         log.info("sim world up: %g Hz, start %s, goal %s", self.config.rate_hz, *self._ends())
 
     def _ends(self) -> tuple[tuple[float, float], tuple[float, float]]:
         return self.config.start, self.config.goal
 
-    def close(self) -> None:
-        """Stop the timers, undeclare everything, write the record; idempotent."""
-        if self._closed:
-            return
-        self._closed = True
-        for tm in self._timers:
-            tm.cancel()
-        for h in reversed(self._handles):
-            h.close()
-        self._handles.clear()
+    def on_close(self) -> None:
+        """Write the record (after the timers and declarations are gone)."""
         if self.record_path is not None:
             atomic_write_json(self.record_path, self.record())
             log.info("wrote %s", self.record_path)

@@ -24,24 +24,26 @@ import numpy as np
 
 from robot.path_follower.config import PathFollowerConfig
 from robot.path_follower.core import PathFollower
-from safenav.bus import Bus, Closeable
-from safenav.clock import TimerHandle
+from safenav.bus import Bus
 from safenav.errors import ConfigError, MessageError
 from safenav.messages import Path, Pose2D, VelocityCommand, decode, encode
 from safenav.runtime.intake import Inbox, Intake
-from safenav.topics import DEFAULT_ROBOT, Topics
+from safenav.runtime.node import NodeBase
+from safenav.topics import DEFAULT_ROBOT
 
 log = logging.getLogger(__name__)
 
 SERVICE = "path_follower"
 
 
-class PathFollowerNode:
+class PathFollowerNode(NodeBase):
     """Path follower for ``robot`` on ``bus``.
 
     ``path``: an initial path ``[(x_m, y_m), …]`` used until a Path message
     arrives (e.g. the scenario's path when no planner runs).
     """
+
+    SERVICE = SERVICE
 
     def __init__(
         self,
@@ -51,10 +53,8 @@ class PathFollowerNode:
         robot: str = DEFAULT_ROBOT,
         path: Sequence[tuple[float, float]] | None = None,
     ) -> None:
-        self.bus = bus
+        super().__init__(bus, robot=robot)
         self.config = config
-        self.topics = Topics(robot)
-        self.clock = bus.clock
         self.pose: Inbox[Pose2D] = Inbox(config.pose_timeout_s)
         self.follower: PathFollower | None = None
         self.path_msg: Path | None = None
@@ -65,34 +65,16 @@ class PathFollowerNode:
         )
         self.intake = Intake(self.counts, log)
         self.last_command: VelocityCommand | None = None
-        self._handles: list[Closeable] = []
-        self._timers: list[TimerHandle] = []
         self._seq = 0
-        self._started = False
-        self._closed = False
 
-    def start(self) -> None:
+    def on_start(self) -> None:
         """Subscribe, start the timer, declare liveliness."""
-        if self._started:
-            return
-        self._started = True
         t = self.topics
-        self._handles.append(self.bus.subscribe(t.path, self._on_path, history=True))
-        self._handles.append(self.bus.subscribe(t.pose_estimate, self._on_pose))
-        self._timers.append(self.clock.call_every(1.0 / self.config.rate_hz, self.tick))
-        self._handles.append(self.bus.declare_liveliness(t.alive(SERVICE)))
+        self.subscribe(t.path, self._on_path, history=True)
+        self.subscribe(t.pose_estimate, self._on_pose)
+        self.every(1.0 / self.config.rate_hz, self.tick)
+        self.declare_alive()
         log.info("path_follower up: %g Hz", self.config.rate_hz)
-
-    def close(self) -> None:
-        """Stop the timer, undeclare everything; idempotent."""
-        if self._closed:
-            return
-        self._closed = True
-        for tm in self._timers:
-            tm.cancel()
-        for h in reversed(self._handles):
-            h.close()
-        self._handles.clear()
 
     def tick(self) -> None:
         """One period: publish u_ref if there is a path and a fresh pose."""

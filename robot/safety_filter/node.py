@@ -57,8 +57,7 @@ from robot.safety_filter.build import build_filter
 from robot.safety_filter.config import SafetyFilterConfig
 from robot.safety_filter.rcbf import FilterResult
 from robot.safety_filter.rcbf import FilterStatus as SolveStatus
-from safenav.bus import Bus, Closeable
-from safenav.clock import TimerHandle
+from safenav.bus import Bus
 from safenav.errors import FieldFormatError, MessageError
 from safenav.field import DistanceField
 from safenav.messages import (
@@ -73,7 +72,8 @@ from safenav.messages import (
 )
 from safenav.ratelog import RateLimitedLog
 from safenav.runtime.intake import Inbox, Intake, Offloader
-from safenav.topics import DEFAULT_ROBOT, Topics
+from safenav.runtime.node import NodeBase
+from safenav.topics import DEFAULT_ROBOT
 
 log = logging.getLogger(__name__)
 
@@ -102,12 +102,14 @@ class _Decoded:
     error: str | None
 
 
-class SafetyFilterNode:
+class SafetyFilterNode(NodeBase):
     """Safety filter for ``robot`` on ``bus`` (see the module docstring).
 
     ``offload``: decode fields and run the field query on a worker thread
     (default: only when the bus clock is not a SimClock).
     """
+
+    SERVICE = SERVICE
 
     def __init__(
         self,
@@ -117,10 +119,8 @@ class SafetyFilterNode:
         robot: str = DEFAULT_ROBOT,
         offload: bool | None = None,
     ) -> None:
-        self.bus = bus
+        super().__init__(bus, robot=robot)
         self.config = config
-        self.topics = Topics(robot)
-        self.clock = bus.clock
         self.core = build_filter(config.filter, config.plant)
         self.pose: Inbox[Pose2D] = Inbox(config.pose_timeout_s, check_stamps=config.check_stamps)
         self.ref: Inbox[VelocityCommand] = Inbox(
@@ -137,7 +137,6 @@ class SafetyFilterNode:
         self._period_s = 1.0 / config.rate_hz
         self._refilter_s = 1.0 / (config.refilter_max_hz or config.rate_hz)
         self._published_s = -math.inf
-        self._heartbeat: TimerHandle | None = None
         self._due_s = math.nan  # when the heartbeat is due (bus clock)
         self._ratelog = RateLimitedLog(log)
         self.field_msg: FieldMsg | None = None
@@ -150,35 +149,24 @@ class SafetyFilterNode:
         inline = None if offload is None else not offload
         self._offload = Offloader(self.clock, inline=inline, name="safety_filter")
         self._query_in_flight = False
-        self._handles: list[Closeable] = []
-        self._timers: list[TimerHandle] = []
         self._seq = 0
         self._status_seq = 0
-        self._started = False
-        self._closed = False
 
     # --- lifecycle ------------------------------------------------------------------
 
-    def start(self) -> None:
+    def on_start(self) -> None:
         """Subscribe, ask for the field, start the timers, declare liveliness."""
-        if self._started:
-            return
-        self._started = True
         t = self.topics
-        self._handles.append(self.bus.subscribe(t.field, self._on_field, history=True))
-        self._handles.append(self.bus.subscribe(t.pose_estimate, self._on_pose))
-        self._handles.append(self.bus.subscribe(t.cmd_ref, self._on_ref))
+        self.subscribe(t.field, self._on_field, history=True)
+        self.subscribe(t.pose_estimate, self._on_pose)
+        self.subscribe(t.cmd_ref, self._on_ref)
         if self.core.needs_velocity:
-            self._handles.append(self.bus.subscribe(t.velocity, self._on_velocity))
+            self.subscribe(t.velocity, self._on_velocity)
         self.request_field()
-        self._timers.append(
-            self.clock.call_every(self.config.field_query_period_s, self._maybe_query)
-        )
+        self.every(self.config.field_query_period_s, self._maybe_query)
         self._arm_heartbeat()
-        self._timers.append(
-            self.clock.call_every(1.0 / self.config.status_rate_hz, self.publish_status)
-        )
-        self._handles.append(self.bus.declare_liveliness(t.alive(SERVICE)))
+        self.every(1.0 / self.config.status_rate_hz, self.publish_status)
+        self.declare_alive()
         log.info(
             "safety_filter up: %g Hz, %s, plant %s%s",
             self.config.rate_hz,
@@ -187,19 +175,9 @@ class SafetyFilterNode:
             ", reads the measured velocity" if self.core.needs_velocity else "",
         )
 
-    def close(self) -> None:
-        """Stop the timers, undeclare everything; idempotent."""
-        if self._closed:
-            return
-        self._closed = True
-        for tm in self._timers:
-            tm.cancel()
-        if self._heartbeat is not None:
-            self._heartbeat.cancel()
+    def on_close(self) -> None:
+        """Stop the worker thread (pending results are dropped)."""
         self._offload.close()
-        for h in reversed(self._handles):
-            h.close()
-        self._handles.clear()
 
     # --- state ----------------------------------------------------------------------
 
@@ -285,17 +263,12 @@ class SafetyFilterNode:
         After a heartbeat the next one is due one period after the *due* time (a
         late timer does not stretch the period), unless it fell a period behind.
         """
-        if self._heartbeat is not None:
-            self._heartbeat.cancel()
-            self._heartbeat = None
-        if self._closed:
-            return
         now = self.clock.now()
         due = self._due_s + self._period_s if after_heartbeat else now + self._period_s
         if not due > now:  # also NaN: the first arming
             due = now + self._period_s
         self._due_s = due
-        self._heartbeat = self.clock.call_later(due - now, self._on_heartbeat)
+        self.later("heartbeat", due - now, self._on_heartbeat)
 
     def status(self) -> FilterStatus:
         """The current FilterStatus message."""

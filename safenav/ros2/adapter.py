@@ -58,7 +58,7 @@ from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
-from safenav.bus import Bus, Closeable
+from safenav.bus import Bus
 from safenav.errors import MessageError
 from safenav.field import DistanceField
 from safenav.messages import (
@@ -74,7 +74,8 @@ from safenav.messages import (
 from safenav.ros2 import convert, wire
 from safenav.ros2.graph import RosGraph
 from safenav.ros2.tf import Planar, compose, planar_transforms
-from safenav.topics import Topics
+from safenav.runtime.node import NodeBase
+from safenav.topics import DEFAULT_ROBOT
 
 log = logging.getLogger(__name__)
 
@@ -127,17 +128,17 @@ class AdapterConfig(BaseModel):
         )
 
 
-class Ros2AdapterNode:
+class Ros2AdapterNode(NodeBase):
     """The adapter between ``graph`` (ROS 2) and ``bus`` (safenav); see the module docstring."""
 
+    SERVICE = SERVICE
+
     def __init__(
-        self, bus: Bus, graph: RosGraph, config: AdapterConfig, *, robot: str = "r1"
+        self, bus: Bus, graph: RosGraph, config: AdapterConfig, *, robot: str = DEFAULT_ROBOT
     ) -> None:
-        self.bus = bus
+        super().__init__(bus, robot=robot)
         self.graph = graph
         self.config = config
-        self.topics = Topics(robot)
-        self.clock = bus.clock
         self.counts: Counter[str] = Counter()
         self.pose: Pose2D | None = None
         self.amcl: Pose2D | None = None  # the last pose from the pose topic
@@ -147,21 +148,15 @@ class Ros2AdapterNode:
         self.field_payload: bytes | None = None
         self.filter_mode: FilterMode | None = None
         self._seq: Counter[str] = Counter()
-        self._handles: list[Closeable] = []
         self._cmd_pub: Any = None
         self._diag_pub: Any = None
-        self._started = False
-        self._closed = False
 
     def _next(self, what: str) -> int:
         self._seq[what] += 1
         return self._seq[what]
 
-    def start(self) -> None:
+    def on_start(self) -> None:
         """Declare the ROS entities and bus subscriptions, then the liveliness token."""
-        if self._started:
-            return
-        self._started = True
         c, g, t = self.config, self.graph, self.topics
         self._cmd_pub = g.publisher(c.cmd_out, c.cmd_out_type)
         if c.diagnostics_topic:
@@ -184,21 +179,12 @@ class Ros2AdapterNode:
             g.subscribe(c.plan_topic, "nav_msgs/msg/Path", self.on_ros_plan)
         if c.zones_topic:
             g.subscribe(c.zones_topic, "geometry_msgs/msg/PolygonStamped", self.on_ros_zone)
-        self._handles.append(self.bus.subscribe(t.cmd_safe, self.on_cmd_safe))
-        self._handles.append(self.bus.subscribe(t.filter_status, self.on_status))
+        self.subscribe(t.cmd_safe, self.on_cmd_safe)
+        self.subscribe(t.filter_status, self.on_status)
         if c.field_from_map:
-            self._handles.append(self.bus.declare_queryable(t.field_query, self._answer_field))
-        self._handles.append(self.bus.declare_liveliness(t.alive(SERVICE)))
+            self.queryable(t.field_query, self._answer_field)
+        self.declare_alive()
         log.info("ros2_adapter up: node %s, domain %d, %s", c.node_name, c.domain_id, c.distro)
-
-    def close(self) -> None:
-        """Undeclare the bus side (the graph is closed by its owner); idempotent."""
-        if self._closed:
-            return
-        self._closed = True
-        for h in reversed(self._handles):
-            h.close()
-        self._handles.clear()
 
     # --- ROS → safenav ------------------------------------------------------------------
 

@@ -33,20 +33,18 @@ from __future__ import annotations
 import argparse
 import logging
 import math
-import signal
 import sys
 import threading
 import time
 from collections import Counter
 from collections.abc import Sequence
 from pathlib import Path
-from types import FrameType
 from typing import IO, Any
 
 import numpy as np
 from mcap.writer import CompressionType, Writer
 
-from safenav.bus import Bus, Closeable
+from safenav.bus import Bus
 from safenav.errors import MessageError
 from safenav.messages import (
     FieldMsg,
@@ -64,7 +62,8 @@ from safenav.messages import (
 )
 from safenav.messages import Path as PathMsg
 from safenav.ros2 import convert, wire
-from safenav.topics import ALL, Topics
+from safenav.runtime.node import NodeBase
+from safenav.topics import ALL, DEFAULT_ROBOT
 
 log = logging.getLogger(__name__)
 
@@ -244,71 +243,52 @@ class McapRecorder:
         log.info("recorded %d messages to %s", self.counts["written"], self.path)
 
 
-class RecorderNode:
+class RecorderNode(NodeBase):
     """Subscribes ``safenav/**`` on ``bus`` and writes every sample to ``recorder``."""
 
+    SERVICE = SERVICE
+
     def __init__(self, bus: Bus, recorder: McapRecorder, *, robot: str | None = None) -> None:
-        self.bus = bus
+        super().__init__(bus, robot=robot or DEFAULT_ROBOT)
         self.recorder = recorder
         self.robot = robot
-        self._handles: list[Closeable] = []
 
-    def start(self) -> None:
+    def on_start(self) -> None:
         # one robot's namespace when it is given (all an access-controlled
         # router lets the recorder identity see), else every robot
-        key = ALL if self.robot is None else Topics(self.robot).all
-        self._handles.append(self.bus.subscribe(key, self._on_sample))
+        self.subscribe(ALL if self.robot is None else self.topics.all, self._on_sample)
         if self.robot is not None:
-            self._handles.append(self.bus.declare_liveliness(Topics(self.robot).alive(SERVICE)))
+            self.declare_alive()
 
     def _on_sample(self, key: str, payload: bytes) -> None:
         self.recorder.write(key, payload)
 
-    def close(self) -> None:
-        for h in reversed(self._handles):
-            h.close()
-        self._handles.clear()
+    def on_close(self) -> None:
         self.recorder.close()
+
+
+PROG = "python -m safenav.ros2.record"
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Record until SIGINT/SIGTERM; 0 on success, 2 on a bad option."""
-    from safenav.errors import SafenavError  # noqa: PLC0415
-    from safenav.runtime.options import add_common_args, common_options, open_bus  # noqa: PLC0415 (light start for --help)
+    from safenav.runtime.main import cli_main, run_node  # noqa: PLC0415 (light start)
+    from safenav.runtime.options import CommonOptions, add_common_args  # noqa: PLC0415
 
-    ap = argparse.ArgumentParser(prog="python -m safenav.ros2.record", description=__doc__)
+    ap = argparse.ArgumentParser(prog=PROG, description=__doc__)
     ap.add_argument("--out", required=True, help="MCAP file to write")
     ap.add_argument("--distro", default="jazzy")
     add_common_args(ap)  # --robot, --mode, --connect, --tls-dir/--identity, …
     ap.set_defaults(mode="client")
-    args = ap.parse_args(list(argv) if argv is not None else None)
-    stop = threading.Event()
 
-    def on_signal(signum: int, _frame: FrameType | None) -> None:
-        del signum
-        stop.set()
+    def run(args: argparse.Namespace, opts: CommonOptions) -> int:
+        def make(bus: Bus) -> RecorderNode:
+            return RecorderNode(bus, McapRecorder(args.out, distro=args.distro), robot=opts.robot)
 
-    signal.signal(signal.SIGINT, on_signal)
-    signal.signal(signal.SIGTERM, on_signal)
-    try:
-        # only --fault rules given here: $SAFENAV_FAULTS is meant for the services
-        opts = common_options(args, environ={})
-        logging.basicConfig(level=getattr(logging, opts.log_level, logging.INFO))
-        bus = open_bus(opts, service=SERVICE)
-        node = RecorderNode(bus, McapRecorder(args.out, distro=args.distro), robot=opts.robot)
-    except SafenavError as exc:
-        print(
-            f"python -m safenav.ros2.record: error: {' '.join(str(exc).split())}", file=sys.stderr
-        )
-        return 2
-    node.start()
-    try:
-        while not stop.wait(0.5):
-            pass
-    finally:
-        node.close()
-        bus.close()
-    return 0
+        return run_node(SERVICE, opts, make)
+
+    # only --fault rules given here: $SAFENAV_FAULTS is meant for the services
+    return cli_main(PROG, argv, ap, run, environ={})
 
 
 if __name__ == "__main__":

@@ -17,13 +17,14 @@ from __future__ import annotations
 
 import argparse
 import sys
+import threading
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
 
 from safenav.bus import Bus
 from safenav.runtime.config import parse_float
-from safenav.runtime.main import cli_main, run_node
+from safenav.runtime.main import node_main
 from safenav.runtime.options import CommonOptions, add_common_args
 from services.edf_server.config import load_config
 from services.edf_server.node import SERVICE, EdfServerNode
@@ -53,7 +54,9 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def _run(args: argparse.Namespace, opts: CommonOptions) -> int:
+def _make(
+    args: argparse.Namespace, opts: CommonOptions, _stop: threading.Event
+) -> Callable[[Bus], EdfServerNode]:
     overrides: dict[str, Any] = {}
     if args.republish_period is not None:
         period = parse_float(args.republish_period, "--republish-period")
@@ -82,12 +85,12 @@ def _run(args: argparse.Namespace, opts: CommonOptions) -> int:
             static_map=static_map,
         )
 
-    return run_node(SERVICE, opts, make)
+    return make
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the EDF server; returns the exit status."""
-    return cli_main(PROG, argv, build_parser(), _run)
+    return node_main(PROG, argv, build_parser(), SERVICE, _make)
 
 
 if __name__ == "__main__":

@@ -29,11 +29,11 @@ from __future__ import annotations
 
 import logging
 
-from safenav.bus import Bus, Closeable
-from safenav.clock import TimerHandle
+from safenav.bus import Bus
 from safenav.errors import MessageError
 from safenav.messages import Zone, ZoneList, decode, encode
-from safenav.topics import DEFAULT_ROBOT, Topics
+from safenav.runtime.node import NodeBase
+from safenav.topics import DEFAULT_ROBOT
 from services.edf_server.config import EdfServerConfig
 from services.edf_server.core import EdfCore, FieldUpdate, next_zone_change_s
 from services.mapspec import StaticMap, load_static_map
@@ -43,13 +43,15 @@ log = logging.getLogger(__name__)
 SERVICE = "edf_server"
 
 
-class EdfServerNode:
+class EdfServerNode(NodeBase):
     """EDF server on ``bus`` for ``robot``.
 
     ``t0_s``: clock time (s) at which zone time 0 is; default the clock's now at
     construction. ``first_version``: version of the first (map-only) field.
     ``static_map``: the already loaded map (default: load ``config.map``).
     """
+
+    SERVICE = SERVICE
 
     def __init__(
         self,
@@ -61,10 +63,8 @@ class EdfServerNode:
         first_version: int = 1,
         static_map: StaticMap | None = None,
     ) -> None:
-        self.bus = bus
+        super().__init__(bus, robot=robot)
         self.config = config
-        self.topics = Topics(robot)
-        self.clock = bus.clock
         self.t0_s = self.clock.now() if t0_s is None else float(t0_s)
         self.static_map = static_map if static_map is not None else load_static_map(config.map)
         self.core = EdfCore(
@@ -73,16 +73,10 @@ class EdfServerNode:
         self._zones: tuple[Zone, ...] = ()
         self._payload: bytes = encode(self.core.current.msg)
         self._ready = False
-        self._wait_timer: TimerHandle | None = None
         #: How the first field was released: "zones" (list arrived), "timeout" or "no_wait".
         self.ready_reason: str | None = None
-        self._handles: list[Closeable] = []
-        self._timers: list[TimerHandle] = []
-        self._zone_timer: TimerHandle | None = None
         self.rejected = 0
         self.published = 0
-        self._started = False
-        self._closed = False
 
     @property
     def payload(self) -> bytes:
@@ -103,24 +97,21 @@ class EdfServerNode:
         """Zone time: seconds since ``t0_s``."""
         return self.clock.now() - self.t0_s
 
-    def start(self) -> None:
+    def on_start(self) -> None:
         """Declare the queryable and subscription; publish the first field once the zone
         list arrived or ``zone_wait_s`` passed; then declare liveliness."""
-        if self._started:
-            return
-        self._started = True
-        self._handles.append(self.bus.declare_queryable(self.topics.field_query, self._on_query))
-        self._handles.append(self.bus.subscribe(self.topics.zones, self._on_zones, history=True))
+        self.queryable(self.topics.field_query, self._on_query)
+        self.subscribe(self.topics.zones, self._on_zones, history=True)
         period = self.config.republish_period_s
         if period is not None:
-            self._timers.append(self.clock.call_every(period, self._republish))
+            self.every(period, self._republish)
         wait = self.config.zone_wait_s
         if not self._ready:
             if wait <= 0.0:
                 self._become_ready("no_wait")
             else:
                 log.info("edf_server: waiting up to %g s for the zone list", wait)
-                self._wait_timer = self.clock.call_later(wait, self._on_wait_timeout)
+                self.later("zone_wait", wait, self._on_wait_timeout)
 
     def _on_wait_timeout(self) -> None:
         if self._closed or self._ready:
@@ -138,11 +129,9 @@ class EdfServerNode:
             return
         self._ready = True
         self.ready_reason = reason
-        if self._wait_timer is not None:
-            self._wait_timer.cancel()
-            self._wait_timer = None
+        self.cancel("zone_wait")
         self._publish(self.core.current)
-        self._handles.append(self.bus.declare_liveliness(self.topics.alive(SERVICE)))
+        self.declare_alive()
         log.info(
             "edf_server up (%s): field v%d %s with zones %s, map bounds %s",
             reason,
@@ -151,21 +140,6 @@ class EdfServerNode:
             list(self.core.current.zone_ids),
             self.static_map.bounds,
         )
-
-    def close(self) -> None:
-        """Undeclare everything; idempotent."""
-        if self._closed:
-            return
-        self._closed = True
-        for t in self._timers:
-            t.cancel()
-        if self._wait_timer is not None:
-            self._wait_timer.cancel()
-        if self._zone_timer is not None:
-            self._zone_timer.cancel()
-        for h in reversed(self._handles):
-            h.close()
-        self._handles.clear()
 
     # --- callbacks ------------------------------------------------------------------
 
@@ -194,12 +168,10 @@ class EdfServerNode:
         self._schedule_zone_timer(t)
 
     def _schedule_zone_timer(self, t: float) -> None:
-        if self._zone_timer is not None:
-            self._zone_timer.cancel()
-            self._zone_timer = None
+        self.cancel("zone_change")
         nxt = next_zone_change_s(self._zones, t)
         if nxt is not None:
-            self._zone_timer = self.clock.call_later(max(0.0, nxt - t) + 1e-6, self._refresh)
+            self.later("zone_change", max(0.0, nxt - t) + 1e-6, self._refresh)
 
     def _publish(self, update: FieldUpdate) -> None:
         self._payload = encode(update.msg)

@@ -14,12 +14,13 @@ from __future__ import annotations
 
 import argparse
 import sys
-from collections.abc import Sequence
+import threading
+from collections.abc import Callable, Sequence
 from typing import Any
 
 from safenav.bus import Bus
 from safenav.runtime.config import load_yaml_mapping, parse_float
-from safenav.runtime.main import cli_main, run_node
+from safenav.runtime.main import node_main
 from safenav.runtime.options import CommonOptions, add_common_args
 from services.external_sensor.config import ExternalSensorConfig, load_config
 from services.external_sensor.node import SERVICE, ExternalSensorNode
@@ -39,7 +40,9 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def _run(args: argparse.Namespace, opts: CommonOptions) -> int:
+def _make(
+    args: argparse.Namespace, opts: CommonOptions, _stop: threading.Event
+) -> Callable[[Bus], ExternalSensorNode]:
     overrides: dict[str, Any] = {}
     period = parse_float(args.republish_period, "--republish-period")
     if period is not None:
@@ -56,12 +59,12 @@ def _run(args: argparse.Namespace, opts: CommonOptions) -> int:
     def make(bus: Bus) -> ExternalSensorNode:
         return ExternalSensorNode(bus, config, robot=opts.robot, t0_s=t0)
 
-    return run_node(SERVICE, opts, make)
+    return make
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the external sensor; returns the exit status."""
-    return cli_main(PROG, argv, build_parser(), _run)
+    return node_main(PROG, argv, build_parser(), SERVICE, _make)
 
 
 if __name__ == "__main__":

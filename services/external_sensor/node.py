@@ -10,10 +10,10 @@ from __future__ import annotations
 
 import logging
 
-from safenav.bus import Bus, Closeable
-from safenav.clock import TimerHandle
+from safenav.bus import Bus
 from safenav.messages import encode
-from safenav.topics import DEFAULT_ROBOT, Topics
+from safenav.runtime.node import NodeBase
+from safenav.topics import DEFAULT_ROBOT
 from services.external_sensor.config import ExternalSensorConfig
 from services.external_sensor.core import SensorCore, zone_list
 
@@ -24,9 +24,11 @@ SERVICE = "external_sensor"
 _EPS_S = 1e-6
 
 
-class ExternalSensorNode:
+class ExternalSensorNode(NodeBase):
     """External sensor on ``bus`` for ``robot``; ``t0_s`` is time 0 on the bus clock
     (default: the clock's now at construction)."""
+
+    SERVICE = SERVICE
 
     def __init__(
         self,
@@ -36,43 +38,21 @@ class ExternalSensorNode:
         robot: str = DEFAULT_ROBOT,
         t0_s: float | None = None,
     ) -> None:
-        self.bus = bus
+        super().__init__(bus, robot=robot)
         self.config = config
-        self.topics = Topics(robot)
-        self.clock = bus.clock
         self.t0_s = self.clock.now() if t0_s is None else float(t0_s)
         self.core = SensorCore(config.zones)
         self.seq = 0
-        self._handles: list[Closeable] = []
-        self._periodic: TimerHandle | None = None
-        self._next: TimerHandle | None = None
-        self._started = False
-        self._closed = False
 
     def t_s(self) -> float:
         """Seconds since ``t0_s``."""
         return self.clock.now() - self.t0_s
 
-    def start(self) -> None:
+    def on_start(self) -> None:
         """Publish the current set, arm the timers, declare liveliness."""
-        if self._started:
-            return
-        self._started = True
         self._tick()
-        self._periodic = self.clock.call_every(self.config.republish_period_s, self._publish)
-        self._handles.append(self.bus.declare_liveliness(self.topics.alive(SERVICE)))
-
-    def close(self) -> None:
-        """Cancel the timers and undeclare; idempotent."""
-        if self._closed:
-            return
-        self._closed = True
-        for t in (self._periodic, self._next):
-            if t is not None:
-                t.cancel()
-        for h in reversed(self._handles):
-            h.close()
-        self._handles.clear()
+        self.every(self.config.republish_period_s, self._publish)
+        self.declare_alive()
 
     def _tick(self) -> None:
         if self._closed:
@@ -83,7 +63,7 @@ class ExternalSensorNode:
             self._publish()
         nxt = self.core.next_change_s(t)
         if nxt is not None:
-            self._next = self.clock.call_later(max(0.0, nxt - t) + _EPS_S, self._tick)
+            self.later("zone_change", max(0.0, nxt - t) + _EPS_S, self._tick)
 
     def _publish(self) -> None:
         if self._closed:

@@ -15,12 +15,13 @@ from __future__ import annotations
 
 import argparse
 import sys
-from collections.abc import Sequence
+import threading
+from collections.abc import Callable, Sequence
 from typing import Any
 
 from safenav.bus import Bus
 from safenav.runtime.config import parse_float, parse_point
-from safenav.runtime.main import cli_main, run_node
+from safenav.runtime.main import node_main
 from safenav.runtime.options import CommonOptions, add_common_args
 from services.mapspec import load_static_map
 from services.planner.config import load_config
@@ -49,7 +50,9 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def _run(args: argparse.Namespace, opts: CommonOptions) -> int:
+def _make(
+    args: argparse.Namespace, opts: CommonOptions, _stop: threading.Event
+) -> Callable[[Bus], PlannerNode]:
     given: dict[str, Any] = {
         "start": parse_point(args.start, "--start"),
         "goal": parse_point(args.goal, "--goal"),
@@ -70,12 +73,12 @@ def _run(args: argparse.Namespace, opts: CommonOptions) -> int:
     def make(bus: Bus) -> PlannerNode:
         return PlannerNode(bus, config, robot=opts.robot, static_map=static_map)
 
-    return run_node(SERVICE, opts, make)
+    return make
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the planner; returns the exit status."""
-    return cli_main(PROG, argv, build_parser(), _run)
+    return node_main(PROG, argv, build_parser(), SERVICE, _make)
 
 
 if __name__ == "__main__":

@@ -18,13 +18,13 @@ import logging
 
 import numpy as np
 
-from safenav.bus import Bus, Closeable
-from safenav.clock import TimerHandle
+from safenav.bus import Bus
 from safenav.errors import MessageError
 from safenav.field import DistanceField
 from safenav.maps import OccupancyMap
 from safenav.messages import Goal, MapMsg, Path, Pose2D, ZoneList, decode, encode
-from safenav.topics import DEFAULT_ROBOT, Topics
+from safenav.runtime.node import NodeBase
+from safenav.topics import DEFAULT_ROBOT
 from services.mapspec import StaticMap, load_static_map
 from services.planner.config import PlannerConfig
 from services.planner.core import XY, PlannerCore, PlanResult
@@ -46,8 +46,10 @@ def occupancy_from_msg(msg: MapMsg) -> OccupancyMap:
     return OccupancyMap(grid, msg.resolution_m, (msg.origin[0], msg.origin[1]), unknown)
 
 
-class PlannerNode:
+class PlannerNode(NodeBase):
     """Planner on ``bus`` for ``robot``; ``static_map`` overrides loading ``config.map``."""
+
+    SERVICE = SERVICE
 
     def __init__(
         self,
@@ -57,10 +59,8 @@ class PlannerNode:
         robot: str = DEFAULT_ROBOT,
         static_map: StaticMap | None = None,
     ) -> None:
-        self.bus = bus
+        super().__init__(bus, robot=robot)
         self.config = config
-        self.topics = Topics(robot)
-        self.clock = bus.clock
         self.core = PlannerCore(config.params)
         if static_map is None and config.map is not None:
             static_map = load_static_map(config.map)
@@ -73,10 +73,6 @@ class PlannerNode:
         self.rejected = 0
         self.republished = 0
         self._payload: bytes | None = None
-        self._handles: list[Closeable] = []
-        self._timers: list[TimerHandle] = []
-        self._started = False
-        self._closed = False
 
     def start_point(self) -> XY | None:
         """The start used for the next plan: the pose estimate, else the fixed start."""
@@ -84,36 +80,21 @@ class PlannerNode:
             return self.pose
         return self.config.start
 
-    def start(self) -> None:
+    def on_start(self) -> None:
         """Subscribe, plan if possible, declare liveliness."""
-        if self._started:
-            return
-        self._started = True
         if self._static_map is not None:
             self.core.set_map(self._static_map.field)
         else:
-            self._handles.append(self.bus.subscribe(self.topics.map, self._on_map, history=True))
-        self._handles.append(self.bus.subscribe(self.topics.goal, self._on_goal, history=True))
-        self._handles.append(self.bus.subscribe(self.topics.zones, self._on_zones, history=True))
+            self.subscribe(self.topics.map, self._on_map, history=True)
+        self.subscribe(self.topics.goal, self._on_goal, history=True)
+        self.subscribe(self.topics.zones, self._on_zones, history=True)
         if self.config.use_pose:
-            self._handles.append(self.bus.subscribe(self.topics.pose_estimate, self._on_pose))
+            self.subscribe(self.topics.pose_estimate, self._on_pose)
         self.replan("start")
         period = self.config.republish_period_s
         if period is not None:
-            self._timers.append(self.clock.call_every(period, self._republish))
-        self._handles.append(self.bus.declare_liveliness(self.topics.alive(SERVICE)))
-
-    def close(self) -> None:
-        """Undeclare everything; idempotent."""
-        if self._closed:
-            return
-        self._closed = True
-        for tm in self._timers:
-            tm.cancel()
-        self._timers.clear()
-        for h in reversed(self._handles):
-            h.close()
-        self._handles.clear()
+            self.every(period, self._republish)
+        self.declare_alive()
 
     # --- planning -------------------------------------------------------------------
 

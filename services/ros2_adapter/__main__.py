@@ -15,11 +15,12 @@ from __future__ import annotations
 
 import argparse
 import sys
-from collections.abc import Sequence
+import threading
+from collections.abc import Callable, Sequence
 from typing import Any
 
 from safenav.bus import Bus
-from safenav.runtime.main import cli_main, run_node
+from safenav.runtime.main import node_main
 from safenav.runtime.options import CommonOptions, add_common_args
 from services.ros2_adapter.config import load_config
 from services.ros2_adapter.node import SERVICE, AdapterProcessNode
@@ -40,7 +41,9 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def _run(args: argparse.Namespace, opts: CommonOptions) -> int:
+def _make(
+    args: argparse.Namespace, opts: CommonOptions, _stop: threading.Event
+) -> Callable[[Bus], AdapterProcessNode]:
     over: dict[str, Any] = {}
     if args.ros_connect:
         over["ros_connect"] = tuple(args.ros_connect)
@@ -54,12 +57,12 @@ def _run(args: argparse.Namespace, opts: CommonOptions) -> int:
     def make(bus: Bus) -> AdapterProcessNode:
         return AdapterProcessNode(bus, config, robot=opts.robot)
 
-    return run_node(SERVICE, opts, make)
+    return make
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the adapter; returns the exit status."""
-    return cli_main(PROG, argv, build_parser(), _run)
+    return node_main(PROG, argv, build_parser(), SERVICE, _make)
 
 
 if __name__ == "__main__":
