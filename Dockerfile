@@ -26,6 +26,7 @@ COPY safenav safenav
 COPY robot robot
 COPY services services
 COPY sim sim
+COPY app app
 RUN pip install --no-cache-dir --no-deps --no-build-isolation --no-index . && rm -rf build *.egg-info
 USER nobody
 CMD ["safenav", "--help"]

@@ -1,6 +1,6 @@
 """Fixtures of the network tests: the real stack (router + six services) over loopback Zenoh.
 
-``start_stack(scenario, **kwargs)`` starts a :class:`sim.launch.Stack` (every
+``start_stack(scenario, **kwargs)`` starts a :class:`app.stack.Stack` (every
 service a client of a router on a free port, logs in the test's tmp dir) and
 returns it once every service is alive; every stack a test started is
 stopped at teardown, also when the test failed. ``net`` holds helpers that
@@ -17,9 +17,10 @@ from typing import Any
 
 import pytest
 
+from app.monitor import Monitor
+from app.stack import Stack
 from robot.safety_filter.config import FirstOrderLagSpec
 from safenav.messages import FilterMode, FilterStatus
-from sim.launch import Monitor, Stack
 from sim.scenario import SCENARIO_DIR
 
 #: Short runs made for these tests (sim/scenarios/): the paper's filter on an ideal base, and

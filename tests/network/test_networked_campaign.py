@@ -7,7 +7,8 @@ from pathlib import Path
 import pytest
 import yaml
 
-from sim.experiments import monte_carlo, networked
+from app import networked
+from sim.experiments import monte_carlo
 from sim.scenario import SCENARIO_DIR
 
 pytestmark = [pytest.mark.network, pytest.mark.slow, pytest.mark.timeout(600)]

@@ -8,9 +8,9 @@ from pathlib import Path
 import pytest
 import yaml
 
+from app.stack import RECORDER, ROUTER, SERVICES, Stack
 from safenav.bus import FaultSpec
 from safenav.errors import ConfigError
-from sim.launch import RECORDER, ROUTER, SERVICES, Stack
 from sim.scenario import SCENARIO_DIR
 
 CORRIDOR = SCENARIO_DIR / "net_corridor.yaml"
@@ -97,7 +97,7 @@ def test_record_starts_the_mcap_recorder_as_a_client_of_the_router(tmp_path: Pat
 
 
 def test_the_up_command_takes_secure_and_record() -> None:
-    from safenav.cli import build_parser
+    from app.cli import build_parser
 
     args = build_parser().parse_args(["up", "--secure", "--record", "r.mcap"])
     assert args.secure == "out/certs"

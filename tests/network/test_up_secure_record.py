@@ -14,9 +14,9 @@ from pathlib import Path
 import pytest
 from mcap.reader import make_reader
 
+from app import stack, up
 from safenav.ros2 import wire
 from safenav.topics import Topics
-from sim import launch
 from sim.scenario import SCENARIO_DIR
 
 pytestmark = [pytest.mark.network, pytest.mark.slow, pytest.mark.timeout(300)]
@@ -50,9 +50,7 @@ def test_up_secure_runs_the_default_scenario_to_the_goal_under_mtls_and_acl(
     """…and records it: the recorder joins the access-controlled router as ``recorder``."""
     certs = tmp_path / "certs"
     mcap = tmp_path / "secure.mcap"
-    doc = launch.up(
-        None, tmp_path / "up", secure=certs, record=mcap, ready_timeout_s=60.0, echo=False
-    )
+    doc = up.up(None, tmp_path / "up", secure=certs, record=mcap, ready_timeout_s=60.0, echo=False)
     assert (certs / "ca.pem").is_file()  # created because missing
     assert (certs / "launcher.pem").is_file()
     assert doc["outcome"] == "reached"
@@ -61,7 +59,7 @@ def test_up_secure_runs_the_default_scenario_to_the_goal_under_mtls_and_acl(
     status = doc["filter_status"]
     assert status is not None  # the monitor (identity launcher) heard the filter
     assert status["field_version"] is not None
-    for name in launch.SERVICES:  # each service opened its session with its own certificate
+    for name in stack.SERVICES:  # each service opened its session with its own certificate
         log_text = (tmp_path / "up" / "logs" / f"{name}.log").read_text()
         assert f"mutual TLS as '{name}'" in log_text, name
     log_text = (tmp_path / "up" / "logs" / "recorder.log").read_text()
@@ -78,7 +76,7 @@ def test_up_secure_runs_the_default_scenario_to_the_goal_under_mtls_and_acl(
 
 def test_up_record_writes_an_mcap_that_reads_back(tmp_path: Path) -> None:
     out = tmp_path / "run.mcap"
-    doc = launch.up(
+    doc = up.up(
         str(SCENARIO_DIR / "net_corridor.yaml"),
         tmp_path / "up",
         record=out,

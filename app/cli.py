@@ -23,7 +23,7 @@ def _experiment(args: argparse.Namespace) -> int:
         del doc
         return 0
     if args.name == "monte-carlo" and args.networked:
-        from sim.experiments import networked
+        from app import networked
 
         networked.main(
             args.scenario,
@@ -49,9 +49,9 @@ def _experiment(args: argparse.Namespace) -> int:
 
 
 def _up(args: argparse.Namespace) -> int:
-    from sim import launch
+    from app.up import up
 
-    doc = launch.up(args.scenario, Path(args.out), secure=args.secure, record=args.record)
+    doc = up(args.scenario, Path(args.out), secure=args.secure, record=args.record)
     return 0 if doc["outcome"] != "violated" else 1
 
 

@@ -7,8 +7,9 @@ from pathlib import Path
 import pytest
 import yaml
 
+from app import networked
 from safenav.errors import ConfigError
-from sim.experiments import monte_carlo, networked
+from sim.experiments import monte_carlo
 from sim.experiments.robot import filter_for
 from sim.scenario import builtin_scenario, load_scenario, scenario_from_dict
 

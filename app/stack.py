@@ -1,4 +1,4 @@
-"""``safenav up [SCENARIO]``: the whole networked stack, one OS process per service.
+"""The networked stack as owned processes: the router and every service, one process each.
 
 :class:`Stack` (a context manager) starts the Zenoh router and every service
 as its own process (all owned by a :class:`safenav.procs.ProcessGroup`),
@@ -43,39 +43,23 @@ import logging
 import math
 import signal
 import socket
-import threading
 import time
-from collections import deque
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, TypeVar
+from typing import Any
 
-import numpy as np
-from pydantic import ValidationError
-from shapely.geometry import Polygon
-
-from robot.safety_filter.config import FilterConfig
+from app.monitor import Monitor
+from app.results import results
 from safenav.bus import Closeable, FaultSpec, ZenohBus, ZenohBusConfig
 from safenav.bus.faults import ENV_VAR as FAULTS_ENV
-from safenav.errors import ConfigError, MessageError, SafenavError
+from safenav.errors import ConfigError, SafenavError
 from safenav.io import atomic_write_json
-from safenav.messages import (
-    FilterStatus,
-    Message,
-    TruePose,
-    VelocityCommand,
-    WorldStatus,
-    decode,
-)
-from safenav.messages import Path as PathMsg
 from safenav.procs import Child, ProcessGroup, free_port
 from safenav.topics import Topics
-from sim import plots
 from sim.scenario import Scenario, load_scenario, scenario_path
-from sim.world import World, build_world, true_distance_at, zones_of
 
 log = logging.getLogger(__name__)
+
 DEFAULT_SCENARIO = "fig1_room"
 #: The router's name in the process group (it is not a liveliness-declaring service).
 ROUTER = "router"
@@ -83,8 +67,6 @@ ROUTER = "router"
 RECORDER = "recorder"
 #: Default certificate directory of ``safenav up --secure``.
 DEFAULT_CERT_DIR = Path("out/certs")
-#: Samples of each high-rate stream the monitor keeps (u_safe 20 Hz, true pose 50 Hz).
-HISTORY = 20_000
 
 #: name → python module of every service of the stack, in start order.
 SERVICES = {
@@ -95,91 +77,6 @@ SERVICES = {
     "path_follower": "robot.path_follower",
     "sim": "sim",
 }
-
-M = TypeVar("M", bound=Message)
-
-
-@dataclass
-class Monitor:
-    """What the launcher hears on the bus while the stack runs.
-
-    ``world`` / ``filter`` / ``path`` / ``true_pose`` are the latest messages;
-    the ``*_history`` deques hold ``(arrival time s, message)`` pairs (arrival
-    on ``time.monotonic()``). Read histories with :meth:`since` (a copy, taken
-    under the lock: callbacks run on Zenoh threads).
-    """
-
-    world: WorldStatus | None = None
-    filter: FilterStatus | None = None
-    path: PathMsg | None = None
-    true_pose: TruePose | None = None
-    filter_history: deque[tuple[float, FilterStatus]] = field(
-        default_factory=lambda: deque(maxlen=HISTORY)
-    )
-    cmd_history: deque[tuple[float, VelocityCommand]] = field(
-        default_factory=lambda: deque(maxlen=HISTORY)
-    )
-    pose_history: deque[tuple[float, TruePose]] = field(
-        default_factory=lambda: deque(maxlen=HISTORY)
-    )
-    path_history: deque[tuple[float, PathMsg]] = field(default_factory=lambda: deque(maxlen=1000))
-    done: threading.Event = field(default_factory=threading.Event)
-    #: Arrival time (monotonic s) of the world's first ``done`` status: its run ended then
-    #: (the world exits, estimates stop, and the filter goes ``stale_pose`` — as it should).
-    done_at: float | None = None
-    lock: threading.Lock = field(default_factory=threading.Lock, repr=False)
-
-    def since(
-        self, history: deque[tuple[float, M]], t_s: float = -math.inf
-    ) -> list[tuple[float, M]]:
-        """A copy of the entries of ``history`` that arrived at or after ``t_s``."""
-        with self.lock:
-            return [(t, m) for t, m in history if t >= t_s]
-
-    def _decode(self, payload: bytes, cls: type[M]) -> M | None:
-        try:
-            return decode(payload, cls)
-        except MessageError as exc:
-            log.debug("monitor: undecodable %s: %s", cls.__name__, exc)
-            return None
-
-    def on_world(self, _key: str, payload: bytes) -> None:
-        msg = self._decode(payload, WorldStatus)
-        if msg is None:
-            return
-        self.world = msg
-        if msg.done and self.done_at is None:
-            self.done_at = time.monotonic()
-        if msg.done:
-            self.done.set()
-
-    def on_filter(self, _key: str, payload: bytes) -> None:
-        msg = self._decode(payload, FilterStatus)
-        if msg is not None:
-            with self.lock:
-                self.filter = msg
-                self.filter_history.append((time.monotonic(), msg))
-
-    def on_cmd(self, _key: str, payload: bytes) -> None:
-        msg = self._decode(payload, VelocityCommand)
-        if msg is not None:
-            with self.lock:
-                self.cmd_history.append((time.monotonic(), msg))
-
-    def on_true_pose(self, _key: str, payload: bytes) -> None:
-        msg = self._decode(payload, TruePose)
-        if msg is not None:
-            with self.lock:
-                self.true_pose = msg
-                self.pose_history.append((time.monotonic(), msg))
-
-    def on_path(self, _key: str, payload: bytes) -> None:
-        msg = self._decode(payload, PathMsg)
-        if msg is not None:
-            with self.lock:
-                if self.path is None or msg.plan_id != self.path.plan_id:
-                    self.path_history.append((time.monotonic(), msg))
-                self.path = msg
 
 
 def _wait_port(port: int, timeout_s: float) -> None:
@@ -213,36 +110,6 @@ def service_args(name: str, scn_path: Path, scn: Scenario, out: Path, t0: float)
             "--exit-on-done",
         ]
     raise KeyError(name)
-
-
-def filter_config_reported(f: FilterStatus | None) -> dict[str, Any] | None:
-    """The filter configuration a FilterStatus says the node runs (its plant keys aside)."""
-    if f is None or not f.config:
-        return None
-    return {k: v for k, v in f.config.items() if not k.startswith("plant_")}
-
-
-def option_set(f: FilterStatus) -> str:
-    """The option set a FilterStatus reports, e.g. ``ball+latency_aware+braking``."""
-    try:
-        cfg = FilterConfig.model_validate(filter_config_reported(f) or {})
-    except ValidationError:
-        return "?"
-    return "+".join(cfg.option_names()) or "paper beta"
-
-
-def _status_line(m: Monitor, t_s: float) -> str:
-    w, f = m.world, m.filter
-    parts = [f"t = {t_s:5.1f} s"]
-    if w is not None:
-        parts.append(f"world {w.t_s:5.1f} s, min d(x) {w.min_distance_m or math.nan:5.2f} m")
-    if f is not None:
-        parts.append(
-            f"filter [{option_set(f)}] {f.mode.value}:"
-            f" h {f.h_m if f.h_m is not None else math.nan:+.2f} m,"
-            f" field v{f.field_version}, slack {f.slack:.3f}"
-        )
-    return " | ".join(parts)
 
 
 class Stack:
@@ -632,145 +499,3 @@ def scenario_faults(scn: Scenario, path: Path) -> dict[str, list[dict[str, Any]]
             )
         FaultSpec.from_dict(rules, source=f"{path}: faults.{name}")
     return faults
-
-
-def up(
-    scenario: str | None,
-    out: Path,
-    *,
-    extra_args: dict[str, list[str]] | None = None,
-    env: dict[str, str] | None = None,
-    ready_timeout_s: float = 60.0,
-    echo: bool = True,
-    secure: str | Path | None = None,
-    record: str | Path | None = None,
-) -> dict[str, Any]:
-    """Run the stack to the end of the scenario; returns the results document.
-
-    ``secure``: certificate directory (mTLS + access control, see :class:`Stack`);
-    ``record``: MCAP file of every message of the run.
-    """
-    say: Callable[[str], None] = (lambda s: print(s, flush=True)) if echo else (lambda _s: None)
-    stack = Stack(
-        scenario,
-        out,
-        extra_args=extra_args,
-        env=env,
-        ready_timeout_s=ready_timeout_s,
-        say=say,
-        secure=secure,
-        record=record,
-    )
-    last = [0.0]
-
-    def tick() -> None:
-        now = time.monotonic()
-        if echo and now - last[0] >= 1.0:
-            last[0] = now
-            print("  " + _status_line(stack.monitor, stack.elapsed_s()), flush=True)
-
-    with stack:
-        try:
-            if not stack.wait_done(on_tick=tick):
-                say("time limit reached; stopping")
-        except KeyboardInterrupt:
-            say("interrupted; stopping the stack")
-        stack.stop_world()
-        codes = stack.stop()
-    say("stopped: " + ", ".join(f"{k} {v}" for k, v in codes.items()))
-    doc = results(stack.scn, stack.path, stack.out, stack.monitor, codes)
-    atomic_write_json(stack.out / "results.json", doc)
-    say(
-        f"outcome: {doc['outcome']}, min true h {doc['min_true_h_m']:.3f} m;"
-        f" results in {stack.out / 'results.json'}, figure {stack.out / 'run.png'}"
-        + (f", recording {stack.record_path}" if stack.record_path is not None else "")
-    )
-    return doc
-
-
-def results(
-    scn: Scenario, path: Path, out: Path, mon: Monitor, codes: dict[str, int]
-) -> dict[str, Any]:
-    """The run's results from the world's record (truth: map ∪ zones active at t)."""
-    rec_path = out / "trajectory.json"
-    if not rec_path.is_file():
-        raise SafenavError(f"the world wrote no trajectory ({rec_path}); see {out / 'logs'}")
-    rec = json.loads(rec_path.read_text())
-    t = np.asarray(rec["t_s"], dtype=float)
-    x = np.asarray(rec["x_m"], dtype=float).reshape(-1, 2)
-    xh = np.asarray(rec["xhat_m"], dtype=float).reshape(-1, 2)
-    world = build_world(scn.map, scn)
-    zones = zones_of(scn)
-    h = np.asarray(rec["true_h_m"], dtype=float) if len(t) else np.array([math.nan])
-    he = (
-        true_distance_at(world, zones, t, xh[:, 0], xh[:, 1]) - scn.filter.gamma_m
-        if len(t)
-        else np.array([math.nan])
-    )
-    violated = bool(np.nanmin(h) < 0)
-    outcome = rec.get("outcome") or ("violated" if violated else "stuck")
-    f = mon.filter
-    doc: dict[str, Any] = {
-        "scenario": str(path),
-        "outcome": outcome,
-        "world_outcome": mon.world.outcome if mon.world else None,
-        "min_true_h_m": float(np.nanmin(h)),
-        "min_estimate_h_m": float(np.nanmin(he)),
-        "true_violation": violated,
-        "time_s": float(t[-1]) if len(t) else 0.0,
-        "samples": len(t),
-        "filter_status": f.model_dump(mode="json") if f else None,
-        # what the filter node reported it runs, and the plant the world ran
-        "filter_config": filter_config_reported(f),
-        "plant": rec.get("plant"),
-        "exit_codes": codes,
-    }
-    plans = [np.asarray(m.poses, dtype=float) for _t, m in mon.path_history]
-    unique = [p for i, p in enumerate(plans) if i == 0 or not np.array_equal(p, plans[i - 1])]
-    _figure(scn, world, (t, x, xh, h), out / "run.png", plans=unique)
-    doc["figure"] = "run.png"
-    return doc
-
-
-def _figure(
-    scn: Scenario,
-    world: World,
-    traj: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray],
-    path: Path,
-    *,
-    plans: list[np.ndarray] | None = None,
-) -> None:
-    t, x, xh, h = traj
-    fig, ax = plots.new_map_axes(world)
-    plots.draw_margins(ax, world, [scn.filter.gamma_m], ["--"])
-    for i, p in enumerate(plans or []):
-        first, last = i == 0, i == len(plans or []) - 1
-        ax.plot(
-            p[:, 0], p[:, 1], color="tab:green", lw=1.0, alpha=0.8 if last else 0.35,
-            ls="-" if last else ":",
-            label=("planned path" if first and not last else "path (last plan)" if last else None),
-        )  # fmt: skip
-    for z in scn.zones:
-        zp = Polygon(z.polygon)
-        plots.draw_geometry(ax, zp, facecolor="tab:orange", alpha=0.5, edgecolor="tab:red", lw=1.0)
-        ring = np.asarray(zp.buffer(scn.filter.gamma_m).exterior.coords)
-        ax.plot(ring[:, 0], ring[:, 1], color="0.35", ls="--", lw=0.9)
-        cx, cy = Polygon(z.polygon).centroid.coords[0]
-        ax.annotate(
-            f"{z.zone_id}\n(appears {z.appear_s:g} s)",
-            (cx, cy),
-            ha="center",
-            va="center",
-            fontsize=7,
-        )
-    if len(t):
-        ax.plot(xh[:, 0], xh[:, 1], color="tab:blue", lw=0.8, alpha=0.6, label="estimate x̂")
-        ax.plot(x[:, 0], x[:, 1], color="k", lw=1.4, label="true x")
-        bad = h < 0
-        if np.any(bad):
-            ax.plot(x[bad, 0], x[bad, 1], "r.", ms=4, label="true h < 0")
-    ax.plot(*scn.start, "ks", ms=6)
-    ax.plot(*scn.goal, "k*", ms=12, label="goal")
-    ax.legend(loc="lower right", fontsize=8)
-    ax.set_title(f"safenav up: {scn.name} (networked stack, one process per service)")
-    plots.save(fig, path)

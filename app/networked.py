@@ -1,7 +1,7 @@
 """The Monte Carlo campaign over the network: every run is the whole stack as processes.
 
 ``safenav experiment monte-carlo [SCENARIO] --networked`` runs, per scenario,
-configuration and seed, the networked stack (:class:`sim.launch.Stack`: the
+configuration and seed, the networked stack (:class:`app.stack.Stack`: the
 Zenoh router and every service as its own process — EDF server, planner,
 external sensor, the filter node, the follower, the simulated world with the
 scenario's plant) on a scenario file written for that run:
@@ -46,11 +46,11 @@ from typing import Any
 import numpy as np
 import yaml
 
+from app.stack import Stack
 from safenav.errors import ConfigError, SafenavError
 from safenav.io import atomic_write_json
 from sim.experiments import monte_carlo
 from sim.experiments.robot import CONFIGS, filter_for
-from sim.launch import Stack
 from sim.run import Prepared, Variation
 from sim.scenario import (
     ConstantBiasSpec,
