@@ -52,7 +52,7 @@ import functools
 import logging
 import math
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Literal
+from typing import TYPE_CHECKING, Literal, Protocol
 
 import numpy as np
 import numpy.typing as npt
@@ -69,7 +69,6 @@ from robot.safety_filter.rcbf import (
 from safenav.errors import ConfigError
 
 if TYPE_CHECKING:
-    from robot.safety_filter.core import SafetyFilterCore  # the step's state, typing only
     from safenav.field import DistanceField
 
 __all__ = [
@@ -177,6 +176,15 @@ class FilterOptions:
     def is_paper(self) -> bool:
         """True for the defaults: the paper's filter, bit for bit."""
         return self == FilterOptions()
+
+
+class StepState(Protocol):
+    """What a step reads and writes of the filter it runs in (:class:`SafetyFilterCore`)."""
+
+    params: RcbfParams
+    field: DistanceField | None
+    options: FilterOptions | None
+    brake_certified: bool
 
 
 def _speed_bound(params: RcbfParams, options: FilterOptions) -> float | None:
@@ -444,7 +452,7 @@ def _trust_rows(
 
 
 def filter_step(
-    core: SafetyFilterCore,
+    core: StepState,
     x_m: float,
     y_m: float,
     u_ref: tuple[float, float],
@@ -538,7 +546,7 @@ def _lag_model(opts: FilterOptions) -> braking.LagModel:
 
 
 def _braked(
-    core: SafetyFilterCore,
+    core: StepState,
     xy_m: tuple[float, float],
     res: FilterResult,
     *,

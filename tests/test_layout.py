@@ -1,0 +1,132 @@
+"""The package layout stays true: every import arrow points down, and no import cycle.
+
+Layers, top to bottom (docs/design.md, "Layout"): ``app`` (the ``safenav``
+command and the launcher) may import everything; ``sim`` (the simulator and
+experiments) imports ``robot``, ``services``, ``safenav``; ``services`` (the
+offloaded services) and ``robot`` (the onboard nodes) import only ``safenav``;
+``safenav`` (the core) imports none of them. Every import counts — at module
+level, inside functions, under ``TYPE_CHECKING`` — and no two product modules
+may import each other, directly or around a cycle.
+"""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+PACKAGES = ("safenav", "robot", "services", "sim", "app")
+#: What each top-level package may import (besides itself).
+ALLOWED: dict[str, set[str]] = {
+    "safenav": set(),
+    "robot": {"safenav"},
+    "services": {"safenav"},
+    "sim": {"safenav", "robot", "services"},
+    "app": {"safenav", "robot", "services", "sim"},
+}
+
+
+def _modules() -> dict[str, Path]:
+    mods = {}
+    for pkg in PACKAGES:
+        for f in sorted((ROOT / pkg).rglob("*.py")):
+            parts = f.relative_to(ROOT).with_suffix("").parts
+            name = ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+            mods[name] = f
+    return mods
+
+
+MODULES = _modules()
+
+
+def _target(name: str) -> str | None:
+    """The product module an imported name lives in (the longest module prefix)."""
+    parts = name.split(".")
+    for k in range(len(parts), 0, -1):
+        cand = ".".join(parts[:k])
+        if cand in MODULES:
+            return cand
+    return None
+
+
+def _imports(module: str, path: Path) -> set[str]:
+    """Every product module ``module`` imports, wherever the import statement stands."""
+    is_pkg = path.name == "__init__.py"
+    out: set[str] = set()
+    for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+        if isinstance(node, ast.Import):
+            names = [a.name for a in node.names]
+        elif isinstance(node, ast.ImportFrom):
+            base = node.module or ""
+            if node.level:
+                pkg = module.split(".") if is_pkg else module.split(".")[:-1]
+                pkg = pkg[: len(pkg) - (node.level - 1)]
+                base = ".".join([*pkg, base] if base else pkg)
+            names = [base] + [f"{base}.{a.name}" for a in node.names]
+        else:
+            continue
+        for n in names:
+            t = _target(n)
+            if t is not None and t != module:
+                out.add(t)
+    return out
+
+
+GRAPH = {m: _imports(m, p) for m, p in MODULES.items()}
+
+
+def test_the_checker_sees_the_product() -> None:
+    assert len(MODULES) > 80
+    assert "safenav.messages" in GRAPH["robot.safety_filter.node"]  # it does read imports
+
+
+@pytest.mark.parametrize("pkg", PACKAGES)
+def test_every_import_points_down(pkg: str) -> None:
+    wrong = sorted(
+        (m, t)
+        for m, targets in GRAPH.items()
+        if m.split(".")[0] == pkg
+        for t in targets
+        if t.split(".")[0] != pkg and t.split(".")[0] not in ALLOWED[pkg]
+    )
+    assert not wrong, "\n".join(f"{m} imports {t}" for m, t in wrong)
+
+
+def test_no_import_cycle_among_product_modules() -> None:
+    # Tarjan's strongly connected components: any component of more than one module
+    # is a cycle.
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    on: set[str] = set()
+    cycles: list[list[str]] = []
+    counter = [0]
+
+    def visit(v: str) -> None:
+        index[v] = low[v] = counter[0]
+        counter[0] += 1
+        stack.append(v)
+        on.add(v)
+        for w in GRAPH[v]:
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in on:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            comp = []
+            while True:
+                w = stack.pop()
+                on.discard(w)
+                comp.append(w)
+                if w == v:
+                    break
+            if len(comp) > 1:
+                cycles.append(sorted(comp))
+
+    for v in sorted(GRAPH):
+        if v not in index:
+            visit(v)
+    assert not cycles, cycles
