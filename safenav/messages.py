@@ -102,8 +102,16 @@ ConfigValue = (
 """A scalar configuration value as reported on the wire."""
 
 
+#: Every message class by wire tag; a class with a ``TAG`` registers itself when defined.
+REGISTRY: Final[dict[str, type[Message]]] = {}
+
+
 class Message(BaseModel):
-    """Base of every wire message: header fields and the strict model config."""
+    """Base of every wire message: header fields and the strict model config.
+
+    A subclass that sets ``TAG`` is registered in :data:`REGISTRY` (decodable);
+    one without (a shared base such as a planar velocity) is not.
+    """
 
     model_config = ConfigDict(frozen=True, extra="forbid", validate_default=False)
 
@@ -115,6 +123,15 @@ class Message(BaseModel):
     schema_version: Annotated[int, Strict()] = SCHEMA_VERSION
     seq: NonNegInt = 0
     stamp_s: Float = 0.0
+
+    @classmethod
+    def __pydantic_init_subclass__(cls, **kwargs: Any) -> None:
+        super().__pydantic_init_subclass__(**kwargs)
+        if cls.TAG:
+            if cls.TAG in REGISTRY:
+                msg = f"message tag {cls.TAG!r} of {cls.__name__} is taken by {REGISTRY[cls.TAG]}"
+                raise TypeError(msg)
+            REGISTRY[cls.TAG] = cls
 
     @field_validator("schema_version")
     @classmethod
@@ -386,24 +403,6 @@ class WorldStatus(Message):
     outcome: Name | None = None
     min_distance_m: Float | None = None
 
-
-#: Every message class by wire tag.
-REGISTRY: Final[dict[str, type[Message]]] = {
-    c.TAG: c
-    for c in (
-        Pose2D,
-        TruePose,
-        VelocityCommand,
-        MeasuredVelocity,
-        FilterStatus,
-        Path,
-        Goal,
-        ZoneList,
-        FieldMsg,
-        MapMsg,
-        WorldStatus,
-    )
-}
 
 M = TypeVar("M", bound=Message)
 

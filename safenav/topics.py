@@ -1,8 +1,20 @@
-"""Every Zenoh key expression safenav uses, defined once.
+"""Every Zenoh key expression safenav uses, declared once, with who may use it.
 
 Keys live under ``safenav/<robot>/...`` so several robots can share one Zenoh
-network. Nothing else in the project writes a key as a string literal: it asks
-a :class:`Topics` instance (per robot) or uses the module-level wildcards.
+network. Each topic is **one declaration** in :class:`Topics`: its key suffix,
+its message class, whether it is latched (advanced publisher with a cache,
+subscribers fetch history) or a queryable, which identities publish it (or
+answer the query) and which subscribe to it (or query it). From that one
+table come the per-robot keys (``Topics("r1").cmd_safe`` →
+``"safenav/r1/cmd_vel/safe"``, a :class:`Key` that also knows its message
+class), the access policy of :mod:`safenav.security.zenoh_config`
+(:func:`grants`), the documentation table below, and :meth:`Key.pack`
+(a message of the wrong class for its key is refused). Nothing else in the
+project writes a key as a string literal.
+
+Adding a topic is one declaration here (plus its tests); adding a message is
+its class in :mod:`safenav.messages` (it registers itself) and, to record it,
+its ROS type in :mod:`safenav.ros2.record`.
 
 =====================  =====================================  ==================
 attribute              key                                    message
@@ -13,26 +25,42 @@ attribute              key                                    message
 ``cmd_safe``           ``safenav/<r>/cmd_vel/safe``           ``VelocityCommand``
 ``velocity``           ``safenav/<r>/velocity/measured``      ``MeasuredVelocity``
 ``filter_status``      ``safenav/<r>/filter/status``          ``FilterStatus``
-``path``               ``safenav/<r>/path``                   ``Path``
-``goal``               ``safenav/<r>/goal``                   ``Goal``
-``zones``              ``safenav/<r>/zones``                  ``ZoneList``
-``field``              ``safenav/<r>/field``                  ``FieldMsg``
+``path``               ``safenav/<r>/path``                   ``Path`` (latched)
+``goal``               ``safenav/<r>/goal``                   ``Goal`` (latched)
+``zones``              ``safenav/<r>/zones``                  ``ZoneList`` (latched)
+``field``              ``safenav/<r>/field``                  ``FieldMsg`` (latched)
 ``field_query``        ``safenav/<r>/field/query``            queryable → ``FieldMsg``
-``map``                ``safenav/<r>/map``                    ``MapMsg``
+``map``                ``safenav/<r>/map``                    ``MapMsg`` (latched)
 ``world_status``       ``safenav/<r>/sim/status``             ``WorldStatus``
 ``alive(service)``     ``safenav/<r>/alive/<service>``        liveliness token
 ``alive_any``          ``safenav/<r>/alive/*``                liveliness wildcard
+``all``                ``safenav/<r>/**``                     everything (recorder)
 =====================  =====================================  ==================
 """
 
 from __future__ import annotations
 
-import dataclasses
 import re
+from collections.abc import Iterator, Mapping
 from dataclasses import dataclass
-from typing import Final
+from typing import Any, Final, Generic, Literal, TypeVar, overload
 
-from safenav.errors import ConfigError
+from safenav.errors import ConfigError, MessageError
+from safenav.messages import (
+    FieldMsg,
+    FilterStatus,
+    Goal,
+    MapMsg,
+    MeasuredVelocity,
+    Message,
+    Path,
+    Pose2D,
+    TruePose,
+    VelocityCommand,
+    WorldStatus,
+    ZoneList,
+    encode,
+)
 
 PREFIX: Final = "safenav"
 #: Robot namespace used when none is given (``--robot``).
@@ -45,6 +73,8 @@ NAME_RE: Final = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")
 ALL: Final = f"{PREFIX}/**"
 #: Every liveliness token of every robot.
 ALIVE_ALL: Final = f"{PREFIX}/*/alive/*"
+
+M = TypeVar("M", bound=Message)
 
 
 def validate_name(name: str, *, what: str = "robot") -> str:
@@ -63,55 +93,134 @@ def validate_name(name: str, *, what: str = "robot") -> str:
     return name
 
 
+class Key(str, Generic[M]):
+    """A concrete key expression (a ``str``) that knows its topic and message class."""
+
+    message: type[M]
+    topic: str
+    latched: bool
+
+    def __new__(cls, value: str, message: type[M], topic: str, latched: bool) -> Key[M]:
+        key = super().__new__(cls, value)
+        key.message, key.topic, key.latched = message, topic, latched
+        return key
+
+    def pack(self, msg: M) -> bytes:
+        """``msg`` encoded for this key; MessageError if it is not of the topic's class."""
+        if not isinstance(msg, self.message):
+            raise MessageError(
+                f"{type(msg).__name__} on {self!s}, which carries {self.message.__name__}"
+            )
+        return encode(msg)
+
+
 @dataclass(frozen=True)
+class Topic(Generic[M]):
+    """One topic's declaration (see the module docstring); a descriptor of :class:`Topics`.
+
+    ``publishers`` publish it (for a queryable: answer it); ``subscribers``
+    subscribe to it (for a queryable: query it). Identities are the services'
+    names (their certificates' common names); ``launcher`` is ``safenav up``'s
+    monitor.
+    """
+
+    suffix: str
+    message: type[M]
+    publishers: tuple[str, ...]
+    subscribers: tuple[str, ...]
+    kind: Literal["topic", "latched", "queryable"] = "topic"
+    name: str = ""
+
+    def __set_name__(self, owner: type, name: str) -> None:
+        object.__setattr__(self, "name", name)
+
+    @overload
+    def __get__(self, obj: None, owner: type | None = None) -> Topic[M]: ...
+    @overload
+    def __get__(self, obj: Topics, owner: type | None = None) -> Key[M]: ...
+    def __get__(self, obj: Topics | None, owner: type | None = None) -> Topic[M] | Key[M]:
+        if obj is None:
+            return self
+        key = Key(f"{obj.base}/{self.suffix}", self.message, self.name, self.latched)
+        obj.__dict__[self.name] = key  # cached: later lookups skip the descriptor
+        return key
+
+    @property
+    def latched(self) -> bool:
+        return self.kind == "latched"
+
+
 class Topics:
     """All key expressions of one robot namespace, e.g. ``Topics(robot="r1")``."""
 
-    robot: str
-    pose_estimate: str = dataclasses.field(init=False)
-    pose_true: str = dataclasses.field(init=False)
-    cmd_ref: str = dataclasses.field(init=False)
-    cmd_safe: str = dataclasses.field(init=False)
-    velocity: str = dataclasses.field(init=False)
-    filter_status: str = dataclasses.field(init=False)
-    path: str = dataclasses.field(init=False)
-    goal: str = dataclasses.field(init=False)
-    zones: str = dataclasses.field(init=False)
-    field: str = dataclasses.field(init=False)
-    field_query: str = dataclasses.field(init=False)
-    map: str = dataclasses.field(init=False)
-    world_status: str = dataclasses.field(init=False)
-    alive_any: str = dataclasses.field(init=False)
-    all: str = dataclasses.field(init=False)
+    pose_estimate = Topic(
+        "pose/estimate", Pose2D, ("sim",), ("planner", "path_follower", "safety_filter")
+    )
+    pose_true = Topic("pose/true", TruePose, ("sim",), ("launcher",))
+    cmd_ref = Topic("cmd_vel/ref", VelocityCommand, ("path_follower",), ("safety_filter",))
+    cmd_safe = Topic("cmd_vel/safe", VelocityCommand, ("safety_filter",), ("sim", "launcher"))
+    velocity = Topic("velocity/measured", MeasuredVelocity, ("sim",), ("safety_filter",))
+    filter_status = Topic("filter/status", FilterStatus, ("safety_filter",), ("launcher",))
+    path = Topic("path", Path, ("planner",), ("path_follower", "launcher"), "latched")
+    goal = Topic("goal", Goal, ("launcher",), ("planner",), "latched")
+    zones = Topic(
+        "zones", ZoneList, ("external_sensor",), ("edf_server", "planner", "launcher"), "latched"
+    )
+    field = Topic("field", FieldMsg, ("edf_server",), ("safety_filter", "launcher"), "latched")
+    field_query = Topic(
+        "field/query", FieldMsg, ("edf_server",), ("safety_filter", "launcher"), "queryable"
+    )
+    map = Topic("map", MapMsg, ("launcher",), ("planner",), "latched")
+    world_status = Topic("sim/status", WorldStatus, ("sim",), ("launcher",))
 
-    def __post_init__(self) -> None:
-        validate_name(self.robot, what="robot")
-        base = f"{PREFIX}/{self.robot}"
-        keys = {
-            "pose_estimate": f"{base}/pose/estimate",
-            "pose_true": f"{base}/pose/true",
-            "cmd_ref": f"{base}/cmd_vel/ref",
-            "cmd_safe": f"{base}/cmd_vel/safe",
-            "velocity": f"{base}/velocity/measured",
-            "filter_status": f"{base}/filter/status",
-            "path": f"{base}/path",
-            "goal": f"{base}/goal",
-            "zones": f"{base}/zones",
-            "field": f"{base}/field",
-            "field_query": f"{base}/field/query",
-            "map": f"{base}/map",
-            "world_status": f"{base}/sim/status",
-            "alive_any": f"{base}/alive/*",
-            "all": f"{base}/**",
-        }
-        for name, key in keys.items():
-            object.__setattr__(self, name, key)
+    def __init__(self, robot: str = DEFAULT_ROBOT) -> None:
+        self.robot = validate_name(robot, what="robot")
+        self.base = f"{PREFIX}/{robot}"
+        #: Every liveliness token of this robot.
+        self.alive_any = f"{self.base}/alive/*"
+        #: Everything of this robot (the recorder's read-only view).
+        self.all = f"{self.base}/**"
+
+    def __repr__(self) -> str:
+        return f"Topics(robot={self.robot!r})"
+
+    def __eq__(self, other: object) -> bool:
+        return isinstance(other, Topics) and other.robot == self.robot
+
+    def __hash__(self) -> int:
+        return hash(("Topics", self.robot))
 
     def alive(self, service: str) -> str:
         """Liveliness key of ``service`` (e.g. ``"safety_filter"``) on this robot."""
-        return f"{PREFIX}/{self.robot}/alive/{validate_name(service, what='service')}"
+        return f"{self.base}/alive/{validate_name(service, what='service')}"
 
     @staticmethod
     def service_of(alive_key: str) -> str:
         """The service name of a liveliness key (its last chunk)."""
         return alive_key.rsplit("/", 1)[-1]
+
+    @classmethod
+    def declared(cls) -> Iterator[Topic[Any]]:
+        """Every declared topic, in declaration order."""
+        for v in vars(cls).values():
+            if isinstance(v, Topic):
+                yield v
+
+
+#: What each identity does, derived from the table: attribute names of :class:`Topics`
+#: by ``publishes``, ``latched_publishes``, ``queryables``, ``subscribes``,
+#: ``latched_subscribes`` and ``queries``.
+Grants = Mapping[str, Mapping[str, tuple[str, ...]]]
+
+
+def grants() -> dict[str, dict[str, tuple[str, ...]]]:
+    """Per identity, which topics it publishes, subscribes to, answers or queries."""
+    out: dict[str, dict[str, list[str]]] = {}
+    pub = {"topic": "publishes", "latched": "latched_publishes", "queryable": "queryables"}
+    sub = {"topic": "subscribes", "latched": "latched_subscribes", "queryable": "queries"}
+    for t in Topics.declared():
+        for who in t.publishers:
+            out.setdefault(who, {}).setdefault(pub[t.kind], []).append(t.name)
+        for who in t.subscribers:
+            out.setdefault(who, {}).setdefault(sub[t.kind], []).append(t.name)
+    return {who: {k: tuple(v) for k, v in g.items()} for who, g in out.items()}

@@ -14,7 +14,8 @@ TLS (DESIGN §5: ``tls/HOST:PORT`` endpoints work in the wheel):
 
 Access control (:func:`acl_config`): ``default_permission: deny``; each
 identity (the certificate's CN, matched by ``cert_common_names``) gets only
-the messages of :data:`POLICY`:
+the messages of :data:`POLICY`, which is derived from the topic table of
+:class:`safenav.topics.Topics`:
 
 =================  ===================================  ==========================================
 identity           publishes (put)                      subscribes to
@@ -49,7 +50,7 @@ from dataclasses import dataclass, field
 from typing import Any, Final
 
 from safenav.security.certs import Identity
-from safenav.topics import Topics
+from safenav.topics import Topics, grants
 
 #: Suffix under which zenoh-ext advanced publishers keep their cache and tokens.
 ADV_SUFFIX: Final = "@adv/**"
@@ -68,37 +69,21 @@ class Grant:
     extra_keys: dict[str, tuple[str, ...]] = field(default_factory=dict)
 
 
-#: The access policy of the stack by identity (CN); see the module docstring.
+#: The access policy of the stack by identity (CN), derived from the one topic table
+#: (:class:`safenav.topics.Topics`: who publishes / subscribes each topic), plus the
+#: recorder's read-only view of the whole namespace (``Topics.all`` = safenav/<robot>/**).
 POLICY: Final[Mapping[str, Grant]] = {
-    "external_sensor": Grant(latched_publishes=("zones",)),
-    "edf_server": Grant(
-        latched_publishes=("field",), latched_subscribes=("zones",), queryables=("field_query",)
-    ),
-    "planner": Grant(
-        latched_publishes=("path",),
-        latched_subscribes=("map", "goal", "zones"),
-        subscribes=("pose_estimate",),
-    ),
-    "path_follower": Grant(
-        publishes=("cmd_ref",), latched_subscribes=("path",), subscribes=("pose_estimate",)
-    ),
-    "safety_filter": Grant(
-        publishes=("cmd_safe", "filter_status"),
-        latched_subscribes=("field",),
-        subscribes=("pose_estimate", "cmd_ref", "velocity"),
-        queries=("field_query",),
-    ),
-    "sim": Grant(
-        publishes=("pose_estimate", "pose_true", "velocity", "world_status"),
-        subscribes=("cmd_safe",),
-    ),
-    "launcher": Grant(
-        latched_publishes=("goal", "map"),
-        subscribes=("world_status", "filter_status", "cmd_safe", "pose_true"),
-        latched_subscribes=("path", "field", "zones"),
-        queries=("field_query",),
-    ),
-    # read-only view of the whole namespace (Topics.all = safenav/<robot>/**)
+    **{
+        name: Grant(
+            publishes=g.get("publishes", ()),
+            subscribes=g.get("subscribes", ()),
+            latched_publishes=g.get("latched_publishes", ()),
+            latched_subscribes=g.get("latched_subscribes", ()),
+            queryables=g.get("queryables", ()),
+            queries=g.get("queries", ()),
+        )
+        for name, g in grants().items()
+    },
     "recorder": Grant(subscribes=("all",)),
 }
 

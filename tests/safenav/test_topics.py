@@ -47,3 +47,32 @@ def test_invalid_robot_names_are_rejected(bad: str) -> None:
 def test_invalid_service_name_is_rejected() -> None:
     with pytest.raises(ConfigError, match="service"):
         Topics(robot="r1").alive("a/b")
+
+
+def test_one_table_declares_every_topic_its_message_and_its_users() -> None:
+    from safenav.messages import REGISTRY
+    from safenav.ros2.record import TO_ROS
+    from safenav.security.zenoh_config import POLICY
+
+    declared = list(Topics.declared())
+    assert {t.name for t in declared} >= {"pose_estimate", "cmd_safe", "field", "field_query"}
+    t = Topics("r4")
+    for spec in declared:
+        key = getattr(t, spec.name)
+        assert key == f"safenav/r4/{spec.suffix}"
+        assert key.message is spec.message
+        assert spec.message in REGISTRY.values()  # every topic carries a registered message
+        assert spec.publishers
+        for who in (*spec.publishers, *spec.subscribers):
+            assert who in POLICY, (spec.name, who)  # the access policy comes from the table
+    assert set(TO_ROS) == set(REGISTRY.values())  # every message has its ROS form (or None)
+
+
+def test_a_key_refuses_a_message_of_another_topic() -> None:
+    from safenav.errors import MessageError
+    from safenav.messages import Pose2D, VelocityCommand
+
+    t = Topics("r1")
+    t.cmd_safe.pack(VelocityCommand(vx_mps=0.1, vy_mps=0.0))
+    with pytest.raises(MessageError, match="Pose2D on safenav/r1/cmd_vel/safe"):
+        t.cmd_safe.pack(Pose2D(x_m=0.0, y_m=0.0))  # type: ignore[arg-type]
