@@ -47,7 +47,6 @@ from safenav.errors import ConfigError, SafenavError
 from safenav.field import DistanceField
 from safenav.localization.analysis import analyze
 from safenav.localization.readers import read_trajectory
-from safenav.messages import Zone
 from services.planner.core import PlannerCore, PlannerParams
 from sim.error_models import ClippedOU, OuFit, fit_ou, load_error_series
 from sim.localization import BoundedRandomWalk, ConstantBias, ErrorModel, ReplayError
@@ -231,7 +230,8 @@ class Prepared:
         return f
 
 
-def active_zones(zones: Sequence[TimedZone], t_s: float) -> frozenset[int]:
+def active_indices(zones: Sequence[TimedZone], t_s: float) -> frozenset[int]:
+    """The indices of the ``zones`` active at ``t_s``."""
     return frozenset(i for i, z in enumerate(zones) if bool(z.active(np.asarray(t_s))))
 
 
@@ -246,15 +246,7 @@ def plan_path(
         planner = PlannerCore(PlannerParams(inflation_m=prep.scenario.stack.planner_inflation_m))
         planner.set_map(prep.field)
         prep.planner = planner
-    prep.planner.set_zones(
-        [
-            Zone(
-                zone_id=f"z{i}",
-                polygon=[(float(x), float(y)) for x, y in z.polygon.exterior.coords[:-1]],
-            )
-            for i, z in enumerate(zones)
-        ]
-    )
+    prep.planner.set_zones([z.zone for z in zones])
     res = prep.planner.plan(start, goal)
     if not res.ok:
         raise SafenavError(
@@ -271,7 +263,7 @@ def prepare(scn: Scenario) -> Prepared:
     prep = Prepared(scn, world, field_, np.zeros((0, 2)), zones_of(scn))
     prep.zone_fields[frozenset()] = field_
     for t in sorted({0.0, *(z.appear_s for z in prep.zones)}):
-        prep.field_for(active_zones(prep.zones, t))
+        prep.field_for(active_indices(prep.zones, t))
     prep.path = (
         np.asarray(scn.path, dtype=float)
         if scn.path is not None
@@ -316,7 +308,7 @@ def run(
     zones = prep.zones
     if variation is not None and variation.zone_appear_s is not None:
         zones = [
-            TimedZone(z.polygon, a, None if z.expire_s is None else max(z.expire_s, a + dt))
+            z.at(a, None if z.expire_s is None else max(z.expire_s, a + dt))
             for z, a in zip(prep.zones, variation.zone_appear_s, strict=True)
         ]
     events = sorted({t for z in zones for t in (z.appear_s, z.expire_s) if t is not None})
@@ -331,7 +323,7 @@ def run(
             blocked_distance_m=fol.blocked_distance_m,
         ),
     )
-    active = active_zones(zones, 0.0)
+    active = active_indices(zones, 0.0)
     core, fstep = make_filter_core(scn, fspec, prep.field_for(active))
     err = make_error_model(scn, prep.error_fit, None if variation is None else variation.bias_m)
     err.reset(rs.seed if seed is None else seed)
@@ -377,7 +369,7 @@ def run(
             break
         while ev < len(events) and t >= events[ev] - 1e-12:
             ev += 1
-            now = active_zones(zones, t)
+            now = active_indices(zones, t)
             if now != active:
                 active = now
                 core.set_field(prep.field_for(active))

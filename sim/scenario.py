@@ -26,6 +26,7 @@ from robot.path_follower.config import FollowerConfig
 from robot.safety_filter.config import SINGLE_INTEGRATOR, FilterConfig, PlantSpec
 from safenav.errors import ConfigError, RuleError
 from safenav.mapspec import MapSpec
+from safenav.messages import Zone
 from safenav.runtime.config import model_from_dict
 from safenav.runtime.stack import StackSpec
 
@@ -139,21 +140,6 @@ class SweepSpec(_Model):
     zoom: tuple[Finite, Finite, Finite, Finite] | None = None
 
 
-class ZoneSpec(_Model):
-    """A forbidden zone reported by the external sensor: active for appear_s ≤ t < expire_s."""
-
-    zone_id: str
-    polygon: list[tuple[Finite, Finite]] = Field(min_length=3)
-    appear_s: NonNegFloat = 0.0
-    expire_s: PosFloat | None = None
-
-    @model_validator(mode="after")
-    def _times(self) -> ZoneSpec:
-        if self.expire_s is not None and self.expire_s <= self.appear_s:
-            raise ValueError(f"expire_s ({self.expire_s}) must be after appear_s ({self.appear_s})")
-        return self
-
-
 class Scenario(_Model):
     name: str
     description: str = ""
@@ -166,7 +152,7 @@ class Scenario(_Model):
     localization: LocalizationSpec = NoErrorSpec(model="none")
     run: RunSpec = RunSpec()
     sweep: SweepSpec = SweepSpec()
-    zones: list[ZoneSpec] = Field(default_factory=list)
+    zones: list[Zone] = Field(default_factory=list)
     stack: StackSpec = StackSpec()
     plant: PlantSpec = SINGLE_INTEGRATOR
     monte_carlo: MonteCarloSpec = MonteCarloSpec()
@@ -179,6 +165,17 @@ class Scenario(_Model):
     def _path(self) -> Scenario:
         if self.path is not None and len(self.path) < 2:
             raise ValueError("path needs at least 2 points")
+        return self
+
+    @model_validator(mode="after")
+    def _zone_times(self) -> Scenario:
+        """A scenario's zones appear at t ≥ 0 (at t = 0 unless they say otherwise)."""
+        zones = []
+        for i, z in enumerate(self.zones):
+            if z.appear_s is not None and z.appear_s < 0.0:
+                raise RuleError(f"zones[{i}].appear_s", "must be >= 0 s", z.appear_s)
+            zones.append(z if z.appear_s is not None else z.model_copy(update={"appear_s": 0.0}))
+        object.__setattr__(self, "zones", zones)
         return self
 
     @model_validator(mode="after")

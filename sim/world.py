@@ -18,6 +18,8 @@ from shapely.geometry.base import BaseGeometry
 from safenav.field import DistanceField
 from safenav.maps import OccupancyMap, load_map_yaml
 from safenav.mapspec import MapSpec, spec_shapes
+from safenav.messages import Zone
+from safenav.zones import zone_active_at
 from sim.scenario import Scenario
 
 FloatArray = NDArray[np.float64]
@@ -47,20 +49,36 @@ class World:
 
 @dataclass(frozen=True)
 class TimedZone:
-    """A forbidden zone of the truth: an obstacle for ``appear_s ≤ t < expire_s``."""
+    """A forbidden zone of the truth: the zone (:class:`safenav.messages.Zone`, active by
+    the one rule :func:`safenav.zones.zone_active`) and its geometry."""
 
+    zone: Zone
     polygon: Polygon
-    appear_s: float = 0.0
-    expire_s: float | None = None
+
+    @classmethod
+    def of(cls, zone: Zone) -> TimedZone:
+        return cls(zone, Polygon(zone.polygon))
+
+    @property
+    def appear_s(self) -> float:
+        """When it appears (s; a scenario's zones always say: 0 unless given)."""
+        return 0.0 if self.zone.appear_s is None else self.zone.appear_s
+
+    @property
+    def expire_s(self) -> float | None:
+        return self.zone.expire_s
+
+    def at(self, appear_s: float, expire_s: float | None) -> TimedZone:
+        """The same zone appearing at ``appear_s`` and expiring at ``expire_s``."""
+        times = {"appear_s": appear_s, "expire_s": expire_s}
+        return TimedZone(self.zone.model_copy(update=times), self.polygon)
 
     def active(self, t_s: FloatArray) -> NDArray[np.bool_]:
-        t = np.asarray(t_s, dtype=float)
-        on = t >= self.appear_s
-        return on if self.expire_s is None else on & (t < self.expire_s)
+        return zone_active_at(self.zone, t_s)
 
 
 def zones_of(scenario: Scenario) -> list[TimedZone]:
-    return [TimedZone(Polygon(z.polygon), z.appear_s, z.expire_s) for z in scenario.zones]
+    return [TimedZone.of(z) for z in scenario.zones]
 
 
 def true_distance_at(

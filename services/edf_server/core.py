@@ -23,7 +23,7 @@ from dataclasses import dataclass
 
 from safenav.field import DistanceField
 from safenav.messages import FieldMsg, Zone
-from services.zones import (
+from safenav.zones import (
     ZoneKey,
     active_zones,
     next_zone_change_s,

@@ -20,37 +20,18 @@ from typing import Annotated, Any, Self
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-from safenav.messages import MAX_POLYGON_VERTICES, MAX_ZONES, Name
+from safenav.messages import MAX_ZONES, Zone
 from safenav.runtime.config import load_yaml_mapping, model_from_dict
 
 Finite = Annotated[float, Field(allow_inf_nan=False)]
 PosFloat = Annotated[float, Field(gt=0.0, allow_inf_nan=False)]
 
 
-class TimedZone(BaseModel):
-    """One zone of the timeline: active for ``appear_s ≤ t < expire_s``."""
-
-    model_config = ConfigDict(frozen=True, extra="forbid")
-    zone_id: Name
-    polygon: Annotated[
-        tuple[tuple[Finite, Finite], ...], Field(min_length=3, max_length=MAX_POLYGON_VERTICES)
-    ]
-    appear_s: Finite = 0.0
-    expire_s: Finite | None = None
-
-    @model_validator(mode="after")
-    def _check_times(self) -> Self:
-        if self.expire_s is not None and not self.expire_s > self.appear_s:
-            msg = f"expire_s ({self.expire_s}) must be after appear_s ({self.appear_s})"
-            raise ValueError(msg)
-        return self
-
-
 class ExternalSensorConfig(BaseModel):
     """Validated external sensor settings."""
 
     model_config = ConfigDict(frozen=True, extra="forbid")
-    zones: Annotated[tuple[TimedZone, ...], Field(max_length=MAX_ZONES)] = ()
+    zones: Annotated[tuple[Zone, ...], Field(max_length=MAX_ZONES)] = ()
     republish_period_s: PosFloat = 1.0
 
     @model_validator(mode="after")

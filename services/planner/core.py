@@ -43,7 +43,7 @@ from skimage.graph import MCP_Geometric
 from safenav.field import DistanceField
 from safenav.maps import grid_shape_for_bounds
 from safenav.messages import Zone
-from services.zones import zone_geometry, zone_key
+from safenav.zones import zone_geometry, zone_key
 
 log = logging.getLogger(__name__)
 

@@ -81,7 +81,8 @@ def vary(prep: Prepared, seed: int) -> Variation:
         else:
             start, path = scn.start, prep.path
     appear = tuple(
-        max(0.0, z.appear_s + float(rng.uniform(*mc.zone_time_jitter_s))) for z in scn.zones
+        max(0.0, (z.appear_s or 0.0) + float(rng.uniform(*mc.zone_time_jitter_s)))
+        for z in scn.zones
     )
     bias = None
     if isinstance(scn.localization, ConstantBiasSpec):

@@ -5,15 +5,17 @@ from __future__ import annotations
 import pytest
 
 from safenav.errors import ConfigError
-from services.external_sensor.config import ExternalSensorConfig, TimedZone
-from services.external_sensor.core import SensorCore, active_at, next_change_s, zone_list
+from safenav.messages import Zone
+from safenav.zones import active_zones, next_zone_change_s
+from services.external_sensor.config import ExternalSensorConfig
+from services.external_sensor.core import SensorCore, zone_list
 
-SQUARE = ((0.0, 0.0), (1.0, 0.0), (1.0, 1.0), (0.0, 1.0))
-A = TimedZone(zone_id="a", polygon=SQUARE, appear_s=1.0, expire_s=3.0)
-B = TimedZone(zone_id="b", polygon=SQUARE, appear_s=2.0)
+SQUARE = [(0.0, 0.0), (1.0, 0.0), (1.0, 1.0), (0.0, 1.0)]
+A = Zone(zone_id="a", polygon=SQUARE, appear_s=1.0, expire_s=3.0)
+B = Zone(zone_id="b", polygon=SQUARE, appear_s=2.0)
 
 
-def _ids(zones: tuple[TimedZone, ...]) -> list[str]:
+def _ids(zones: tuple[Zone, ...] | list[Zone]) -> list[str]:
     return [z.zone_id for z in zones]
 
 
@@ -22,14 +24,14 @@ def _ids(zones: tuple[TimedZone, ...]) -> list[str]:
     [(0.0, []), (1.0, ["a"]), (2.5, ["a", "b"]), (3.0, ["b"]), (100.0, ["b"])],
 )
 def test_zones_are_active_from_appear_until_expire(t_s: float, ids: list[str]) -> None:
-    assert _ids(active_at([A, B], t_s)) == ids
+    assert _ids(active_zones([A, B], t_s)) == ids
 
 
 def test_next_change_is_the_next_appear_or_expire_time() -> None:
-    assert next_change_s([A, B], 0.0) == 1.0
-    assert next_change_s([A, B], 1.0) == 2.0
-    assert next_change_s([A, B], 2.0) == 3.0
-    assert next_change_s([A, B], 3.0) is None
+    assert next_zone_change_s([A, B], 0.0) == 1.0
+    assert next_zone_change_s([A, B], 1.0) == 2.0
+    assert next_zone_change_s([A, B], 2.0) == 3.0
+    assert next_zone_change_s([A, B], 3.0) is None
 
 
 def test_update_reports_only_changes() -> None:

@@ -1,7 +1,10 @@
-"""Forbidden-zone helpers shared by the services (pure; map frame, m; times in s).
+"""Forbidden zones: the one model and the one activity rule (pure; map frame, m; times in s).
 
-A zone with ``appear_s`` / ``expire_s`` is active for ``appear_s ≤ t < expire_s``
-(a missing bound is open), ``t`` in the consumer's time base.
+A zone is :class:`safenav.messages.Zone` everywhere — on the wire, in a
+scenario's ``zones:`` section, in the external sensor's timeline, in the
+simulator's truth. It is active for ``appear_s ≤ t < expire_s`` (a missing
+bound is open), ``t`` in the consumer's time base (:func:`zone_active`, for a
+time or an array of times).
 """
 
 from __future__ import annotations
@@ -9,6 +12,8 @@ from __future__ import annotations
 import logging
 from collections.abc import Iterable
 
+import numpy as np
+import numpy.typing as npt
 import shapely
 from shapely.geometry import Polygon
 from shapely.geometry.base import BaseGeometry
@@ -25,6 +30,13 @@ def zone_active(zone: Zone, t_s: float) -> bool:
     if zone.appear_s is not None and t_s < zone.appear_s:
         return False
     return not (zone.expire_s is not None and t_s >= zone.expire_s)
+
+
+def zone_active_at(zone: Zone, t_s: npt.NDArray[np.float64]) -> npt.NDArray[np.bool_]:
+    """:func:`zone_active` at each of the times ``t_s`` (the same rule, on an array)."""
+    t = np.asarray(t_s, dtype=float)
+    on = np.ones(t.shape, dtype=bool) if zone.appear_s is None else t >= zone.appear_s
+    return on if zone.expire_s is None else on & (t < zone.expire_s)
 
 
 def active_zones(zones: Iterable[Zone], t_s: float) -> list[Zone]:
