@@ -3,7 +3,7 @@
 Python's zenoh runs in router mode (there is no zenohd binary in the wheel).
 Runs until SIGINT/SIGTERM, then closes the session and exits 0.
 
-Secure mode (DESIGN §5; see ``docs/security.md``)::
+Secure mode (docs/design.md §6; see ``docs/security.md``)::
 
     python -m safenav.router --listen tls/0.0.0.0:7447 --tls-dir certs --acl [--robot r1]
 

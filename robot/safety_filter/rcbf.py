@@ -1,6 +1,6 @@
 r"""Robust control-barrier-function (RCBF) safety filter: the solver.
 
-Model and constraint (DESIGN.md §1)
+Model and constraint (docs/design.md §1)
 -----------------------------------
 Single integrator ``ẋ = u``, ``u ∈ R²`` (m/s). At the estimate x̂ the field
 gives the distance ``d`` (m) and its gradient ``g = ∇d`` (unit length almost
@@ -40,7 +40,7 @@ and μ ≥ 0 for ‖u‖ ≤ V:
 
       u(λ) = ŵ · clip(‖w‖ − λβ, 0, V),      ŵ = w/‖w‖   (u = 0 if w = 0).
 
-  Without a speed limit V = ∞ and this is the shrinkage of DESIGN.md §1.
+  Without a speed limit V = ∞ and this is the shrinkage of docs/design.md §1.
 * Put ``n = ‖w‖``, ``p = g·w = g·r + λ‖g‖²`` and ``σ = clip(n − λβ, 0, V)``.
   Then ``‖u‖ = σ``, ``g·u = σp/n`` and the constraint value is
 

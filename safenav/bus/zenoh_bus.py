@@ -3,12 +3,12 @@
 ``ZenohBus.open(ZenohBusConfig(...))`` opens one session: mode
 peer | client | router, explicit listen/connect endpoints, multicast scouting
 off by default, timestamping on (needed by the advanced publisher/subscriber
-that back latched topics), connect retry 100 → 400 ms (DESIGN §5: resumes
+that back latched topics), connect retry 100 → 400 ms (docs/design.md §6: resumes
 ≈ 0.1 s after a router restart instead of up to 7 s).
 
 QoS per publish: ``reliable=True`` (and every latched publish) uses
 ``Reliability.RELIABLE`` + ``CongestionControl.BLOCK`` — required for large
-samples such as fields through a router, which DROP loses (DESIGN §5). Other
+samples such as fields through a router, which DROP loses (docs/design.md §6). Other
 samples use ``CongestionControl.DROP`` so a slow link never blocks a control
 loop. ``publish_latched`` goes through a ``zenoh.ext`` advanced publisher
 with a cache of ``latched_history`` samples and publisher detection; a

@@ -3,7 +3,7 @@
 Every entry is a ``{"json/path": value}`` pair for
 :attr:`safenav.bus.zenoh_bus.ZenohBusConfig.extra`.
 
-TLS (DESIGN §5: ``tls/HOST:PORT`` endpoints work in the wheel):
+TLS (docs/design.md §6: ``tls/HOST:PORT`` endpoints work in the wheel):
 
 - :func:`tls_entries` for a service that *connects*: the CA, its own
   certificate and key as the client certificate, ``enable_mtls`` and name
