@@ -38,7 +38,7 @@ from typing import Any, Literal
 import numpy as np
 from numpy.typing import NDArray
 
-from robot.path_follower.core import FollowerParams, PathFollower
+from robot.path_follower.core import PathFollower
 from robot.safety_filter.build import build_filter
 from robot.safety_filter.config import FilterConfig
 from robot.safety_filter.core import SafetyFilterCore
@@ -283,6 +283,45 @@ class Variation:
     bias_m: tuple[float, float] | None = None
 
 
+@dataclass
+class _Trace:
+    """The per-step record of a run (preallocated for ``n`` steps; map frame)."""
+
+    t: FloatArray
+    x: FloatArray
+    xh: FloatArray
+    u_ref: FloatArray
+    u: FloatArray
+    slack: FloatArray
+
+    @classmethod
+    def empty(cls, n: int) -> _Trace:
+        return cls(
+            np.empty(n), np.empty((n, 2)), np.empty((n, 2)), np.zeros((n, 2)), np.zeros((n, 2)),
+            np.zeros(n),
+        )  # fmt: skip
+
+    def head(self, n: int) -> _Trace:
+        return _Trace(
+            self.t[:n], self.x[:n], self.xh[:n], self.u_ref[:n], self.u[:n], self.slack[:n]
+        )
+
+
+def _varied(
+    prep: Prepared, variation: Variation | None, dt: float
+) -> tuple[FloatArray, tuple[float, float], list[TimedZone]]:
+    """The path, start and zones of a run: the scenario's, or a Monte Carlo variation's."""
+    if variation is None:
+        return prep.path, prep.scenario.start, prep.zones
+    zones = prep.zones
+    if variation.zone_appear_s is not None:
+        zones = [
+            z.at(a, None if z.expire_s is None else max(z.expire_s, a + dt))
+            for z, a in zip(prep.zones, variation.zone_appear_s, strict=True)
+        ]
+    return variation.path, variation.start, zones
+
+
 def run(
     prep: Prepared,
     *,
@@ -302,27 +341,9 @@ def run(
     n_follow = _every(rs.rate_hz, scn.follower.rate_hz, "follower.rate_hz")
     n_lat = round(rs.pose_latency_s * rs.rate_hz)
     age_s = n_lat * dt
-    fol = scn.follower
-    path = prep.path if variation is None else variation.path
-    start = scn.start if variation is None else variation.start
-    zones = prep.zones
-    if variation is not None and variation.zone_appear_s is not None:
-        zones = [
-            z.at(a, None if z.expire_s is None else max(z.expire_s, a + dt))
-            for z, a in zip(prep.zones, variation.zone_appear_s, strict=True)
-        ]
+    path, start, zones = _varied(prep, variation, dt)
     events = sorted({t for z in zones for t in (z.appear_s, z.expire_s) if t is not None})
-    follower = PathFollower(
-        path,
-        FollowerParams(
-            fol.lookahead_m,
-            fol.speed_mps,
-            fol.goal_tolerance_m,
-            fol.slowdown_gain_per_s,
-            blocked_time_s=fol.blocked_time_s,
-            blocked_distance_m=fol.blocked_distance_m,
-        ),
-    )
+    follower = PathFollower(path, scn.follower.params)
     active = active_indices(zones, 0.0)
     core, fstep = make_filter_core(scn, fspec, prep.field_for(active))
     err = make_error_model(scn, prep.error_fit, None if variation is None else variation.bias_m)
@@ -331,12 +352,7 @@ def run(
     plant.reset(start)
 
     n_max = math.ceil(rs.max_time_s / dt)
-    T = np.empty(n_max + 1)
-    X = np.empty((n_max + 1, 2))
-    XH = np.empty((n_max + 1, 2))
-    UR = np.zeros((n_max + 1, 2))
-    U = np.zeros((n_max + 1, 2))
-    S = np.zeros(n_max + 1)
+    tr = _Trace.empty(n_max + 1)
     u_ref = (0.0, 0.0)
     u = np.zeros(2)
     slack = 0.0
@@ -354,10 +370,10 @@ def run(
         t = k * dt
         x = plant.position_m
         ex, ey = err.sample(t, dt)
-        T[k], X[k] = t, x
-        XH[k, 0], XH[k, 1] = float(x[0]) + ex, float(x[1]) + ey
+        tr.t[k], tr.x[k] = t, x
+        tr.xh[k, 0], tr.xh[k, 1] = float(x[0]) + ex, float(x[1]) + ey
         j = max(k - n_lat, 0)
-        xh = (float(XH[j, 0]), float(XH[j, 1]))  # the pose the robot has now
+        xh = (float(tr.xh[j, 0]), float(tr.xh[j, 1]))  # the pose the robot has now
         if follower.reached(*xh):
             reached = True
             break
@@ -394,47 +410,63 @@ def run(
                 uncertified = (uncertified or 0) + (not res.certified)
                 if not res.certified:
                     unc_span = (t, t) if unc_span is None else (unc_span[0], t)
-        UR[k], U[k], S[k] = u_ref, u, slack
+        tr.u_ref[k], tr.u[k], tr.slack[k] = u_ref, u, slack
         plant.step(u, dt)
         if progress is not None and k % 1000 == 0:
             progress(t)
-    n = k + 1
-    T, X, XH, UR, U, S = T[:n], X[:n], XH[:n], UR[:n], U[:n], S[:n]
-    gamma = fspec.gamma_m
-    h_true = true_distance_at(prep.world, zones, T, X[:, 0], X[:, 1]) - gamma
-    h_est = true_distance_at(prep.world, zones, T, XH[:, 0], XH[:, 1]) - gamma
+    return _result(
+        prep, zones, tr.head(k + 1), fspec.gamma_m, reached=reached, plans=plans,
+        labels={**(labels or {}), "replans": len(plans) - 1},
+        uncertified=(uncertified, unc_span),
+    )  # fmt: skip
+
+
+def _result(
+    prep: Prepared,
+    zones: list[TimedZone],
+    tr: _Trace,
+    gamma: float,
+    *,
+    reached: bool,
+    plans: list[tuple[float, FloatArray]],
+    labels: dict[str, Any],
+    uncertified: tuple[int | None, tuple[float, float] | None],
+) -> RunResult:
+    """The run's result: the outcome against the exact truth (map ∪ zones active at t)."""
+    h_true = true_distance_at(prep.world, zones, tr.t, tr.x[:, 0], tr.x[:, 1]) - gamma
+    h_est = true_distance_at(prep.world, zones, tr.t, tr.xh[:, 0], tr.xh[:, 1]) - gamma
     violated = bool(np.any(h_true < 0))
 
     def first_below(h: FloatArray, P: FloatArray) -> tuple[float, float, float] | None:
         if not np.any(h < 0):
             return None
         i = int(np.argmax(h < 0))
-        return (float(T[i]), float(P[i, 0]), float(P[i, 1]))
+        return (float(tr.t[i]), float(P[i, 0]), float(P[i, 1]))
 
     outcome: Outcome = "violated" if violated else ("reached" if reached else "stuck")
-    steps = np.diff(X, axis=0)
+    steps = np.diff(tr.x, axis=0)
     return RunResult(
         outcome=outcome,
         reached=reached,
         violated=violated,
         min_true_h_m=float(h_true.min()),
         min_estimate_h_m=float(h_est.min()),
-        time_s=float(T[-1]),
+        time_s=float(tr.t[-1]),
         path_length_m=float(np.hypot(steps[:, 0], steps[:, 1]).sum()),
-        t_s=T,
-        x_m=X,
-        xhat_m=XH,
-        u_ref_mps=UR,
-        u_mps=U,
-        slack=S,
+        t_s=tr.t,
+        x_m=tr.x,
+        xhat_m=tr.xh,
+        u_ref_mps=tr.u_ref,
+        u_mps=tr.u,
+        slack=tr.slack,
         true_h_m=h_true,
         estimate_h_m=h_est,
-        first_violation=first_below(h_true, X),
-        end=(float(X[-1, 0]), float(X[-1, 1])),
-        first_estimate_violation=first_below(h_est, XH),
+        first_violation=first_below(h_true, tr.x),
+        end=(float(tr.x[-1, 0]), float(tr.x[-1, 1])),
+        first_estimate_violation=first_below(h_est, tr.xh),
         zones=zones,
         plans=plans,
-        labels={**(labels or {}), "replans": len(plans) - 1},
-        uncertified_steps=uncertified,
-        uncertified_span_s=unc_span,
+        labels=labels,
+        uncertified_steps=uncertified[0],
+        uncertified_span_s=uncertified[1],
     )
