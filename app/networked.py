@@ -196,17 +196,9 @@ def campaign(
         raise ConfigError("must be >= 1", field="--runs", value=runs)
     out.mkdir(parents=True, exist_ok=True)
     jl = out / "runs.jsonl"
-    done = {monte_carlo.run_key(r) for r in monte_carlo.read_runs(jl)}
-    scn_names = {str(p): load_scenario(p).name for p in scenarios}
-    todo = [
-        (str(p), c, s)
-        for s in range(seed0, seed0 + runs)
-        for p in scenarios
-        for c in names
-        if (scn_names[str(p)], c, s) not in done
-    ]
-    if max_new is not None:
-        todo = todo[:max_new]
+    done, scn_names, todo = monte_carlo.pending_runs(
+        scenarios, names, jl, runs=runs, seed0=seed0, max_new=max_new
+    )
     stream = sys.stderr if echo else open(os.devnull, "w")  # noqa: SIM115
     if echo:
         print(

@@ -42,7 +42,6 @@ import json
 import logging
 import math
 import signal
-import socket
 import time
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
@@ -54,7 +53,7 @@ from safenav.bus import Closeable, FaultSpec, ZenohBus, ZenohBusConfig
 from safenav.bus.faults import ENV_VAR as FAULTS_ENV
 from safenav.errors import ConfigError, SafenavError
 from safenav.io import atomic_write_json
-from safenav.procs import Child, ProcessGroup, free_port
+from safenav.procs import Child, ProcessGroup, free_port, wait_port
 from safenav.topics import Topics
 from sim.scenario import Scenario, load_scenario, scenario_path
 
@@ -77,17 +76,6 @@ SERVICES = {
     "path_follower": "robot.path_follower",
     "sim": "sim",
 }
-
-
-def _wait_port(port: int, timeout_s: float) -> None:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        with socket.socket() as s:
-            s.settimeout(0.2)
-            if s.connect_ex(("127.0.0.1", port)) == 0:
-                return
-        time.sleep(0.05)
-    raise SafenavError(f"the Zenoh router did not open port {port} within {timeout_s:g} s")
 
 
 def service_args(name: str, scn_path: Path, scn: Scenario, out: Path, t0: float) -> list[str]:
@@ -264,7 +252,7 @@ class Stack:
         else:
             self.endpoint = f"tcp/127.0.0.1:{self.port}"
         self._spawn(ROUTER)
-        _wait_port(self.port, 20.0)
+        wait_port(self.port, 20.0)
         self.say(
             f"router on {self.endpoint}" + (" (mTLS + access control)" if monitor_extra else "")
         )
@@ -388,7 +376,7 @@ class Stack:
         self._spawn(name)
         started = self.started_at[name]
         if name == ROUTER:
-            _wait_port(self.port, 20.0)
+            wait_port(self.port, 20.0)
         else:
             self.wait_alive([name], self.ready_timeout_s)
         self.say(f"restarted {name}; alive after {time.monotonic() - started:.1f} s")

@@ -20,6 +20,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO
 
+from safenav.errors import SafenavError
+
 log = logging.getLogger(__name__)
 
 
@@ -28,6 +30,18 @@ def free_port(host: str = "127.0.0.1") -> int:
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
         s.bind((host, 0))
         return int(s.getsockname()[1])
+
+
+def wait_port(port: int, timeout_s: float, host: str = "127.0.0.1") -> None:
+    """Wait until something accepts TCP connections on ``host:port``; SafenavError on timeout."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        with socket.socket() as s:
+            s.settimeout(0.2)
+            if s.connect_ex((host, port)) == 0:
+                return
+        time.sleep(0.05)
+    raise SafenavError(f"nothing listens on {host}:{port} after {timeout_s:g} s")
 
 
 @dataclass

@@ -419,6 +419,29 @@ def append_record(fh: Any, rec: dict[str, Any]) -> None:
     os.fsync(fh.fileno())
 
 
+def pending_runs(
+    scenarios: list[Path],
+    names: list[str],
+    jl: Path,
+    *,
+    runs: int,
+    seed0: int,
+    max_new: int | None,
+) -> tuple[set[Key], dict[str, str], list[tuple[str, str, int]]]:
+    """The runs already in ``jl``, the scenarios' names, and the runs to make (seed-major:
+    an interrupted campaign has about as many runs in every row; at most ``max_new``)."""
+    done = {run_key(r) for r in read_runs(jl)}
+    scn_names = {str(p): load_scenario(p).name for p in scenarios}
+    todo = [
+        (str(p), c, s)
+        for s in range(seed0, seed0 + runs)
+        for p in scenarios
+        for c in names
+        if (scn_names[str(p)], c, s) not in done
+    ]
+    return done, scn_names, todo if max_new is None else todo[:max_new]
+
+
 def campaign(
     scenarios: list[Path],
     out: Path,
@@ -442,18 +465,9 @@ def campaign(
         raise ConfigError("--runs and --workers must be >= 1", value=(runs, workers))
     out.mkdir(parents=True, exist_ok=True)
     jl = out / "runs.jsonl"
-    done = {run_key(r) for r in read_runs(jl)}
-    scn_names = {str(p): load_scenario(p).name for p in scenarios}
-    # seed-major: an interrupted campaign has about as many runs in every row
-    todo = [
-        (str(p), c, s)
-        for s in range(seed0, seed0 + runs)
-        for p in scenarios
-        for c in names
-        if (scn_names[str(p)], c, s) not in done
-    ]
-    if max_new is not None:
-        todo = todo[:max_new]
+    done, scn_names, todo = pending_runs(
+        scenarios, names, jl, runs=runs, seed0=seed0, max_new=max_new
+    )
     if echo:
         print(
             f"Monte Carlo: {len(scenarios)} scenario(s) × {len(names)} configuration(s) ×"

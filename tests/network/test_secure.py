@@ -12,7 +12,6 @@ and sim, each with its own certificate. Measured, with real subscribers:
 from __future__ import annotations
 
 import math
-import socket
 import threading
 import time
 from collections.abc import Callable, Iterator
@@ -33,7 +32,7 @@ from safenav.messages import (
     decode,
     encode,
 )
-from safenav.procs import ProcessGroup, free_port
+from safenav.procs import ProcessGroup, free_port, wait_port
 from safenav.security.certs import init_certs, load_identity
 from safenav.security.zenoh_config import tls_entries
 from safenav.topics import Topics
@@ -49,17 +48,6 @@ SERVICES = {
     "safety_filter": ("robot.safety_filter", ["--scenario", SCENARIO]),
     "sim": ("sim", ["--scenario", SCENARIO]),
 }
-
-
-def _wait_port(port: int, timeout_s: float) -> None:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        with socket.socket() as s:
-            s.settimeout(0.2)
-            if s.connect_ex(("127.0.0.1", port)) == 0:
-                return
-        time.sleep(0.05)
-    raise AssertionError(f"router did not open port {port}")
 
 
 def _wait(cond: Callable[[], bool], timeout_s: float) -> bool:
@@ -132,7 +120,7 @@ def stack(tmp_path_factory: pytest.TempPathFactory) -> Iterator[SecureStack]:
             "safenav.router",
             ["--listen", endpoint, "--tls-dir", str(certs), "--acl", "--log-level", "WARNING"],
         )
-        _wait_port(port, 20.0)
+        wait_port(port, 20.0)
         bus_args = ["--robot", "r1", "--mode", "client", "--connect", endpoint]
         for name, (module, args) in SERVICES.items():
             group.start(name, module, [*bus_args, "--tls-dir", str(certs), *args])
