@@ -229,7 +229,8 @@ class SafetyFilterConfig(FilterConfig):
         """The config keys a scenario sets: its filter section, the stack's timeouts, the plant
         (each checked as its section, errors naming ``filter.…``, ``plant.…``, ``stack.…``)."""
         filt = FilterConfig.from_dict(data.get("filter") or {}, source=source, prefix="filter")
-        plant = _PlantSection.from_dict({"plant": data.get("plant") or {}}, source=source).plant
+        section = {"plant": data.get("plant") or SINGLE_INTEGRATOR.model_dump()}
+        plant = _PlantSection.from_dict(section, source=source).plant
         problem = filt.plant_problem(plant)
         if problem is not None:
             name, text = problem

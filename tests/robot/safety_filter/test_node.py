@@ -10,7 +10,7 @@ import pytest
 import yaml
 from shapely.geometry import box
 
-from robot.safety_filter.__main__ import main
+from robot.safety_filter.__main__ import build_parser, load_config, main
 from robot.safety_filter.config import FilterConfig, SafetyFilterConfig
 from robot.safety_filter.node import SafetyFilterNode
 from safenav.bus import MemoryBus, MemoryNetwork
@@ -514,3 +514,20 @@ def test_an_option_that_cannot_run_fails_before_anything_runs(
     path.write_text(yaml.safe_dump(data))
     assert main(["--scenario", str(path)]) == 2
     assert "filter.v_max_mps: must be set" in capsys.readouterr().err
+
+
+def test_the_node_reads_its_sections_of_a_scenario_file(tmp_path: Path) -> None:
+    """Only the sections it uses, with the defaults where the file has none."""
+    args = build_parser().parse_args(["--scenario", str(builtin_scenario("fig1_room"))])
+    cfg = load_config(args)  # fig1_room has no plant: section
+    assert cfg.plant.model == "single_integrator"
+    assert (cfg.rate_hz, cfg.beta, cfg.pose_timeout_s) == (20.0, 0.95, 0.5)
+    minimal = tmp_path / "minimal.yaml"
+    minimal.write_text("filter: {beta: 0.5}\nunrelated: [1, 2]\n")  # not a whole scenario
+    cfg = load_config(build_parser().parse_args(["--scenario", str(minimal)]))
+    assert cfg.beta == 0.5
+    assert cfg.pose_timeout_s == 0.5  # the stack section's default
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("plant: {model: first_order_lag, tau_s: -1}\n")
+    with pytest.raises(ConfigError, match=r"bad.yaml: plant\.tau_s"):
+        load_config(build_parser().parse_args(["--scenario", str(bad)]))
