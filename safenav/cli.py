@@ -22,6 +22,8 @@ def _experiment(args: argparse.Namespace) -> int:
         doc = robot.main(args.scenario, Path(args.out), args.configs)
         del doc
         return 0
+    if args.scheduler and (args.name != "monte-carlo" or args.networked):
+        raise SafenavError("--scheduler is for the in-process monte-carlo campaign only")
     if args.name == "monte-carlo" and args.networked:
         from sim.experiments import networked
 
@@ -43,6 +45,7 @@ def _experiment(args: argparse.Namespace) -> int:
             runs=args.runs,
             workers=args.workers,
             configs=args.configs,
+            scheduler=args.scheduler,
         )
         return 0
     raise SafenavError(f"unknown experiment {args.name!r}")
@@ -82,6 +85,13 @@ def build_parser() -> argparse.ArgumentParser:
     )
     ex.add_argument("--runs", type=int, default=200, help="seeds per configuration (monte-carlo)")
     ex.add_argument("--workers", type=int, default=2, help="worker processes (monte-carlo)")
+    ex.add_argument(
+        "--scheduler",
+        default=None,
+        metavar="ADDRESS",
+        help="monte-carlo: run on the Dask cluster of this scheduler (tcp://HOST:PORT or a"
+        " scheduler file .json) instead of --workers processes",
+    )
     ex.add_argument(
         "--networked",
         action="store_true",

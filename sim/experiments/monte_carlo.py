@@ -6,7 +6,9 @@ path replanned, zone appear times jittered, a constant bias turned into a
 random direction) and the error model seeded with ``s``. The same seed gives
 the same variation and error realization for every configuration (paired
 comparison). Runs execute in a ``ProcessPoolExecutor`` (``--workers``, one
-prepared scenario per worker process).
+prepared scenario per worker process), or on a Dask distributed cluster
+(``--scheduler ADDRESS``, :mod:`sim.experiments.cluster`) through the same loop:
+at most 4 runs per worker in flight, each record appended as its run finishes.
 
 Files in ``--out``:
 
@@ -27,8 +29,11 @@ import math
 import os
 import sys
 import time
-from collections.abc import Iterable, Sequence
-from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from collections.abc import Callable, Iterable, Iterator, Sequence
+from concurrent.futures import FIRST_COMPLETED, Executor, Future, ProcessPoolExecutor, wait
+from contextlib import contextmanager
+from functools import partial
+from itertools import islice, product
 from pathlib import Path
 from typing import Any
 
@@ -38,6 +43,7 @@ from shapely.geometry import Point
 from robot.safety_filter.config import FirstOrderLagSpec
 from safenav.errors import ConfigError, SafenavError
 from safenav.io import atomic_write_json
+from sim.experiments.cluster import dask_executor, scenario_ref
 from sim.experiments.robot import CONFIGS, filter_for, resolve_scenario
 from sim.run import Prepared, Variation, plan_path, prepare, run
 from sim.scenario import ConstantBiasSpec, load_scenario
@@ -94,17 +100,19 @@ def vary(prep: Prepared, seed: int) -> Variation:
 _PREPARED: dict[str, Prepared] = {}
 
 
-def prepared_scenario(scenario_path: str) -> Prepared:
-    prep = _PREPARED.get(scenario_path)
+def prepared_scenario(scenario: str) -> Prepared:
+    """The prepared scenario of a YAML path or a shipped scenario's name (cached)."""
+    prep = _PREPARED.get(scenario)
     if prep is None:
-        prep = prepare(load_scenario(scenario_path))
-        _PREPARED[scenario_path] = prep
+        prep = prepare(load_scenario(resolve_scenario(scenario, scenario)))
+        _PREPARED[scenario] = prep
     return prep
 
 
-def run_one(scenario_path: str, config: str, seed: int) -> dict[str, Any]:
-    """One Monte Carlo run: the JSON record (worker entry point)."""
-    prep = prepared_scenario(scenario_path)
+def run_one(scenario: str, config: str, seed: int) -> dict[str, Any]:
+    """One Monte Carlo run: the JSON record (worker entry point; ``scenario`` as
+    :func:`sim.experiments.cluster.scenario_ref` gives it)."""
+    prep = prepared_scenario(scenario)
     scn = prep.scenario
     var = vary(prep, seed)
     t0 = time.perf_counter()
@@ -418,6 +426,51 @@ def append_record(fh: Any, rec: dict[str, Any]) -> None:
     os.fsync(fh.fileno())
 
 
+Task = tuple[str, str, int]  # (scenario_ref, config, seed): run_one's arguments
+
+
+@contextmanager
+def _executor(
+    workers: int, scheduler: str | None, scenarios: Sequence[str]
+) -> Iterator[tuple[Executor | None, int, str]]:
+    """(executor or None to run here, runs to keep in flight, a description)."""
+    if scheduler is not None:
+        with dask_executor(scheduler, scenarios) as got:
+            yield got
+    elif workers == 1:
+        yield None, 1, "1 worker (this process)"
+    else:
+        with ProcessPoolExecutor(max_workers=workers) as ex:
+            yield ex, 4 * workers, f"{workers} worker(s)"
+
+
+def run_bounded(
+    ex: Executor,
+    todo: Iterable[Task],
+    in_flight: int,
+    done: Callable[[Task, Callable[[], dict[str, Any]]], None],
+) -> None:
+    """Submit :func:`run_one` for each task, at most ``in_flight`` pending, and call
+    ``done(task, future.result)`` as each finishes; on an interruption the pending
+    runs are cancelled."""
+    it = iter(todo)
+    pending: dict[Future[dict[str, Any]], Task] = {
+        ex.submit(run_one, *t): t for t in islice(it, in_flight)
+    }
+    try:
+        while pending:
+            fin, _ = wait(pending, return_when=FIRST_COMPLETED)
+            for f in fin:
+                t = pending.pop(f)
+                nxt = next(it, None)
+                if nxt is not None:
+                    pending[ex.submit(run_one, *nxt)] = nxt
+                done(t, f.result)
+    finally:
+        for f in pending:
+            f.cancel()
+
+
 def campaign(
     scenarios: list[Path],
     out: Path,
@@ -428,10 +481,13 @@ def campaign(
     seed0: int = 0,
     max_new: int | None = None,
     echo: bool = True,
+    scheduler: str | None = None,
 ) -> dict[str, Any]:
     """Run (or resume) the campaign; returns the summary document.
 
     ``max_new`` stops after that many new runs (used to test resumption).
+    ``scheduler``: run on the Dask cluster at that address instead of a process
+    pool (``workers`` is then ignored: the cluster's workers decide).
     """
     names = list(configs or CONFIGS)
     for n in names:
@@ -443,9 +499,10 @@ def campaign(
     jl = out / "runs.jsonl"
     done = {run_key(r) for r in read_runs(jl)}
     scn_names = {str(p): load_scenario(p).name for p in scenarios}
+    refs = {str(p): scenario_ref(p) for p in scenarios}
     # seed-major: an interrupted campaign has about as many runs in every row
     todo = [
-        (str(p), c, s)
+        (refs[str(p)], c, s)
         for s in range(seed0, seed0 + runs)
         for p in scenarios
         for c in names
@@ -453,47 +510,41 @@ def campaign(
     ]
     if max_new is not None:
         todo = todo[:max_new]
-    if echo:
-        print(
-            f"Monte Carlo: {len(scenarios)} scenario(s) × {len(names)} configuration(s) ×"
-            f" {runs} seeds ({seed0}…{seed0 + runs - 1}); {len(done)} runs already in {jl},"
-            f" {len(todo)} to go on {workers} worker(s)",
-            flush=True,
-        )
-    prog = Progress(len(todo), stream=sys.stderr if echo else open(os.devnull, "w"))  # noqa: SIM115
     failures = 0
-    with jl.open("a", encoding="utf-8") as fh:
-        if workers == 1:
+    with (
+        jl.open("a", encoding="utf-8") as fh,
+        _executor(workers, scheduler, list(refs.values())) as (ex, in_flight, on),
+    ):
+        if echo:
+            print(
+                f"Monte Carlo: {len(scenarios)} scenario(s) × {len(names)} configuration(s) ×"
+                f" {runs} seeds ({seed0}…{seed0 + runs - 1}); {len(done)} runs already in {jl},"
+                f" {len(todo)} to go on {on}",
+                flush=True,
+            )
+        prog = Progress(len(todo), stream=sys.stderr if echo else open(os.devnull, "w"))  # noqa: SIM115
+
+        def record(t: Task, result: Callable[[], dict[str, Any]]) -> None:
+            nonlocal failures
+            try:
+                append_record(fh, result())
+            except Exception:  # a failed run is logged and retried on resume
+                log.exception("Monte Carlo run %s failed; not recorded", t)
+                failures += 1
+            prog.update()
+
+        if ex is None:
             for t in todo:
-                try:
-                    append_record(fh, run_one(*t))
-                except Exception:  # a failed run is logged and retried on resume
-                    log.exception("Monte Carlo run %s failed; not recorded", t)
-                    failures += 1
-                prog.update()
+                record(t, partial(run_one, *t))
         else:
-            with ProcessPoolExecutor(max_workers=workers) as ex:
-                pending: set[Future[dict[str, Any]]] = set()
-                it = iter(todo)
-                for t in it:
-                    pending.add(ex.submit(run_one, *t))
-                    if len(pending) >= 4 * workers:
-                        break
-                while pending:
-                    fin, pending = wait(pending, return_when=FIRST_COMPLETED)
-                    for f in fin:
-                        try:
-                            append_record(fh, f.result())
-                        except Exception:  # a failed run is logged and retried on resume
-                            log.exception("a Monte Carlo run failed; not recorded")
-                            failures += 1
-                        prog.update()
-                        nxt = next(it, None)
-                        if nxt is not None:
-                            pending.add(ex.submit(run_one, *nxt))
+            run_bounded(ex, todo, in_flight, record)
     records = read_runs(jl)
-    wanted = {(scn_names[str(p)], c) for p in scenarios for c in names}
-    rows = summarize(x for x in records if (x["scenario"], x["config"]) in wanted)
+    # in the order asked for, not in the order the runs finished: the same for every executor
+    order = {(scn_names[str(p)], c): i for i, (p, c) in enumerate(product(scenarios, names))}
+    rows = sorted(
+        summarize(x for x in records if (x["scenario"], x["config"]) in order),
+        key=lambda r: order[r["scenario"], r["config"]],
+    )
     doc = {
         "experiment": "monte-carlo",
         "scenarios": [str(p) for p in scenarios],
@@ -504,7 +555,7 @@ def campaign(
         "summary": rows,
     }
     atomic_write_json(out / "summary.json", doc)
-    figure([x for x in records if (x["scenario"], x["config"]) in wanted], out)
+    figure([x for x in records if (x["scenario"], x["config"]) in order], out)
     if echo:
         print(table(rows))
         print(f"wrote {out / 'summary.json'} ({doc['runs_total']} runs in {jl})")
@@ -518,10 +569,11 @@ def main(
     runs: int = DEFAULT_RUNS,
     workers: int = 2,
     configs: list[str] | None = None,
+    scheduler: str | None = None,
 ) -> dict[str, Any]:
     paths = (
         [resolve_scenario(scenario, scenario)]
         if scenario
         else [resolve_scenario(None, s) for s in DEFAULT_SCENARIOS]
     )
-    return campaign(paths, out, runs=runs, workers=workers, configs=configs)
+    return campaign(paths, out, runs=runs, workers=workers, configs=configs, scheduler=scheduler)
