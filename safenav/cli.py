@@ -11,6 +11,8 @@ from safenav.errors import SafenavError
 
 
 def _experiment(args: argparse.Namespace) -> int:
+    if args.scheduler and (args.name != "monte-carlo" or args.networked):
+        raise SafenavError("--scheduler is for the in-process monte-carlo campaign only")
     if args.name == "beta-sweep":
         from sim.experiments import beta_sweep
 
@@ -22,8 +24,6 @@ def _experiment(args: argparse.Namespace) -> int:
         doc = robot.main(args.scenario, Path(args.out), args.configs)
         del doc
         return 0
-    if args.scheduler and (args.name != "monte-carlo" or args.networked):
-        raise SafenavError("--scheduler is for the in-process monte-carlo campaign only")
     if args.name == "monte-carlo" and args.networked:
         from sim.experiments import networked
 

@@ -116,19 +116,23 @@ def test_mismatches_name_the_worker_and_what_differs() -> None:
     assert cluster.worker_info(["robot_fig7"])["fingerprint"] == cluster.code_fingerprint()
 
 
+def _one_run_on(scheduler: str, out: Path) -> None:
+    monte_carlo.campaign(
+        [builtin_scenario("robot_fig7")],
+        out,
+        runs=1,
+        configs=["nominal"],
+        echo=False,
+        scheduler=scheduler,
+    )
+
+
 def test_scheduler_without_distributed_is_a_config_error(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     monkeypatch.setitem(sys.modules, "distributed", None)  # import fails as if not installed
     with pytest.raises(ConfigError, match=r"--scheduler: needs the Dask 'distributed' package"):
-        monte_carlo.campaign(
-            [builtin_scenario("robot_fig7")],
-            tmp_path,
-            runs=1,
-            configs=["nominal"],
-            echo=False,
-            scheduler="tcp://127.0.0.1:1",
-        )
+        _one_run_on("tcp://127.0.0.1:1", tmp_path)
 
 
 def test_unreachable_scheduler_is_a_config_error(
@@ -137,14 +141,7 @@ def test_unreachable_scheduler_is_a_config_error(
     monkeypatch.setattr(cluster, "CONNECT_TIMEOUT_S", 1.0)
     address = f"tcp://127.0.0.1:{free_port()}"  # nobody listens there
     with pytest.raises(ConfigError, match=r"--scheduler: cannot reach the Dask scheduler"):
-        monte_carlo.campaign(
-            [builtin_scenario("robot_fig7")],
-            tmp_path,
-            runs=1,
-            configs=["nominal"],
-            echo=False,
-            scheduler=address,
-        )
+        _one_run_on(address, tmp_path)
     assert not (tmp_path / "runs.jsonl").read_text()  # nothing run, nothing written
 
 
@@ -200,3 +197,9 @@ def test_bounded_submission_failures_and_interruption(monkeypatch: pytest.Monkey
             monte_carlo.run_bounded(ex, todo, 4, interrupt)
     assert len(futures) == 5  # the first 4 and the one submitted before done() raised
     assert sum(f.cancelled() for f in futures) >= 3  # queued runs were not started
+
+
+def test_scheduler_is_refused_where_it_does_nothing(capsys: pytest.CaptureFixture[str]) -> None:
+    for argv in (["robot"], ["monte-carlo", "--networked"]):
+        assert cli.main(["experiment", *argv, "--scheduler", "tcp://127.0.0.1:1"]) == 2
+        assert "--scheduler is for the in-process monte-carlo" in capsys.readouterr().err
