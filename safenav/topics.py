@@ -1,7 +1,12 @@
 """Every Zenoh key expression safenav uses, declared once, with who may use it.
 
-Keys live under ``safenav/<robot>/...`` so several robots can share one Zenoh
-network. Each topic is **one declaration** in :class:`Topics`: its key suffix,
+Keys live under ``safenav/<robot>/...`` — what one robot sends and receives —
+or, for what every robot of a site shares (the map, the forbidden zones, the
+distance field of map ∪ zones), under ``safenav/<site>/...`` (``site`` by
+default), so a fleet shares one Zenoh network and one edge: the EDF server
+computes one field per map and publishes it once for every robot. Each topic
+is **one declaration** in :class:`Topics`: its scope (robot or site), its key
+suffix,
 its message class, whether it is latched (advanced publisher with a cache,
 subscribers fetch history) or a queryable, which identities publish it (or
 answer the query) and which subscribe to it (or query it). From that one
@@ -27,14 +32,16 @@ attribute              key                                    message
 ``filter_status``      ``safenav/<r>/filter/status``          ``FilterStatus``
 ``path``               ``safenav/<r>/path``                   ``Path`` (latched)
 ``goal``               ``safenav/<r>/goal``                   ``Goal`` (latched)
-``zones``              ``safenav/<r>/zones``                  ``ZoneList`` (latched)
-``field``              ``safenav/<r>/field``                  ``FieldMsg`` (latched)
-``field_query``        ``safenav/<r>/field/query``            queryable → ``FieldMsg``
-``map``                ``safenav/<r>/map``                    ``MapMsg`` (latched)
 ``world_status``       ``safenav/<r>/sim/status``             ``WorldStatus``
-``alive(service)``     ``safenav/<r>/alive/<service>``        liveliness token
+``zones``              ``safenav/<site>/zones``               ``ZoneList`` (latched)
+``field``              ``safenav/<site>/field``               ``FieldMsg`` (latched)
+``field_query``        ``safenav/<site>/field/query``         queryable → ``FieldMsg``
+``map``                ``safenav/<site>/map``                 ``MapMsg`` (latched)
+``alive(service)``     ``safenav/<r>/alive/<service>``        liveliness token (onboard)
+``site_alive(svc)``    ``safenav/<site>/alive/<service>``     liveliness token (edge)
 ``alive_any``          ``safenav/<r>/alive/*``                liveliness wildcard
 ``all``                ``safenav/<r>/**``                     everything (recorder)
+``site_all``           ``safenav/<site>/**``                  the site's everything
 =====================  =====================================  ==================
 """
 
@@ -65,6 +72,11 @@ from safenav.messages import (
 PREFIX: Final = "safenav"
 #: Robot namespace used when none is given (``--robot``).
 DEFAULT_ROBOT: Final = "r1"
+#: The site's namespace: what every robot of the site shares (map, zones, field).
+DEFAULT_SITE: Final = "site"
+#: The edge services: one per site, serving every robot; their liveliness tokens live in
+#: the site's namespace (``Topics.site_alive``), the onboard nodes' in their robot's.
+SITE_SERVICES: Final = ("edf_server", "planner", "external_sensor")
 
 #: A robot or service name: one key chunk without any Zenoh special character.
 NAME_RE: Final = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")
@@ -129,6 +141,7 @@ class Topic(Generic[M]):
     publishers: tuple[str, ...]
     subscribers: tuple[str, ...]
     kind: Literal["topic", "latched", "queryable"] = "topic"
+    scope: Literal["robot", "site"] = "robot"
     name: str = ""
 
     def __set_name__(self, owner: type, name: str) -> None:
@@ -141,7 +154,8 @@ class Topic(Generic[M]):
     def __get__(self, obj: Topics | None, owner: type | None = None) -> Topic[M] | Key[M]:
         if obj is None:
             return self
-        key = Key(f"{obj.base}/{self.suffix}", self.message, self.name, self.latched)
+        base = obj.base if self.scope == "robot" else obj.site_base
+        key = Key(f"{base}/{self.suffix}", self.message, self.name, self.latched)
         obj.__dict__[self.name] = key  # cached: later lookups skip the descriptor
         return key
 
@@ -163,36 +177,84 @@ class Topics:
     filter_status = Topic("filter/status", FilterStatus, ("safety_filter",), ("launcher",))
     path = Topic("path", Path, ("planner",), ("path_follower", "launcher"), "latched")
     goal = Topic("goal", Goal, ("launcher",), ("planner",), "latched")
-    zones = Topic(
-        "zones", ZoneList, ("external_sensor",), ("edf_server", "planner", "launcher"), "latched"
-    )
-    field = Topic("field", FieldMsg, ("edf_server",), ("safety_filter", "launcher"), "latched")
-    field_query = Topic(
-        "field/query", FieldMsg, ("edf_server",), ("safety_filter", "launcher"), "queryable"
-    )
-    map = Topic("map", MapMsg, ("launcher",), ("planner",), "latched")
     world_status = Topic("sim/status", WorldStatus, ("sim",), ("launcher",))
+    zones = Topic(
+        "zones",
+        ZoneList,
+        ("external_sensor",),
+        ("edf_server", "planner", "launcher"),
+        "latched",
+        "site",
+    )
+    field = Topic(
+        "field", FieldMsg, ("edf_server",), ("safety_filter", "launcher"), "latched", "site"
+    )
+    field_query = Topic(
+        "field/query",
+        FieldMsg,
+        ("edf_server",),
+        ("safety_filter", "launcher"),
+        "queryable",
+        "site",
+    )
+    map = Topic("map", MapMsg, ("launcher",), ("planner",), "latched", "site")
 
-    def __init__(self, robot: str = DEFAULT_ROBOT) -> None:
+    def __init__(self, robot: str = DEFAULT_ROBOT, *, site: str = DEFAULT_SITE) -> None:
         self.robot = validate_name(robot, what="robot")
+        self.site = validate_name(site, what="site")
+        if robot == site:
+            raise ConfigError(
+                f"a robot cannot be named as its site ({site!r})", field="robot", value=robot
+            )
         self.base = f"{PREFIX}/{robot}"
+        self.site_base = f"{PREFIX}/{site}"
+        #: Every liveliness token of the site's (edge) services.
+        self.site_alive_any = f"{self.site_base}/alive/*"
         #: Every liveliness token of this robot.
         self.alive_any = f"{self.base}/alive/*"
-        #: Everything of this robot (the recorder's read-only view).
+        #: Everything of this robot (the recorder's read-only view, with ``site_all``).
         self.all = f"{self.base}/**"
+        #: Everything of the site (map, zones, field, the edge services' tokens).
+        self.site_all = f"{self.site_base}/**"
 
     def __repr__(self) -> str:
-        return f"Topics(robot={self.robot!r})"
+        return f"Topics(robot={self.robot!r}, site={self.site!r})"
 
     def __eq__(self, other: object) -> bool:
-        return isinstance(other, Topics) and other.robot == self.robot
+        return isinstance(other, Topics) and (other.robot, other.site) == (self.robot, self.site)
 
     def __hash__(self) -> int:
-        return hash(("Topics", self.robot))
+        return hash(("Topics", self.robot, self.site))
 
     def alive(self, service: str) -> str:
         """Liveliness key of ``service`` (e.g. ``"safety_filter"``) on this robot."""
         return f"{self.base}/alive/{validate_name(service, what='service')}"
+
+    def site_alive(self, service: str) -> str:
+        """Liveliness key of an edge ``service`` of the site (e.g. ``"edf_server"``)."""
+        return f"{self.site_base}/alive/{validate_name(service, what='service')}"
+
+    def token(self, service: str) -> str:
+        """The liveliness key ``service`` declares: the site's for an edge service
+        (:data:`SITE_SERVICES`), else this robot's."""
+        return self.site_alive(service) if service in SITE_SERVICES else self.alive(service)
+
+    def of_robot(self, robot: str) -> Topics:
+        """The keys of another robot of the same site."""
+        return Topics(robot, site=self.site)
+
+    def robot_of(self, key: str) -> str | None:
+        """The robot a robot-scoped key belongs to (``safenav/<r>/…``), or None."""
+        parts = key.split("/")
+        if len(parts) < 3 or parts[0] != PREFIX or parts[1] == self.site:
+            return None
+        return parts[1] if NAME_RE.fullmatch(parts[1]) else None
+
+    def every_robot(self, topic: Topic[Any]) -> str:
+        """The key expression of ``topic`` on every robot: ``safenav/*/<suffix>``."""
+        if topic.scope != "robot":
+            raise ValueError(f"{topic.name} is a site topic")
+        return f"{PREFIX}/*/{topic.suffix}"
 
     @staticmethod
     def service_of(alive_key: str) -> str:

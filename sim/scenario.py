@@ -29,6 +29,7 @@ from safenav.mapspec import MapSpec
 from safenav.messages import Zone
 from safenav.runtime.config import model_from_dict
 from safenav.runtime.stack import StackSpec
+from safenav.topics import DEFAULT_SITE
 
 Point = tuple[float, float]
 PosFloat = Annotated[float, Field(gt=0, allow_inf_nan=False)]
@@ -140,6 +141,14 @@ class SweepSpec(_Model):
     zoom: tuple[Finite, Finite, Finite, Finite] | None = None
 
 
+class RobotSpec(_Model):
+    """One robot of a fleet: its namespace, where it starts and where it goes (map frame, m)."""
+
+    name: Annotated[str, Field(pattern=r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")]
+    start: tuple[Finite, Finite]
+    goal: tuple[Finite, Finite]
+
+
 class Scenario(_Model):
     name: str
     description: str = ""
@@ -153,6 +162,9 @@ class Scenario(_Model):
     run: RunSpec = RunSpec()
     sweep: SweepSpec = SweepSpec()
     zones: list[Zone] = Field(default_factory=list)
+    #: A fleet on one edge (``safenav up``): per robot a name, start and goal. Empty: one
+    #: robot (``--robot``, default r1) from ``start`` to ``goal``.
+    robots: list[RobotSpec] = Field(default_factory=list)
     stack: StackSpec = StackSpec()
     plant: PlantSpec = SINGLE_INTEGRATOR
     monte_carlo: MonteCarloSpec = MonteCarloSpec()
@@ -165,6 +177,16 @@ class Scenario(_Model):
     def _path(self) -> Scenario:
         if self.path is not None and len(self.path) < 2:
             raise ValueError("path needs at least 2 points")
+        return self
+
+    @model_validator(mode="after")
+    def _robot_names(self) -> Scenario:
+        seen: set[str] = set()
+        for i, r in enumerate(self.robots):
+            if r.name in seen or r.name == DEFAULT_SITE:
+                why = "appears twice" if r.name in seen else "is the site's namespace"
+                raise RuleError(f"robots[{i}].name", why, r.name)
+            seen.add(r.name)
         return self
 
     @model_validator(mode="after")

@@ -277,7 +277,11 @@ class RecorderNode(NodeBase):
     def on_start(self) -> None:
         # one robot's namespace when it is given (all an access-controlled
         # router lets the recorder identity see), else every robot
-        self.subscribe(ALL if self.robot is None else self.topics.all, self._on_sample)
+        if self.robot is None:
+            self.subscribe(ALL, self._on_sample)
+        else:  # the robot's namespace and its site's
+            self.subscribe(self.topics.all, self._on_sample)
+            self.subscribe(self.topics.site_all, self._on_sample)
         if self.robot is not None:
             self.declare_alive()
 

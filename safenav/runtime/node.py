@@ -88,8 +88,9 @@ class NodeBase:
         self._handles.append(self.bus.declare_queryable(key_expr, handler))
 
     def declare_alive(self) -> None:
-        """The node's liveliness token ``alive/<SERVICE>``, undone on close."""
-        self._handles.append(self.bus.declare_liveliness(self.topics.alive(self.SERVICE)))
+        """The node's liveliness token ``alive/<SERVICE>`` (in the site's namespace for an
+        edge service, else its robot's: :meth:`Topics.token`), undone on close."""
+        self._handles.append(self.bus.declare_liveliness(self.topics.token(self.SERVICE)))
 
     def every(self, period_s: float, fn: Callable[[], None]) -> TimerHandle:
         """A periodic timer on the bus clock, cancelled on close."""

@@ -30,7 +30,8 @@ sim                pose_estimate, pose_true,            cmd_safe
                    velocity, world_status
 launcher           goal, map                            world_status, filter_status, cmd_safe,
                                                         pose_true, path, field, zones
-recorder           —                                    everything of the robot (``<robot>/**``,
+recorder           —                                    everything of the robot and its site
+                                                        (``<robot>/**``, ``<site>/**``,
                                                         read-only: the MCAP recorder)
 =================  ===================================  ==========================================
 
@@ -50,7 +51,7 @@ from dataclasses import dataclass, field
 from typing import Any, Final
 
 from safenav.security.certs import Identity
-from safenav.topics import Topics, grants
+from safenav.topics import ALIVE_ALL, Topics, grants
 
 #: Suffix under which zenoh-ext advanced publishers keep their cache and tokens.
 ADV_SUFFIX: Final = "@adv/**"
@@ -84,7 +85,7 @@ POLICY: Final[Mapping[str, Grant]] = {
         )
         for name, g in grants().items()
     },
-    "recorder": Grant(subscribes=("all",)),
+    "recorder": Grant(subscribes=("all", "site_all")),
 }
 
 _ING: Final = ["ingress"]
@@ -170,14 +171,10 @@ def grant_rules(name: str, grant: Grant, topics: Topics) -> list[dict[str, Any]]
     add("qbl-q", ["query"], _EGR, keys(grant.queryables))
     add("query", ["query"], _ING, keys(grant.queries))
     add("query-r", ["reply"], _EGR, keys(grant.queries))
-    add("alive", ["liveliness_token"], _ING, [topics.alive(name)])
-    add(
-        "alive-watch",
-        ["declare_liveliness_subscriber", "liveliness_query"],
-        _ING,
-        [topics.alive_any],
-    )
-    add("alive-see", ["liveliness_token", "reply"], _EGR, [topics.alive_any])
+    add("alive", ["liveliness_token"], _ING, [topics.token(name)])
+    watch = [topics.alive_any, topics.site_alive_any, ALIVE_ALL]
+    add("alive-watch", ["declare_liveliness_subscriber", "liveliness_query"], _ING, watch)
+    add("alive-see", ["liveliness_token", "reply"], _EGR, watch)
     for suffix, ks in grant.extra_keys.items():
         add(suffix, ["put"], _ING, ks)
     return rules

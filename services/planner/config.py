@@ -17,7 +17,8 @@ YAML (``--config FILE``)::
     republish_period_s: 1.0  # re-send the current path every N s (repairs a lost sample;
                            # the follower ignores an identical re-send); null: only on change
 
-``--scenario FILE`` reads a scenario's ``map``, ``start`` and ``goal``.
+``--scenario FILE`` reads a scenario's ``map`` and its robots' goals: the
+``robots:`` list of a fleet, else ``start`` and ``goal``.
 """
 
 from __future__ import annotations
@@ -29,6 +30,7 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from safenav.errors import ConfigError
 from safenav.mapspec import MapSpec
+from safenav.messages import Name
 from safenav.runtime.config import load_yaml_mapping, model_from_dict
 from services.edf_server.config import resolve_map_file
 from services.planner.core import PlannerParams
@@ -45,6 +47,9 @@ class PlannerConfig(BaseModel):
     map: MapSpec | None = None
     start: tuple[Finite, Finite] | None = None
     goal: tuple[Finite, Finite] | None = None
+    #: The fleet's goals by robot (a scenario's ``robots:`` list); ``start``/``goal`` are
+    #: the node's own robot's (``--robot``).
+    goals: dict[Name, tuple[Finite, Finite]] = {}
     use_pose: bool = True
     resolution_m: PosFloat = 0.05
     inflation_m: NonNegFloat = 0.35
@@ -100,7 +105,14 @@ def load_config(
         scn = load_yaml_mapping(scenario)
         if "map" not in scn:
             raise ConfigError("scenario has no map section", source=scenario, field="map")
-        data = {k: scn[k] for k in ("start", "goal") if k in scn}
+        if scn.get("robots"):
+            robots = scn["robots"]
+            if not isinstance(robots, list) or not all(isinstance(r, dict) for r in robots):
+                raise ConfigError("must be a list of {name, start, goal}", source=scenario,
+                                  field="robots")  # fmt: skip
+            data = {"goals": {r.get("name"): r.get("goal") for r in robots}}
+        else:
+            data = {k: scn[k] for k in ("start", "goal") if k in scn}
         data["map"] = scn["map"]
         source = scenario
     elif map_yaml is not None:

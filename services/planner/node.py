@@ -1,20 +1,24 @@
 """The planner node: binds :class:`PlannerCore` to a Bus and a Clock.
 
-Subscribes to ``Topics.goal`` (Goal), ``Topics.zones`` (ZoneList),
-``Topics.pose_estimate`` (Pose2D, the start) and, when the config has no map,
-``Topics.map`` (MapMsg). Publishes each new plan as ``Path`` (latched) on
-``Topics.path`` with ``plan_id`` 1, 2, …; replans when the goal, the zone set
-or the map changes (and once when the first start arrives). When no path is
+One planner serves every robot of the site: it subscribes to every robot's
+``Topics.goal`` (Goal) and ``Topics.pose_estimate`` (Pose2D, the start) —
+``safenav/*/goal``, ``safenav/*/pose/estimate`` — to the site's
+``Topics.zones`` (ZoneList) and, when the config has no map, ``Topics.map``
+(MapMsg). It publishes each robot's plans as ``Path`` (latched) on that
+robot's ``Topics.path`` with ``plan_id`` 1, 2, … per robot; it replans a robot
+when its goal changes (and once when its first start arrives), and every robot
+when the zone set or the map changes. When no path is
 found it logs the status and publishes nothing (the last path stays).
 Every ``republish_period_s`` (default 1 s; None: never) it re-sends the
 current path, byte for byte (same ``plan_id``, ``seq`` and ``stamp_s``), so
 a lost sample is repaired; the path follower ignores an identical re-send.
-Declares ``Topics.alive("planner")`` once subscribed.
+Declares the site's ``alive/planner`` token once subscribed.
 """
 
 from __future__ import annotations
 
 import logging
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -24,7 +28,7 @@ from safenav.field import DistanceField
 from safenav.maps import OccupancyMap
 from safenav.messages import Goal, MapMsg, Path, Pose2D, ZoneList, decode, encode
 from safenav.runtime.node import NodeBase
-from safenav.topics import DEFAULT_ROBOT
+from safenav.topics import DEFAULT_ROBOT, Topics
 from services.mapspec import StaticMap, load_static_map
 from services.planner.config import PlannerConfig
 from services.planner.core import XY, PlannerCore, PlanResult
@@ -46,8 +50,24 @@ def occupancy_from_msg(msg: MapMsg) -> OccupancyMap:
     return OccupancyMap(grid, msg.resolution_m, (msg.origin[0], msg.origin[1]), unknown)
 
 
+@dataclass
+class _Robot:
+    """What the planner knows of one robot and what it last planned for it."""
+
+    topics: Topics
+    goal: XY | None = None
+    start: XY | None = None
+    pose: XY | None = None
+    plan_id: int = 0
+    payload: bytes | None = None
+    last_result: PlanResult | None = None
+
+
 class PlannerNode(NodeBase):
-    """Planner on ``bus`` for ``robot``; ``static_map`` overrides loading ``config.map``."""
+    """Planner on ``bus`` for every robot of the site; ``static_map`` overrides loading
+    ``config.map``. ``robot`` is the robot the config's fixed ``start``/``goal`` are for;
+    ``config.goals`` gives the fleet's goals by robot; any other robot that publishes a
+    goal (``safenav/<r>/goal``) is planned for as well."""
 
     SERVICE = SERVICE
 
@@ -65,32 +85,53 @@ class PlannerNode(NodeBase):
         if static_map is None and config.map is not None:
             static_map = load_static_map(config.map)
         self._static_map = static_map
-        self.goal: XY | None = config.goal
-        self.pose: XY | None = None
-        self.plan_id = 0
-        self.last_result: PlanResult | None = None
+        self.robots: dict[str, _Robot] = {}
+        if config.goal is not None or config.start is not None or not config.goals:
+            self._robot(robot).goal, self._robot(robot).start = config.goal, config.start
+        for name, goal in config.goals.items():
+            self._robot(name).goal = goal
         self.failures = 0
         self.rejected = 0
         self.republished = 0
-        self._payload: bytes | None = None
 
-    def start_point(self) -> XY | None:
-        """The start used for the next plan: the pose estimate, else the fixed start."""
-        if self.config.use_pose and self.pose is not None:
-            return self.pose
-        return self.config.start
+    def _robot(self, name: str) -> _Robot:
+        r = self.robots.get(name)
+        if r is None:
+            r = self.robots[name] = _Robot(self.topics.of_robot(name))
+        return r
+
+    # the default robot's state (the single-robot stack)
+    @property
+    def goal(self) -> XY | None:
+        return self._robot(self.topics.robot).goal
+
+    @property
+    def plan_id(self) -> int:
+        return self._robot(self.topics.robot).plan_id
+
+    @property
+    def last_result(self) -> PlanResult | None:
+        return self._robot(self.topics.robot).last_result
+
+    def start_point(self, name: str | None = None) -> XY | None:
+        """The start of a robot's next plan: its pose estimate, else its fixed start."""
+        r = self._robot(name or self.topics.robot)
+        if self.config.use_pose and r.pose is not None:
+            return r.pose
+        return r.start
 
     def on_start(self) -> None:
-        """Subscribe, plan if possible, declare liveliness."""
+        """Subscribe (every robot's goal and pose), plan if possible, declare liveliness."""
+        t = self.topics
         if self._static_map is not None:
             self.core.set_map(self._static_map.field)
         else:
-            self.subscribe(self.topics.map, self._on_map, history=True)
-        self.subscribe(self.topics.goal, self._on_goal, history=True)
-        self.subscribe(self.topics.zones, self._on_zones, history=True)
+            self.subscribe(t.map, self._on_map, history=True)
+        self.subscribe(t.every_robot(Topics.goal), self._on_goal, history=True)
+        self.subscribe(t.zones, self._on_zones, history=True)
         if self.config.use_pose:
-            self.subscribe(self.topics.pose_estimate, self._on_pose)
-        self.replan("start")
+            self.subscribe(t.every_robot(Topics.pose_estimate), self._on_pose)
+        self.replan_all("start")
         period = self.config.republish_period_s
         if period is not None:
             self.every(period, self._republish)
@@ -98,36 +139,43 @@ class PlannerNode(NodeBase):
 
     # --- planning -------------------------------------------------------------------
 
-    def replan(self, reason: str) -> PlanResult | None:
-        """Plan now if map, start and goal are known; publish on success."""
-        start, goal = self.start_point(), self.goal
+    def replan_all(self, reason: str) -> None:
+        """Plan for every known robot (the map or the zones changed)."""
+        for name in sorted(self.robots):
+            self.replan(reason, name)
+
+    def replan(self, reason: str, name: str | None = None) -> PlanResult | None:
+        """Plan now for robot ``name`` (default: the node's robot) if map, start and goal are
+        known; publish on success."""
+        name = name or self.topics.robot
+        r = self._robot(name)
+        start, goal = self.start_point(name), r.goal
         if self._closed or not self.core.has_map or start is None or goal is None:
-            log.debug("replan (%s) skipped: map/start/goal missing", reason)
+            log.debug("replan of %s (%s) skipped: map/start/goal missing", name, reason)
             return None
         result = self.core.plan(start, goal)
-        self.last_result = result
+        r.last_result = result
         if not result.ok:
             self.failures += 1
             log.warning(
-                "no path (%s) from %s to %s: %s; keeping the last path",
+                "%s: no path (%s) from %s to %s: %s; keeping the last path",
+                name,
                 reason,
                 start,
                 goal,
                 result.status,
             )
             return result
-        self.plan_id += 1
+        r.plan_id += 1
         msg = Path(
-            poses=list(result.poses),
-            plan_id=self.plan_id,
-            seq=self.plan_id,
-            stamp_s=self.clock.now(),
+            poses=list(result.poses), plan_id=r.plan_id, seq=r.plan_id, stamp_s=self.clock.now()
         )
-        self._payload = encode(msg)
-        self.bus.publish_latched(self.topics.path, self._payload)
+        r.payload = encode(msg)
+        self.bus.publish_latched(r.topics.path, r.payload)
         log.info(
-            "path %d (%s): %d poses, cost %.2f%s",
-            self.plan_id,
+            "%s: path %d (%s): %d poses, cost %.2f%s",
+            name,
+            r.plan_id,
             reason,
             len(result.poses),
             result.cost,
@@ -136,10 +184,12 @@ class PlannerNode(NodeBase):
         return result
 
     def _republish(self) -> None:
-        if self._closed or self._payload is None:
+        if self._closed:
             return
-        self.republished += 1
-        self.bus.publish_latched(self.topics.path, self._payload)
+        for r in self.robots.values():
+            if r.payload is not None:
+                self.republished += 1
+                self.bus.publish_latched(r.topics.path, r.payload)
 
     # --- callbacks ------------------------------------------------------------------
 
@@ -154,22 +204,24 @@ class PlannerNode(NodeBase):
             self._reject("map", exc)
             return
         self.core.set_map(DistanceField.from_map(occ))
-        self.replan("map")
+        self.replan_all("map")
 
-    def _on_goal(self, _key: str, payload: bytes) -> None:
+    def _on_goal(self, key: str, payload: bytes) -> None:
+        name = self.topics.robot_of(key)
         try:
             msg = decode(payload, Goal)
         except MessageError as exc:
             self._reject("goal", exc)
             return
-        if msg.frame != "map":
-            self._reject("goal", MessageError(f"frame {msg.frame!r} is not 'map'"))
+        if name is None or msg.frame != "map":
+            self._reject("goal", MessageError(f"frame {msg.frame!r} is not 'map' ({key})"))
             return
+        r = self._robot(name)
         goal = (msg.x_m, msg.y_m)
-        if goal == self.goal and self.last_result is not None and self.last_result.ok:
+        if goal == r.goal and r.last_result is not None and r.last_result.ok:
             return
-        self.goal = goal
-        self.replan("goal")
+        r.goal = goal
+        self.replan("goal", name)
 
     def _on_zones(self, _key: str, payload: bytes) -> None:
         try:
@@ -178,15 +230,19 @@ class PlannerNode(NodeBase):
             self._reject("zones", exc)
             return
         if self.core.set_zones(msg.zones):
-            self.replan("zones")
+            self.replan_all("zones")
 
-    def _on_pose(self, _key: str, payload: bytes) -> None:
+    def _on_pose(self, key: str, payload: bytes) -> None:
+        name = self.topics.robot_of(key)
+        if name is None:
+            return
         try:
             msg = decode(payload, Pose2D)
         except MessageError as exc:
             self._reject("pose", exc)
             return
-        first = self.pose is None
-        self.pose = (msg.x_m, msg.y_m)
-        if first and (self.last_result is None or not self.last_result.ok):
-            self.replan("first pose")
+        r = self._robot(name)
+        first = r.pose is None
+        r.pose = (msg.x_m, msg.y_m)
+        if first and (r.last_result is None or not r.last_result.ok):
+            self.replan("first pose", name)

@@ -35,7 +35,7 @@ from safenav.messages import (
 from safenav.procs import ProcessGroup, free_port, wait_port
 from safenav.security.certs import init_certs, load_identity
 from safenav.security.zenoh_config import tls_entries
-from safenav.topics import Topics
+from safenav.topics import ALIVE_ALL, Topics
 from sim.scenario import builtin_scenario
 
 pytestmark = [pytest.mark.network, pytest.mark.slow, pytest.mark.timeout(180)]
@@ -132,7 +132,7 @@ def stack(tmp_path_factory: pytest.TempPathFactory) -> Iterator[SecureStack]:
         monitor.subscribe(T.filter_status, heard.add(FilterStatus, heard.status))
 
         def all_alive() -> bool:
-            keys = monitor.liveliness_get(T.alive_any, timeout_s=1.0) if monitor else []
+            keys = monitor.liveliness_get(ALIVE_ALL, timeout_s=1.0) if monitor else []
             return {Topics.service_of(k) for k in keys} >= set(SERVICES)
 
         if not _wait(all_alive, 60.0):
@@ -238,7 +238,7 @@ def test_a_valid_certificate_of_the_wrong_identity_cannot_drive_the_robot(
         assert recent
         assert all(math.hypot(c.vx_mps, c.vy_mps) < 5.0 for c in recent)
         assert not stack.group.dead()
-        alive = stack.monitor.liveliness_get(T.alive_any, timeout_s=1.0)
+        alive = stack.monitor.liveliness_get(ALIVE_ALL, timeout_s=1.0)
         assert {Topics.service_of(k) for k in alive} >= set(SERVICES)
     finally:
         rogue.close()
@@ -249,7 +249,7 @@ def test_a_wrong_identity_cannot_impersonate_a_service_liveliness(stack: SecureS
     try:
         rogue.declare_liveliness(T.alive("path_follower"))
         time.sleep(0.5)
-        alive = stack.monitor.liveliness_get(T.alive_any, timeout_s=1.0)
+        alive = stack.monitor.liveliness_get(ALIVE_ALL, timeout_s=1.0)
         assert "path_follower" not in {Topics.service_of(k) for k in alive}
     finally:
         rogue.close()

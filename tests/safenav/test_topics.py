@@ -35,7 +35,8 @@ def test_wildcards_cover_the_liveliness_keys() -> None:
     t = Topics(robot="r1")
     assert intersects(t.alive_any, t.alive("planner"))
     assert intersects(ALIVE_ALL, t.alive("planner"))
-    assert intersects(t.all, t.field_query)
+    assert intersects(t.site_all, t.field_query)
+    assert intersects(ALIVE_ALL, t.site_alive("planner"))
 
 
 @pytest.mark.parametrize("bad", ["", "r/1", "r*", "r$1", "r#", "a b", "-x", "x" * 65, "r?"])
@@ -59,7 +60,8 @@ def test_one_table_declares_every_topic_its_message_and_its_users() -> None:
     t = Topics("r4")
     for spec in declared:
         key = getattr(t, spec.name)
-        assert key == f"safenav/r4/{spec.suffix}"
+        ns = "r4" if spec.scope == "robot" else "site"
+        assert key == f"safenav/{ns}/{spec.suffix}"
         assert key.message is spec.message
         assert spec.message in REGISTRY.values()  # every topic carries a registered message
         assert spec.publishers

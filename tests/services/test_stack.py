@@ -52,7 +52,7 @@ def test_a_zone_from_the_sensor_reaches_the_field_and_the_path(
     assert fields[-1].version == 2
     assert DistanceField.from_bytes(fields[-1].data).query(4.3, 3.0)[0] < 0.21
     assert paths[-1].plan_id == 2
-    assert sorted(Topics.service_of(k) for k in robot.liveliness_get(T.alive_any)) == [
+    assert sorted(Topics.service_of(k) for k in robot.liveliness_get(T.site_alive_any)) == [
         "edf_server",
         "external_sensor",
         "planner",

@@ -45,7 +45,7 @@ def test_publishes_a_latched_field_and_declares_liveliness(
     client.subscribe(T.field, lambda _k, p: got.append(p), history=True)  # late joiner
     net.clock.advance(0.0)
     assert [m.version for m in _fields(got)] == [10]
-    assert client.liveliness_get(T.alive_any) == [T.alive("edf_server")]
+    assert client.liveliness_get(T.site_alive_any) == [T.site_alive("edf_server")]
     field = DistanceField.from_bytes(_fields(got)[0].data)
     assert field.query(3.0, 2.9)[0] == pytest.approx(0.3, abs=1e-6)  # 0.3 m above the wall
 
@@ -97,7 +97,7 @@ def test_a_timed_zone_leaves_the_field_when_it_expires(
 def test_close_withdraws_the_liveliness_token(net: MemoryNetwork, node: EdfServerNode) -> None:
     node.close()
     node.close()
-    assert net.bus("x").liveliness_get(T.alive_any) == []
+    assert net.bus("x").liveliness_get(T.site_alive_any) == []
 
 
 def test_a_ros_map_file_and_zones_share_one_grid(net: MemoryNetwork, tmp_path: Path) -> None:

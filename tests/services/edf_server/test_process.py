@@ -38,7 +38,7 @@ def test_serves_the_field_and_stops_on_sigterm(
         version = decode(replies[0], FieldMsg).version
         assert kit.wait_for(lambda: bool(latched))
         assert decode(latched[0], FieldMsg).version == version
-        assert kit.wait_for(lambda: bus.liveliness_get(topics.alive_any) != [])
+        assert kit.wait_for(lambda: bus.liveliness_get(topics.site_alive_any) != [])
         assert kit.sigterm(proc) == 0
     finally:
         bus.close()

@@ -50,12 +50,12 @@ def test_the_first_field_waits_for_the_zone_list_and_for_at_most_zone_wait_s(
     net.clock.run_until(4.9)  # no external sensor: nothing yet, no query answered
     assert got == []
     assert probe.query(T.field_query) == []
-    assert probe.liveliness_get(T.alive_any) == []
+    assert probe.liveliness_get(T.site_alive_any) == []
     net.clock.run_until(5.1)
     assert edf.ready_reason == "timeout"
     assert {m.version for m in got} == {1}
     assert len(probe.query(T.field_query)) == 1
-    assert probe.liveliness_get(T.alive_any) == [T.alive("edf_server")]
+    assert probe.liveliness_get(T.site_alive_any) == [T.site_alive("edf_server")]
 
 
 def test_edf_server_restarted_while_a_zone_is_active_filter_never_loses_the_zone(

@@ -48,11 +48,11 @@ def test_publishes_on_every_change_and_every_period(net: MemoryNetwork) -> None:
     assert [t for t, _ in changes] == pytest.approx([0.0, 1.5, 2.25, 4.5], abs=1e-5)
     periodic = [t for t, _ in got if abs(t - round(t)) < 1e-9 and t > 0]
     assert periodic == [1.0, 2.0, 3.0, 4.0, 5.0]
-    assert net.bus("x").liveliness_get(T.alive_any) == [T.alive("external_sensor")]
+    assert net.bus("x").liveliness_get(T.site_alive_any) == [T.site_alive("external_sensor")]
     node.close()
     net.clock.run_until(8.0)
     assert got[-1][0] == pytest.approx(5.0)
-    assert net.bus("x").liveliness_get(T.alive_any) == []
+    assert net.bus("x").liveliness_get(T.site_alive_any) == []
 
 
 def test_a_shared_t0_shifts_the_timeline(net: MemoryNetwork) -> None:

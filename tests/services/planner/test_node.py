@@ -42,7 +42,7 @@ def test_plans_the_fixed_task_and_replans_on_zone_and_goal_changes(
     got = _recorder(net)
     net.clock.advance(0.0)
     assert [p.plan_id for p in _paths(got)] == [1]
-    assert net.bus("x").liveliness_get(T.alive_any) == [T.alive("planner")]
+    assert net.bus("x").liveliness_get(T.site_alive_any) == [T.site_alive("planner")]
 
     sensor = net.bus("sensor")
     sensor.publish_latched(T.zones, encode(ZoneList(zones=[CRATE])))
