@@ -47,7 +47,7 @@ import math
 import struct
 import zlib
 from collections.abc import Iterable
-from typing import Any
+from typing import Any, NamedTuple
 
 import msgpack
 import numpy as np
@@ -58,7 +58,7 @@ from scipy import ndimage
 from safenav.errors import FieldFormatError
 from safenav.maps import OccupancyMap, grid_shape_for_bounds
 
-__all__ = ["FORMAT_VERSION", "MAGIC", "DistanceField"]
+__all__ = ["FORMAT_VERSION", "MAGIC", "DistanceField", "KernelTables"]
 
 MAGIC = b"SNDF"
 FORMAT_VERSION = 2
@@ -88,6 +88,71 @@ _NAN_RESULT: tuple[float, tuple[float, float]] = (math.nan, (0.0, 0.0))
 
 def _same_float(a: float, b: float, scale: float) -> bool:
     return abs(a - b) <= 1e-9 * max(1.0, abs(scale))
+
+
+#: Columns of :attr:`KernelTables.meta` (one row per child field).
+META_COLS = (
+    "kind",
+    "x0",
+    "y0",
+    "inv_r",
+    "r",
+    "nx",
+    "ny",
+    "nxv",
+    "xmin",
+    "ymin",
+    "xmax",
+    "ymax",
+    "diag",
+)
+KIND_OCCUPANCY = 0.0
+KIND_POLYGONS = 1.0
+
+
+class KernelTables(NamedTuple):
+    """A field's query tables as flat arrays, for compiled kernels (``robot.safety_filter.fast``).
+
+    One row of ``meta`` and ``offs`` per child: one for a plain field, a union's
+    children in order. ``meta`` (float64, nchild × 13, columns :data:`META_COLS`):
+    kind (0 occupancy, 1 polygons), the grid (origin, 1/r, r, nx, ny, nx + 1), the
+    box bounds and the box diagonal. ``offs`` (int64, nchild × 5): where the child's
+    part starts in ``cells``, ``codes``, ``segs`` (rows), ``ptr`` and ``idx``, the
+    children's query tables concatenated: ``cells`` (uint8, 1 = occupied) and
+    ``codes`` (int64 vertex codes) of occupancy children, ``segs`` (float64, n × 11),
+    ``ptr`` (int64 CSR) and ``idx`` (int32) of polygon children. All C-contiguous
+    and writeable, so that one compiled signature serves every field.
+
+    ``lipschitz_defect_m`` (m) is a bound L with ``d(q) ≥ d(p) − ‖p − q‖ − L``
+    wherever ``d(p) > L + ‖p − q‖``: polygon fields are exact (L = their margin, a
+    rounding tolerance); an occupancy field overestimates the distance by at most
+    its margin 0.54 r and never underestimates it in free space, so L = r bounds it
+    with room to spare; a union takes the largest of its children's.
+    """
+
+    meta: FloatArray
+    offs: npt.NDArray[np.int64]
+    cells: npt.NDArray[np.uint8]
+    codes: npt.NDArray[np.int64]
+    segs: FloatArray
+    ptr: npt.NDArray[np.int64]
+    idx: npt.NDArray[np.int32]
+    lipschitz_defect_m: float
+    #: The seven arrays above in order, as the kernels take them.
+    arrays: tuple[
+        FloatArray,
+        npt.NDArray[np.int64],
+        npt.NDArray[np.uint8],
+        npt.NDArray[np.int64],
+        FloatArray,
+        npt.NDArray[np.int64],
+        npt.NDArray[np.int32],
+    ]
+
+
+def _flat(a: npt.ArrayLike, dtype: type) -> npt.NDArray[Any]:
+    out: npt.NDArray[Any] = np.ascontiguousarray(a, dtype=dtype)
+    return out if out.flags.writeable else out.copy()
 
 
 class DistanceField:
@@ -124,6 +189,7 @@ class DistanceField:
         self._body: bytes | None = None
         self._obj: dict[str, Any] | None = None
         self._dgrid: FloatArray | None = None
+        self._ktables: KernelTables | None = None
 
     # ------------------------------------------------------------------ build
     @classmethod
@@ -313,6 +379,13 @@ class DistanceField:
         dist = math.sqrt(ox * ox + oy * oy)
         return d_in - dist, (ox / dist, oy / dist)
 
+    def kernel_tables(self) -> KernelTables:
+        """The query tables as flat arrays for compiled kernels (built once, cached)."""
+        if self._ktables is None:
+            children = self._children if isinstance(self, _UnionField) else [self]
+            self._ktables = _kernel_tables(children)
+        return self._ktables
+
     @property
     def distance_grid(self) -> FloatArray:
         """Signed distance (m) at every cell centre, shape ``(ny, nx)`` (for plots)."""
@@ -416,6 +489,70 @@ class DistanceField:
             f"{type(self).__name__}(shape={self.shape}, resolution={self.resolution}, "
             f"origin={self.origin}, margin={self.margin:.3g})"
         )
+
+
+def _kernel_tables(children: list[DistanceField]) -> KernelTables:
+    meta = np.zeros((len(children), len(META_COLS)))
+    offs = np.zeros((len(children), 5), dtype=np.int64)
+    cells: list[npt.NDArray[np.uint8]] = []
+    codes: list[npt.NDArray[np.int64]] = []
+    segs: list[FloatArray] = []
+    ptrs: list[npt.NDArray[np.int64]] = []
+    idxs: list[npt.NDArray[np.int32]] = []
+    sizes = [0, 0, 0, 0, 0]
+    lip = 0.0
+    for c, f in enumerate(children):
+        ny, nx = f.shape
+        xmin, ymin, xmax, ymax = f.bounds
+        kind = KIND_OCCUPANCY if isinstance(f, _OccupancyField) else KIND_POLYGONS
+        r = f.resolution
+        meta[c] = (
+            kind,
+            f.origin[0],
+            f.origin[1],
+            1.0 / r,
+            r,
+            nx,
+            ny,
+            nx + 1,
+            xmin,
+            ymin,
+            xmax,
+            ymax,
+            f._diag,
+        )
+        offs[c] = sizes
+        if isinstance(f, _OccupancyField):
+            cells.append(_flat(f._cells, np.uint8))
+            codes.append(_flat(f._codes, np.int64))
+            sizes[0] += len(cells[-1])
+            sizes[1] += len(codes[-1])
+            lip = max(lip, r)
+        else:
+            assert isinstance(f, _PolygonField)
+            segs.append(_flat(f._segs, np.float64).reshape(-1, _SEG_COLS))
+            ptrs.append(_flat(f._ptr, np.int64))
+            idxs.append(_flat(f._idx, np.int32))
+            sizes[2] += len(segs[-1])
+            sizes[3] += len(ptrs[-1])
+            sizes[4] += len(idxs[-1])
+            lip = max(lip, f.margin)
+
+    def cat(parts: list[npt.NDArray[Any]], dtype: type, shape: tuple[int, ...]) -> Any:
+        if not parts:
+            return np.zeros(shape, dtype=dtype)
+        return parts[0] if len(parts) == 1 else np.ascontiguousarray(np.concatenate(parts))
+
+    arrays = (
+        meta,
+        offs,
+        cat(cells, np.uint8, (0,)),
+        cat(codes, np.int64, (0,)),
+        cat(segs, np.float64, (0, _SEG_COLS)),
+        cat(ptrs, np.int64, (0,)),
+        cat(idxs, np.int32, (0,)),
+    )
+    return KernelTables(*arrays, lip, arrays)
 
 
 # ---------------------------------------------------------------- occupancy
