@@ -233,20 +233,40 @@ def gate(
     yet) nothing is known: the candidate whose path keeps the largest field
     distance (the longest of equals) is applied, not certified — the
     filter's command when it leads away, braking when it heads in.
+
+    Compiled (:func:`robot.safety_filter.fast.gate`: the same samples, the same
+    decisions; samples the field's Lipschitz bound proves clear are not queried).
     """
-    best: tuple[float, tuple[float, float], float] | None = None
-    for s in (*SCALES, 0.0):
-        cand = (s * float(u[0]), s * float(u[1]))
-        if 0.0 < s < 1.0 and math.hypot(*cand) < 1e-6:
-            continue
-        c, d_min = clearance_m(
-            field, xy_m, cand, eps_m=eps_m, gamma_m=gamma_m, v_now=v_now, model=model
-        )
-        if c >= 0.0:
-            return Gate(cand, s, True)
-        if best is None or d_min > best[0] + 1e-9:
-            best = (d_min, cand, s)
-    if certified_before:
-        return Gate((0.0, 0.0), 0.0, True)
-    assert best is not None
-    return Gate(best[1], best[2], False)
+    from robot.safety_filter import fast  # noqa: PLC0415 (numba: loaded on first use)
+
+    tables = field.kernel_tables()
+    amax = model.accel_max_mps2
+    u0, u1, s, cert = fast.gate(
+        tables.arrays,
+        tables.lipschitz_defect_m,
+        float(field.margin),
+        float(xy_m[0]),
+        float(xy_m[1]),
+        float(u[0]),
+        float(u[1]),
+        float(eps_m),
+        float(gamma_m),
+        float(v_now[0]),
+        float(v_now[1]),
+        float(model.dt_s),
+        float(model.tau_s),
+        math.nan if amax is None else float(amax),
+        amax is not None,
+        bool(certified_before),
+        _SCALES_ARRAY,
+        SPACING_M,
+        ALLOW_REL,
+        ALLOW_ABS_M,
+        math.nan,
+    )
+    if s < 0.0:
+        raise FloatingPointError("braking check: path too long to sample")
+    return Gate((u0, u1), s, bool(cert))
+
+
+_SCALES_ARRAY = np.array(SCALES, dtype=np.float64)

@@ -91,7 +91,8 @@ the penalty in two phases (least total slack exactly, then the QP with the
 slack bounded by it, no penalty term), because the ρ = 1e4 linear cost made
 OSQP fail on most cases that need slack; it differs from the ρ problem only
 where λ* > ρ, and then uses *less* slack (more cautious). :func:`solve_halfplanes`
-solves the half-plane-set filter exactly by active-set enumeration.
+solves the half-plane-set filter exactly by active-set enumeration (compiled,
+:mod:`robot.safety_filter.fast`).
 
 No function here raises on numeric input: NaN/inf in the inputs gives
 ``INVALID_INPUT`` and ``u = 0``; an unexpected failure gives
@@ -101,8 +102,6 @@ No function here raises on numeric input: NaN/inf in the inputs gives
 from __future__ import annotations
 
 import enum
-import functools
-import itertools
 import logging
 import math
 from collections.abc import Sequence
@@ -111,7 +110,6 @@ from typing import Literal, NamedTuple
 
 import numpy as np
 import numpy.typing as npt
-import scipy.optimize
 
 from robot.safety_filter.osqp_backend import PolygonQp
 from safenav.errors import ConfigError
@@ -517,7 +515,7 @@ def _refine_vertex(
 
     δ_i = max(0, c_i − ∇d_i·v + βτ(v)) (v from phase 1, total ≤ S* + tol);
     the set ``{∇d_i·u − βτ(u) ≥ c_i − δ_i, u ∈ P}`` is a half-plane set
-    containing v, projected exactly by :func:`_halfplanes_impl` (hard, no
+    containing v, projected exactly by the compiled half-plane solver (hard, no
     slack). Every point of it needs at most the slacks δ_i; it is the set of
     least total slack when m = 1. Returns v if the projection finds nothing.
     """
@@ -525,35 +523,46 @@ def _refine_vertex(
     need = np.maximum(0.0, c_arr - g_arr @ va + p.beta * qp.poly_norm(va))
     A, b = qp.halfplanes(g_arr, c_arr - need - 1e-12 * (1.0 + np.abs(c_arr)), p.beta, p.v_max_mps)
     with np.errstate(all="ignore"):
-        res = _halfplanes_impl(np.array(r), A, b, _HARD_PARAMS, False)
-    if res.status is FilterStatus.INFEASIBLE:
+        st, u1, u2, _, _ = _halfplanes_fast(r, A, b, rho=1.0, v_max=None, slack=False)
+    if STATUS_BY_CODE[st] is not FilterStatus.ACTIVE and STATUS_BY_CODE[st] is not FilterStatus.OK:
         return v
-    return float(res.u[0]), float(res.u[1])
-
-
-#: Parameters for the hard half-plane projection of phase 2 (only v_max = None is read).
-_HARD_PARAMS = RcbfParams(epsilon=0.0, beta=0.0, gamma=0.0, alpha=1.0)
+    return u1, u2
 
 
 # ---------------------------------------------------------------------------
-# Half-plane sets: exact active-set enumeration.
+# Half-plane sets: exact active-set enumeration (compiled, robot.safety_filter.fast).
+
+#: FilterStatus of each status code of the compiled kernels (robot.safety_filter.fast).
+STATUS_BY_CODE = (
+    FilterStatus.OK,
+    FilterStatus.ACTIVE,
+    FilterStatus.RELAXED,
+    FilterStatus.INFEASIBLE,
+    FilterStatus.INVALID_INPUT,
+    FilterStatus.SOLVER_ERROR,
+)
 
 
-@functools.lru_cache(maxsize=64)
-def _combos(k: int) -> tuple[npt.NDArray[np.intp], npt.NDArray[np.intp]]:
-    pairs = np.array(list(itertools.combinations(range(k), 2)), dtype=np.intp).reshape(-1, 2)
-    triples = np.array(list(itertools.combinations(range(k), 3)), dtype=np.intp).reshape(-1, 3)
-    return pairs, triples
-
-
-def _line_circle(e: FloatArray, f: FloatArray, radius: float) -> FloatArray:
-    """Both intersections of lines ``e·u = f`` (rows) with ‖u‖ = radius (NaN if none)."""
-    ee = np.einsum("ij,ij->i", e, e)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        foot = (f / ee)[:, None] * e
-        half = np.sqrt(radius * radius - f * f / ee)
-        perp = np.stack((-e[:, 1], e[:, 0]), axis=1) / np.sqrt(ee)[:, None]
-    return np.concatenate((foot + half[:, None] * perp, foot - half[:, None] * perp))
+def halfplane_inputs(
+    u_ref: Sequence[float] | FloatArray,
+    A: Sequence[Sequence[float]] | FloatArray,
+    b: Sequence[float] | FloatArray,
+) -> tuple[tuple[float, float], FloatArray, FloatArray] | None:
+    """``(r, A, b)`` checked for :func:`solve_halfplanes` (A k × 2, all finite), or None."""
+    r = _read2(u_ref)
+    if r is None:
+        return None
+    try:
+        with np.errstate(all="ignore"):
+            Am = np.asarray(A, dtype=np.float64)
+            bv = np.asarray(b, dtype=np.float64).reshape(-1)
+    except (TypeError, ValueError, OverflowError):
+        return None
+    if Am.ndim != 2 or Am.shape[1] != 2 or Am.shape[0] != bv.shape[0]:
+        return None
+    if not (np.all(np.isfinite(Am)) and np.all(np.isfinite(bv))):
+        return None
+    return r, Am, bv
 
 
 def solve_halfplanes(
@@ -581,143 +590,66 @@ def solve_halfplanes(
     the line (aᵢ − aⱼ)·u = bᵢ − bⱼ), three (the 3 × 3 system aᵢ·u + δ = bᵢ);
     with the circle: V·r̂, V·(r + ρaᵢ)/‖·‖, and the circle's intersections
     with the lines above — gives a finite candidate list containing the
-    optimum, so the feasible candidate of least F is exact. Shortcut: the hard
-    problem (δ = 0 candidates only, O(k²) candidates × k rows) is solved first;
+    optimum, so the feasible candidate of least F is exact. The enumeration
+    runs on a working set of rows grown by the most violated row until its
+    optimum violates no other row (then it is the optimum of all rows: the
+    working set's problem is a relaxation), so it costs a few small
+    enumerations instead of O(k⁴). The hard problem (δ = 0) is solved first;
     if it is feasible and its KKT multipliers (non-negative least squares over
     the active rows and the disc) sum to at most ρ, it is the slack problem's
-    optimum too (the penalty is exact) and the O(k⁴) slack enumeration is
-    skipped. The δ > 0 candidates are always skipped when slack is False.
+    optimum too (the penalty is exact). Compiled (robot.safety_filter.fast);
+    the numpy enumeration it replaced is ``robot.safety_filter.reference``.
     Status: OK (u = u_ref), ACTIVE, RELAXED
     (δ > 1e-9 m/s), INFEASIBLE (slack=False and no feasible u: u = 0),
     INVALID_INPUT. ``h`` is NaN; ``residual = minᵢ(aᵢ·u − bᵢ)``.
     """
-    r = _read2(u_ref)
-    if r is None:
+    args = halfplane_inputs(u_ref, A, b)
+    if args is None:
         return _invalid()
+    r, Am, bv = args
     try:
-        with np.errstate(all="ignore"):
-            Am = np.asarray(A, dtype=np.float64)
-            bv = np.asarray(b, dtype=np.float64).reshape(-1)
-    except (TypeError, ValueError, OverflowError):
-        return _invalid()
-    if Am.ndim != 2 or Am.shape[1] != 2 or Am.shape[0] != bv.shape[0]:
-        return _invalid()
-    if not (np.all(np.isfinite(Am)) and np.all(np.isfinite(bv))):
-        return _invalid()
-    try:
-        with np.errstate(all="ignore"):
-            return _halfplanes_impl(np.array(r), Am, bv, params, slack)
+        st, u1, u2, dl, res = _halfplanes_fast(
+            r, Am, bv, rho=params.slack_weight, v_max=params.v_max_mps, slack=slack
+        )
     except Exception:
         _log.exception("half-plane solve failed")
         return _stop(FilterStatus.SOLVER_ERROR)
+    status = STATUS_BY_CODE[st]
+    if status in (FilterStatus.INFEASIBLE, FilterStatus.SOLVER_ERROR):
+        return _stop(status)
+    return FilterResult(np.array((u1, u2)), dl, status, math.nan, 0.0, res)
 
 
-def _halfplanes_impl(
-    r: FloatArray, A: FloatArray, b: FloatArray, p: RcbfParams, use_slack: bool
-) -> FilterResult:
-    if use_slack and A.shape[0] > 2:
-        hard = _halfplanes_enumerate(r, A, b, p, use_slack=False)
-        if hard.status != FilterStatus.INFEASIBLE and _penalty_exact(r, hard.u, A, b, p):
-            return hard
-    return _halfplanes_enumerate(r, A, b, p, use_slack=use_slack)
+def _halfplanes_fast(
+    r: tuple[float, float],
+    A: FloatArray,
+    b: FloatArray,
+    *,
+    rho: float,
+    v_max: float | None,
+    slack: bool,
+) -> tuple[int, float, float, float, float]:
+    from robot.safety_filter import fast  # noqa: PLC0415 (numba: loaded on first use)
 
-
-def _penalty_exact(
-    r: FloatArray, u: FloatArray, A: FloatArray, b: FloatArray, p: RcbfParams
-) -> bool:
-    """True if the hard optimum ``u`` is also the optimum with the shared slack.
-
-    KKT of the slack problem at δ = 0: ``u − r = Σλᵢaᵢ − νu`` over the active
-    rows (and the disc), λ, ν ≥ 0, and ``Σλᵢ ≤ ρ`` (the slack's multiplier is
-    ρ − Σλᵢ ≥ 0). The multipliers come from a non-negative least-squares fit;
-    a poor fit or ``Σλᵢ > ρ`` sends the caller to the full enumeration.
-    """
-    scale = 1.0 + float(np.max(np.abs(b)))
-    act = np.flatnonzero(A @ u - b <= 1e-9 * scale)
-    cols = [A[act].T]
-    vmax = p.v_max_mps
-    disc = vmax is not None and math.hypot(u[0], u[1]) >= vmax * (1.0 - 1e-9)
-    if disc:
-        cols.append(-u.reshape(2, 1))
-    M = np.concatenate(cols, axis=1)
-    g = u - r
-    if M.shape[1] == 0:
-        return bool(math.hypot(g[0], g[1]) <= 1e-9)
-    lam, resid = scipy.optimize.nnls(M, g)
-    lam_rows = float(np.sum(lam[: len(act)]))
-    return bool(resid <= 1e-7 * (1.0 + math.hypot(g[0], g[1]))) and lam_rows <= p.slack_weight
-
-
-def _halfplanes_enumerate(
-    r: FloatArray, A: FloatArray, b: FloatArray, p: RcbfParams, use_slack: bool
-) -> FilterResult:
     k = A.shape[0]
-    rho = p.slack_weight
-    vmax = p.v_max_mps
-    cands: list[FloatArray] = [r[None, :]]
-    if k:
-        pairs, triples = _combos(k)
-        aa = np.einsum("ij,ij->i", A, A)
-        cands.append(r + ((b - A @ r) / aa)[:, None] * A)
-        i, j = pairs[:, 0], pairs[:, 1]
-        det = A[i, 0] * A[j, 1] - A[i, 1] * A[j, 0]
-        v1 = (b[i] * A[j, 1] - b[j] * A[i, 1]) / det
-        v2 = (A[i, 0] * b[j] - A[j, 0] * b[i]) / det
-        cands.append(np.stack((v1, v2), axis=1))
-        if vmax is not None:
-            cands.append(_line_circle(A, b, vmax))
-        if use_slack:
-            w = r + rho * A
-            cands.append(w)
-            e = A[i] - A[j]
-            f = b[i] - b[j]
-            ee = np.einsum("ij,ij->i", e, e)
-            wi = w[i]
-            cands.append(wi + ((f - np.einsum("ij,ij->i", e, wi)) / ee)[:, None] * e)
-            if len(triples):
-                M = np.ones((len(triples), 3, 3))
-                M[:, :, :2] = A[triples]
-                detm = np.linalg.det(M)
-                good = np.abs(detm) > 1e-12
-                if np.any(good):
-                    sol = np.linalg.solve(M[good], b[triples[good]][:, :, None])[:, :, 0]
-                    cands.append(sol[:, :2])
-            if vmax is not None:
-                nw = np.hypot(w[:, 0], w[:, 1])
-                cands.append(w * (vmax / nw)[:, None])
-                cands.append(_line_circle(e, f, vmax))
-    if vmax is not None:
-        nr = math.hypot(r[0], r[1])
-        if nr > 0.0:
-            cands.append((r * (vmax / nr))[None, :])
-    U = np.concatenate(cands)
-    U = U[np.all(np.isfinite(U), axis=1)]
-    if vmax is not None:
-        nrm = np.hypot(U[:, 0], U[:, 1])
-        over = nrm > vmax
-        U[over] *= (vmax / nrm[over])[:, None]  # rounding only; keeps ‖u‖ ≤ V
-        U = U[nrm <= vmax * (1.0 + 1e-12)]
-    viol = np.max(b[None, :] - U @ A.T, axis=1) if k else np.full(len(U), -np.inf)
-    delta = np.maximum(viol, 0.0)
-    obj = 0.5 * np.sum((U - r) ** 2, axis=1)
-    if use_slack:
-        obj = obj + rho * delta
-    else:
-        scale = 1.0 + (float(np.max(np.abs(b))) if k else 0.0)
-        ok = viol <= 1e-9 * scale
-        U, delta, obj = U[ok], delta[ok], obj[ok]
-        if len(U) == 0:
-            return _stop(FilterStatus.INFEASIBLE)
-    best = int(np.argmin(obj))
-    u = np.array(U[best], dtype=np.float64)
-    dl = float(delta[best])
-    res = float(-viol[best]) if k else math.inf
-    if not use_slack:
-        dl = 0.0
-    if dl > SLACK_TOL_MPS:
-        status = FilterStatus.RELAXED
-    elif u[0] == r[0] and u[1] == r[1]:
-        status = FilterStatus.OK
-    else:
-        status = FilterStatus.ACTIVE
-    return FilterResult(u, dl, status, math.nan, 0.0, res)
+    wi = np.zeros((2, max(k, 1)), dtype=np.int64)
+    nn = np.zeros((5, k + 1))
+    best = np.zeros(5)
+    A = np.ascontiguousarray(A, dtype=np.float64)
+    b = np.ascontiguousarray(b, dtype=np.float64)
+    vmax = math.nan if v_max is None else float(v_max)
+    out: tuple[int, float, float, float, float] = fast.hp_solve(
+        float(r[0]),
+        float(r[1]),
+        A,
+        b,
+        k,
+        float(rho),
+        vmax,
+        v_max is not None,
+        bool(slack),
+        wi,
+        nn,
+        best,
+    )
+    return out

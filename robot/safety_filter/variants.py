@@ -57,14 +57,14 @@ from typing import TYPE_CHECKING, Literal
 import numpy as np
 import numpy.typing as npt
 
-from robot.safety_filter import braking
+from robot.safety_filter import braking, fast
 from robot.safety_filter.braking import inertia_drift_m
 from robot.safety_filter.rcbf import (
+    STATUS_BY_CODE,
     FilterResult,
     FilterStatus,
     RcbfParams,
     solve,
-    solve_halfplanes,
 )
 from safenav.errors import ConfigError
 
@@ -225,45 +225,6 @@ def _ring(n: int) -> tuple[FloatArray, FloatArray]:
     return np.cos(t), np.sin(t)
 
 
-class _Features:
-    """Samples of the field around x̂: points, gradients, found obstacle points, vertices."""
-
-    __slots__ = ("corner", "d", "g", "ok", "p", "vertices")
-
-    def __init__(self, field: DistanceField, x: float, y: float, eps_m: float, n: int) -> None:
-        rho = eps_m / math.cos(math.pi / n)
-        c, s = _ring(n)
-        xs = np.concatenate(((x,), x + rho * c))
-        ys = np.concatenate(((y,), y + rho * s))
-        d, gx, gy = field.query_many(xs, ys)
-        self.d = d
-        self.g = np.stack((gx, gy), axis=1)
-        self.p = np.stack((xs - d * gx, ys - d * gy), axis=1)
-        self.ok = np.isfinite(d) & (d > 0.0)
-        p = self.p[self.ok]
-        g = self.g[self.ok]
-        m = len(p)
-        self.corner = np.zeros(m, dtype=bool)
-        if m == 0:
-            self.vertices = np.zeros((0, 2))
-            return
-        dp = p[:, None, :] - p[None, :, :]
-        same_p = np.hypot(dp[..., 0], dp[..., 1]) <= _TOL_P_M * (1.0 + abs(x) + abs(y))
-        dg = g[:, None, :] - g[None, :, :]
-        same_g = np.hypot(dg[..., 0], dg[..., 1]) <= _TOL_G
-        on_line = np.abs(np.einsum("ijk,ik->ij", dp, g)) <= _TOL_P_M * (1.0 + abs(x) + abs(y))
-        confirmed = np.any(same_g & on_line & ~same_p, axis=1)
-        corner = np.any(same_p & ~same_g, axis=1)
-        self.corner = corner
-        vert = p[corner | ~confirmed]
-        # one representative per distinct point
-        keep: list[FloatArray] = []
-        for q in vert:
-            if not any(abs(q[0] - r[0]) + abs(q[1] - r[1]) <= 2 * _TOL_P_M for r in keep):
-                keep.append(q)
-        self.vertices = np.array(keep).reshape(-1, 2)
-
-
 @dataclass(frozen=True)
 class BallConstraints:
     """Half-planes ``A u ≥ b`` (k × 2, m/s) of the "ball" constraint and what built them."""
@@ -272,99 +233,6 @@ class BallConstraints:
     b: FloatArray
     n_edges: int
     n_vertices: int
-
-
-def _cone_rows(
-    p: FloatArray,
-    x: float,
-    y: float,
-    eps_m: float,
-    *,
-    a: float,
-    gam: float,
-    mu: float,
-    arcs: int,
-) -> tuple[list[tuple[float, float]], list[float], tuple[float, float, float] | None]:
-    """Half-planes of one vertex p over the ball; also (e0x, e0y, θ) of its cone."""
-    vx, vy = x - float(p[0]), y - float(p[1])
-    dist = math.hypot(vx, vy)
-    rows: list[tuple[float, float]] = []
-    bs: list[float] = []
-    if dist <= eps_m * (1.0 + 1e-12) or dist == 0.0:
-        # p inside the ball: every direction, distance ≥ 0.
-        c = -a * gam - mu
-        for j in range(8):
-            t = 2.0 * math.pi * j / 8
-            rows.append((math.cos(t), math.sin(t)))
-            bs.append(-c if c < 0.0 else -c * math.cos(math.pi / 8))
-        return rows, bs, None
-    e0x, e0y = vx / dist, vy / dist
-    th = math.asin(min(1.0, eps_m / dist))
-    half = th / arcs
-    psis = [-th + 2.0 * th * j / arcs for j in range(arcs + 1)]
-    ct: list[float] = []
-    for i in range(arcs):
-        lo, hi = psis[i], psis[i + 1]
-        ps = 0.0 if lo <= 0.0 <= hi else (lo if abs(lo) < abs(hi) else hi)
-        sn = math.sin(ps)
-        r = dist * math.cos(ps) - math.sqrt(max(0.0, eps_m * eps_m - dist * dist * sn * sn))
-        c = a * (r - gam) - mu
-        ct.append(c * math.cos(half) if c >= 0.0 else c)
-    for j, ps in enumerate(psis):
-        c = min(ct[i] for i in (j - 1, j) if 0 <= i < arcs)
-        cs, sn = math.cos(ps), math.sin(ps)
-        rows.append((e0x * cs - e0y * sn, e0x * sn + e0y * cs))
-        bs.append(-c)
-    return rows, bs, (e0x, e0y, th)
-
-
-def _features_rows(
-    feats: _Features,
-    x: float,
-    y: float,
-    eps_m: float,
-    params: RcbfParams,
-    *,
-    gamma_extra_m: float,
-    margin_mps: float,
-) -> tuple[list[tuple[float, float]], list[float], int, int]:
-    a = params.alpha
-    gam = params.gamma + params.field_margin_m + gamma_extra_m
-    # A point two samples saw with different gradients is a vertex (an edge-interior
-    # point has one normal): its cone covers it and its samples' lines are no edges.
-    edge = ~feats.corner
-    g = feats.g[feats.ok][edge]
-    p = feats.p[feats.ok][edge]
-    off = (x - p[:, 0]) * g[:, 0] + (y - p[:, 1]) * g[:, 1]  # g·(x̂ − p), m
-    rows = [(float(r[0]), float(r[1])) for r in g]
-    bs = [float(v) for v in (-a * (off - eps_m - gam) + margin_mps)]
-    n_edges = len(rows)
-    verts = feats.vertices
-    arcs = _ARCS if len(verts) <= 4 else _ARCS_MANY
-    for q in verts:
-        r2, b2, _ = _cone_rows(q, x, y, eps_m, a=a, gam=gam, mu=margin_mps, arcs=arcs)
-        rows += r2
-        bs += b2
-    return rows, bs, n_edges, len(verts)
-
-
-def _prune(
-    rows: list[tuple[float, float]], bs: list[float], v_max: float | None
-) -> tuple[FloatArray, FloatArray]:
-    """Drop duplicate normals (keep the largest b) and rows implied by ‖u‖ ≤ v_max."""
-    best: dict[tuple[float, float], float] = {}
-    for (r1, r2), bv in zip(rows, bs, strict=True):
-        nrm = math.hypot(r1, r2)
-        if v_max is not None and bv <= -v_max * nrm:
-            continue  # g·u ≥ −‖g‖V holds for every ‖u‖ ≤ V
-        key = (round(r1, 12), round(r2, 12))
-        if bv > best.get(key, -math.inf):
-            best[key] = bv
-    if not best:
-        return np.zeros((0, 2)), np.zeros(0)
-    A = np.array(list(best.keys()), dtype=np.float64)
-    b = np.array(list(best.values()), dtype=np.float64)
-    return A, b
 
 
 def ball_constraints(
@@ -383,11 +251,21 @@ def ball_constraints(
     ``gamma_extra_m`` (m) is added to γ and ``margin_mps`` (m/s) to every
     right-hand side (the inertia margins E and μ).
     """
-    feats = _Features(field, x_m, y_m, eps_m, n)
-    rows, bs, ne, nv = _features_rows(
-        feats, x_m, y_m, eps_m, params, gamma_extra_m=gamma_extra_m, margin_mps=margin_mps
+    plan = _shared_plan(params, FilterOptions(constraint="ball", ball_samples=n))
+    t = field.kernel_tables()
+    k, ne, nv = fast.ball_rows(
+        t.arrays,
+        float(x_m),
+        float(y_m),
+        float(eps_m),
+        plan.cfg,
+        plan.ring,
+        float(gamma_extra_m),
+        float(margin_mps),
+        plan.wf,
+        plan.wi,
     )
-    A, b = _prune(rows, bs, params.v_max_mps)
+    A, b = plan.pruned(k)
     return BallConstraints(A, b, ne, nv)
 
 
@@ -397,29 +275,16 @@ def local_beta(field: DistanceField, x_m: float, y_m: float, eps_m: float, n: in
     Max over the sample gradients and the cone end directions of the vertices
     found (module docstring); 2 if the centre sample is not in free space.
     """
-    feats = _Features(field, x_m, y_m, eps_m, n)
-    return _local_beta_eps(feats, eps_m)
+    plan = _shared_plan(_LB_PARAMS, FilterOptions(constraint="local_beta", ball_samples=n))
+    t = field.kernel_tables()
+    beta: float = fast.local_beta(
+        t.arrays, float(x_m), float(y_m), float(eps_m), plan.cfg, plan.ring, plan.wf, plan.wi
+    )
+    return beta
 
 
-def _local_beta_eps(feats: _Features, eps_m: float) -> float:
-    g0 = feats.g[0]
-    if not feats.ok[0]:
-        return 2.0
-    g = feats.g[feats.ok]
-    beta = float(np.max(np.hypot(g[:, 0] - g0[0], g[:, 1] - g0[1])))
-    x0 = feats.p[0] + feats.d[0] * g0  # x̂
-    for q in feats.vertices:
-        vx, vy = float(x0[0] - q[0]), float(x0[1] - q[1])
-        dist = math.hypot(vx, vy)
-        if dist <= eps_m:
-            return 2.0
-        th = math.asin(eps_m / dist)
-        ang0 = math.atan2(vy, vx)
-        for ps in (-th, th):
-            beta = max(beta, math.hypot(math.cos(ang0 + ps) - g0[0], math.sin(ang0 + ps) - g0[1]))
-        if -(g0[0] * vx + g0[1] * vy) / dist >= math.cos(th):
-            return 2.0  # −g0 inside the cone
-    return min(2.0, beta)
+#: Parameters for :func:`local_beta` (which reads none of them).
+_LB_PARAMS = RcbfParams(epsilon=0.0, beta=0.0, gamma=0.0, alpha=1.0)
 
 
 # ---------------------------------------------------------------------------
@@ -439,36 +304,81 @@ def _finite2(v: object) -> tuple[float, float] | None:
     return (a, b) if math.isfinite(a) and math.isfinite(b) else None
 
 
-def _beta_rows(
-    g0: tuple[float, float], beta: float, c: float
-) -> tuple[list[tuple[float, float]], list[float]]:
-    """Polygonal form of ``g·u − β‖u‖ ≥ c``: ``(g − β/cos(π/m)·e_i)·u ≥ c`` for m directions e_i.
+class _KernelPlan:
+    """What the compiled step needs for one (params, options): constants and buffers.
 
-    Conservative since ``max_i e_i·u ≥ ‖u‖ cos(π/m)``.
+    Built once per filter core (and again if its params or options are replaced);
+    the buffers make the step allocation-free, and the core not thread-safe.
     """
-    m = _NORM_SIDES
-    k = beta / math.cos(math.pi / m)
-    rows: list[tuple[float, float]] = []
-    for i in range(m):
-        t = 2.0 * math.pi * i / m
-        rows.append((g0[0] - k * math.cos(t), g0[1] - k * math.sin(t)))
-    return rows, [c] * m
+
+    __slots__ = ("cfg", "inp", "options", "out", "params", "ring", "wf", "wi")
+
+    def __init__(self, params: RcbfParams, options: FilterOptions) -> None:
+        self.params = params
+        self.options = options
+        vb = _speed_bound(params, options)
+        gamma_in = params.gamma
+        if options.braking and vb is not None:
+            gamma_in = params.gamma + braking.inner_gamma_extra_m(vb, _lag_model(options))
+        amax = options.accel_max_mps2
+        cfg = np.zeros(fast.CFG_LEN)
+        cfg[fast.C_CONSTRAINT] = ("beta", "ball", "local_beta").index(options.constraint)
+        cfg[fast.C_N] = options.ball_samples
+        cfg[fast.C_ALPHA] = params.alpha
+        cfg[fast.C_GAMMA_IN] = gamma_in
+        cfg[fast.C_GAMMA0] = params.gamma
+        cfg[fast.C_FM] = params.field_margin_m
+        cfg[fast.C_EPS0] = params.epsilon
+        cfg[fast.C_BETA] = params.beta
+        cfg[fast.C_RHO] = params.slack_weight
+        cfg[fast.C_VMAX] = math.nan if params.v_max_mps is None else params.v_max_mps
+        cfg[fast.C_VB] = math.nan if vb is None else vb
+        cfg[fast.C_LATENCY] = options.latency_aware
+        cfg[fast.C_SAMPLED] = options.sampled_data
+        cfg[fast.C_DT] = options.dt_s
+        cfg[fast.C_TAU] = options.lag_tau_s
+        cfg[fast.C_AMAX] = math.nan if amax is None else amax
+        cfg[fast.C_BRAKING] = options.braking
+        cfg[fast.C_INERTIA] = options.sampled_data and (options.lag_tau_s > 0.0 or amax is not None)
+        cfg[fast.C_SPACING] = braking.SPACING_M
+        cfg[fast.C_ALLOW_REL] = braking.ALLOW_REL
+        cfg[fast.C_ALLOW_ABS] = braking.ALLOW_ABS_M
+        cfg[fast.C_DRIFT_REL] = _DRIFT_REL
+        cfg[fast.C_DRIFT_ABS] = _DRIFT_ABS_M
+        cfg[fast.C_TOL_G] = _TOL_G
+        cfg[fast.C_TOL_P] = _TOL_P_M
+        cfg[fast.C_ARCS] = _ARCS
+        cfg[fast.C_ARCS_MANY] = _ARCS_MANY
+        cfg[fast.C_NORM_SIDES] = _NORM_SIDES
+        cfg[fast.C_TRUST_SIDES] = _TRUST_SIDES
+        cfg[fast.C_NSCALES] = len(braking.SCALES)
+        cfg[fast.C_SCALES : fast.C_SCALES + len(braking.SCALES)] = braking.SCALES
+        self.cfg = cfg
+        self.ring = np.ascontiguousarray(np.stack(_ring(options.ball_samples)))
+        self.wf, self.wi = fast.workspace(options.ball_samples)
+        self.inp = np.zeros(fast.INP_LEN)
+        self.out = np.zeros(fast.OUT_LEN)
+
+    def pruned(self, k: int) -> tuple[FloatArray, FloatArray]:
+        """Copies of the first k pruned half-planes ``(A, b)`` of the last kernel call."""
+        A, b = fast.pruned_rows(self.wf, self.wi, self.options.ball_samples, k)
+        return A, b
 
 
-def _trust_rows(
-    v_now: tuple[float, float], w_mps: float
-) -> tuple[list[tuple[float, float]], list[float]]:
-    """Inscribed octagon of ``‖u − v_now‖ ≤ w``: ``−e_i·u ≥ −e_i·v_now − w cos(π/8)``."""
-    m = _TRUST_SIDES
-    ap = w_mps * math.cos(math.pi / m)
-    rows: list[tuple[float, float]] = []
-    bs: list[float] = []
-    for i in range(m):
-        t = 2.0 * math.pi * i / m
-        ex, ey = math.cos(t), math.sin(t)
-        rows.append((-ex, -ey))
-        bs.append(-(ex * v_now[0] + ey * v_now[1]) - ap)
-    return rows, bs
+@functools.lru_cache(maxsize=16)
+def _shared_plan(params: RcbfParams, options: FilterOptions) -> _KernelPlan:
+    """A plan for the functions without a core (:func:`ball_constraints`, :func:`local_beta`)."""
+    return _KernelPlan(params, options)
+
+
+def _kernel_plan(core: SafetyFilterCore) -> _KernelPlan:
+    plan = core.__dict__.get("_kernel_plan")
+    if plan is None or plan.params is not core.params or plan.options is not core.options:
+        assert core.options is not None
+        plan = _KernelPlan(core.params, core.options)
+        core.__dict__["_kernel_plan"] = plan
+    assert isinstance(plan, _KernelPlan)
+    return plan
 
 
 def filter_step(
@@ -480,124 +390,96 @@ def filter_step(
     pose_age_s: float,
     v_now: tuple[float, float] | None,
 ) -> FilterResult:
-    """One step of a filter with options (called by :meth:`SafetyFilterCore.step`)."""
+    """One step of a filter with options (called by :meth:`SafetyFilterCore.step`).
+
+    Compiled (:func:`robot.safety_filter.fast.step`); the Python step it replaced
+    is :func:`robot.safety_filter.reference.filter_step`, whose decisions it
+    reproduces (tests/robot/safety_filter/test_fast.py).
+    """
     opts = core.options
-    params = core.params
     field = core.field
     assert opts is not None
     assert field is not None
     r = _finite2(u_ref)
     if r is None or not math.isfinite(pose_age_s):
         return _stop(FilterStatus.INVALID_INPUT)
+    vn = _finite2(v_now) if v_now is not None else None
+    plan = _kernel_plan(core)
+    tables = field.kernel_tables()
+    inp = plan.inp
+    inp[: fast.I_GIVEN + 1] = (
+        x_m,
+        y_m,
+        r[0],
+        r[1],
+        pose_age_s,
+        vn[0] if vn is not None else 0.0,
+        vn[1] if vn is not None else 0.0,
+        vn is not None,
+        core.brake_certified,
+        field.margin,
+        tables.lipschitz_defect_m,
+        0.0,
+    )
+    if core.params.backend != "exact" and opts.constraint != "ball":
+        first = _first_pass_python(core, plan, (x_m, y_m), r, pose_age_s=pose_age_s)
+        if first is not None:
+            return first
+    fast.step(tables.arrays, plan.cfg, inp, plan.ring, plan.wf, plan.wi, plan.out)
+    st, u0, u1, slack, h, mult, res, cert, brake = plan.out.tolist()
+    if brake >= 0.0:
+        core.brake_certified = brake == 1.0
+    return FilterResult(
+        np.array((u0, u1)),
+        slack,
+        STATUS_BY_CODE[int(st)],
+        h,
+        mult,
+        res,
+        None if cert < 0.0 else cert == 1.0,
+    )
+
+
+def _first_pass_python(
+    core: SafetyFilterCore,
+    plan: _KernelPlan,
+    xy_m: tuple[float, float],
+    r: tuple[float, float],
+    *,
+    pose_age_s: float,
+) -> FilterResult | None:
+    """The paper's constraint through a non-exact backend (``rcbf.solve``), given to the
+    kernel as its first pass (``plan.inp``); a result if the step ends here."""
+    opts = plan.options
+    params = plan.params
+    field = core.field
+    assert field is not None
     vb = _speed_bound(params, opts)
-    if opts.braking and vb is not None:
-        # the inner filter keeps the estimate where the braking check can pass
-        extra = braking.inner_gamma_extra_m(vb, _lag_model(opts))
-        params = dataclasses.replace(params, gamma=params.gamma + extra)
     eps = params.epsilon
     if opts.latency_aware and vb is not None:
         eps += vb * max(0.0, pose_age_s)
     if opts.sampled_data and vb is not None:
         eps += vb * opts.dt_s
-    inertia = opts.sampled_data and (opts.lag_tau_s > 0.0 or opts.accel_max_mps2 is not None)
-    vn = _finite2(v_now) if v_now is not None else None
-
-    feats: _Features | None = None
-    if opts.constraint != "beta":
-        feats = _Features(field, x_m, y_m, eps, opts.ball_samples)
-    d0, grad0 = field.query(x_m, y_m)
+    d0, grad0 = field.query(xy_m[0], xy_m[1])
     if not math.isfinite(d0):
         return _stop(FilterStatus.INVALID_INPUT)
-    h0 = d0 - params.field_margin_m - core.params.gamma
     beta = params.beta
     if opts.constraint == "local_beta":
-        assert feats is not None
-        beta = _local_beta_eps(feats, eps)
-
-    def first_pass() -> FilterResult:
-        if opts.constraint == "ball":
-            assert feats is not None
-            rows, bs, _, _ = _features_rows(
-                feats, x_m, y_m, eps, params, gamma_extra_m=0.0, margin_mps=0.0
-            )
-            A, b = _prune(rows, bs, params.v_max_mps)
-            return solve_halfplanes(r, A, b, params)._replace(h=h0)
-        p1 = dataclasses.replace(params, epsilon=eps, beta=beta)
-        return solve(r, d0, grad0, p1)
-
-    res1 = first_pass()
-    if not inertia or res1.status in (FilterStatus.INVALID_INPUT, FilterStatus.SOLVER_ERROR):
-        return _braked(core, (x_m, y_m), res1, pose_age_s=pose_age_s, v_now=vn)
-    # Second pass: the inertia margins for a trust region around the plant velocity.
-    u1 = (float(res1.u[0]), float(res1.u[1]))
-    vmax_b = vb if vb is not None else 0.0
-    if vn is None:
-        w = 2.0 * vmax_b
-        trust = False
-    else:
-        cap = math.hypot(*vn) + vmax_b
-        w = math.hypot(u1[0] - vn[0], u1[1] - vn[1]) + 0.05 * vmax_b + 1e-3
-        w /= math.cos(math.pi / _TRUST_SIDES)
-        trust = w < cap
-        w = min(w, cap)
-    e_m = inertia_drift_m(w, opts.dt_s, opts.lag_tau_s, opts.accel_max_mps2)
-    e_m = e_m * (1.0 + _DRIFT_REL) + _DRIFT_ABS_M
-    a = params.alpha
-    mu = a * e_m / (-math.expm1(-a * opts.dt_s))
-    if opts.constraint == "ball":
-        assert feats is not None
-        rows, bs, _, _ = _features_rows(
-            feats, x_m, y_m, eps, params, gamma_extra_m=e_m, margin_mps=mu
-        )
-    else:
-        c = a * (eps - (h0 - e_m)) + mu
-        rows, bs = _beta_rows((float(grad0[0]), float(grad0[1])), beta, c)
-    if trust and vn is not None:
-        tr, tb = _trust_rows(vn, w)
-        rows += tr
-        bs += tb
-    A, b = _prune(rows, bs, params.v_max_mps)
-    res2 = solve_halfplanes(r, A, b, params)._replace(h=h0)
-    return _braked(core, (x_m, y_m), res2, pose_age_s=pose_age_s, v_now=vn)
+        beta = local_beta(field, xy_m[0], xy_m[1], eps, opts.ball_samples)
+    p1 = dataclasses.replace(params, gamma=float(plan.cfg[fast.C_GAMMA_IN]), epsilon=eps, beta=beta)
+    res1 = solve(r, d0, grad0, p1)
+    plan.inp[fast.I_GIVEN :] = (
+        1.0,
+        STATUS_BY_CODE.index(res1.status),
+        float(res1.u[0]),
+        float(res1.u[1]),
+        res1.slack,
+        res1.h,
+        res1.multiplier,
+        res1.residual,
+    )
+    return None
 
 
 def _lag_model(opts: FilterOptions) -> braking.LagModel:
     return braking.LagModel(opts.dt_s, opts.lag_tau_s, opts.accel_max_mps2)
-
-
-def _braked(
-    core: SafetyFilterCore,
-    xy_m: tuple[float, float],
-    res: FilterResult,
-    *,
-    pose_age_s: float,
-    v_now: tuple[float, float] | None,
-) -> FilterResult:
-    """``res`` through the braking check (:mod:`robot.safety_filter.braking`) if it is on.
-
-    The check's radius is ε + V·age whatever ``latency_aware`` says (the check
-    is about the true position now). Without ``v_now`` it cannot run: ``res``.
-    """
-    opts = core.options
-    assert opts is not None
-    if not opts.braking or v_now is None or core.field is None:
-        return res
-    if res.status in (FilterStatus.INVALID_INPUT, FilterStatus.SOLVER_ERROR):
-        return res
-    vb = _speed_bound(core.params, opts) or 0.0
-    eps = core.params.epsilon + vb * max(0.0, pose_age_s)
-    u = (float(res.u[0]), float(res.u[1]))
-    g = braking.gate(
-        core.field,
-        xy_m,
-        u,
-        eps_m=eps,
-        gamma_m=core.params.gamma,
-        v_now=v_now,
-        model=_lag_model(opts),
-        certified_before=core.brake_certified,
-    )
-    core.brake_certified = g.certified
-    if g.scale == 1.0:
-        return res._replace(certified=g.certified)
-    return res._replace(u=np.array(g.u), status=FilterStatus.ACTIVE, certified=g.certified)

@@ -1,0 +1,2102 @@
+r"""The onboard step compiled with numba: field queries, the "ball" constraint, the
+half-plane solve, the inertia pass and the braking gate.
+
+Why numba: the step is a few hundred scalar operations on tiny arrays (17 field
+samples, at most a few dozen half-planes, a few hundred path samples of the braking
+check), each with branches. Vectorised numpy pays ~1 µs per array operation for
+such sizes (the step has hundreds of them) and cannot skip work; compiled scalar
+code pays nanoseconds and can stop a loop as soon as the answer is known.
+
+Every kernel computes what today's implementation
+(:mod:`robot.safety_filter.reference`) computes, operation for operation where
+that decides anything, with three exact shortcuts:
+
+* **Half-planes** (:func:`_hp_solve`): the enumeration of the reference (every
+  candidate point of every active set, the feasible one of least objective) is run
+  on a *working set* W of rows and grown by the most violated row until the
+  candidate of W violates no other row: then its objective over all rows equals
+  its objective over W, which is a lower bound of the full problem's (a relaxation),
+  so it is the full problem's optimum. W holds 1–6 rows where the reference
+  enumerates all k (up to ~70: O(k⁴)). Candidates are generated in the reference's
+  order, so ties resolve alike.
+* **Braking check** (:func:`_clearance`): the field is 1-Lipschitz up to a known
+  defect L (``KernelTables.lipschitz_defect_m``), so once a path sample has the
+  distance d, the next samples within ``d − T − L`` of it (arc length ≤ σ apart)
+  are at least T and are not queried, T being what must be decided: the required
+  distance while no sample has failed, then the smallest distance so far (the
+  check keeps the exact minimum of the samples, as the reference). Failing
+  candidates whose minimum can no longer matter stop early.
+* Objective and violation loops stop as soon as a candidate cannot become the best.
+
+Floating point: ``math.hypot`` of CPython (correctly rounded, not libm's) is
+reimplemented (:func:`_pyhypot`) where the reference calls it, ``round(x, 12)``
+(the dedup key of duplicate normals) exactly (:func:`_round12`); numpy's BLAS
+products (which may fuse multiply-adds) are plain products here, which moves
+some results by an ulp. ``error_model="numpy"``: division by zero gives inf/nan
+as numpy does, nothing here raises.
+
+Compilation: ``cache=True`` (the compiled code is stored next to this file, or
+where NUMBA_CACHE_DIR says); a missing or unwritable cache falls back to
+compiling in memory. :func:`warm_up` compiles or loads every kernel (call it at
+start, before the first step; otherwise the first step compiles).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from collections.abc import Callable
+from typing import Any, Literal, TypeVar, cast
+
+import numba
+import numpy as np
+import numpy.typing as npt
+
+__all__ = ["warm_up"]
+
+_log = logging.getLogger(__name__)
+
+FloatArray = npt.NDArray[np.float64]
+IntArray = npt.NDArray[np.int64]
+_F = TypeVar("_F", bound=Callable[..., Any])
+
+
+def _jit(fn: _F) -> _F:
+    """``numba.njit`` with an on-disk cache, or without one where no cache can be kept."""
+    return _compile(fn, "never")
+
+
+def _jit_inline(fn: _F) -> _F:
+    """:func:`_jit`, inlined into its callers by numba (a call between compiled
+    functions costs more than the field query itself, made hundreds of times a step)."""
+    return _compile(fn, "always")
+
+
+def _compile(fn: _F, inline: Literal["never", "always"]) -> _F:
+    try:
+        return cast(_F, numba.njit(cache=True, error_model="numpy", inline=inline)(fn))
+    except Exception:  # no cache locator (read-only tree, no writable cache dir)
+        _log.warning("numba cache unavailable for %s: compiling in memory", fn.__name__)
+        return cast(_F, numba.njit(cache=False, error_model="numpy", inline=inline)(fn))
+
+
+# Status codes shared with the Python side (robot.safety_filter.variants / rcbf).
+ST_OK = 0
+ST_ACTIVE = 1
+ST_RELAXED = 2
+ST_INFEASIBLE = 3
+ST_INVALID = 4
+ST_ERROR = 5
+
+# Layout of the step kernel's configuration (cfg), input (inp) and output (out) vectors.
+C_CONSTRAINT = 0  # 0 "beta", 1 "ball", 2 "local_beta"
+C_N = 1
+C_ALPHA = 2
+C_GAMMA_IN = 3  # γ of the inner filter (γ + the braking check's allowance)
+C_GAMMA0 = 4  # γ of the parameters
+C_FM = 5  # field_margin_m of the parameters
+C_EPS0 = 6
+C_BETA = 7
+C_RHO = 8
+C_VMAX = 9  # params.v_max_mps, NaN for None
+C_VB = 10  # the speed bound V, NaN for None
+C_LATENCY = 11
+C_SAMPLED = 12
+C_DT = 13
+C_TAU = 14
+C_AMAX = 15  # NaN for None
+C_BRAKING = 16
+C_INERTIA = 17
+C_SPACING = 18
+C_ALLOW_REL = 19
+C_ALLOW_ABS = 20
+C_DRIFT_REL = 21
+C_DRIFT_ABS = 22
+C_TOL_G = 23
+C_TOL_P = 24
+C_ARCS = 25
+C_ARCS_MANY = 26
+C_NORM_SIDES = 27
+C_TRUST_SIDES = 28
+C_NSCALES = 29
+C_SCALES = 30  # C_NSCALES values from here
+CFG_LEN = C_SCALES + 8
+
+I_X = 0
+I_Y = 1
+I_R0 = 2
+I_R1 = 3
+I_AGE = 4
+I_VN0 = 5
+I_VN1 = 6
+I_HAS_VN = 7
+I_CERT = 8  # core.brake_certified before the step
+I_FMARGIN = 9  # field.margin (the braking check's m_f)
+I_LIP = 10  # KernelTables.lipschitz_defect_m
+I_GIVEN = 11  # first pass given (non-exact backend): status, u, slack, h, multiplier, residual
+I_G = 12
+INP_LEN = I_G + 7
+
+O_STATUS = 0
+O_U0 = 1
+O_U1 = 2
+O_SLACK = 3
+O_H = 4
+O_MULT = 5
+O_RES = 6
+O_CERT = 7  # -1: None, 0: False, 1: True
+O_BRAKE = 8  # new core.brake_certified: -1 unchanged, 0, 1
+OUT_LEN = 9
+
+_INF = math.inf
+_NAN = math.nan
+_DBL_MIN = 2.2250738585072014e-308
+_SPLIT = 134217729.0  # 2**27 + 1 (Veltkamp)
+_TWO52 = 4503599627370496.0
+#: Absolute tolerance (m) on the field's Lipschitz bound for skipping path samples.
+_SKIP_TOL_M = 1e-9
+#: Most samples of one path (per part) the braking check takes before it refuses to run.
+_MAX_SAMPLES = 1e8
+
+
+# ---------------------------------------------------------------------------
+# Scalars as CPython computes them
+
+
+@_jit
+def _pmax(a: float, b: float) -> float:
+    """Python's ``max(a, b)``: b only if b > a."""
+    return b if b > a else a
+
+
+@_jit
+def _pmin(a: float, b: float) -> float:
+    """Python's ``min(a, b)``: b only if b < a."""
+    return b if b < a else a
+
+
+@_jit
+def _prod_err(a: float, b: float, p: float) -> float:
+    """The rounding error of ``p = a * b`` (Dekker: ``a * b = p + err`` exactly)."""
+    c = _SPLIT * a
+    ah = c - (c - a)
+    al = a - ah
+    c = _SPLIT * b
+    bh = c - (c - b)
+    bl = b - bh
+    return ((ah * bh - p) + ah * bl + al * bh) + al * bl
+
+
+@_jit
+def _vnorm(ax: float, ay: float, mx: float) -> float:
+    _, e = math.frexp(mx)
+    scale = math.ldexp(1.0, -e)
+    csum = 1.0
+    frac1 = 0.0
+    frac2 = 0.0
+    for v in (ax, ay):
+        xs = v * scale
+        hi = xs * xs
+        lo = _prod_err(xs, xs, hi)
+        s = csum + hi
+        frac2 += (csum - s) + hi
+        csum = s
+        frac1 += lo
+    h = math.sqrt(csum - 1.0 + (frac1 + frac2))
+    hi = -h * h
+    lo = _prod_err(-h, h, hi)
+    s = csum + hi
+    frac2 += (csum - s) + hi
+    csum = s
+    frac1 += lo
+    x = csum - 1.0 + (frac1 + frac2)
+    h += x / (2.0 * h)
+    return h / scale
+
+
+@_jit
+def _pyhypot(x: float, y: float) -> float:
+    """CPython's ``math.hypot(x, y)`` (``vector_norm``), bit for bit."""
+    ax = abs(x)
+    ay = abs(y)
+    mx = 0.0
+    if ax > mx:
+        mx = ax
+    if ay > mx:
+        mx = ay
+    if math.isinf(mx):
+        return mx
+    if ax != ax or ay != ay:
+        return _NAN
+    if mx == 0.0:
+        return mx
+    if mx < 2.0**-1023:  # frexp exponent < -1023: subnormal, scale up first
+        return _DBL_MIN * _vnorm(ax / _DBL_MIN, ay / _DBL_MIN, mx / _DBL_MIN)
+    return _vnorm(ax, ay, mx)
+
+
+@_jit
+def _round12(x: float) -> float:
+    """Python's ``round(x, 12)``: the double nearest to x rounded half-even to 1e-12."""
+    if not math.isfinite(x) or x == 0.0:
+        return x
+    a = abs(x)
+    hi = a * 1e12
+    if hi >= _TWO52:  # not reached by unit normals; keep x
+        return x
+    lo = _prod_err(a, 1e12, hi)  # a·10¹² = hi + lo exactly
+    f = math.floor(hi)
+    d = (hi - f) - 0.5  # both exact
+    if d > -lo:
+        z = f + 1.0
+    elif d < -lo:
+        z = f
+    else:
+        z = f if f % 2.0 == 0.0 else f + 1.0
+    res = z / 1e12
+    return res if x > 0.0 else -res
+
+
+# ---------------------------------------------------------------------------
+# The distance field (safenav.field: DistanceField.query, one child at a time)
+
+
+@_jit_inline
+def _cell_query(
+    meta: FloatArray,
+    offs: IntArray,
+    cells: npt.NDArray[np.uint8],
+    codes: IntArray,
+    segs: FloatArray,
+    ptr: IntArray,
+    idx: npt.NDArray[np.int32],
+    c: int,
+    x: float,
+    y: float,
+) -> tuple[float, float, float]:
+    """``query`` of child c at a finite point inside its box.
+
+    The hot path takes the field's arrays one by one, not as a tuple: unpacking a
+    tuple in an inlined function costs reference counting on every array, 4× the
+    query itself.
+    """
+    x0 = meta[c, 1]
+    y0 = meta[c, 2]
+    inv_r = meta[c, 3]
+    r = meta[c, 4]
+    nx = int(meta[c, 5])
+    ny = int(meta[c, 6])
+    j = int((x - x0) * inv_r)
+    i = int((y - y0) * inv_r)
+    if j >= nx:
+        j = nx - 1
+    if i >= ny:
+        i = ny - 1
+    if meta[c, 0] == 0.0:  # occupancy
+        nxv = int(meta[c, 7])
+        inside = cells[offs[c, 0] + i * nx + j] != 0
+        sh = 36 if inside else 32
+        k = offs[c, 1] + i * nxv + j
+        c0 = codes[k]
+        if c0 < 0:
+            return -meta[c, 12], 1.0, 0.0
+        c1 = codes[k + 1]
+        c2 = codes[k + nxv]
+        c3 = codes[k + nxv + 1]
+        ncand = 1 if (c1 == c0 and c2 == c0 and c3 == c0) else 4
+        best = _INF
+        bqx = 0.0
+        bqy = 0.0
+        for q in range(ncand):
+            cc = c0 if q == 0 else (c1 if q == 1 else (c2 if q == 2 else c3))
+            m = cc >> sh
+            wx = x0 + (cc & 0xFFFF) * r
+            wy = y0 + ((cc >> 16) & 0xFFFF) * r
+            dx = x - wx
+            dy = y - wy
+            d2 = dx * dx + dy * dy
+            qx = wx
+            qy = wy
+            if m & 1 and 0.0 < dx < r:
+                e = dy * dy
+                if e < d2:
+                    d2 = e
+                    qx = x
+            if m & 2 and -r < dx < 0.0:
+                e = dy * dy
+                if e < d2:
+                    d2 = e
+                    qx = x
+            if m & 4 and 0.0 < dy < r:
+                e = dx * dx
+                if e < d2:
+                    d2 = e
+                    qx = wx
+                    qy = y
+            if m & 8 and -r < dy < 0.0:
+                e = dx * dx
+                if e < d2:
+                    d2 = e
+                    qx = wx
+                    qy = y
+            if d2 < best:
+                best = d2
+                bqx = qx
+                bqy = qy
+        dist = math.sqrt(best)
+        if dist > 0.0:
+            if inside:
+                return -dist, (bqx - x) / dist, (bqy - y) / dist
+            return dist, (x - bqx) / dist, (y - bqy) / dist
+        ux = x0 + (j + 0.5) * r - x
+        uy = y0 + (i + 0.5) * r - y
+        nn = math.sqrt(ux * ux + uy * uy)
+        if inside:
+            return 0.0, -ux / nn, -uy / nn
+        return 0.0, ux / nn, uy / nn
+    # polygons
+    k = offs[c, 3] + i * nx + j
+    a = ptr[k]
+    b = ptr[k + 1]
+    if a == b:
+        return -meta[c, 12], 1.0, 0.0
+    so = offs[c, 2]
+    io = offs[c, 4]
+    best = _INF
+    brow = so
+    bt = 0.0
+    bqx = 0.0
+    bqy = 0.0
+    for mm in range(a, b):
+        s = so + idx[io + mm]
+        ax = segs[s, 0]
+        ay = segs[s, 1]
+        ex = segs[s, 2]
+        ey = segs[s, 3]
+        t = ((x - ax) * ex + (y - ay) * ey) * segs[s, 4]
+        if t < 0.0:
+            t = 0.0
+        elif t > 1.0:
+            t = 1.0
+        qx = ax + t * ex
+        qy = ay + t * ey
+        dx = x - qx
+        dy = y - qy
+        d2 = dx * dx + dy * dy
+        if d2 < best:
+            best = d2
+            brow = s
+            bt = t
+            bqx = qx
+            bqy = qy
+    if bt == 0.0:
+        nrx = segs[brow, 7]
+        nry = segs[brow, 8]
+    elif bt == 1.0:
+        nrx = segs[brow, 9]
+        nry = segs[brow, 10]
+    else:
+        nrx = segs[brow, 5]
+        nry = segs[brow, 6]
+    dx = x - bqx
+    dy = y - bqy
+    dist = math.sqrt(best)
+    if dist > 0.0:
+        if dx * nrx + dy * nry >= 0.0:
+            return dist, dx / dist, dy / dist
+        return -dist, -dx / dist, -dy / dist
+    return 0.0, nrx, nry
+
+
+@_jit_inline
+def _child_query(
+    meta: FloatArray,
+    offs: IntArray,
+    cells: npt.NDArray[np.uint8],
+    codes: IntArray,
+    segs: FloatArray,
+    ptr: IntArray,
+    idx: npt.NDArray[np.int32],
+    c: int,
+    x: float,
+    y: float,
+) -> tuple[float, float, float]:
+    """``query`` of child c at a finite point, with the outside-box rule (``_outside``)."""
+    xmin = meta[c, 8]
+    ymin = meta[c, 9]
+    xmax = meta[c, 10]
+    ymax = meta[c, 11]
+    inside = xmin <= x <= xmax and ymin <= y <= ymax
+    xc = x if inside else _pmin(_pmax(x, xmin), xmax)
+    yc = y if inside else _pmin(_pmax(y, ymin), ymax)
+    d, gx, gy = _cell_query(meta, offs, cells, codes, segs, ptr, idx, c, xc, yc)
+    if inside:
+        return d, gx, gy
+    ox = xc - x
+    oy = yc - y
+    dist = math.sqrt(ox * ox + oy * oy)
+    return d - dist, ox / dist, oy / dist
+
+
+@_jit_inline
+def _query(
+    meta: FloatArray,
+    offs: IntArray,
+    cells: npt.NDArray[np.uint8],
+    codes: IntArray,
+    segs: FloatArray,
+    ptr: IntArray,
+    idx: npt.NDArray[np.int32],
+    x: float,
+    y: float,
+) -> tuple[float, float, float]:
+    """``DistanceField.query`` (and ``query_many``): NaN for a non-finite point, else the
+    smallest child's answer (the first of equals)."""
+    if x - x != 0.0 or y - y != 0.0:
+        return _NAN, 0.0, 0.0
+    d = _INF
+    gx = 0.0
+    gy = 0.0
+    for c in range(meta.shape[0]):
+        d2, gx2, gy2 = _child_query(meta, offs, cells, codes, segs, ptr, idx, c, x, y)
+        if c == 0 or d2 < d:
+            d = d2
+            gx = gx2
+            gy = gy2
+    return d, gx, gy
+
+
+@_jit
+def _query_point(tb: Any, x: float, y: float) -> tuple[float, float, float]:
+    """:func:`_query`, not inlined (for the one query at x̂)."""
+    meta, offs, cells, codes, segs, ptr, idx = tb
+    return _query(meta, offs, cells, codes, segs, ptr, idx, x, y)
+
+
+@_jit
+def query_many(tb: Any, xs: FloatArray, ys: FloatArray, out: FloatArray) -> None:
+    """``(d, gx, gy)`` of every point into the rows of ``out`` (3 × len(xs))."""
+    for i in range(xs.shape[0]):
+        d, gx, gy = _query_point(tb, xs[i], ys[i])
+        out[0, i] = d
+        out[1, i] = gx
+        out[2, i] = gy
+
+
+@_jit_inline
+def _hypot_le(x: float, y: float, tol: float) -> bool:
+    """``np.hypot(x, y) <= tol`` (libm's hypot, as numba's ``math.hypot``), called only
+    where the sum of squares does not decide it (hypot is within an ulp of its root)."""
+    s2 = x * x + y * y
+    t2 = tol * tol
+    if s2 > 1.01 * t2:
+        return False
+    if s2 < 0.99 * t2:
+        return True
+    return math.hypot(x, y) <= tol
+
+
+# ---------------------------------------------------------------------------
+# Ball features and half-planes (variants._Features, _features_rows, _cone_rows, _prune)
+
+
+@_jit
+def _features(
+    tb: Any,
+    x: float,
+    y: float,
+    eps: float,
+    n: int,
+    ring: FloatArray,
+    tol_g: float,
+    tol_p: float,
+    F: FloatArray,
+    FI: IntArray,
+    V: FloatArray,
+) -> tuple[int, int]:
+    """Samples at x̂ and on the circle of radius ε/cos(π/n); the found points classified.
+
+    Rows of F: sample x, y, d, gx, gy, obstacle point px, py. FI[0, :m] the samples
+    with finite d > 0 (in order), FI[1] their "corner" flag, FI[2] "confirmed".
+    V[:nv] the distinct vertices. Returns (m, nv).
+    """
+    meta, offs, cells, codes, segs, ptr, idx = tb
+    rho = eps / math.cos(math.pi / n)
+    F[0, 0] = x
+    F[1, 0] = y
+    for i in range(n):
+        F[0, i + 1] = x + rho * ring[0, i]
+        F[1, i + 1] = y + rho * ring[1, i]
+    m = 0
+    for i in range(n + 1):
+        d, gx, gy = _query(meta, offs, cells, codes, segs, ptr, idx, F[0, i], F[1, i])
+        F[2, i] = d
+        F[3, i] = gx
+        F[4, i] = gy
+        F[5, i] = F[0, i] - d * gx
+        F[6, i] = F[1, i] - d * gy
+        if math.isfinite(d) and d > 0.0:
+            FI[0, m] = i
+            m += 1
+    tolp = tol_p * (1.0 + abs(x) + abs(y))
+    for a in range(m):
+        FI[1, a] = 0  # corner: the same point seen with another gradient
+        FI[2, a] = 0  # confirmed: another point of the same line with the same normal
+    for a in range(m):
+        i = FI[0, a]
+        for bb in range(a + 1, m):  # same_p and same_g are symmetric (hypot of negated terms)
+            j = FI[0, bb]
+            dpx = F[5, i] - F[5, j]
+            dpy = F[6, i] - F[6, j]
+            same_p = _hypot_le(dpx, dpy, tolp)
+            same_g = _hypot_le(F[3, i] - F[3, j], F[4, i] - F[4, j], tol_g)
+            if same_p and not same_g:
+                FI[1, a] = 1
+                FI[1, bb] = 1
+            if same_g and not same_p:
+                if abs(dpx * F[3, i] + dpy * F[4, i]) <= tolp:
+                    FI[2, a] = 1
+                if abs(-dpx * F[3, j] + -dpy * F[4, j]) <= tolp:
+                    FI[2, bb] = 1
+    nv = 0
+    for a in range(m):
+        if FI[1, a] == 1 or FI[2, a] == 0:
+            qx = F[5, FI[0, a]]
+            qy = F[6, FI[0, a]]
+            dup = False
+            for v in range(nv):
+                if abs(qx - V[v, 0]) + abs(qy - V[v, 1]) <= 2 * tol_p:
+                    dup = True
+                    break
+            if not dup:
+                V[nv, 0] = qx
+                V[nv, 1] = qy
+                nv += 1
+    return m, nv
+
+
+@_jit
+def _sub_arc_c(
+    i: int, th: float, arcs: int, dist: float, eps: float, a: float, gam: float, mu: float
+) -> float:
+    """c̃ of sub-arc i of a vertex cone (``_cone_rows``' ``ct[i]``)."""
+    lo = -th + 2.0 * th * i / arcs
+    hi = -th + 2.0 * th * (i + 1) / arcs
+    if lo <= 0.0 <= hi:
+        ps = 0.0
+    else:
+        ps = lo if abs(lo) < abs(hi) else hi
+    sn = math.sin(ps)
+    r = dist * math.cos(ps) - math.sqrt(_pmax(0.0, eps * eps - dist * dist * sn * sn))
+    c = a * (r - gam) - mu
+    return c * math.cos(th / arcs) if c >= 0.0 else c
+
+
+@_jit
+def _cone_rows(
+    px: float,
+    py: float,
+    x: float,
+    y: float,
+    eps: float,
+    a: float,
+    gam: float,
+    mu: float,
+    arcs: int,
+    RA: FloatArray,
+    RB: FloatArray,
+    k: int,
+) -> int:
+    """Half-planes of the vertex (px, py) over the ball, appended at row k; the new count."""
+    vx = x - px
+    vy = y - py
+    dist = _pyhypot(vx, vy)
+    if dist <= eps * (1.0 + 1e-12) or dist == 0.0:
+        c = -a * gam - mu
+        for j in range(8):
+            t = 2.0 * math.pi * j / 8
+            RA[k, 0] = math.cos(t)
+            RA[k, 1] = math.sin(t)
+            RB[k] = -c if c < 0.0 else -c * math.cos(math.pi / 8)
+            k += 1
+        return k
+    e0x = vx / dist
+    e0y = vy / dist
+    th = math.asin(_pmin(1.0, eps / dist))
+    for j in range(arcs + 1):
+        ps = -th + 2.0 * th * j / arcs
+        if j == 0:
+            c = _sub_arc_c(0, th, arcs, dist, eps, a, gam, mu)
+        elif j == arcs:
+            c = _sub_arc_c(arcs - 1, th, arcs, dist, eps, a, gam, mu)
+        else:
+            c = _pmin(
+                _sub_arc_c(j - 1, th, arcs, dist, eps, a, gam, mu),
+                _sub_arc_c(j, th, arcs, dist, eps, a, gam, mu),
+            )
+        cs = math.cos(ps)
+        sn = math.sin(ps)
+        RA[k, 0] = e0x * cs - e0y * sn
+        RA[k, 1] = e0x * sn + e0y * cs
+        RB[k] = -c
+        k += 1
+    return k
+
+
+@_jit
+def _feature_rows(
+    F: FloatArray,
+    FI: IntArray,
+    V: FloatArray,
+    m: int,
+    nv: int,
+    x: float,
+    y: float,
+    eps: float,
+    a: float,
+    gam: float,
+    mu: float,
+    arcs_few: int,
+    arcs_many: int,
+    RA: FloatArray,
+    RB: FloatArray,
+) -> tuple[int, int]:
+    """Edge half-planes, then the vertex cones, from row 0: (rows, edges)."""
+    k = 0
+    for aa in range(m):
+        if FI[1, aa] == 1:
+            continue
+        i = FI[0, aa]
+        g0 = F[3, i]
+        g1 = F[4, i]
+        off = (x - F[5, i]) * g0 + (y - F[6, i]) * g1
+        RA[k, 0] = g0
+        RA[k, 1] = g1
+        RB[k] = -a * (off - eps - gam) + mu
+        k += 1
+    ne = k
+    arcs = arcs_few if nv <= 4 else arcs_many
+    for v in range(nv):
+        k = _cone_rows(V[v, 0], V[v, 1], x, y, eps, a, gam, mu, arcs, RA, RB, k)
+    return k, ne
+
+
+@_jit
+def _prune(
+    RA: FloatArray,
+    RB: FloatArray,
+    nrows: int,
+    vmax: float,
+    has_vmax: bool,
+    PA: FloatArray,
+    PB: FloatArray,
+) -> int:
+    """Rows implied by ‖u‖ ≤ v_max dropped, equal normals (to 12 decimals) merged keeping
+    the largest b, in order of first appearance (``_prune``'s dict)."""
+    k = 0
+    for i in range(nrows):
+        r1 = RA[i, 0]
+        r2 = RA[i, 1]
+        bv = RB[i]
+        if has_vmax and bv <= -vmax * _pyhypot(r1, r2):
+            continue
+        k1 = _round12(r1)
+        k2 = _round12(r2)
+        found = -1
+        for j in range(k):
+            if PA[j, 0] == k1 and PA[j, 1] == k2:
+                found = j
+                break
+        if found >= 0:
+            if bv > PB[found]:
+                PB[found] = bv
+        elif bv > -_INF:
+            PA[k, 0] = k1
+            PA[k, 1] = k2
+            PB[k] = bv
+            k += 1
+    return k
+
+
+@_jit
+def _local_beta(F: FloatArray, FI: IntArray, V: FloatArray, m: int, nv: int, eps: float) -> float:
+    """β(x̂) from the features (``variants._local_beta_eps``)."""
+    g0x = F[3, 0]
+    g0y = F[4, 0]
+    if not (m > 0 and FI[0, 0] == 0):
+        return 2.0
+    beta = -_INF
+    for aa in range(m):
+        i = FI[0, aa]
+        v = math.hypot(F[3, i] - g0x, F[4, i] - g0y)
+        if v > beta:
+            beta = v
+    x0 = F[5, 0] + F[2, 0] * g0x
+    y0 = F[6, 0] + F[2, 0] * g0y
+    for v in range(nv):
+        vx = x0 - V[v, 0]
+        vy = y0 - V[v, 1]
+        dist = _pyhypot(vx, vy)
+        if dist <= eps:
+            return 2.0
+        th = math.asin(eps / dist)
+        ang0 = math.atan2(vy, vx)
+        beta = _pmax(beta, _pyhypot(math.cos(ang0 - th) - g0x, math.sin(ang0 - th) - g0y))
+        beta = _pmax(beta, _pyhypot(math.cos(ang0 + th) - g0x, math.sin(ang0 + th) - g0y))
+        if -(g0x * vx + g0y * vy) / dist >= math.cos(th):
+            return 2.0
+    return _pmin(2.0, beta)
+
+
+# ---------------------------------------------------------------------------
+# The paper's constraint, closed form (rcbf._solve_exact)
+
+
+@_jit
+def _phi(
+    lam: float,
+    r1: float,
+    r2: float,
+    g1: float,
+    g2: float,
+    c: float,
+    beta: float,
+    vmax: float,
+    gg: float,
+    rg: float,
+) -> tuple[float, float, float, float]:
+    w1 = r1 + lam * g1
+    w2 = r2 + lam * g2
+    n = _pyhypot(w1, w2)
+    if n <= 0.0:
+        return -c, 0.0, 0.0, 0.0
+    sig = n - lam * beta
+    pw = rg + lam * gg
+    ratio = pw / n
+    q = _pmax(gg * n * n - pw * pw, 0.0)
+    if sig <= 0.0:
+        return -c, 0.0, 0.0, 0.0
+    if sig >= vmax:
+        k = vmax / n
+        return vmax * (ratio - beta) - c, w1 * k, w2 * k, vmax * q / (n * n * n)
+    k = sig / n
+    dev = ratio - beta
+    return sig * dev - c, w1 * k, w2 * k, dev * dev + sig * q / (n * n * n)
+
+
+@_jit
+def _solve_exact(
+    r1: float,
+    r2: float,
+    d: float,
+    g1: float,
+    g2: float,
+    alpha: float,
+    fm: float,
+    gamma: float,
+    eps: float,
+    beta: float,
+    vmax: float,
+    rho: float,
+) -> tuple[int, float, float, float, float, float, float]:
+    """(status, u1, u2, slack, h, multiplier, residual) of ``rcbf.solve`` (exact backend)."""
+    h = d - fm - gamma
+    c = alpha * (eps - h)
+    gg = g1 * g1 + g2 * g2
+    rg = r1 * g1 + r2 * g2
+    n0 = _pyhypot(r1, r2)
+    if n0 > vmax:
+        k = vmax / n0
+        u1 = r1 * k
+        u2 = r2 * k
+        s0 = vmax
+    else:
+        u1 = r1
+        u2 = r2
+        s0 = n0
+    f0 = (s0 * (rg / n0 - beta) - c) if n0 > 0.0 else -c
+    if f0 >= 0.0:
+        if not (math.isfinite(u1) and math.isfinite(u2) and math.isfinite(f0)):
+            return ST_ERROR, 0.0, 0.0, 0.0, h, 0.0, _NAN
+        return ST_OK, u1, u2, 0.0, h, 0.0, f0
+    fr, u1, u2, _ = _phi(rho, r1, r2, g1, g2, c, beta, vmax, gg, rg)
+    if fr < 0.0:
+        slack = -fr
+        if not (math.isfinite(u1) and math.isfinite(u2) and math.isfinite(slack)):
+            return ST_ERROR, 0.0, 0.0, 0.0, h, 0.0, _NAN
+        return ST_RELAXED, u1, u2, slack, h, rho, fr
+    tol = 1e-13 * (1.0 + abs(c))
+    lo = 0.0
+    hi = rho
+    lam = 0.0
+    f = f0
+    fp = _phi(0.0, r1, r2, g1, g2, c, beta, vmax, gg, rg)[3]
+    hi_u1 = u1
+    hi_u2 = u2
+    hi_f = fr
+    for _ in range(100):
+        if fp > 0.0:
+            nxt = lam - f / fp
+            if not lo < nxt < hi:
+                nxt = 0.5 * (lo + hi)
+        else:
+            nxt = 0.5 * (lo + hi)
+        lam = nxt
+        f, u1, u2, fp = _phi(lam, r1, r2, g1, g2, c, beta, vmax, gg, rg)
+        if f >= 0.0:
+            hi = lam
+            hi_u1 = u1
+            hi_u2 = u2
+            hi_f = f
+            if f <= tol:
+                break
+        else:
+            lo = lam
+            if -f <= tol:
+                break
+        if hi - lo <= 4e-16 * hi:
+            lam = hi
+            u1 = hi_u1
+            u2 = hi_u2
+            f = hi_f
+            break
+    if not (math.isfinite(u1) and math.isfinite(u2) and math.isfinite(f)):
+        return ST_ERROR, 0.0, 0.0, 0.0, h, 0.0, _NAN
+    return ST_ACTIVE, u1, u2, 0.0, h, lam, f
+
+
+# ---------------------------------------------------------------------------
+# Half-plane sets (rcbf.solve_halfplanes; the reference enumeration on a working set)
+
+
+@_jit
+def _hp_cand(
+    u0: float,
+    u1: float,
+    r0: float,
+    r1: float,
+    A: FloatArray,
+    b: FloatArray,
+    W: IntArray,
+    nw: int,
+    rho: float,
+    vmax: float,
+    has_vmax: bool,
+    use_slack: bool,
+    tol: float,
+    best: FloatArray,
+) -> None:
+    """Offer one candidate; ``best`` = [objective, u0, u1, found, max violation over W]."""
+    if not (math.isfinite(u0) and math.isfinite(u1)):
+        return
+    if has_vmax:
+        # ‖u‖ (np.hypot) against V only where the sum of squares does not decide it
+        s2 = u0 * u0 + u1 * u1
+        v2 = vmax * vmax
+        if s2 > v2 * (1.0 + 1e-9):
+            return  # ‖u‖ > V(1 + 1e-12): dropped
+        if not s2 < v2 * (1.0 - 1e-9):
+            nrm = math.hypot(u0, u1)
+            if nrm > vmax:
+                f = vmax / nrm
+                u0 = u0 * f
+                u1 = u1 * f
+            if not nrm <= vmax * (1.0 + 1e-12):
+                return
+    e0 = u0 - r0
+    e1 = u1 - r1
+    q = 0.5 * (e0 * e0 + e1 * e1)
+    found = best[3] != 0.0
+    if found and q >= best[0]:
+        return
+    vm = -_INF
+    for t in range(nw):
+        i = W[t]
+        v = b[i] - (u0 * A[i, 0] + u1 * A[i, 1])
+        if v > vm:
+            vm = v
+        if use_slack:
+            if found and q + rho * (vm if vm > 0.0 else 0.0) >= best[0]:
+                return
+        elif v > tol:
+            return
+    obj = q + rho * (vm if vm > 0.0 else 0.0) if use_slack else q
+    if (not found) or obj < best[0]:
+        best[0] = obj
+        best[1] = u0
+        best[2] = u1
+        best[3] = 1.0
+        best[4] = vm
+
+
+@_jit
+def _hp_line_circle(
+    e0: float,
+    e1: float,
+    f: float,
+    radius: float,
+    sign: float,
+    r0: float,
+    r1: float,
+    A: FloatArray,
+    b: FloatArray,
+    W: IntArray,
+    nw: int,
+    rho: float,
+    vmax: float,
+    use_slack: bool,
+    tol: float,
+    best: FloatArray,
+) -> None:
+    """One intersection of the line ``e·u = f`` with ‖u‖ = radius (rcbf._line_circle)."""
+    ee = e0 * e0 + e1 * e1
+    t = f / ee
+    half = math.sqrt(radius * radius - f * f / ee)
+    se = math.sqrt(ee)
+    p0 = -e1 / se
+    p1 = e0 / se
+    if sign > 0.0:
+        _hp_cand(
+            t * e0 + half * p0,
+            t * e1 + half * p1,
+            r0,
+            r1,
+            A,
+            b,
+            W,
+            nw,
+            rho,
+            vmax,
+            True,
+            use_slack,
+            tol,
+            best,
+        )
+    else:
+        _hp_cand(
+            t * e0 - half * p0,
+            t * e1 - half * p1,
+            r0,
+            r1,
+            A,
+            b,
+            W,
+            nw,
+            rho,
+            vmax,
+            True,
+            use_slack,
+            tol,
+            best,
+        )
+
+
+@_jit
+def _solve3(
+    a00: float,
+    a01: float,
+    a10: float,
+    a11: float,
+    a20: float,
+    a21: float,
+    b0: float,
+    b1: float,
+    b2: float,
+) -> tuple[bool, float, float]:
+    """The system ``[aᵢ 1]·(u, δ) = bᵢ`` (i = 0..2) by LU with partial pivoting:
+    (|det| > 1e-12, u0, u1)."""
+    m00, m01, m02, c0 = a00, a01, 1.0, b0
+    m10, m11, m12, c1 = a10, a11, 1.0, b1
+    m20, m21, m22, c2 = a20, a21, 1.0, b2
+    sign = 1.0
+    # column 0
+    if abs(m10) > abs(m00) and abs(m10) >= abs(m20):
+        m00, m01, m02, c0, m10, m11, m12, c1 = m10, m11, m12, c1, m00, m01, m02, c0
+        sign = -sign
+    elif abs(m20) > abs(m00) and abs(m20) > abs(m10):
+        m00, m01, m02, c0, m20, m21, m22, c2 = m20, m21, m22, c2, m00, m01, m02, c0
+        sign = -sign
+    if m00 == 0.0:
+        return False, 0.0, 0.0
+    inv = 1.0 / m00
+    l1 = m10 * inv
+    l2 = m20 * inv
+    m11 -= l1 * m01
+    m12 -= l1 * m02
+    c1 -= l1 * c0
+    m21 -= l2 * m01
+    m22 -= l2 * m02
+    c2 -= l2 * c0
+    # column 1
+    if abs(m21) > abs(m11):
+        m11, m12, c1, m21, m22, c2 = m21, m22, c2, m11, m12, c1
+        sign = -sign
+    if m11 == 0.0:
+        return False, 0.0, 0.0
+    l2 = m21 / m11
+    m22 -= l2 * m12
+    c2 -= l2 * c1
+    det = sign * m00 * m11 * m22
+    if not abs(det) > 1e-12:
+        return False, 0.0, 0.0
+    x2 = c2 / m22
+    x1 = (c1 - m12 * x2) / m11
+    x0 = (c0 - m01 * x1 - m02 * x2) / m00
+    return True, x0, x1
+
+
+@_jit
+def _hp_enum(
+    r0: float,
+    r1: float,
+    A: FloatArray,
+    b: FloatArray,
+    W: IntArray,
+    nw: int,
+    rho: float,
+    vmax: float,
+    has_vmax: bool,
+    use_slack: bool,
+    tol: float,
+    best: FloatArray,
+) -> None:
+    """The reference enumeration (rcbf._halfplanes_enumerate) over the rows W, same order."""
+    best[0] = _INF
+    best[3] = 0.0
+    _hp_cand(r0, r1, r0, r1, A, b, W, nw, rho, vmax, has_vmax, use_slack, tol, best)
+    for t in range(nw):
+        i = W[t]
+        aa = A[i, 0] * A[i, 0] + A[i, 1] * A[i, 1]
+        s = (b[i] - (A[i, 0] * r0 + A[i, 1] * r1)) / aa
+        _hp_cand(
+            r0 + s * A[i, 0],
+            r1 + s * A[i, 1],
+            r0,
+            r1,
+            A,
+            b,
+            W,
+            nw,
+            rho,
+            vmax,
+            has_vmax,
+            use_slack,
+            tol,
+            best,
+        )
+    for t in range(nw):
+        i = W[t]
+        for t2 in range(t + 1, nw):
+            j = W[t2]
+            det = A[i, 0] * A[j, 1] - A[i, 1] * A[j, 0]
+            v1 = (b[i] * A[j, 1] - b[j] * A[i, 1]) / det
+            v2 = (A[i, 0] * b[j] - A[j, 0] * b[i]) / det
+            _hp_cand(v1, v2, r0, r1, A, b, W, nw, rho, vmax, has_vmax, use_slack, tol, best)
+    if has_vmax:
+        for sign in (1.0, -1.0):
+            for t in range(nw):
+                i = W[t]
+                _hp_line_circle(
+                    A[i, 0],
+                    A[i, 1],
+                    b[i],
+                    vmax,
+                    sign,
+                    r0,
+                    r1,
+                    A,
+                    b,
+                    W,
+                    nw,
+                    rho,
+                    vmax,
+                    use_slack,
+                    tol,
+                    best,
+                )
+    if use_slack:
+        for t in range(nw):
+            i = W[t]
+            _hp_cand(
+                r0 + rho * A[i, 0],
+                r1 + rho * A[i, 1],
+                r0,
+                r1,
+                A,
+                b,
+                W,
+                nw,
+                rho,
+                vmax,
+                has_vmax,
+                use_slack,
+                tol,
+                best,
+            )
+        for t in range(nw):
+            i = W[t]
+            w0 = r0 + rho * A[i, 0]
+            w1 = r1 + rho * A[i, 1]
+            for t2 in range(t + 1, nw):
+                j = W[t2]
+                e0 = A[i, 0] - A[j, 0]
+                e1 = A[i, 1] - A[j, 1]
+                f = b[i] - b[j]
+                s = (f - (e0 * w0 + e1 * w1)) / (e0 * e0 + e1 * e1)
+                _hp_cand(
+                    w0 + s * e0,
+                    w1 + s * e1,
+                    r0,
+                    r1,
+                    A,
+                    b,
+                    W,
+                    nw,
+                    rho,
+                    vmax,
+                    has_vmax,
+                    use_slack,
+                    tol,
+                    best,
+                )
+        for t in range(nw):
+            i = W[t]
+            for t2 in range(t + 1, nw):
+                j = W[t2]
+                for t3 in range(t2 + 1, nw):
+                    m = W[t3]
+                    ok, x0, x1 = _solve3(
+                        A[i, 0], A[i, 1], A[j, 0], A[j, 1], A[m, 0], A[m, 1], b[i], b[j], b[m]
+                    )
+                    if ok:
+                        _hp_cand(
+                            x0, x1, r0, r1, A, b, W, nw, rho, vmax, has_vmax, use_slack, tol, best
+                        )
+        if has_vmax:
+            for t in range(nw):
+                i = W[t]
+                w0 = r0 + rho * A[i, 0]
+                w1 = r1 + rho * A[i, 1]
+                k = vmax / math.hypot(w0, w1)
+                _hp_cand(
+                    w0 * k, w1 * k, r0, r1, A, b, W, nw, rho, vmax, has_vmax, use_slack, tol, best
+                )
+            for sign in (1.0, -1.0):
+                for t in range(nw):
+                    i = W[t]
+                    for t2 in range(t + 1, nw):
+                        j = W[t2]
+                        _hp_line_circle(
+                            A[i, 0] - A[j, 0],
+                            A[i, 1] - A[j, 1],
+                            b[i] - b[j],
+                            vmax,
+                            sign,
+                            r0,
+                            r1,
+                            A,
+                            b,
+                            W,
+                            nw,
+                            rho,
+                            vmax,
+                            use_slack,
+                            tol,
+                            best,
+                        )
+    if has_vmax:
+        nr = _pyhypot(r0, r1)
+        if nr > 0.0:
+            _hp_cand(
+                r0 * (vmax / nr),
+                r1 * (vmax / nr),
+                r0,
+                r1,
+                A,
+                b,
+                W,
+                nw,
+                rho,
+                vmax,
+                has_vmax,
+                use_slack,
+                tol,
+                best,
+            )
+
+
+@_jit
+def _hp_cut(
+    r0: float,
+    r1: float,
+    A: FloatArray,
+    b: FloatArray,
+    k: int,
+    rho: float,
+    vmax: float,
+    has_vmax: bool,
+    use_slack: bool,
+    tol: float,
+    W: IntArray,
+    inw: IntArray,
+    nw: int,
+    best: FloatArray,
+) -> tuple[bool, int, float]:
+    """Grow W until W's optimum violates no other row: (found, |W|, max violation)."""
+    while True:
+        _hp_enum(r0, r1, A, b, W, nw, rho, vmax, has_vmax, use_slack, tol, best)
+        if best[3] == 0.0:
+            return False, nw, _NAN
+        u0 = best[1]
+        u1 = best[2]
+        vfull = -_INF
+        arg = -1
+        for i in range(k):
+            v = b[i] - (u0 * A[i, 0] + u1 * A[i, 1])
+            if v > vfull:
+                vfull = v
+                arg = i
+        lim = (best[4] if best[4] > 0.0 else 0.0) if use_slack else tol
+        if not vfull > lim or arg < 0 or inw[arg] != 0 or nw >= k:
+            return True, nw, vfull
+        # insert arg, keeping W sorted (the reference's candidate order)
+        t = nw
+        while t > 0 and W[t - 1] > arg:
+            W[t] = W[t - 1]
+            t -= 1
+        W[t] = arg
+        inw[arg] = 1
+        nw += 1
+
+
+@_jit
+def _nnls(NN: FloatArray, nc: int, g0: float, g1: float) -> tuple[float, bool]:
+    """Lawson–Hanson NNLS for the 2 × nc matrix in NN[0:2]: x ≥ 0 into NN[2]; (‖Mx − g‖, ok)."""
+    x = NN[2]
+    z = NN[3]
+    state = NN[4]  # 0 zero set, 1 passive, 2 dependent on the passive set (excluded)
+    scale = 0.0
+    for j in range(nc):
+        x[j] = 0.0
+        state[j] = 0.0
+        scale = _pmax(scale, abs(NN[0, j]) + abs(NN[1, j]))
+    tolw = 1e-14 * scale * (abs(g0) + abs(g1) + 1e-300)
+    it = 0
+    while True:
+        rx = g0
+        ry = g1
+        for j in range(nc):
+            rx -= NN[0, j] * x[j]
+            ry -= NN[1, j] * x[j]
+        jmax = -1
+        wmax = tolw
+        for j in range(nc):
+            if state[j] == 0.0:
+                w = NN[0, j] * rx + NN[1, j] * ry
+                if w > wmax:
+                    wmax = w
+                    jmax = j
+        if jmax < 0:
+            break
+        state[jmax] = 1.0
+        while True:
+            it += 1
+            if it > 3 * nc + 3:
+                return _NAN, False
+            p0 = -1
+            p1 = -1
+            npass = 0
+            for j in range(nc):
+                if state[j] == 1.0:
+                    if npass == 0:
+                        p0 = j
+                    else:
+                        p1 = j
+                    npass += 1
+            if npass > 2:
+                return _NAN, False
+            for j in range(nc):
+                z[j] = 0.0
+            if npass == 1:
+                aa = NN[0, p0] * NN[0, p0] + NN[1, p0] * NN[1, p0]
+                z[p0] = (NN[0, p0] * g0 + NN[1, p0] * g1) / aa
+            else:
+                det = NN[0, p0] * NN[1, p1] - NN[0, p1] * NN[1, p0]
+                na = abs(NN[0, p0]) + abs(NN[1, p0])
+                nb = abs(NN[0, p1]) + abs(NN[1, p1])
+                if abs(det) <= 1e-13 * na * nb:
+                    state[jmax] = 2.0  # parallel to the passive column: never again
+                    break
+                z[p0] = (g0 * NN[1, p1] - g1 * NN[0, p1]) / det
+                z[p1] = (NN[0, p0] * g1 - NN[1, p0] * g0) / det
+            allpos = True
+            for j in range(nc):
+                if state[j] == 1.0 and not z[j] > 0.0:
+                    allpos = False
+            if allpos:
+                for j in range(nc):
+                    x[j] = z[j]
+                break
+            alpha = _INF
+            for j in range(nc):
+                if state[j] == 1.0 and not z[j] > 0.0:
+                    alpha = _pmin(alpha, x[j] / (x[j] - z[j]))
+            for j in range(nc):
+                if state[j] == 1.0:
+                    x[j] = x[j] + alpha * (z[j] - x[j])
+                    if x[j] <= 0.0:
+                        x[j] = 0.0
+                        state[j] = 0.0
+    rx = g0
+    ry = g1
+    for j in range(nc):
+        rx -= NN[0, j] * x[j]
+        ry -= NN[1, j] * x[j]
+    return math.sqrt(rx * rx + ry * ry), True
+
+
+@_jit
+def _penalty_exact(
+    r0: float,
+    r1: float,
+    u0: float,
+    u1: float,
+    A: FloatArray,
+    b: FloatArray,
+    k: int,
+    rho: float,
+    vmax: float,
+    has_vmax: bool,
+    NN: FloatArray,
+) -> int:
+    """1 if the hard optimum u is the slack problem's optimum (KKT multipliers sum ≤ ρ),
+    0 if not, -1 if the multipliers were not found (rcbf._penalty_exact)."""
+    scale = 0.0
+    for i in range(k):
+        scale = _pmax(scale, abs(b[i]))
+    scale = 1.0 + scale
+    nact = 0
+    for i in range(k):
+        if (A[i, 0] * u0 + A[i, 1] * u1) - b[i] <= 1e-9 * scale:
+            NN[0, nact] = A[i, 0]
+            NN[1, nact] = A[i, 1]
+            nact += 1
+    nc = nact
+    if has_vmax and _pyhypot(u0, u1) >= vmax * (1.0 - 1e-9):
+        NN[0, nc] = -u0
+        NN[1, nc] = -u1
+        nc += 1
+    g0 = u0 - r0
+    g1 = u1 - r1
+    if nc == 0:
+        return 1 if _pyhypot(g0, g1) <= 1e-9 else 0
+    resid, ok = _nnls(NN, nc, g0, g1)
+    if not ok:
+        return -1
+    lam = 0.0
+    for j in range(nact):
+        lam += NN[2, j]
+    return 1 if (resid <= 1e-7 * (1.0 + _pyhypot(g0, g1)) and lam <= rho) else 0
+
+
+@_jit
+def hp_solve(
+    r0: float,
+    r1: float,
+    A: FloatArray,
+    b: FloatArray,
+    k: int,
+    rho: float,
+    vmax: float,
+    has_vmax: bool,
+    use_slack: bool,
+    WI: IntArray,
+    NN: FloatArray,
+    best: FloatArray,
+) -> tuple[int, float, float, float, float]:
+    """``solve_halfplanes`` on finite rows A[:k], b[:k]: (status, u0, u1, slack, residual).
+
+    WI: int64 (2, ≥ k) workspace, NN: float64 (5, ≥ k + 1), best: float64 (5,).
+    """
+    W = WI[0]
+    inw = WI[1]
+    scale = 0.0
+    for i in range(k):
+        scale = _pmax(scale, abs(b[i]))
+        inw[i] = 0
+    tol = 1e-9 * (1.0 + scale)
+    nw = 0
+    if use_slack and k > 2:
+        found, nw, vfull = _hp_cut(
+            r0, r1, A, b, k, rho, vmax, has_vmax, False, tol, W, inw, nw, best
+        )
+        if found:
+            u0 = best[1]
+            u1 = best[2]
+            pe = _penalty_exact(r0, r1, u0, u1, A, b, k, rho, vmax, has_vmax, NN)
+            if pe < 0:
+                return ST_ERROR, 0.0, 0.0, 0.0, _NAN
+            if pe == 1:
+                st = ST_OK if (u0 == r0 and u1 == r1) else ST_ACTIVE
+                return st, u0, u1, 0.0, -vfull
+    found, nw, vfull = _hp_cut(
+        r0, r1, A, b, k, rho, vmax, has_vmax, use_slack, tol, W, inw, nw, best
+    )
+    if not found:
+        if use_slack:
+            return ST_ERROR, 0.0, 0.0, 0.0, _NAN
+        return ST_INFEASIBLE, 0.0, 0.0, 0.0, _NAN
+    u0 = best[1]
+    u1 = best[2]
+    dl = (vfull if vfull > 0.0 else 0.0) if use_slack else 0.0
+    res = -vfull if k > 0 else _INF
+    if dl > 1e-9:
+        st = ST_RELAXED
+    elif u0 == r0 and u1 == r1:
+        st = ST_OK
+    else:
+        st = ST_ACTIVE
+    return st, u0, u1, dl, res
+
+
+# ---------------------------------------------------------------------------
+# The braking check (braking.gate, clearance_m, motion_path)
+
+
+@_jit
+def _drift(w0: float, dt: float, tau: float, amax: float, has_amax: bool) -> float:
+    """``braking.inertia_drift_m``."""
+    w = _pmax(0.0, w0)
+    if w == 0.0 or dt <= 0.0:
+        return 0.0
+    if tau <= 0.0:
+        if not has_amax:
+            return 0.0
+        t = _pmin(dt, w / amax)
+        return w * t - 0.5 * amax * t * t
+    if not has_amax or w <= amax * tau:
+        return -w * tau * math.expm1(-dt / tau)
+    t1 = (w - amax * tau) / amax
+    if dt <= t1:
+        return w * dt - 0.5 * amax * dt * dt
+    lin = w * t1 - 0.5 * amax * t1 * t1
+    return lin - amax * tau * tau * math.expm1(-(dt - t1) / tau)
+
+
+@_jit
+def _gap(w0: float, t: float, tau: float, amax: float, has_amax: bool) -> float:
+    """``braking._gap``."""
+    if w0 <= 0.0:
+        return 0.0
+    if tau <= 0.0:
+        return 0.0 if not has_amax else _pmax(0.0, w0 - amax * t)
+    if not has_amax or w0 <= amax * tau:
+        return w0 * math.exp(-t / tau)
+    t1 = (w0 - amax * tau) / amax
+    if t <= t1:
+        return w0 - amax * t
+    return amax * tau * math.exp(-(t - t1) / tau)
+
+
+@_jit
+def _clearance(
+    tb: Any,
+    lip: float,
+    fmargin: float,
+    x: float,
+    y: float,
+    ux: float,
+    uy: float,
+    vx: float,
+    vy: float,
+    eps: float,
+    gamma: float,
+    dt: float,
+    tau: float,
+    amax: float,
+    has_amax: bool,
+    spacing: float,
+    allow_rel: float,
+    allow_abs: float,
+    mode: int,
+    best_d: float,
+    d_start: float,
+) -> tuple[bool, bool, float, bool]:
+    """The check of u (``clearance_m``): (accepted, d_min known, d_min, path sampled).
+
+    mode 0: the exact d_min of a refused u is needed; 1: only accepted or not;
+    2: a refused u matters only if its d_min > best_d + 1e-9. ``d_start``: the
+    field at x̂ (the first sample of every path), NaN if not known yet.
+    """
+    meta, offs, cells, codes, segs, ptr, idx = tb
+    gx = vx - ux
+    gy = vy - uy
+    w0 = _pyhypot(gx, gy)
+    vmax = _pmax(_pyhypot(vx, vy), _pyhypot(ux, uy))
+    n1 = max(1, math.ceil(vmax * dt / spacing))
+    step_h = dt / n1
+    if w0 > 0.0:
+        ex = gx / w0
+        ey = gy / w0
+    else:
+        ex = 0.0
+        ey = 0.0
+    w1 = _gap(w0, dt, tau, amax, has_amax)
+    v1x = ux + ex * w1
+    v1y = uy + ey * w1
+    s1 = _pyhypot(v1x, v1y)
+    brake = _drift(s1, _INF, tau, amax, has_amax)
+    sigma = vmax * dt / n1
+    length = vmax * dt + brake
+    n2 = 0
+    step_b = 0.0
+    hx = 0.0
+    hy = 0.0
+    dirx = 0.0
+    diry = 0.0
+    if not (brake <= 0.0 or s1 == 0.0):
+        n2 = max(1, math.ceil(brake / spacing))
+        step_b = brake / n2
+        sigma = _pmax(sigma, brake / n2)
+        e_end = _drift(w0, dt, tau, amax, has_amax)
+        hx = ux * dt + ex * e_end
+        hy = uy * dt + ey * e_end
+        dirx = v1x / s1
+        diry = v1y / s1
+    if not (vmax * dt / spacing <= _MAX_SAMPLES and brake / spacing <= _MAX_SAMPLES):
+        return False, False, _NAN, False
+    req = gamma + eps + fmargin + (0.5 * sigma + allow_rel * length + allow_abs)
+    sig_eff = sigma * (1.0 + 1e-9) + 1e-15  # ≥ the arc between consecutive samples
+    total = n1 + 1 + n2
+    run_min = _INF
+    failed = False
+    # Order: the start (x̂ itself, the same for every candidate), the end, then backwards:
+    # a path heading into an obstacle has its least distance near the end, and samples
+    # farther back are then proved clear (or not the least) from fewer queries.
+    d_first = d_start
+    j = 0
+    while True:
+        if j == 0 and d_start == d_start:
+            d = d_start
+        else:
+            if j <= n1:
+                t = j * step_h if j < n1 else dt
+                e = _drift(w0, t, tau, amax, has_amax)
+                px = ux * t + ex * e
+                py = uy * t + ey * e
+            else:
+                s = (j - n1) * step_b if j < total - 1 else brake
+                px = hx + dirx * s
+                py = hy + diry * s
+            d = _query(meta, offs, cells, codes, segs, ptr, idx, x + px, y + py)[0]
+        if not math.isfinite(d):
+            return False, True, -_INF, True
+        if j == 0:
+            d_first = d
+        if d < run_min:
+            run_min = d
+        if d < req:
+            failed = True
+            if mode == 1 or (mode == 2 and run_min <= best_d + 1e-9):
+                return False, False, run_min, True
+        floor = run_min if failed else req  # what the samples not queried must be shown above
+        if j == 0:
+            j = total - 1
+        else:
+            rad = d - floor - lip - _SKIP_TOL_M
+            # samples strictly within rad of this one are ≥ floor; then the next one
+            j -= math.ceil(rad / sig_eff) if rad > 0.0 else 1
+        if j < 1 or j * sig_eff < d_first - floor - lip - _SKIP_TOL_M:
+            break  # the rest lie within reach of the start
+    return not failed, True, run_min, True
+
+
+@_jit
+def gate(
+    tb: Any,
+    lip: float,
+    fmargin: float,
+    x: float,
+    y: float,
+    u0: float,
+    u1: float,
+    eps: float,
+    gamma: float,
+    vn0: float,
+    vn1: float,
+    dt: float,
+    tau: float,
+    amax: float,
+    has_amax: bool,
+    cert_before: bool,
+    scales: FloatArray,
+    spacing: float,
+    allow_rel: float,
+    allow_abs: float,
+    d_start: float,
+) -> tuple[float, float, float, bool]:
+    """``braking.gate``: (u0, u1, scale, certified); scale −1 if a path is too long to sample.
+
+    ``d_start``: the field at x̂ (NaN: queried here).
+    """
+    if d_start != d_start:
+        d_start = _query_point(tb, x, y)[0]
+    have_best = False
+    best_d = 0.0
+    best_c0 = 0.0
+    best_c1 = 0.0
+    best_s = 0.0
+    ns = scales.shape[0]
+    for q in range(ns + 1):
+        s = scales[q] if q < ns else 0.0
+        c0 = s * u0
+        c1 = s * u1
+        if 0.0 < s < 1.0 and _pyhypot(c0, c1) < 1e-6:
+            continue
+        mode = 1 if cert_before else (2 if have_best else 0)
+        acc, known, d_min, sampled = _clearance(
+            tb,
+            lip,
+            fmargin,
+            x,
+            y,
+            c0,
+            c1,
+            vn0,
+            vn1,
+            eps,
+            gamma,
+            dt,
+            tau,
+            amax,
+            has_amax,
+            spacing,
+            allow_rel,
+            allow_abs,
+            mode,
+            best_d,
+            d_start,
+        )
+        if not sampled:
+            return 0.0, 0.0, -1.0, False
+        if acc:
+            return c0, c1, s, True
+        if known and (not have_best or d_min > best_d + 1e-9):
+            have_best = True
+            best_d = d_min
+            best_c0 = c0
+            best_c1 = c1
+            best_s = s
+    if cert_before:
+        return 0.0, 0.0, 0.0, True
+    return best_c0, best_c1, best_s, False
+
+
+# ---------------------------------------------------------------------------
+# The step (variants.filter_step)
+
+
+@_jit
+def _beta_rows(
+    g0x: float, g0y: float, beta: float, c: float, m: int, RA: FloatArray, RB: FloatArray, k: int
+) -> int:
+    """``variants._beta_rows`` appended at row k."""
+    kk = beta / math.cos(math.pi / m)
+    for i in range(m):
+        t = 2.0 * math.pi * i / m
+        RA[k, 0] = g0x - kk * math.cos(t)
+        RA[k, 1] = g0y - kk * math.sin(t)
+        RB[k] = c
+        k += 1
+    return k
+
+
+@_jit
+def _trust_rows(
+    vn0: float, vn1: float, w: float, m: int, RA: FloatArray, RB: FloatArray, k: int
+) -> int:
+    """``variants._trust_rows`` appended at row k."""
+    ap = w * math.cos(math.pi / m)
+    for i in range(m):
+        t = 2.0 * math.pi * i / m
+        ex = math.cos(t)
+        ey = math.sin(t)
+        RA[k, 0] = -ex
+        RA[k, 1] = -ey
+        RB[k] = -(ex * vn0 + ey * vn1) - ap
+        k += 1
+    return k
+
+
+@_jit
+def _solve_rows(
+    nrows: int,
+    r0: float,
+    r1: float,
+    cfg: FloatArray,
+    RA: FloatArray,
+    RB: FloatArray,
+    PA: FloatArray,
+    PB: FloatArray,
+    WI: IntArray,
+    NN: FloatArray,
+    best: FloatArray,
+) -> tuple[int, float, float, float, float]:
+    """``_prune`` then ``solve_halfplanes``: (status, u0, u1, slack, residual)."""
+    vmax = cfg[C_VMAX]
+    has_vmax = not math.isnan(vmax)
+    k = _prune(RA, RB, nrows, vmax, has_vmax, PA, PB)
+    for i in range(k):
+        if not (math.isfinite(PA[i, 0]) and math.isfinite(PA[i, 1]) and math.isfinite(PB[i])):
+            return ST_INVALID, 0.0, 0.0, 0.0, _NAN
+    return hp_solve(r0, r1, PA, PB, k, cfg[C_RHO], vmax, has_vmax, True, WI, NN, best)
+
+
+def workspace(n: int) -> tuple[FloatArray, IntArray]:
+    """Buffers of the step for ``n`` ball samples: (float64, int64) flat arrays."""
+    n1 = n + 1
+    cap = row_cap(n)
+    wf = np.zeros(7 * n1 + 2 * n1 + 3 * cap + 3 * cap + 5 * (cap + 1) + 5)
+    wi = np.zeros(3 * n1 + 2 * cap, dtype=np.int64)
+    return wf, wi
+
+
+def row_cap(n: int) -> int:
+    """Most half-planes the step builds for n samples: edges, 8 per vertex, 16 + 8 more."""
+    return 9 * (n + 1) + 64
+
+
+@_jit
+def _views(
+    wf: FloatArray, wi: IntArray, n: int
+) -> tuple[
+    FloatArray,
+    IntArray,
+    FloatArray,
+    FloatArray,
+    FloatArray,
+    FloatArray,
+    FloatArray,
+    IntArray,
+    FloatArray,
+    FloatArray,
+]:
+    n1 = n + 1
+    cap = 9 * n1 + 64
+    o = 0
+    F = wf[o : o + 7 * n1].reshape((7, n1))
+    o += 7 * n1
+    V = wf[o : o + 2 * n1].reshape((n1, 2))
+    o += 2 * n1
+    RA = wf[o : o + 2 * cap].reshape((cap, 2))
+    o += 2 * cap
+    RB = wf[o : o + cap]
+    o += cap
+    PA = wf[o : o + 2 * cap].reshape((cap, 2))
+    o += 2 * cap
+    PB = wf[o : o + cap]
+    o += cap
+    NN = wf[o : o + 5 * (cap + 1)].reshape((5, cap + 1))
+    o += 5 * (cap + 1)
+    best = wf[o : o + 5]
+    FI = wi[0 : 3 * n1].reshape((3, n1))
+    WI = wi[3 * n1 : 3 * n1 + 2 * cap].reshape((2, cap))
+    return F, FI, V, RA, RB, PA, PB, WI, NN, best
+
+
+@_jit
+def pruned_rows(wf: FloatArray, wi: IntArray, n: int, k: int) -> tuple[FloatArray, FloatArray]:
+    """Copies of the first k pruned half-planes ``(A, b)`` in the workspace."""
+    views = _views(wf, wi, n)
+    PA = views[5]
+    PB = views[6]
+    return PA[:k].copy(), PB[:k].copy()
+
+
+@_jit
+def ball_rows(
+    tb: Any,
+    x: float,
+    y: float,
+    eps: float,
+    cfg: FloatArray,
+    ring: FloatArray,
+    gamma_extra: float,
+    margin: float,
+    wf: FloatArray,
+    wi: IntArray,
+) -> tuple[int, int, int]:
+    """``ball_constraints``: the pruned rows into the workspace's PA/PB; (k, edges, vertices)."""
+    n = int(cfg[C_N])
+    F, FI, V, RA, RB, PA, PB, _, _, _ = _views(wf, wi, n)
+    m, nv = _features(tb, x, y, eps, n, ring, cfg[C_TOL_G], cfg[C_TOL_P], F, FI, V)
+    gam = cfg[C_GAMMA_IN] + cfg[C_FM] + gamma_extra
+    nrows, ne = _feature_rows(
+        F,
+        FI,
+        V,
+        m,
+        nv,
+        x,
+        y,
+        eps,
+        cfg[C_ALPHA],
+        gam,
+        margin,
+        int(cfg[C_ARCS]),
+        int(cfg[C_ARCS_MANY]),
+        RA,
+        RB,
+    )
+    vmax = cfg[C_VMAX]
+    k = _prune(RA, RB, nrows, vmax, not math.isnan(vmax), PA, PB)
+    return k, ne, nv
+
+
+@_jit
+def local_beta(
+    tb: Any,
+    x: float,
+    y: float,
+    eps: float,
+    cfg: FloatArray,
+    ring: FloatArray,
+    wf: FloatArray,
+    wi: IntArray,
+) -> float:
+    """``variants.local_beta``."""
+    n = int(cfg[C_N])
+    views = _views(wf, wi, n)
+    F = views[0]
+    FI = views[1]
+    V = views[2]
+    m, nv = _features(tb, x, y, eps, n, ring, cfg[C_TOL_G], cfg[C_TOL_P], F, FI, V)
+    return _local_beta(F, FI, V, m, nv, eps)
+
+
+@_jit
+def step(
+    tb: Any,
+    cfg: FloatArray,
+    inp: FloatArray,
+    ring: FloatArray,
+    wf: FloatArray,
+    wi: IntArray,
+    out: FloatArray,
+) -> None:
+    """One step of a filter with options (``variants.filter_step``) into ``out``."""
+    n = int(cfg[C_N])
+    F, FI, V, RA, RB, PA, PB, WI, NN, best = _views(wf, wi, n)
+    constraint = int(cfg[C_CONSTRAINT])
+    x = inp[I_X]
+    y = inp[I_Y]
+    r0 = inp[I_R0]
+    r1 = inp[I_R1]
+    age = inp[I_AGE]
+    vn0 = inp[I_VN0]
+    vn1 = inp[I_VN1]
+    has_vn = inp[I_HAS_VN] != 0.0
+    vb = cfg[C_VB]
+    has_vb = not math.isnan(vb)
+    alpha = cfg[C_ALPHA]
+    fm = cfg[C_FM]
+    dt = cfg[C_DT]
+    tau = cfg[C_TAU]
+    amax = cfg[C_AMAX]
+    has_amax = not math.isnan(amax)
+    vmax = cfg[C_VMAX]
+    out[O_CERT] = -1.0
+    out[O_BRAKE] = -1.0
+    eps = cfg[C_EPS0]
+    if cfg[C_LATENCY] != 0.0 and has_vb:
+        eps += vb * _pmax(0.0, age)
+    if cfg[C_SAMPLED] != 0.0 and has_vb:
+        eps += vb * dt
+    m = 0
+    nv = 0
+    if constraint != 0:
+        m, nv = _features(tb, x, y, eps, n, ring, cfg[C_TOL_G], cfg[C_TOL_P], F, FI, V)
+    d0, g0x, g0y = _query_point(tb, x, y)
+    if not math.isfinite(d0):
+        out[O_STATUS] = ST_INVALID
+        out[O_U0] = 0.0
+        out[O_U1] = 0.0
+        out[O_SLACK] = 0.0
+        out[O_H] = _NAN
+        out[O_MULT] = 0.0
+        out[O_RES] = _NAN
+        return
+    h0 = d0 - fm - cfg[C_GAMMA0]
+    beta = cfg[C_BETA]
+    if constraint == 2:
+        beta = _local_beta(F, FI, V, m, nv, eps)
+    arcs = int(cfg[C_ARCS])
+    arcs_many = int(cfg[C_ARCS_MANY])
+    gam = cfg[C_GAMMA_IN] + fm
+    # first pass
+    if inp[I_GIVEN] != 0.0:
+        st = int(inp[I_G])
+        u0 = inp[I_G + 1]
+        u1 = inp[I_G + 2]
+        slack = inp[I_G + 3]
+        h = inp[I_G + 4]
+        mult = inp[I_G + 5]
+        res = inp[I_G + 6]
+    elif constraint == 1:
+        nrows, _ = _feature_rows(
+            F, FI, V, m, nv, x, y, eps, alpha, gam + 0.0, 0.0, arcs, arcs_many, RA, RB
+        )
+        st, u0, u1, slack, res = _solve_rows(nrows, r0, r1, cfg, RA, RB, PA, PB, WI, NN, best)
+        h = h0
+        mult = 0.0
+    else:
+        st, u0, u1, slack, h, mult, res = _solve_exact(
+            r0,
+            r1,
+            d0,
+            g0x,
+            g0y,
+            alpha,
+            fm,
+            cfg[C_GAMMA_IN],
+            eps,
+            beta,
+            _INF if math.isnan(vmax) else vmax,
+            cfg[C_RHO],
+        )
+    if cfg[C_INERTIA] != 0.0 and st != ST_INVALID and st != ST_ERROR:
+        # second pass: the inertia margins for a trust region around the plant velocity
+        vmax_b = vb if has_vb else 0.0
+        trust_sides = int(cfg[C_TRUST_SIDES])
+        if not has_vn:
+            w = 2.0 * vmax_b
+            trust = False
+        else:
+            cap = _pyhypot(vn0, vn1) + vmax_b
+            w = _pyhypot(u0 - vn0, u1 - vn1) + 0.05 * vmax_b + 1e-3
+            w /= math.cos(math.pi / trust_sides)
+            trust = w < cap
+            w = _pmin(w, cap)
+        e_m = _drift(w, dt, tau, amax, has_amax)
+        e_m = e_m * (1.0 + cfg[C_DRIFT_REL]) + cfg[C_DRIFT_ABS]
+        mu = alpha * e_m / (-math.expm1(-alpha * dt))
+        if constraint == 1:
+            nrows, _ = _feature_rows(
+                F, FI, V, m, nv, x, y, eps, alpha, gam + e_m, mu, arcs, arcs_many, RA, RB
+            )
+        else:
+            c = alpha * (eps - (h0 - e_m)) + mu
+            nrows = _beta_rows(g0x, g0y, beta, c, int(cfg[C_NORM_SIDES]), RA, RB, 0)
+        if trust:
+            nrows = _trust_rows(vn0, vn1, w, trust_sides, RA, RB, nrows)
+        st, u0, u1, slack, res = _solve_rows(nrows, r0, r1, cfg, RA, RB, PA, PB, WI, NN, best)
+        h = h0
+        mult = 0.0
+    if cfg[C_BRAKING] != 0.0 and has_vn and st != ST_INVALID and st != ST_ERROR:
+        vbg = vb if has_vb else 0.0
+        eps_g = cfg[C_EPS0] + vbg * _pmax(0.0, age)
+        ns = int(cfg[C_NSCALES])
+        gu0, gu1, gs, gc = gate(
+            tb,
+            inp[I_LIP],
+            inp[I_FMARGIN],
+            x,
+            y,
+            u0,
+            u1,
+            eps_g,
+            cfg[C_GAMMA0],
+            vn0,
+            vn1,
+            dt,
+            tau,
+            amax,
+            has_amax,
+            inp[I_CERT] != 0.0,
+            cfg[C_SCALES : C_SCALES + ns],
+            cfg[C_SPACING],
+            cfg[C_ALLOW_REL],
+            cfg[C_ALLOW_ABS],
+            d0,
+        )
+        if gs < 0.0:
+            st = ST_ERROR
+        else:
+            out[O_CERT] = 1.0 if gc else 0.0
+            out[O_BRAKE] = out[O_CERT]
+        if 0.0 <= gs != 1.0:
+            u0 = gu0
+            u1 = gu1
+            st = ST_ACTIVE
+    if st == ST_INVALID or st == ST_ERROR:
+        u0 = 0.0
+        u1 = 0.0
+        slack = 0.0
+        mult = 0.0
+        res = _NAN
+    out[O_STATUS] = st
+    out[O_U0] = u0
+    out[O_U1] = u1
+    out[O_SLACK] = slack
+    out[O_H] = h
+    out[O_MULT] = mult
+    out[O_RES] = res
+
+
+# ---------------------------------------------------------------------------
+# Compile / load everything
+
+
+def warm_up() -> float:
+    """Compile (or load from the cache) every kernel; the time it took (s).
+
+    Runs each kernel once on a small union of an occupancy and a polygon field,
+    with the argument types of the onboard step, so that no step compiles.
+    """
+    from shapely.geometry import box  # noqa: PLC0415
+
+    from robot.safety_filter.rcbf import RcbfParams  # noqa: PLC0415 (import cycle)
+    from robot.safety_filter.variants import FilterOptions, make_filter  # noqa: PLC0415
+    from safenav.field import DistanceField  # noqa: PLC0415
+
+    t0 = time.perf_counter()
+    grid = np.zeros((20, 20), dtype=bool)
+    grid[8:12, 8:12] = True
+    occ = DistanceField.from_occupancy(grid, resolution=0.1, origin=(0.0, 0.0))
+    poly = DistanceField.from_polygons(
+        [box(0.3, 0.3, 0.6, 0.6)], bounds=(0.0, 0.0, 2.0, 2.0), resolution=0.1
+    )
+    field = occ.union(poly)
+    params = RcbfParams(epsilon=0.1, beta=0.5, gamma=0.1, alpha=1.0, v_max_mps=0.5)
+    constraints: tuple[Literal["ball", "local_beta", "beta"], ...] = ("ball", "local_beta", "beta")
+    for constraint in constraints:
+        opts = FilterOptions(
+            constraint=constraint,
+            latency_aware=True,
+            sampled_data=True,
+            braking=True,
+            dt_s=0.1,
+            lag_tau_s=0.3,
+            accel_max_mps2=1.0,
+        )
+        core = make_filter(params, opts, field)
+        for xy in ((1.0, 0.25), (0.2, 0.2), (1.5, 1.5)):
+            core.step(xy[0], xy[1], (0.4, -0.1), pose_age_s=0.05, v_now=(0.1, 0.0))
+    from robot.safety_filter import braking, variants  # noqa: PLC0415
+    from robot.safety_filter.rcbf import solve_halfplanes  # noqa: PLC0415
+
+    variants.ball_constraints(field, 1.0, 0.25, 0.1, params)
+    variants.local_beta(field, 1.0, 0.25, 0.1)
+    solve_halfplanes((0.1, 0.2), [[1.0, 0.0], [0.0, 1.0], [1.0, 1.0]], [0.2, 0.3, 0.1], params)
+    braking.gate(
+        field,
+        (1.0, 0.25),
+        (0.3, 0.0),
+        eps_m=0.1,
+        gamma_m=0.1,
+        v_now=(0.1, 0.0),
+        model=braking.LagModel(0.1, 0.3, 1.0),
+        certified_before=False,
+    )
+    return time.perf_counter() - t0

@@ -1,0 +1,667 @@
+r"""Today's implementation of the filter options' step, kept as the reference.
+
+The onboard step runs compiled kernels (:mod:`robot.safety_filter.fast`); this
+module is the pure-Python/numpy code they replaced, unchanged in behaviour, used
+only by the equivalence test (tests/robot/safety_filter/test_fast.py) and the
+benchmark (benchmarks/bench_step.py): the ball features and half-planes
+(``_Features``, ``_features_rows``, ``_cone_rows``, ``_prune``), the step
+(:func:`filter_step`, the inertia pass, ``_braked``), the half-plane solver by full
+enumeration (:func:`solve_halfplanes`) and the braking gate (:func:`gate`). It
+shares with the product code only what did not change: the options and
+parameters, the paper's closed-form ``rcbf.solve``, and the braking module's
+closed forms (``motion_path``, ``clearance_m``, ``inertia_drift_m``, …).
+
+:func:`step` is ``SafetyFilterCore.step`` with this module's ``filter_step``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import itertools
+import logging
+import math
+from collections.abc import Sequence
+from typing import TYPE_CHECKING
+
+import numpy as np
+import numpy.typing as npt
+import scipy.optimize
+
+from robot.safety_filter import braking
+from robot.safety_filter.braking import SCALES, Gate, LagModel, clearance_m, inertia_drift_m
+from robot.safety_filter.rcbf import (
+    SLACK_TOL_MPS,
+    FilterResult,
+    FilterStatus,
+    RcbfParams,
+    halfplane_inputs,
+    solve,
+)
+from robot.safety_filter.variants import (
+    _ARCS,
+    _ARCS_MANY,
+    _DRIFT_ABS_M,
+    _DRIFT_REL,
+    _NORM_SIDES,
+    _TOL_G,
+    _TOL_P_M,
+    _TRUST_SIDES,
+    BallConstraints,
+    FilterOptions,
+    _finite2,
+    _ring,
+    _speed_bound,
+    _stop,
+)
+
+if TYPE_CHECKING:
+    from robot.safety_filter.core import SafetyFilterCore
+    from safenav.field import DistanceField
+
+__all__ = ["ball_constraints", "filter_step", "gate", "local_beta", "solve_halfplanes", "step"]
+
+_log = logging.getLogger(__name__)
+
+FloatArray = npt.NDArray[np.float64]
+
+
+def step(
+    core: SafetyFilterCore,
+    x_m: float,
+    y_m: float,
+    u_ref: tuple[float, float],
+    *,
+    pose_age_s: float = 0.0,
+    v_now: tuple[float, float] | None = None,
+) -> FilterResult:
+    """``core.step`` (a core with options) through this module's :func:`filter_step`."""
+    if core.field is None or not (math.isfinite(x_m) and math.isfinite(y_m)):
+        return _stop(FilterStatus.INVALID_INPUT)
+    try:
+        return filter_step(core, x_m, y_m, u_ref, pose_age_s=pose_age_s, v_now=v_now)
+    except Exception:  # never raise on the hot path
+        _log.exception("filter variant step failed")
+        return _stop(FilterStatus.SOLVER_ERROR)
+
+
+# ---------------------------------------------------------------------------
+# Ball features
+
+
+class _Features:
+    """Samples of the field around x̂: points, gradients, found obstacle points, vertices."""
+
+    __slots__ = ("corner", "d", "g", "ok", "p", "vertices")
+
+    def __init__(self, field: DistanceField, x: float, y: float, eps_m: float, n: int) -> None:
+        rho = eps_m / math.cos(math.pi / n)
+        c, s = _ring(n)
+        xs = np.concatenate(((x,), x + rho * c))
+        ys = np.concatenate(((y,), y + rho * s))
+        d, gx, gy = field.query_many(xs, ys)
+        self.d = d
+        self.g = np.stack((gx, gy), axis=1)
+        self.p = np.stack((xs - d * gx, ys - d * gy), axis=1)
+        self.ok = np.isfinite(d) & (d > 0.0)
+        p = self.p[self.ok]
+        g = self.g[self.ok]
+        m = len(p)
+        self.corner = np.zeros(m, dtype=bool)
+        if m == 0:
+            self.vertices = np.zeros((0, 2))
+            return
+        dp = p[:, None, :] - p[None, :, :]
+        same_p = np.hypot(dp[..., 0], dp[..., 1]) <= _TOL_P_M * (1.0 + abs(x) + abs(y))
+        dg = g[:, None, :] - g[None, :, :]
+        same_g = np.hypot(dg[..., 0], dg[..., 1]) <= _TOL_G
+        on_line = np.abs(np.einsum("ijk,ik->ij", dp, g)) <= _TOL_P_M * (1.0 + abs(x) + abs(y))
+        confirmed = np.any(same_g & on_line & ~same_p, axis=1)
+        corner = np.any(same_p & ~same_g, axis=1)
+        self.corner = corner
+        vert = p[corner | ~confirmed]
+        # one representative per distinct point
+        keep: list[FloatArray] = []
+        for q in vert:
+            if not any(abs(q[0] - r[0]) + abs(q[1] - r[1]) <= 2 * _TOL_P_M for r in keep):
+                keep.append(q)
+        self.vertices = np.array(keep).reshape(-1, 2)
+
+
+def _cone_rows(
+    p: FloatArray,
+    x: float,
+    y: float,
+    eps_m: float,
+    *,
+    a: float,
+    gam: float,
+    mu: float,
+    arcs: int,
+) -> tuple[list[tuple[float, float]], list[float], tuple[float, float, float] | None]:
+    """Half-planes of one vertex p over the ball; also (e0x, e0y, θ) of its cone."""
+    vx, vy = x - float(p[0]), y - float(p[1])
+    dist = math.hypot(vx, vy)
+    rows: list[tuple[float, float]] = []
+    bs: list[float] = []
+    if dist <= eps_m * (1.0 + 1e-12) or dist == 0.0:
+        # p inside the ball: every direction, distance ≥ 0.
+        c = -a * gam - mu
+        for j in range(8):
+            t = 2.0 * math.pi * j / 8
+            rows.append((math.cos(t), math.sin(t)))
+            bs.append(-c if c < 0.0 else -c * math.cos(math.pi / 8))
+        return rows, bs, None
+    e0x, e0y = vx / dist, vy / dist
+    th = math.asin(min(1.0, eps_m / dist))
+    half = th / arcs
+    psis = [-th + 2.0 * th * j / arcs for j in range(arcs + 1)]
+    ct: list[float] = []
+    for i in range(arcs):
+        lo, hi = psis[i], psis[i + 1]
+        ps = 0.0 if lo <= 0.0 <= hi else (lo if abs(lo) < abs(hi) else hi)
+        sn = math.sin(ps)
+        r = dist * math.cos(ps) - math.sqrt(max(0.0, eps_m * eps_m - dist * dist * sn * sn))
+        c = a * (r - gam) - mu
+        ct.append(c * math.cos(half) if c >= 0.0 else c)
+    for j, ps in enumerate(psis):
+        c = min(ct[i] for i in (j - 1, j) if 0 <= i < arcs)
+        cs, sn = math.cos(ps), math.sin(ps)
+        rows.append((e0x * cs - e0y * sn, e0x * sn + e0y * cs))
+        bs.append(-c)
+    return rows, bs, (e0x, e0y, th)
+
+
+def _features_rows(
+    feats: _Features,
+    x: float,
+    y: float,
+    eps_m: float,
+    params: RcbfParams,
+    *,
+    gamma_extra_m: float,
+    margin_mps: float,
+) -> tuple[list[tuple[float, float]], list[float], int, int]:
+    a = params.alpha
+    gam = params.gamma + params.field_margin_m + gamma_extra_m
+    # A point two samples saw with different gradients is a vertex (an edge-interior
+    # point has one normal): its cone covers it and its samples' lines are no edges.
+    edge = ~feats.corner
+    g = feats.g[feats.ok][edge]
+    p = feats.p[feats.ok][edge]
+    off = (x - p[:, 0]) * g[:, 0] + (y - p[:, 1]) * g[:, 1]  # g·(x̂ − p), m
+    rows = [(float(r[0]), float(r[1])) for r in g]
+    bs = [float(v) for v in (-a * (off - eps_m - gam) + margin_mps)]
+    n_edges = len(rows)
+    verts = feats.vertices
+    arcs = _ARCS if len(verts) <= 4 else _ARCS_MANY
+    for q in verts:
+        r2, b2, _ = _cone_rows(q, x, y, eps_m, a=a, gam=gam, mu=margin_mps, arcs=arcs)
+        rows += r2
+        bs += b2
+    return rows, bs, n_edges, len(verts)
+
+
+def _prune(
+    rows: list[tuple[float, float]], bs: list[float], v_max: float | None
+) -> tuple[FloatArray, FloatArray]:
+    """Drop duplicate normals (keep the largest b) and rows implied by ‖u‖ ≤ v_max."""
+    best: dict[tuple[float, float], float] = {}
+    for (r1, r2), bv in zip(rows, bs, strict=True):
+        nrm = math.hypot(r1, r2)
+        if v_max is not None and bv <= -v_max * nrm:
+            continue  # g·u ≥ −‖g‖V holds for every ‖u‖ ≤ V
+        key = (round(r1, 12), round(r2, 12))
+        if bv > best.get(key, -math.inf):
+            best[key] = bv
+    if not best:
+        return np.zeros((0, 2)), np.zeros(0)
+    A = np.array(list(best.keys()), dtype=np.float64)
+    b = np.array(list(best.values()), dtype=np.float64)
+    return A, b
+
+
+def ball_constraints(
+    field: DistanceField,
+    x_m: float,
+    y_m: float,
+    eps_m: float,
+    params: RcbfParams,
+    *,
+    n: int = 16,
+    gamma_extra_m: float = 0.0,
+    margin_mps: float = 0.0,
+) -> BallConstraints:
+    """The "ball" half-planes at x̂ = (x_m, y_m) for the ball radius ``eps_m`` (module docstring).
+
+    ``gamma_extra_m`` (m) is added to γ and ``margin_mps`` (m/s) to every
+    right-hand side (the inertia margins E and μ).
+    """
+    feats = _Features(field, x_m, y_m, eps_m, n)
+    rows, bs, ne, nv = _features_rows(
+        feats, x_m, y_m, eps_m, params, gamma_extra_m=gamma_extra_m, margin_mps=margin_mps
+    )
+    A, b = _prune(rows, bs, params.v_max_mps)
+    return BallConstraints(A, b, ne, nv)
+
+
+def local_beta(field: DistanceField, x_m: float, y_m: float, eps_m: float, n: int = 16) -> float:
+    """β(x̂) (dimensionless, in [0, 2]): the largest ‖∇d(x) − ∇d(x̂)‖ over the ball, from samples.
+
+    Max over the sample gradients and the cone end directions of the vertices
+    found (module docstring); 2 if the centre sample is not in free space.
+    """
+    feats = _Features(field, x_m, y_m, eps_m, n)
+    return _local_beta_eps(feats, eps_m)
+
+
+def _local_beta_eps(feats: _Features, eps_m: float) -> float:
+    g0 = feats.g[0]
+    if not feats.ok[0]:
+        return 2.0
+    g = feats.g[feats.ok]
+    beta = float(np.max(np.hypot(g[:, 0] - g0[0], g[:, 1] - g0[1])))
+    x0 = feats.p[0] + feats.d[0] * g0  # x̂
+    for q in feats.vertices:
+        vx, vy = float(x0[0] - q[0]), float(x0[1] - q[1])
+        dist = math.hypot(vx, vy)
+        if dist <= eps_m:
+            return 2.0
+        th = math.asin(eps_m / dist)
+        ang0 = math.atan2(vy, vx)
+        for ps in (-th, th):
+            beta = max(beta, math.hypot(math.cos(ang0 + ps) - g0[0], math.sin(ang0 + ps) - g0[1]))
+        if -(g0[0] * vx + g0[1] * vy) / dist >= math.cos(th):
+            return 2.0  # −g0 inside the cone
+    return min(2.0, beta)
+
+
+# ---------------------------------------------------------------------------
+# The step
+
+
+def _beta_rows(
+    g0: tuple[float, float], beta: float, c: float
+) -> tuple[list[tuple[float, float]], list[float]]:
+    """Polygonal form of ``g·u − β‖u‖ ≥ c``: ``(g − β/cos(π/m)·e_i)·u ≥ c`` for m directions e_i.
+
+    Conservative since ``max_i e_i·u ≥ ‖u‖ cos(π/m)``.
+    """
+    m = _NORM_SIDES
+    k = beta / math.cos(math.pi / m)
+    rows: list[tuple[float, float]] = []
+    for i in range(m):
+        t = 2.0 * math.pi * i / m
+        rows.append((g0[0] - k * math.cos(t), g0[1] - k * math.sin(t)))
+    return rows, [c] * m
+
+
+def _trust_rows(
+    v_now: tuple[float, float], w_mps: float
+) -> tuple[list[tuple[float, float]], list[float]]:
+    """Inscribed octagon of ``‖u − v_now‖ ≤ w``: ``−e_i·u ≥ −e_i·v_now − w cos(π/8)``."""
+    m = _TRUST_SIDES
+    ap = w_mps * math.cos(math.pi / m)
+    rows: list[tuple[float, float]] = []
+    bs: list[float] = []
+    for i in range(m):
+        t = 2.0 * math.pi * i / m
+        ex, ey = math.cos(t), math.sin(t)
+        rows.append((-ex, -ey))
+        bs.append(-(ex * v_now[0] + ey * v_now[1]) - ap)
+    return rows, bs
+
+
+def filter_step(
+    core: SafetyFilterCore,
+    x_m: float,
+    y_m: float,
+    u_ref: tuple[float, float],
+    *,
+    pose_age_s: float,
+    v_now: tuple[float, float] | None,
+) -> FilterResult:
+    """One step of a filter with options (called by :meth:`SafetyFilterCore.step`)."""
+    opts = core.options
+    params = core.params
+    field = core.field
+    assert opts is not None
+    assert field is not None
+    r = _finite2(u_ref)
+    if r is None or not math.isfinite(pose_age_s):
+        return _stop(FilterStatus.INVALID_INPUT)
+    vb = _speed_bound(params, opts)
+    if opts.braking and vb is not None:
+        # the inner filter keeps the estimate where the braking check can pass
+        extra = braking.inner_gamma_extra_m(vb, _lag_model(opts))
+        params = dataclasses.replace(params, gamma=params.gamma + extra)
+    eps = params.epsilon
+    if opts.latency_aware and vb is not None:
+        eps += vb * max(0.0, pose_age_s)
+    if opts.sampled_data and vb is not None:
+        eps += vb * opts.dt_s
+    inertia = opts.sampled_data and (opts.lag_tau_s > 0.0 or opts.accel_max_mps2 is not None)
+    vn = _finite2(v_now) if v_now is not None else None
+
+    feats: _Features | None = None
+    if opts.constraint != "beta":
+        feats = _Features(field, x_m, y_m, eps, opts.ball_samples)
+    d0, grad0 = field.query(x_m, y_m)
+    if not math.isfinite(d0):
+        return _stop(FilterStatus.INVALID_INPUT)
+    h0 = d0 - params.field_margin_m - core.params.gamma
+    beta = params.beta
+    if opts.constraint == "local_beta":
+        assert feats is not None
+        beta = _local_beta_eps(feats, eps)
+
+    def first_pass() -> FilterResult:
+        if opts.constraint == "ball":
+            assert feats is not None
+            rows, bs, _, _ = _features_rows(
+                feats, x_m, y_m, eps, params, gamma_extra_m=0.0, margin_mps=0.0
+            )
+            A, b = _prune(rows, bs, params.v_max_mps)
+            return solve_halfplanes(r, A, b, params)._replace(h=h0)
+        p1 = dataclasses.replace(params, epsilon=eps, beta=beta)
+        return solve(r, d0, grad0, p1)
+
+    res1 = first_pass()
+    if not inertia or res1.status in (FilterStatus.INVALID_INPUT, FilterStatus.SOLVER_ERROR):
+        return _braked(core, (x_m, y_m), res1, pose_age_s=pose_age_s, v_now=vn)
+    # Second pass: the inertia margins for a trust region around the plant velocity.
+    u1 = (float(res1.u[0]), float(res1.u[1]))
+    vmax_b = vb if vb is not None else 0.0
+    if vn is None:
+        w = 2.0 * vmax_b
+        trust = False
+    else:
+        cap = math.hypot(*vn) + vmax_b
+        w = math.hypot(u1[0] - vn[0], u1[1] - vn[1]) + 0.05 * vmax_b + 1e-3
+        w /= math.cos(math.pi / _TRUST_SIDES)
+        trust = w < cap
+        w = min(w, cap)
+    e_m = inertia_drift_m(w, opts.dt_s, opts.lag_tau_s, opts.accel_max_mps2)
+    e_m = e_m * (1.0 + _DRIFT_REL) + _DRIFT_ABS_M
+    a = params.alpha
+    mu = a * e_m / (-math.expm1(-a * opts.dt_s))
+    if opts.constraint == "ball":
+        assert feats is not None
+        rows, bs, _, _ = _features_rows(
+            feats, x_m, y_m, eps, params, gamma_extra_m=e_m, margin_mps=mu
+        )
+    else:
+        c = a * (eps - (h0 - e_m)) + mu
+        rows, bs = _beta_rows((float(grad0[0]), float(grad0[1])), beta, c)
+    if trust and vn is not None:
+        tr, tb = _trust_rows(vn, w)
+        rows += tr
+        bs += tb
+    A, b = _prune(rows, bs, params.v_max_mps)
+    res2 = solve_halfplanes(r, A, b, params)._replace(h=h0)
+    return _braked(core, (x_m, y_m), res2, pose_age_s=pose_age_s, v_now=vn)
+
+
+def _lag_model(opts: FilterOptions) -> LagModel:
+    return LagModel(opts.dt_s, opts.lag_tau_s, opts.accel_max_mps2)
+
+
+def _braked(
+    core: SafetyFilterCore,
+    xy_m: tuple[float, float],
+    res: FilterResult,
+    *,
+    pose_age_s: float,
+    v_now: tuple[float, float] | None,
+) -> FilterResult:
+    """``res`` through the braking check (:mod:`robot.safety_filter.braking`) if it is on.
+
+    The check's radius is ε + V·age whatever ``latency_aware`` says (the check
+    is about the true position now). Without ``v_now`` it cannot run: ``res``.
+    """
+    opts = core.options
+    assert opts is not None
+    if not opts.braking or v_now is None or core.field is None:
+        return res
+    if res.status in (FilterStatus.INVALID_INPUT, FilterStatus.SOLVER_ERROR):
+        return res
+    vb = _speed_bound(core.params, opts) or 0.0
+    eps = core.params.epsilon + vb * max(0.0, pose_age_s)
+    u = (float(res.u[0]), float(res.u[1]))
+    g = gate(
+        core.field,
+        xy_m,
+        u,
+        eps_m=eps,
+        gamma_m=core.params.gamma,
+        v_now=v_now,
+        model=_lag_model(opts),
+        certified_before=core.brake_certified,
+    )
+    core.brake_certified = g.certified
+    if g.scale == 1.0:
+        return res._replace(certified=g.certified)
+    return res._replace(u=np.array(g.u), status=FilterStatus.ACTIVE, certified=g.certified)
+
+
+# ---------------------------------------------------------------------------
+# Half-plane sets: exact active-set enumeration.
+
+
+@functools.lru_cache(maxsize=64)
+def _combos(k: int) -> tuple[npt.NDArray[np.intp], npt.NDArray[np.intp]]:
+    pairs = np.array(list(itertools.combinations(range(k), 2)), dtype=np.intp).reshape(-1, 2)
+    triples = np.array(list(itertools.combinations(range(k), 3)), dtype=np.intp).reshape(-1, 3)
+    return pairs, triples
+
+
+def _line_circle(e: FloatArray, f: FloatArray, radius: float) -> FloatArray:
+    """Both intersections of lines ``e·u = f`` (rows) with ‖u‖ = radius (NaN if none)."""
+    ee = np.einsum("ij,ij->i", e, e)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        foot = (f / ee)[:, None] * e
+        half = np.sqrt(radius * radius - f * f / ee)
+        perp = np.stack((-e[:, 1], e[:, 0]), axis=1) / np.sqrt(ee)[:, None]
+    return np.concatenate((foot + half[:, None] * perp, foot - half[:, None] * perp))
+
+
+def solve_halfplanes(
+    u_ref: Sequence[float] | FloatArray,
+    A: Sequence[Sequence[float]] | FloatArray,
+    b: Sequence[float] | FloatArray,
+    params: RcbfParams,
+    slack: bool = True,
+) -> FilterResult:
+    r"""Project ``u_ref`` onto a set of half-planes ``A u ≥ b − δ`` (k × 2), exactly.
+
+    Solves ``min ½‖u − r‖² + ρδ`` s.t. ``A u + δ ≥ b``, ``δ ≥ 0`` (one shared
+    slack; ``δ ≡ 0`` if ``slack`` is False) and ``‖u‖ ≤ v_max`` if set. Only
+    ``params.slack_weight`` (ρ) and ``params.v_max_mps`` are used; the caller
+    builds the half-planes (e.g. ``∇h(x)·u ≥ −α(h(x))`` sampled over the
+    ε-ball).
+
+    Method: for any u the best slack is ``δ(u) = max(0, maxᵢ(bᵢ − aᵢ·u))``,
+    so the problem is ``min_{‖u‖≤V} F(u) = ½‖u − r‖² + ρδ(u)``. At the
+    optimum some set S of constraints is active; the optimum is the minimiser
+    of the objective over the affine set of S (intersected with the disc).
+    Enumerating every S with at most 3 independent constraints in (u, δ)
+    space — δ = 0: none (u = r), one half-plane (projection on its line), two
+    (their vertex); δ > 0: one (u = r + ρaᵢ), two (projection of r + ρaᵢ on
+    the line (aᵢ − aⱼ)·u = bᵢ − bⱼ), three (the 3 × 3 system aᵢ·u + δ = bᵢ);
+    with the circle: V·r̂, V·(r + ρaᵢ)/‖·‖, and the circle's intersections
+    with the lines above — gives a finite candidate list containing the
+    optimum, so the feasible candidate of least F is exact. Shortcut: the hard
+    problem (δ = 0 candidates only, O(k²) candidates × k rows) is solved first;
+    if it is feasible and its KKT multipliers (non-negative least squares over
+    the active rows and the disc) sum to at most ρ, it is the slack problem's
+    optimum too (the penalty is exact) and the O(k⁴) slack enumeration is
+    skipped. The δ > 0 candidates are always skipped when slack is False.
+    Status: OK (u = u_ref), ACTIVE, RELAXED
+    (δ > 1e-9 m/s), INFEASIBLE (slack=False and no feasible u: u = 0),
+    INVALID_INPUT. ``h`` is NaN; ``residual = minᵢ(aᵢ·u − bᵢ)``.
+    """
+    args = halfplane_inputs(u_ref, A, b)
+    if args is None:
+        return _stop(FilterStatus.INVALID_INPUT)
+    r, Am, bv = args
+    try:
+        with np.errstate(all="ignore"):
+            return _halfplanes_impl(np.array(r), Am, bv, params, slack)
+    except Exception:
+        _log.exception("half-plane solve failed")
+        return _stop(FilterStatus.SOLVER_ERROR)
+
+
+def _halfplanes_impl(
+    r: FloatArray, A: FloatArray, b: FloatArray, p: RcbfParams, use_slack: bool
+) -> FilterResult:
+    if use_slack and A.shape[0] > 2:
+        hard = _halfplanes_enumerate(r, A, b, p, use_slack=False)
+        if hard.status != FilterStatus.INFEASIBLE and _penalty_exact(r, hard.u, A, b, p):
+            return hard
+    return _halfplanes_enumerate(r, A, b, p, use_slack=use_slack)
+
+
+def _penalty_exact(
+    r: FloatArray, u: FloatArray, A: FloatArray, b: FloatArray, p: RcbfParams
+) -> bool:
+    """True if the hard optimum ``u`` is also the optimum with the shared slack.
+
+    KKT of the slack problem at δ = 0: ``u − r = Σλᵢaᵢ − νu`` over the active
+    rows (and the disc), λ, ν ≥ 0, and ``Σλᵢ ≤ ρ`` (the slack's multiplier is
+    ρ − Σλᵢ ≥ 0). The multipliers come from a non-negative least-squares fit;
+    a poor fit or ``Σλᵢ > ρ`` sends the caller to the full enumeration.
+    """
+    scale = 1.0 + float(np.max(np.abs(b)))
+    act = np.flatnonzero(A @ u - b <= 1e-9 * scale)
+    cols = [A[act].T]
+    vmax = p.v_max_mps
+    disc = vmax is not None and math.hypot(u[0], u[1]) >= vmax * (1.0 - 1e-9)
+    if disc:
+        cols.append(-u.reshape(2, 1))
+    M = np.concatenate(cols, axis=1)
+    g = u - r
+    if M.shape[1] == 0:
+        return bool(math.hypot(g[0], g[1]) <= 1e-9)
+    lam, resid = scipy.optimize.nnls(M, g)
+    lam_rows = float(np.sum(lam[: len(act)]))
+    return bool(resid <= 1e-7 * (1.0 + math.hypot(g[0], g[1]))) and lam_rows <= p.slack_weight
+
+
+def _halfplanes_enumerate(
+    r: FloatArray, A: FloatArray, b: FloatArray, p: RcbfParams, use_slack: bool
+) -> FilterResult:
+    k = A.shape[0]
+    rho = p.slack_weight
+    vmax = p.v_max_mps
+    cands: list[FloatArray] = [r[None, :]]
+    if k:
+        pairs, triples = _combos(k)
+        aa = np.einsum("ij,ij->i", A, A)
+        cands.append(r + ((b - A @ r) / aa)[:, None] * A)
+        i, j = pairs[:, 0], pairs[:, 1]
+        det = A[i, 0] * A[j, 1] - A[i, 1] * A[j, 0]
+        v1 = (b[i] * A[j, 1] - b[j] * A[i, 1]) / det
+        v2 = (A[i, 0] * b[j] - A[j, 0] * b[i]) / det
+        cands.append(np.stack((v1, v2), axis=1))
+        if vmax is not None:
+            cands.append(_line_circle(A, b, vmax))
+        if use_slack:
+            w = r + rho * A
+            cands.append(w)
+            e = A[i] - A[j]
+            f = b[i] - b[j]
+            ee = np.einsum("ij,ij->i", e, e)
+            wi = w[i]
+            cands.append(wi + ((f - np.einsum("ij,ij->i", e, wi)) / ee)[:, None] * e)
+            if len(triples):
+                M = np.ones((len(triples), 3, 3))
+                M[:, :, :2] = A[triples]
+                detm = np.linalg.det(M)
+                good = np.abs(detm) > 1e-12
+                if np.any(good):
+                    sol = np.linalg.solve(M[good], b[triples[good]][:, :, None])[:, :, 0]
+                    cands.append(sol[:, :2])
+            if vmax is not None:
+                nw = np.hypot(w[:, 0], w[:, 1])
+                cands.append(w * (vmax / nw)[:, None])
+                cands.append(_line_circle(e, f, vmax))
+    if vmax is not None:
+        nr = math.hypot(r[0], r[1])
+        if nr > 0.0:
+            cands.append((r * (vmax / nr))[None, :])
+    U = np.concatenate(cands)
+    U = U[np.all(np.isfinite(U), axis=1)]
+    if vmax is not None:
+        nrm = np.hypot(U[:, 0], U[:, 1])
+        over = nrm > vmax
+        U[over] *= (vmax / nrm[over])[:, None]  # rounding only; keeps ‖u‖ ≤ V
+        U = U[nrm <= vmax * (1.0 + 1e-12)]
+    viol = np.max(b[None, :] - U @ A.T, axis=1) if k else np.full(len(U), -np.inf)
+    delta = np.maximum(viol, 0.0)
+    obj = 0.5 * np.sum((U - r) ** 2, axis=1)
+    if use_slack:
+        obj = obj + rho * delta
+    else:
+        scale = 1.0 + (float(np.max(np.abs(b))) if k else 0.0)
+        ok = viol <= 1e-9 * scale
+        U, delta, obj = U[ok], delta[ok], obj[ok]
+        if len(U) == 0:
+            return _stop(FilterStatus.INFEASIBLE)
+    best = int(np.argmin(obj))
+    u = np.array(U[best], dtype=np.float64)
+    dl = float(delta[best])
+    res = float(-viol[best]) if k else math.inf
+    if not use_slack:
+        dl = 0.0
+    if dl > SLACK_TOL_MPS:
+        status = FilterStatus.RELAXED
+    elif u[0] == r[0] and u[1] == r[1]:
+        status = FilterStatus.OK
+    else:
+        status = FilterStatus.ACTIVE
+    return FilterResult(u, dl, status, math.nan, 0.0, res)
+
+
+# ---------------------------------------------------------------------------
+# The braking gate
+
+
+def gate(
+    field: DistanceField,
+    xy_m: tuple[float, float],
+    u: tuple[float, float],
+    *,
+    eps_m: float,
+    gamma_m: float,
+    v_now: tuple[float, float],
+    model: LagModel,
+    certified_before: bool,
+) -> Gate:
+    """Choose the command to apply (Theorem 3 of docs/robust_constraint.md).
+
+    Candidates ``s·u`` for s in :data:`SCALES`, then 0. The first that passes
+    :func:`clearance_m` is applied, certified. If none passes and the previous
+    command was certified on this field, braking (u = 0) is applied: it
+    continues the path the previous check accepted, so it is certified too.
+    Otherwise (a new field, e.g. a zone just reported, or no certificate
+    yet) nothing is known: the candidate whose path keeps the largest field
+    distance (the longest of equals) is applied, not certified — the
+    filter's command when it leads away, braking when it heads in.
+    """
+    best: tuple[float, tuple[float, float], float] | None = None
+    for s in (*SCALES, 0.0):
+        cand = (s * float(u[0]), s * float(u[1]))
+        if 0.0 < s < 1.0 and math.hypot(*cand) < 1e-6:
+            continue
+        c, d_min = clearance_m(
+            field, xy_m, cand, eps_m=eps_m, gamma_m=gamma_m, v_now=v_now, model=model
+        )
+        if c >= 0.0:
+            return Gate(cand, s, True)
+        if best is None or d_min > best[0] + 1e-9:
+            best = (d_min, cand, s)
+    if certified_before:
+        return Gate((0.0, 0.0), 0.0, True)
+    assert best is not None
+    return Gate(best[1], best[2], False)

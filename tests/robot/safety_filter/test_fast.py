@@ -1,0 +1,504 @@
+"""The compiled step (robot.safety_filter.fast) decides as today's implementation
+(robot.safety_filter.reference) does.
+
+Sequences of steps (the braking certificate carried from step to step as the
+node does, the field swapped part-way through some) from random states near
+obstacles — the field distance of x̂ in [0, 1] m, a few just inside — on the
+shipped scenarios' fields and on random geometry: polygons and boxes, an
+occupancy grid, and the union of both (the EDF server's map ∪ zones). Each step
+runs the product path (``SafetyFilterCore.step``) and the reference on the same
+inputs; the applied command must agree within 1e-9 m/s, and the status, the
+certified verdict, the slack (within 1e-9) and the certificate carried on must
+be the same. No tolerance is loosened: a difference fails the test.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Iterator
+from typing import Any
+
+import numpy as np
+import pytest
+import shapely
+import shapely.affinity
+from shapely.geometry import Polygon, box
+
+from robot.safety_filter import braking, fast, reference, variants
+from robot.safety_filter.braking import LagModel
+from robot.safety_filter.core import SafetyFilterCore
+from robot.safety_filter.rcbf import FilterResult, FilterStatus, RcbfParams, solve_halfplanes
+from robot.safety_filter.variants import FilterOptions, make_filter
+from safenav.field import DistanceField
+from sim.scenario import builtin_scenario, load_scenario
+from sim.world import build_world, zones_of
+
+pytestmark = [pytest.mark.slow, pytest.mark.timeout(900)]
+
+TOL_U = 1e-9
+V_MAX = 0.6
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _compiled() -> None:
+    fast.warm_up()
+
+
+# --------------------------------------------------------------------- fields
+
+
+def _scenario_fields() -> list[tuple[str, list[DistanceField], float, float]]:
+    """(name, [map field, map ∪ zones field], γ, α) of the shipped scenarios."""
+    out = []
+    for name in ("robot_fig7", "beta_sweep"):
+        scn = load_scenario(builtin_scenario(name))
+        world = build_world(scn.map, scn)
+        fields = [world.build_field()]
+        zones = [z.polygon for z in zones_of(scn)]
+        if zones:
+            fields.append(world.build_field(zones))
+        out.append((name, fields, scn.filter.gamma_m, scn.filter.alpha_per_s))
+    return out
+
+
+def _random_polygons(rng: np.random.Generator, bounds: tuple[float, ...]) -> list[Any]:
+    x0, y0, x1, y1 = bounds
+    polys: list[Any] = []
+    for _ in range(int(rng.integers(3, 8))):
+        c = rng.uniform((x0 + 0.5, y0 + 0.5), (x1 - 0.5, y1 - 0.5))
+        if rng.random() < 0.4:  # a box, sometimes turned
+            w, h = rng.uniform(0.2, 1.2, 2)
+            p = shapely.affinity.rotate(
+                box(c[0] - w / 2, c[1] - h / 2, c[0] + w / 2, c[1] + h / 2),
+                float(rng.choice([0.0, rng.uniform(0.0, 90.0)])),
+            )
+        else:
+            k = int(rng.integers(3, 8))
+            ang = np.sort(rng.uniform(0.0, 2.0 * math.pi, k))
+            rr = rng.uniform(0.2, 1.0) * rng.uniform(0.4, 1.0, k)
+            p = Polygon(np.stack((c[0] + rr * np.cos(ang), c[1] + rr * np.sin(ang)), axis=1))
+            p = p.buffer(0) if rng.random() < 0.5 else p.convex_hull
+        polys.append(p)
+    return polys
+
+
+def _random_fields(seed: int) -> list[tuple[str, list[DistanceField], float, float]]:
+    """Polygons, an occupancy grid and their union, on one 6 m × 6 m, 5 cm grid."""
+    rng = np.random.default_rng(seed)
+    bounds = (0.0, 0.0, 6.0, 6.0)
+    res = 0.05
+    poly = DistanceField.from_polygons(_random_polygons(rng, bounds), bounds=bounds, resolution=res)
+    n = 120
+    yy, xx = np.mgrid[0:n, 0:n]
+    grid = np.zeros((n, n), dtype=bool)
+    for _ in range(6):  # discs and rectangles of cells
+        cx, cy = rng.uniform(10, 110, 2)
+        if rng.random() < 0.5:
+            grid |= (xx - cx) ** 2 + (yy - cy) ** 2 <= rng.uniform(3, 12) ** 2
+        else:
+            w, h = rng.uniform(2, 20, 2)
+            grid |= (abs(xx - cx) <= w) & (abs(yy - cy) <= h)
+    grid |= rng.random((n, n)) < 0.002  # single cells
+    occ = DistanceField.from_occupancy(grid, resolution=res, origin=(0.0, 0.0))
+    return [
+        ("polygons", [poly], 0.29, 1.0),
+        ("occupancy", [occ], 0.29, 1.0),
+        ("union", [occ.union(poly), occ], 0.5, 2.0),
+    ]
+
+
+# ------------------------------------------------------------------- configs
+
+LAG = {"dt_s": 0.1, "lag_tau_s": 0.6, "accel_max_mps2": 0.3}
+CONFIGS: dict[str, tuple[dict[str, Any], float]] = {
+    # name: (FilterOptions fields, β)
+    "ball": ({"constraint": "ball"}, 0.0),
+    "ball+braking": (
+        {"constraint": "ball", "latency_aware": True, "braking": True, "v_max_mps": V_MAX, **LAG},
+        0.0,
+    ),
+    "local_beta": ({"constraint": "local_beta"}, 0.95),
+    "sampled_data": ({"sampled_data": True, "v_max_mps": V_MAX, **LAG}, 0.95),
+    "ball+latency+sampled": (
+        {
+            "constraint": "ball",
+            "latency_aware": True,
+            "sampled_data": True,
+            "v_max_mps": V_MAX,
+            **LAG,
+        },
+        0.0,
+    ),
+    "beta+braking": ({"latency_aware": True, "braking": True, "v_max_mps": V_MAX, **LAG}, 0.95),
+    "local_beta+all": (
+        {
+            "constraint": "local_beta",
+            "latency_aware": True,
+            "sampled_data": True,
+            "braking": True,
+            "v_max_mps": V_MAX,
+            "dt_s": 0.01,
+        },
+        0.95,
+    ),
+}
+
+
+def _cores(
+    field: DistanceField, gamma: float, alpha: float, config: str, v_max: float | None
+) -> tuple[SafetyFilterCore, SafetyFilterCore]:
+    opts_kw, beta = CONFIGS[config]
+    params = RcbfParams(
+        epsilon=0.25,
+        beta=beta,
+        gamma=gamma,
+        alpha=alpha,
+        field_margin_m=field.margin,
+        v_max_mps=v_max,
+    )
+    opts = FilterOptions(**opts_kw)
+    return make_filter(params, opts, field), make_filter(params, opts, field)
+
+
+# -------------------------------------------------------------------- states
+
+
+def _near(rng: np.random.Generator, field: DistanceField) -> tuple[float, float]:
+    """A point with d in [0, 1] m (one in 20 in [−0.1, 0): just inside an obstacle)."""
+    x0, y0, x1, y1 = field.bounds
+    lo, hi = (-0.1, 0.0) if rng.random() < 0.05 else (0.0, 1.0)
+    while True:
+        p = rng.uniform((x0, y0), (x1, y1))
+        d, _ = field.query(float(p[0]), float(p[1]))
+        if lo <= d <= hi:
+            return float(p[0]), float(p[1])
+
+
+def _sequences(
+    rng: np.random.Generator, fields: list[DistanceField], n_steps: int, dt: float
+) -> Iterator[tuple[int, int, tuple[float, float], tuple[float, float], float, Any]]:
+    """(sequence, field index, x̂, u_ref, pose age, v_now) of sequences of 1–30 steps.
+
+    The caller moves the robot: it sends back the applied command with ``send``.
+    """
+    done = seq = 0
+    while done < n_steps:
+        length = int(rng.integers(1, 31))
+        fi = 0
+        swap_at = int(rng.integers(1, length + 1)) if len(fields) > 1 and rng.random() < 0.3 else -1
+        x, y = _near(rng, fields[fi])
+        speed = float(rng.uniform(0.0, V_MAX))
+        th = float(rng.uniform(0.0, 2.0 * math.pi))
+        v = rng.normal(size=2) * 0.2
+        for k in range(length):
+            if k == swap_at:
+                fi = 1
+            if rng.random() < 0.1:
+                speed = float(rng.uniform(0.0, V_MAX))
+                th = float(rng.uniform(0.0, 2.0 * math.pi))
+            th += float(rng.normal(0.0, 0.3))
+            u_ref = (speed * math.cos(th), speed * math.sin(th))
+            age = float(rng.uniform(0.0, 0.2))
+            v_now = None if rng.random() < 0.05 else (float(v[0]), float(v[1]))
+            applied = yield seq, fi, (x, y), u_ref, age, v_now
+            u = np.asarray(applied)
+            v = v + (u - v) * (1.0 - math.exp(-dt / 0.6)) + rng.normal(size=2) * 0.02
+            x += float(u[0]) * dt + float(rng.normal(0.0, 0.01))
+            y += float(u[1]) * dt + float(rng.normal(0.0, 0.01))
+            done += 1
+            if done >= n_steps:
+                return
+        seq += 1
+
+
+# ---------------------------------------------------------------- comparison
+
+
+@dataclasses.dataclass
+class Tally:
+    steps: int = 0
+    sequences: int = 0
+    swaps: int = 0
+    max_du: float = 0.0
+    max_dslack: float = 0.0
+    statuses: dict[str, int] = dataclasses.field(default_factory=dict)
+    certified: dict[str, int] = dataclasses.field(default_factory=dict)
+    diffs: list[str] = dataclasses.field(default_factory=list)
+
+
+def _compare(
+    name: str,
+    results: tuple[FilterResult, FilterResult],
+    cores: tuple[SafetyFilterCore, SafetyFilterCore],
+    tally: Tally,
+    case: str,
+) -> None:
+    a, b = results
+    ca, cb = cores
+    du = float(np.max(np.abs(a.u - b.u)))
+    ds = abs(a.slack - b.slack)
+    tally.steps += 1
+    tally.max_du = max(tally.max_du, du)
+    tally.max_dslack = max(tally.max_dslack, ds)
+    tally.statuses[b.status.name] = tally.statuses.get(b.status.name, 0) + 1
+    tally.certified[str(b.certified)] = tally.certified.get(str(b.certified), 0) + 1
+    same = (
+        du <= TOL_U
+        and ds <= TOL_U
+        and a.status is b.status
+        and a.certified == b.certified
+        and ca.brake_certified == cb.brake_certified
+    )
+    if not same:
+        tally.diffs.append(f"{name}: {case}\n  fast {a}\n  ref  {b}")
+        cb.brake_certified = ca.brake_certified  # go on from the same state
+
+
+def _run(
+    config: str,
+    n_steps: int,
+    field_sets: list[tuple[str, list[DistanceField], float, float]],
+    seed: int,
+) -> Tally:
+    rng = np.random.default_rng(seed)
+    tally = Tally()
+    per_set = n_steps // len(field_sets)
+    dt = CONFIGS[config][0].get("dt_s", 0.1)
+    for si, (name, fields, gamma, alpha) in enumerate(field_sets):
+        v_max = None if (config == "ball" and si % 2 == 1) else V_MAX
+        fcore, rcore = _cores(fields[0], gamma, alpha, config, v_max)
+        gen = _sequences(rng, fields, per_set, dt)
+        last_seq = -1
+        applied: Any = None
+        while True:
+            try:
+                seq, fi, (x, y), u_ref, age, v_now = gen.send(applied)
+            except StopIteration:
+                break
+            if seq != last_seq:  # a new robot: a fresh certificate, on the first field
+                last_seq = seq
+                tally.sequences += 1
+                for c in (fcore, rcore):
+                    c.set_field(fields[0])
+            if fields[fi] is not fcore.field:
+                tally.swaps += 1
+                for c in (fcore, rcore):
+                    c.set_field(fields[fi])
+            a = fcore.step(x, y, u_ref, pose_age_s=age, v_now=v_now)
+            b = reference.step(rcore, x, y, u_ref, pose_age_s=age, v_now=v_now)
+            case = f"{name} field {fi} x̂=({x!r}, {y!r}) u_ref={u_ref!r} age={age!r} v_now={v_now!r}"
+            _compare(config, (a, b), (fcore, rcore), tally, case)
+            applied = (float(a.u[0]), float(a.u[1]))
+    return tally
+
+
+def _report(config: str, tally: Tally) -> None:
+    print(
+        f"\n{config}: {tally.steps} steps in {tally.sequences} sequences ({tally.swaps} field "
+        f"swaps), {len(tally.diffs)} different; max |Δu| {tally.max_du:.2e} m/s, "
+        f"max |Δslack| {tally.max_dslack:.2e}; statuses {tally.statuses}; "
+        f"certified {tally.certified}"
+    )
+    for d in tally.diffs[:10]:
+        print(d)
+
+
+@pytest.fixture(scope="module")
+def field_sets() -> list[tuple[str, list[DistanceField], float, float]]:
+    return _scenario_fields() + _random_fields(11) + _random_fields(12)[:1]
+
+
+@pytest.mark.parametrize(
+    ("config", "n_steps"),
+    [
+        ("ball", 10_000),
+        ("ball+braking", 10_000),
+        ("local_beta", 2_000),
+        ("sampled_data", 2_000),
+        ("ball+latency+sampled", 2_000),
+        ("beta+braking", 2_000),
+        ("local_beta+all", 2_000),
+    ],
+)
+def test_compiled_step_decides_as_todays_implementation(
+    config: str, n_steps: int, field_sets: list[tuple[str, list[DistanceField], float, float]]
+) -> None:
+    tally = _run(config, n_steps, field_sets, seed=sum(map(ord, config)))
+    _report(config, tally)
+    assert tally.steps >= n_steps - len(field_sets)
+    assert not tally.diffs, "\n".join(tally.diffs[:10])
+    if "braking" in config:  # the check is exercised both ways
+        assert tally.certified.get("True", 0) > 0
+        assert tally.certified.get("False", 0) > 0
+
+
+# ------------------------------------------------------- the pieces, one by one
+
+
+def test_half_plane_solver_matches_the_enumeration() -> None:
+    rng = np.random.default_rng(5)
+    for _ in range(3000):
+        k = int(rng.integers(0, 40))
+        ang = rng.uniform(0, 2 * math.pi, size=k)
+        A = np.stack([np.cos(ang), np.sin(ang)], axis=1) * rng.uniform(0.3, 1.5, size=(k, 1))
+        if k > 3 and rng.random() < 0.3:  # parallel and repeated rows
+            A[1] = A[0]
+            A[2] = -A[0]
+        b = rng.uniform(-0.8, 0.6, size=k)
+        vmax = None if rng.random() < 0.3 else float(rng.uniform(0.2, 1.5))
+        p = RcbfParams(epsilon=0.0, beta=0.0, gamma=0.0, alpha=1.0, v_max_mps=vmax)
+        r = rng.normal(size=2) * rng.uniform(0.0, 1.5)
+        for slack in (True, False):
+            a = solve_halfplanes(r, A, b, p, slack=slack)
+            e = reference.solve_halfplanes(r, A, b, p, slack=slack)
+            assert a.status is e.status, (r, A, b, vmax, slack, a, e)
+            assert np.max(np.abs(a.u - e.u)) <= TOL_U, (r, A, b, vmax, slack, a, e)
+            assert abs(a.slack - e.slack) <= TOL_U
+
+
+def test_features_gate_and_queries_match_todays_code(
+    field_sets: list[tuple[str, list[DistanceField], float, float]],
+) -> None:
+    rng = np.random.default_rng(9)
+    params = RcbfParams(epsilon=0.25, beta=0.0, gamma=0.29, alpha=1.0, v_max_mps=V_MAX)
+    model = LagModel(0.1, 0.6, 0.3)
+    for _, fields, _, _ in field_sets:
+        for field in fields:
+            tables = field.kernel_tables()
+            for _ in range(100):
+                x, y = _near(rng, field)
+                eps = float(rng.uniform(0.05, 0.4))
+                a = variants.ball_constraints(field, x, y, eps, params, gamma_extra_m=0.01)
+                e = reference.ball_constraints(field, x, y, eps, params, gamma_extra_m=0.01)
+                assert (a.n_edges, a.n_vertices) == (e.n_edges, e.n_vertices)
+                assert np.array_equal(a.A, e.A)
+                assert np.allclose(a.b, e.b, rtol=0.0, atol=1e-12)
+                assert variants.local_beta(field, x, y, eps) == pytest.approx(
+                    reference.local_beta(field, x, y, eps), abs=1e-12
+                )
+                u = tuple(rng.normal(size=2) * 0.3)
+                v = tuple(rng.normal(size=2) * 0.3)
+                for cert in (False, True):
+                    kw = {
+                        "eps_m": eps,
+                        "gamma_m": 0.29,
+                        "v_now": v,
+                        "model": model,
+                        "certified_before": cert,
+                    }
+                    ga = braking.gate(field, (x, y), u, **kw)
+                    ge = reference.gate(field, (x, y), u, **kw)
+                    assert ga.scale == ge.scale
+                    assert ga.certified == ge.certified
+                    assert np.allclose(ga.u, ge.u, rtol=0.0, atol=TOL_U)
+            # the kernel's query is the field's, bit for bit, in and out of the box
+            x0, y0, x1, y1 = field.bounds
+            pts = rng.uniform((x0 - 1.0, y0 - 1.0), (x1 + 1.0, y1 + 1.0), size=(2000, 2))
+            out = np.zeros((3, len(pts)))
+            fast.query_many(tables.arrays, pts[:, 0].copy(), pts[:, 1].copy(), out)
+            d, gx, gy = field.query_many(pts[:, 0], pts[:, 1])
+            assert np.array_equal(out[0], d)
+            assert np.array_equal(out[1], gx)
+            assert np.array_equal(out[2], gy)
+
+
+def test_python_scalars_are_reproduced_bit_for_bit() -> None:
+    rng = np.random.default_rng(3)
+    xs = np.concatenate(
+        (
+            rng.normal(size=20_000) * 10.0 ** rng.uniform(-8, 3, 20_000),
+            np.round(rng.uniform(-2, 2, 5000), 12) + rng.choice([-1, 1], 5000) * 5e-13,  # ties
+            [0.0, -0.0, 1e-300, 2.5e-12, -2.5e-12, 0.5e-12, 1.5e-12],
+        )
+    )
+    for x in xs.tolist():
+        got = fast._round12(x)
+        assert got == round(x, 12)
+        assert math.copysign(1.0, got) == math.copysign(1.0, round(x, 12))
+    ys = rng.normal(size=len(xs)) * 10.0 ** rng.uniform(-8, 3, len(xs))
+    for x, y in zip(xs.tolist(), ys.tolist(), strict=True):
+        assert fast._pyhypot(x, y) == math.hypot(x, y)
+    assert fast._pyhypot(1e-310, 3e-310) == math.hypot(1e-310, 3e-310)
+    assert math.isnan(fast._pyhypot(math.nan, 1.0))
+    assert fast._pyhypot(math.inf, math.nan) == math.inf
+
+
+@pytest.mark.filterwarnings("ignore::RuntimeWarning")  # the reference's numpy overflows
+def test_compiled_step_never_raises_and_stops_like_the_reference() -> None:
+    field = DistanceField.from_polygons(
+        [box(2.0, 2.0, 3.0, 3.0)], bounds=(0.0, 0.0, 5.0, 5.0), resolution=0.1
+    )
+    bad: list[tuple[Any, ...]] = [
+        (1.0, 1.0, (math.nan, 0.0), 0.0, (0.0, 0.0)),
+        (1.0, 1.0, (0.1, 0.0), math.inf, (0.0, 0.0)),
+        (1.0, 1.0, (0.1, 0.0), 1e300, (0.0, 0.0)),
+        (1.0, 1.0, (0.1, 0.0), 0.1, (math.nan, 0.0)),
+        (1.0, 1.0, (5.0, 0.0), 0.1, (3.0, 0.0)),  # beyond the speed bound
+        (math.nan, 1.0, (0.1, 0.0), 0.1, None),
+        (2.5, 2.5, (0.1, 0.0), 0.1, (0.1, 0.0)),  # inside the obstacle
+        (-50.0, 1e6, (0.1, 0.0), 0.1, (0.1, 0.0)),  # far outside the map
+        (1.0, 1.0, "junk", 0.1, (0.1, 0.0)),
+        (1.0, 1.0, (0.1, 0.0), -3.0, (0.1, 0.0)),
+    ]
+    for config in CONFIGS:
+        a_core, r_core = _cores(field, 0.29, 1.0, config, V_MAX)
+        for x, y, u, age, v in bad:
+            a = a_core.step(x, y, u, pose_age_s=age, v_now=v)
+            e = reference.step(r_core, x, y, u, pose_age_s=age, v_now=v)
+            assert a.status is e.status, (config, x, y, u, age, v, a, e)
+            assert a.certified == e.certified
+            if a.status in (FilterStatus.INVALID_INPUT, FilterStatus.SOLVER_ERROR):
+                assert a.u.tolist() == [0.0, 0.0]
+            else:
+                assert np.max(np.abs(a.u - e.u)) <= TOL_U
+        # u_ref = 1e300 m/s: every candidate's objective overflows to inf (a tie the
+        # reference breaks by candidate order); the compiled step still answers
+        a = a_core.step(1.0, 1.0, (1e300, 0.0), pose_age_s=0.1, v_now=(1e300, 0.0))
+        assert a.status in (FilterStatus.ACTIVE, FilterStatus.RELAXED, FilterStatus.SOLVER_ERROR)
+        assert np.all(np.isfinite(a.u))
+        assert float(np.hypot(*a.u)) <= V_MAX * (1 + 1e-12)
+
+
+def test_a_core_whose_params_change_gets_a_new_plan() -> None:
+    field = DistanceField.from_polygons(
+        [box(2.0, 0.0, 3.0, 1.0)], bounds=(0.0, 0.0, 5.0, 3.0), resolution=0.1
+    )
+    params = RcbfParams(epsilon=0.25, beta=0.0, gamma=0.29, alpha=1.0, v_max_mps=V_MAX)
+    core = make_filter(params, FilterOptions(constraint="ball"), field)
+    first = core.step(1.2, 0.5, (0.5, 0.0))
+    core.params = dataclasses.replace(params, gamma=0.6)
+    second = core.step(1.2, 0.5, (0.5, 0.0))
+    ref = make_filter(core.params, FilterOptions(constraint="ball"), field)
+    assert second.u.tolist() == pytest.approx(reference.step(ref, 1.2, 0.5, (0.5, 0.0)).u.tolist())
+    assert first.u[0] > second.u[0]
+
+
+def test_without_a_writable_cache_kernels_compile_in_memory(monkeypatch: Any) -> None:
+    import numba
+
+    real = numba.njit
+
+    def no_cache(**kw: Any) -> Any:
+        if kw.get("cache"):
+            raise RuntimeError("cannot cache function: no locator available")
+        return real(**kw)
+
+    monkeypatch.setattr(numba, "njit", no_cache)
+
+    def twice(x: float) -> float:
+        return 2.0 * x
+
+    assert fast._jit(twice)(1.5) == 3.0
+
+
+def test_point_on_an_edge_of_the_grid_box_is_handled_like_the_field() -> None:
+    # the clamped point is exactly on the box; a query exactly at a lattice vertex
+    field = DistanceField.from_occupancy(np.eye(8, dtype=bool), resolution=0.25, origin=(0.0, 0.0))
+    out = np.zeros((3, 4))
+    xs = np.array([2.0, 0.0, 0.5, 3.0])
+    ys = np.array([2.0, 0.0, 0.25, -1.0])
+    fast.query_many(field.kernel_tables().arrays, xs, ys, out)
+    for i in range(4):
+        d, (gx, gy) = field.query(float(xs[i]), float(ys[i]))
+        assert (out[0, i], out[1, i], out[2, i]) == (d, gx, gy)
