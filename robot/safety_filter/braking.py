@@ -262,7 +262,7 @@ def gate(
         SPACING_M,
         ALLOW_REL,
         ALLOW_ABS_M,
-        math.nan,
+        field.query(float(xy_m[0]), float(xy_m[1]))[0],
     )
     if s < 0.0:
         raise FloatingPointError("braking check: path too long to sample")

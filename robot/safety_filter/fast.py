@@ -468,20 +468,15 @@ def _query(
 
 
 @_jit
-def _query_point(tb: Any, x: float, y: float) -> tuple[float, float, float]:
-    """:func:`_query`, not inlined (for the one query at x̂)."""
+def query_rows(tb: Any, P: FloatArray, lo: int, hi: int) -> None:
+    """The field at the points ``(P[0, i], P[1, i])``, i in [lo, hi), into
+    ``P[2:5, i]`` (d, ∇d) — ``DistanceField.query``, bit for bit."""
     meta, offs, cells, codes, segs, ptr, idx = tb
-    return _query(meta, offs, cells, codes, segs, ptr, idx, x, y)
-
-
-@_jit
-def query_many(tb: Any, xs: FloatArray, ys: FloatArray, out: FloatArray) -> None:
-    """``(d, gx, gy)`` of every point into the rows of ``out`` (3 × len(xs))."""
-    for i in range(xs.shape[0]):
-        d, gx, gy = _query_point(tb, xs[i], ys[i])
-        out[0, i] = d
-        out[1, i] = gx
-        out[2, i] = gy
+    for i in range(lo, hi):
+        d, gx, gy = _query(meta, offs, cells, codes, segs, ptr, idx, P[0, i], P[1, i])
+        P[2, i] = d
+        P[3, i] = gx
+        P[4, i] = gy
 
 
 @_jit_inline
@@ -521,21 +516,18 @@ def _features(
     with finite d > 0 (in order), FI[1] their "corner" flag, FI[2] "confirmed".
     V[:nv] the distinct vertices. Returns (m, nv).
     """
-    meta, offs, cells, codes, segs, ptr, idx = tb
     rho = eps / math.cos(math.pi / n)
     F[0, 0] = x
     F[1, 0] = y
     for i in range(n):
         F[0, i + 1] = x + rho * ring[0, i]
         F[1, i + 1] = y + rho * ring[1, i]
+    query_rows(tb, F, 0, n + 1)
     m = 0
     for i in range(n + 1):
-        d, gx, gy = _query(meta, offs, cells, codes, segs, ptr, idx, F[0, i], F[1, i])
-        F[2, i] = d
-        F[3, i] = gx
-        F[4, i] = gy
-        F[5, i] = F[0, i] - d * gx
-        F[6, i] = F[1, i] - d * gy
+        d = F[2, i]
+        F[5, i] = F[0, i] - d * F[3, i]
+        F[6, i] = F[1, i] - d * F[4, i]
         if math.isfinite(d) and d > 0.0:
             FI[0, m] = i
             m += 1
@@ -1638,10 +1630,8 @@ def gate(
 ) -> tuple[float, float, float, bool]:
     """``braking.gate``: (u0, u1, scale, certified); scale −1 if a path is too long to sample.
 
-    ``d_start``: the field at x̂ (NaN: queried here).
+    ``d_start``: the field at x̂ (the first sample of every path).
     """
-    if d_start != d_start:
-        d_start = _query_point(tb, x, y)[0]
     have_best = False
     best_d = 0.0
     best_c0 = 0.0
@@ -1757,7 +1747,7 @@ def workspace(n: int) -> tuple[FloatArray, IntArray]:
     """Buffers of the step for ``n`` ball samples: (float64, int64) flat arrays."""
     n1 = n + 1
     cap = row_cap(n)
-    wf = np.zeros(7 * n1 + 2 * n1 + 3 * cap + 3 * cap + 5 * (cap + 1) + 5)
+    wf = np.zeros(7 * (n1 + 1) + 2 * n1 + 3 * cap + 3 * cap + 5 * (cap + 1) + 5)
     wi = np.zeros(3 * n1 + 2 * cap, dtype=np.int64)
     return wf, wi
 
@@ -1785,8 +1775,8 @@ def _views(
     n1 = n + 1
     cap = 9 * n1 + 64
     o = 0
-    F = wf[o : o + 7 * n1].reshape((7, n1))
-    o += 7 * n1
+    F = wf[o : o + 7 * (n1 + 1)].reshape((7, n1 + 1))  # the samples, then a scratch column
+    o += 7 * (n1 + 1)
     V = wf[o : o + 2 * n1].reshape((n1, 2))
     o += 2 * n1
     RA = wf[o : o + 2 * cap].reshape((cap, 2))
@@ -1917,7 +1907,13 @@ def step(
     nv = 0
     if constraint != 0:
         m, nv = _features(tb, x, y, eps, n, ring, cfg[C_TOL_G], cfg[C_TOL_P], F, FI, V)
-    d0, g0x, g0y = _query_point(tb, x, y)
+    last = F.shape[1] - 1  # the scratch column
+    F[0, last] = x
+    F[1, last] = y
+    query_rows(tb, F, last, last + 1)
+    d0 = F[2, last]
+    g0x = F[3, last]
+    g0y = F[4, last]
     if not math.isfinite(d0):
         out[O_STATUS] = ST_INVALID
         out[O_U0] = 0.0

@@ -395,12 +395,13 @@ def test_features_gate_and_queries_match_todays_code(
             # the kernel's query is the field's, bit for bit, in and out of the box
             x0, y0, x1, y1 = field.bounds
             pts = rng.uniform((x0 - 1.0, y0 - 1.0), (x1 + 1.0, y1 + 1.0), size=(2000, 2))
-            out = np.zeros((3, len(pts)))
-            fast.query_many(tables.arrays, pts[:, 0].copy(), pts[:, 1].copy(), out)
+            out = np.zeros((5, len(pts)))
+            out[:2] = pts.T
+            fast.query_rows(tables.arrays, out, 0, len(pts))
             d, gx, gy = field.query_many(pts[:, 0], pts[:, 1])
-            assert np.array_equal(out[0], d)
-            assert np.array_equal(out[1], gx)
-            assert np.array_equal(out[2], gy)
+            assert np.array_equal(out[2], d)
+            assert np.array_equal(out[3], gx)
+            assert np.array_equal(out[4], gy)
 
 
 def test_python_scalars_are_reproduced_bit_for_bit() -> None:
@@ -495,10 +496,10 @@ def test_without_a_writable_cache_kernels_compile_in_memory(monkeypatch: Any) ->
 def test_point_on_an_edge_of_the_grid_box_is_handled_like_the_field() -> None:
     # the clamped point is exactly on the box; a query exactly at a lattice vertex
     field = DistanceField.from_occupancy(np.eye(8, dtype=bool), resolution=0.25, origin=(0.0, 0.0))
-    out = np.zeros((3, 4))
-    xs = np.array([2.0, 0.0, 0.5, 3.0])
-    ys = np.array([2.0, 0.0, 0.25, -1.0])
-    fast.query_many(field.kernel_tables().arrays, xs, ys, out)
+    out = np.zeros((5, 4))
+    out[0] = (2.0, 0.0, 0.5, 3.0)
+    out[1] = (2.0, 0.0, 0.25, -1.0)
+    fast.query_rows(field.kernel_tables().arrays, out, 0, 4)
     for i in range(4):
-        d, (gx, gy) = field.query(float(xs[i]), float(ys[i]))
-        assert (out[0, i], out[1, i], out[2, i]) == (d, gx, gy)
+        d, (gx, gy) = field.query(float(out[0, i]), float(out[1, i]))
+        assert (out[2, i], out[3, i], out[4, i]) == (d, gx, gy)
