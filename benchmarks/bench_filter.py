@@ -48,6 +48,16 @@ def _cases(
     return out
 
 
+def _clarabel_settings() -> Any:
+    """Clarabel's settings for the references: quiet, tolerances 1e-10."""
+    import clarabel
+
+    s = clarabel.DefaultSettings()
+    s.verbose = False
+    s.tol_gap_abs = s.tol_gap_rel = s.tol_feas = 1e-10
+    return s
+
+
 def _clarabel(
     r: tuple[float, float], d: float, g: tuple[float, float], p: RcbfParams
 ) -> tuple[np.ndarray, float, float]:
@@ -64,9 +74,7 @@ def _clarabel(
         rows += [[0, 0, 0], [-1, 0, 0], [0, -1, 0]]
         b += [p.v_max_mps, 0.0, 0.0]
         cones.append(clarabel.SecondOrderConeT(3))
-    s = clarabel.DefaultSettings()
-    s.verbose = False
-    s.tol_gap_abs = s.tol_gap_rel = s.tol_feas = 1e-10
+    s = _clarabel_settings()
     sol = clarabel.DefaultSolver(P, q, sp.csc_matrix(np.array(rows)), np.array(b), cones, s).solve()
     dt = time.perf_counter() - t0
     x = np.array(sol.x)
