@@ -29,8 +29,7 @@ that decides anything, with three exact shortcuts:
 * Objective and violation loops stop as soon as a candidate cannot become the best.
 
 Floating point: ``math.hypot`` of CPython (correctly rounded, not libm's) is
-reimplemented (:func:`_pyhypot`) where the reference calls it, ``round(x, 12)``
-(the dedup key of duplicate normals) exactly (:func:`_round12`); numpy's BLAS
+reimplemented (:func:`_pyhypot`) where the reference calls it; numpy's BLAS
 products (which may fuse multiply-adds) are plain products here, which moves
 some results by an ulp. ``error_model="numpy"``: division by zero gives inf/nan
 as numpy does, nothing here raises.
@@ -120,7 +119,8 @@ C_ARCS_MANY = 26
 C_NORM_SIDES = 27
 C_TRUST_SIDES = 28
 C_NSCALES = 29
-C_SCALES = 30  # C_NSCALES values from here
+C_SAME_NORMAL = 30
+C_SCALES = 31  # C_NSCALES values from here
 CFG_LEN = C_SCALES + 8
 
 I_X = 0
@@ -153,7 +153,6 @@ _INF = math.inf
 _NAN = math.nan
 _DBL_MIN = 2.2250738585072014e-308
 _SPLIT = 134217729.0  # 2**27 + 1 (Veltkamp)
-_TWO52 = 4503599627370496.0
 #: Absolute tolerance (m) on the field's Lipschitz bound for skipping path samples.
 _SKIP_TOL_M = 1e-9
 #: Most samples of one path (per part) the braking check takes before it refuses to run.
@@ -234,28 +233,6 @@ def _pyhypot(x: float, y: float) -> float:
     if mx < 2.0**-1023:  # frexp exponent < -1023: subnormal, scale up first
         return _DBL_MIN * _vnorm(ax / _DBL_MIN, ay / _DBL_MIN, mx / _DBL_MIN)
     return _vnorm(ax, ay, mx)
-
-
-@_jit
-def _round12(x: float) -> float:
-    """Python's ``round(x, 12)``: the double nearest to x rounded half-even to 1e-12."""
-    if not math.isfinite(x) or x == 0.0:
-        return x
-    a = abs(x)
-    hi = a * 1e12
-    if hi >= _TWO52:  # not reached by unit normals; keep x
-        return x
-    lo = _prod_err(a, 1e12, hi)  # a·10¹² = hi + lo exactly
-    f = math.floor(hi)
-    d = (hi - f) - 0.5  # both exact
-    if d > -lo:
-        z = f + 1.0
-    elif d < -lo:
-        z = f
-    else:
-        z = f if f % 2.0 == 0.0 else f + 1.0
-    res = z / 1e12
-    return res if x > 0.0 else -res
 
 
 # ---------------------------------------------------------------------------
@@ -681,11 +658,12 @@ def _prune(
     nrows: int,
     vmax: float,
     has_vmax: bool,
+    same: float,
     PA: FloatArray,
     PB: FloatArray,
 ) -> int:
-    """Rows implied by ‖u‖ ≤ v_max dropped, equal normals (to 12 decimals) merged keeping
-    the largest b, in order of first appearance (``_prune``'s dict)."""
+    """Rows implied by ‖u‖ ≤ v_max dropped; a normal within ``same`` of a kept one (each
+    component) merged into it, keeping the largest b (``_prune``)."""
     k = 0
     for i in range(nrows):
         r1 = RA[i, 0]
@@ -693,19 +671,17 @@ def _prune(
         bv = RB[i]
         if has_vmax and bv <= -vmax * _pyhypot(r1, r2):
             continue
-        k1 = _round12(r1)
-        k2 = _round12(r2)
         found = -1
         for j in range(k):
-            if PA[j, 0] == k1 and PA[j, 1] == k2:
+            if abs(r1 - PA[j, 0]) <= same and abs(r2 - PA[j, 1]) <= same:
                 found = j
                 break
         if found >= 0:
             if bv > PB[found]:
                 PB[found] = bv
         elif bv > -_INF:
-            PA[k, 0] = k1
-            PA[k, 1] = k2
+            PA[k, 0] = r1
+            PA[k, 1] = r2
             PB[k] = bv
             k += 1
     return k
@@ -1736,7 +1712,7 @@ def _solve_rows(
     """``_prune`` then ``solve_halfplanes``: (status, u0, u1, slack, residual)."""
     vmax = cfg[C_VMAX]
     has_vmax = not math.isnan(vmax)
-    k = _prune(RA, RB, nrows, vmax, has_vmax, PA, PB)
+    k = _prune(RA, RB, nrows, vmax, has_vmax, cfg[C_SAME_NORMAL], PA, PB)
     for i in range(k):
         if not (math.isfinite(PA[i, 0]) and math.isfinite(PA[i, 1]) and math.isfinite(PB[i])):
             return ST_INVALID, 0.0, 0.0, 0.0, _NAN
@@ -1840,7 +1816,7 @@ def ball_rows(
         RB,
     )
     vmax = cfg[C_VMAX]
-    k = _prune(RA, RB, nrows, vmax, not math.isnan(vmax), PA, PB)
+    k = _prune(RA, RB, nrows, vmax, not math.isnan(vmax), cfg[C_SAME_NORMAL], PA, PB)
     return k, ne, nv
 
 
@@ -2048,15 +2024,43 @@ def warm_up() -> float:
     """Compile (or load from the cache) every kernel; the time it took (s).
 
     Runs each kernel once on a small union of an occupancy and a polygon field,
-    with the argument types of the onboard step, so that no step compiles.
+    with the argument types of the onboard step, so that no step compiles. Call
+    it at start, before the first step (the filter node before it declares itself
+    alive): ~1 s with the cache, about a minute without (the first run after an
+    install or a change of this file). If loading or saving the cache fails, the
+    kernels are compiled again without it.
     """
+    t0 = time.perf_counter()
+    try:
+        _exercise()
+    except Exception:
+        _log.exception("compiled kernels failed with the cache; compiling without it")
+        _uncache()
+        _exercise()
+    return time.perf_counter() - t0
+
+
+def _dispatchers() -> list[Any]:
+    return [f for f in globals().values() if isinstance(f, numba.core.dispatcher.Dispatcher)]
+
+
+def _uncache() -> None:
+    """Stop every kernel from reading or writing the on-disk cache."""
+    from numba.core.caching import NullCache  # noqa: PLC0415
+
+    for f in _dispatchers():
+        f._cache = NullCache()
+
+
+def _exercise() -> None:
+    """Every kernel, once, with the onboard argument types."""
     from shapely.geometry import box  # noqa: PLC0415
 
-    from robot.safety_filter.rcbf import RcbfParams  # noqa: PLC0415 (import cycle)
+    from robot.safety_filter import braking, variants  # noqa: PLC0415 (import cycle)
+    from robot.safety_filter.rcbf import RcbfParams, solve_halfplanes  # noqa: PLC0415
     from robot.safety_filter.variants import FilterOptions, make_filter  # noqa: PLC0415
     from safenav.field import DistanceField  # noqa: PLC0415
 
-    t0 = time.perf_counter()
     grid = np.zeros((20, 20), dtype=bool)
     grid[8:12, 8:12] = True
     occ = DistanceField.from_occupancy(grid, resolution=0.1, origin=(0.0, 0.0))
@@ -2079,9 +2083,6 @@ def warm_up() -> float:
         core = make_filter(params, opts, field)
         for xy in ((1.0, 0.25), (0.2, 0.2), (1.5, 1.5)):
             core.step(xy[0], xy[1], (0.4, -0.1), pose_age_s=0.05, v_now=(0.1, 0.0))
-    from robot.safety_filter import braking, variants  # noqa: PLC0415
-    from robot.safety_filter.rcbf import solve_halfplanes  # noqa: PLC0415
-
     variants.ball_constraints(field, 1.0, 0.25, 0.1, params)
     variants.local_beta(field, 1.0, 0.25, 0.1)
     solve_halfplanes((0.1, 0.2), [[1.0, 0.0], [0.0, 1.0], [1.0, 1.0]], [0.2, 0.3, 0.1], params)
@@ -2095,4 +2096,3 @@ def warm_up() -> float:
         model=braking.LagModel(0.1, 0.3, 1.0),
         certified_before=False,
     )
-    return time.perf_counter() - t0

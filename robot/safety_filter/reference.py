@@ -44,6 +44,7 @@ from robot.safety_filter.variants import (
     _DRIFT_ABS_M,
     _DRIFT_REL,
     _NORM_SIDES,
+    _SAME_NORMAL,
     _TOL_G,
     _TOL_P_M,
     _TRUST_SIDES,
@@ -205,20 +206,32 @@ def _features_rows(
 def _prune(
     rows: list[tuple[float, float]], bs: list[float], v_max: float | None
 ) -> tuple[FloatArray, FloatArray]:
-    """Drop duplicate normals (keep the largest b) and rows implied by ‖u‖ ≤ v_max."""
-    best: dict[tuple[float, float], float] = {}
+    """Drop duplicate normals (keep the largest b) and rows implied by ‖u‖ ≤ v_max.
+
+    Normals within :data:`~robot.safety_filter.variants._SAME_NORMAL` of a kept one
+    (each component) are duplicates of it: the first one stays, with the largest b.
+    (This was a dict keyed by the normals rounded to 12 decimals, which kept as two
+    rows normals 1e-12 apart on either side of a rounding boundary; their candidate
+    points were then ranked by the rounding of the objective — a floating-point tie
+    the solver broke arbitrarily.)
+    """
+    keep_a: list[tuple[float, float]] = []
+    keep_b: list[float] = []
     for (r1, r2), bv in zip(rows, bs, strict=True):
         nrm = math.hypot(r1, r2)
         if v_max is not None and bv <= -v_max * nrm:
             continue  # g·u ≥ −‖g‖V holds for every ‖u‖ ≤ V
-        key = (round(r1, 12), round(r2, 12))
-        if bv > best.get(key, -math.inf):
-            best[key] = bv
-    if not best:
+        for j, (k1, k2) in enumerate(keep_a):
+            if abs(r1 - k1) <= _SAME_NORMAL and abs(r2 - k2) <= _SAME_NORMAL:
+                keep_b[j] = max(keep_b[j], bv)
+                break
+        else:
+            if bv > -math.inf:
+                keep_a.append((r1, r2))
+                keep_b.append(bv)
+    if not keep_a:
         return np.zeros((0, 2)), np.zeros(0)
-    A = np.array(list(best.keys()), dtype=np.float64)
-    b = np.array(list(best.values()), dtype=np.float64)
-    return A, b
+    return np.array(keep_a, dtype=np.float64), np.array(keep_b, dtype=np.float64)
 
 
 def ball_constraints(

@@ -89,6 +89,11 @@ _CONSTRAINTS = ("beta", "ball", "local_beta")
 #: Same-normal / same-point tolerances for feature classification (dimensionless / m).
 _TOL_G = 1e-6
 _TOL_P_M = 1e-6
+#: Half-plane normals this close (each component) are one normal (the largest b kept):
+#: the optima of two nearly parallel rows differ by less than the rounding of the
+#: objective (ρ·ulp(ρ) ≈ 2e-8 at ρ = 1e4), so keeping both leaves the choice between
+#: them to rounding. Dropping the second moves its constraint by ≤ 1e-10·|u| m/s.
+_SAME_NORMAL = 1e-10
 #: Sub-arcs per vertex cone (M), fewer when many vertices are found.
 _ARCS = 4
 _ARCS_MANY = 2
@@ -347,6 +352,7 @@ class _KernelPlan:
         cfg[fast.C_DRIFT_ABS] = _DRIFT_ABS_M
         cfg[fast.C_TOL_G] = _TOL_G
         cfg[fast.C_TOL_P] = _TOL_P_M
+        cfg[fast.C_SAME_NORMAL] = _SAME_NORMAL
         cfg[fast.C_ARCS] = _ARCS
         cfg[fast.C_ARCS_MANY] = _ARCS_MANY
         cfg[fast.C_NORM_SIDES] = _NORM_SIDES

@@ -404,7 +404,7 @@ def test_features_gate_and_queries_match_todays_code(
             assert np.array_equal(out[4], gy)
 
 
-def test_python_scalars_are_reproduced_bit_for_bit() -> None:
+def test_cpython_hypot_is_reproduced_bit_for_bit() -> None:
     rng = np.random.default_rng(3)
     xs = np.concatenate(
         (
@@ -413,10 +413,6 @@ def test_python_scalars_are_reproduced_bit_for_bit() -> None:
             [0.0, -0.0, 1e-300, 2.5e-12, -2.5e-12, 0.5e-12, 1.5e-12],
         )
     )
-    for x in xs.tolist():
-        got = fast._round12(x)
-        assert got == round(x, 12)
-        assert math.copysign(1.0, got) == math.copysign(1.0, round(x, 12))
     ys = rng.normal(size=len(xs)) * 10.0 ** rng.uniform(-8, 3, len(xs))
     for x, y in zip(xs.tolist(), ys.tolist(), strict=True):
         assert fast._pyhypot(x, y) == math.hypot(x, y)
@@ -503,3 +499,23 @@ def test_point_on_an_edge_of_the_grid_box_is_handled_like_the_field() -> None:
     for i in range(4):
         d, (gx, gy) = field.query(float(out[0, i]), float(out[1, i]))
         assert (out[2, i], out[3, i], out[4, i]) == (d, gx, gy)
+
+
+def test_nearly_parallel_normals_are_one_half_plane() -> None:
+    """Two samples of one face of beta_sweep's board give normals 2e-12 apart, on either
+    side of a 12-decimal rounding boundary. Kept as two rows, their candidate optima had
+    objectives closer than the objective's rounding (ρ·ulp(ρ)): the reference and the
+    compiled solver picked different ones, 1e-8 m/s apart. Merged, there is one answer."""
+    scn = load_scenario(builtin_scenario("beta_sweep"))
+    field = build_world(scn.map, scn).build_field()
+    params = RcbfParams(epsilon=0.25, beta=0.0, gamma=0.29, alpha=1.0, field_margin_m=field.margin)
+    x, y = 5.120778039595226, 0.3713930060757815
+    u_ref = (-0.5384764002652492, -0.11552154668099587)
+    bc = variants.ball_constraints(field, x, y, 0.25, params)
+    assert bc.A.shape == (2, 2)  # the two faces of the board
+    core = make_filter(params, FilterOptions(constraint="ball"), field)
+    ref = make_filter(params, FilterOptions(constraint="ball"), field)
+    a = core.step(x, y, u_ref, pose_age_s=0.12, v_now=(0.02, -0.06))
+    e = reference.step(ref, x, y, u_ref, pose_age_s=0.12, v_now=(0.02, -0.06))
+    assert a.status is e.status is FilterStatus.RELAXED
+    assert np.max(np.abs(a.u - e.u)) <= TOL_U
