@@ -72,11 +72,16 @@ def _jit_inline(fn: _F) -> _F:
     return _compile(fn, "always")
 
 
+_NO_CACHE: list[str] = []  # kernels compiled without the on-disk cache
+
+
 def _compile(fn: _F, inline: Literal["never", "always"]) -> _F:
     try:
         return cast(_F, numba.njit(cache=True, error_model="numpy", inline=inline)(fn))
-    except Exception:  # no cache locator (read-only tree, no writable cache dir)
-        _log.warning("numba cache unavailable for %s: compiling in memory", fn.__name__)
+    except Exception as exc:  # no cache locator (read-only tree, no writable cache dir)
+        if not _NO_CACHE:
+            _log.warning("numba cache unavailable (%s): kernels compile in memory", exc)
+        _NO_CACHE.append(fn.__name__)
         return cast(_F, numba.njit(cache=False, error_model="numpy", inline=inline)(fn))
 
 
@@ -839,23 +844,10 @@ def _solve_exact(
 
 
 @_jit
-def _hp_cand(
-    u0: float,
-    u1: float,
-    r0: float,
-    r1: float,
-    A: FloatArray,
-    b: FloatArray,
-    W: IntArray,
-    nw: int,
-    rho: float,
-    vmax: float,
-    has_vmax: bool,
-    use_slack: bool,
-    tol: float,
-    best: FloatArray,
-) -> None:
-    """Offer one candidate; ``best`` = [objective, u0, u1, found, max violation over W]."""
+def _hp_cand(u0: float, u1: float, ctx: Any) -> None:
+    """Offer one candidate. ``ctx``: (r0, r1, A, b, W, |W|, ρ, V, V set, slack, tol, best),
+    ``best`` = [objective, u0, u1, found, max violation over W]."""
+    r0, r1, A, b, W, nw, rho, vmax, has_vmax, use_slack, tol, best = ctx
     if not (math.isfinite(u0) and math.isfinite(u1)):
         return
     if has_vmax:
@@ -899,25 +891,9 @@ def _hp_cand(
 
 
 @_jit
-def _hp_line_circle(
-    e0: float,
-    e1: float,
-    f: float,
-    radius: float,
-    sign: float,
-    r0: float,
-    r1: float,
-    A: FloatArray,
-    b: FloatArray,
-    W: IntArray,
-    nw: int,
-    rho: float,
-    vmax: float,
-    use_slack: bool,
-    tol: float,
-    best: FloatArray,
-) -> None:
-    """One intersection of the line ``e·u = f`` with ‖u‖ = radius (rcbf._line_circle)."""
+def _hp_line_circle(e0: float, e1: float, f: float, sign: float, ctx: Any) -> None:
+    """One intersection of the line ``e·u = f`` with ‖u‖ = V (``_line_circle``)."""
+    radius = ctx[7]
     ee = e0 * e0 + e1 * e1
     t = f / ee
     half = math.sqrt(radius * radius - f * f / ee)
@@ -925,39 +901,9 @@ def _hp_line_circle(
     p0 = -e1 / se
     p1 = e0 / se
     if sign > 0.0:
-        _hp_cand(
-            t * e0 + half * p0,
-            t * e1 + half * p1,
-            r0,
-            r1,
-            A,
-            b,
-            W,
-            nw,
-            rho,
-            vmax,
-            True,
-            use_slack,
-            tol,
-            best,
-        )
+        _hp_cand(t * e0 + half * p0, t * e1 + half * p1, ctx)
     else:
-        _hp_cand(
-            t * e0 - half * p0,
-            t * e1 - half * p1,
-            r0,
-            r1,
-            A,
-            b,
-            W,
-            nw,
-            rho,
-            vmax,
-            True,
-            use_slack,
-            tol,
-            best,
-        )
+        _hp_cand(t * e0 - half * p0, t * e1 - half * p1, ctx)
 
 
 @_jit
@@ -1029,80 +975,33 @@ def _hp_enum(
     tol: float,
     best: FloatArray,
 ) -> None:
-    """The reference enumeration (rcbf._halfplanes_enumerate) over the rows W, same order."""
+    """The reference enumeration (``_halfplanes_enumerate``) over the rows W, same order."""
     best[0] = _INF
     best[3] = 0.0
-    _hp_cand(r0, r1, r0, r1, A, b, W, nw, rho, vmax, has_vmax, use_slack, tol, best)
-    for t in range(nw):
+    ctx = (r0, r1, A, b, W, nw, rho, vmax, has_vmax, use_slack, tol, best)
+    _hp_cand(r0, r1, ctx)
+    for t in range(nw):  # projections on each line
         i = W[t]
-        aa = A[i, 0] * A[i, 0] + A[i, 1] * A[i, 1]
-        s = (b[i] - (A[i, 0] * r0 + A[i, 1] * r1)) / aa
-        _hp_cand(
-            r0 + s * A[i, 0],
-            r1 + s * A[i, 1],
-            r0,
-            r1,
-            A,
-            b,
-            W,
-            nw,
-            rho,
-            vmax,
-            has_vmax,
-            use_slack,
-            tol,
-            best,
-        )
-    for t in range(nw):
+        s = (b[i] - (A[i, 0] * r0 + A[i, 1] * r1)) / (A[i, 0] * A[i, 0] + A[i, 1] * A[i, 1])
+        _hp_cand(r0 + s * A[i, 0], r1 + s * A[i, 1], ctx)
+    for t in range(nw):  # vertices of two lines
         i = W[t]
         for t2 in range(t + 1, nw):
             j = W[t2]
             det = A[i, 0] * A[j, 1] - A[i, 1] * A[j, 0]
             v1 = (b[i] * A[j, 1] - b[j] * A[i, 1]) / det
             v2 = (A[i, 0] * b[j] - A[j, 0] * b[i]) / det
-            _hp_cand(v1, v2, r0, r1, A, b, W, nw, rho, vmax, has_vmax, use_slack, tol, best)
-    if has_vmax:
+            _hp_cand(v1, v2, ctx)
+    if has_vmax:  # a line and the circle
         for sign in (1.0, -1.0):
             for t in range(nw):
                 i = W[t]
-                _hp_line_circle(
-                    A[i, 0],
-                    A[i, 1],
-                    b[i],
-                    vmax,
-                    sign,
-                    r0,
-                    r1,
-                    A,
-                    b,
-                    W,
-                    nw,
-                    rho,
-                    vmax,
-                    use_slack,
-                    tol,
-                    best,
-                )
+                _hp_line_circle(A[i, 0], A[i, 1], b[i], sign, ctx)
     if use_slack:
-        for t in range(nw):
+        for t in range(nw):  # one row with slack: u = r + ρaᵢ
             i = W[t]
-            _hp_cand(
-                r0 + rho * A[i, 0],
-                r1 + rho * A[i, 1],
-                r0,
-                r1,
-                A,
-                b,
-                W,
-                nw,
-                rho,
-                vmax,
-                has_vmax,
-                use_slack,
-                tol,
-                best,
-            )
-        for t in range(nw):
+            _hp_cand(r0 + rho * A[i, 0], r1 + rho * A[i, 1], ctx)
+        for t in range(nw):  # two rows with slack: r + ρaᵢ projected on their equal line
             i = W[t]
             w0 = r0 + rho * A[i, 0]
             w1 = r1 + rho * A[i, 1]
@@ -1110,25 +1009,9 @@ def _hp_enum(
                 j = W[t2]
                 e0 = A[i, 0] - A[j, 0]
                 e1 = A[i, 1] - A[j, 1]
-                f = b[i] - b[j]
-                s = (f - (e0 * w0 + e1 * w1)) / (e0 * e0 + e1 * e1)
-                _hp_cand(
-                    w0 + s * e0,
-                    w1 + s * e1,
-                    r0,
-                    r1,
-                    A,
-                    b,
-                    W,
-                    nw,
-                    rho,
-                    vmax,
-                    has_vmax,
-                    use_slack,
-                    tol,
-                    best,
-                )
-        for t in range(nw):
+                s = (b[i] - b[j] - (e0 * w0 + e1 * w1)) / (e0 * e0 + e1 * e1)
+                _hp_cand(w0 + s * e0, w1 + s * e1, ctx)
+        for t in range(nw):  # three rows with slack
             i = W[t]
             for t2 in range(t + 1, nw):
                 j = W[t2]
@@ -1138,60 +1021,26 @@ def _hp_enum(
                         A[i, 0], A[i, 1], A[j, 0], A[j, 1], A[m, 0], A[m, 1], b[i], b[j], b[m]
                     )
                     if ok:
-                        _hp_cand(
-                            x0, x1, r0, r1, A, b, W, nw, rho, vmax, has_vmax, use_slack, tol, best
-                        )
+                        _hp_cand(x0, x1, ctx)
         if has_vmax:
-            for t in range(nw):
+            for t in range(nw):  # r + ρaᵢ scaled onto the circle
                 i = W[t]
                 w0 = r0 + rho * A[i, 0]
                 w1 = r1 + rho * A[i, 1]
                 k = vmax / math.hypot(w0, w1)
-                _hp_cand(
-                    w0 * k, w1 * k, r0, r1, A, b, W, nw, rho, vmax, has_vmax, use_slack, tol, best
-                )
-            for sign in (1.0, -1.0):
+                _hp_cand(w0 * k, w1 * k, ctx)
+            for sign in (1.0, -1.0):  # an equal line of two rows and the circle
                 for t in range(nw):
                     i = W[t]
                     for t2 in range(t + 1, nw):
                         j = W[t2]
                         _hp_line_circle(
-                            A[i, 0] - A[j, 0],
-                            A[i, 1] - A[j, 1],
-                            b[i] - b[j],
-                            vmax,
-                            sign,
-                            r0,
-                            r1,
-                            A,
-                            b,
-                            W,
-                            nw,
-                            rho,
-                            vmax,
-                            use_slack,
-                            tol,
-                            best,
+                            A[i, 0] - A[j, 0], A[i, 1] - A[j, 1], b[i] - b[j], sign, ctx
                         )
     if has_vmax:
         nr = _pyhypot(r0, r1)
         if nr > 0.0:
-            _hp_cand(
-                r0 * (vmax / nr),
-                r1 * (vmax / nr),
-                r0,
-                r1,
-                A,
-                b,
-                W,
-                nw,
-                rho,
-                vmax,
-                has_vmax,
-                use_slack,
-                tol,
-                best,
-            )
+            _hp_cand(r0 * (vmax / nr), r1 * (vmax / nr), ctx)
 
 
 @_jit

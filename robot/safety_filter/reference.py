@@ -245,11 +245,7 @@ def ball_constraints(
     gamma_extra_m: float = 0.0,
     margin_mps: float = 0.0,
 ) -> BallConstraints:
-    """The "ball" half-planes at x̂ = (x_m, y_m) for the ball radius ``eps_m`` (module docstring).
-
-    ``gamma_extra_m`` (m) is added to γ and ``margin_mps`` (m/s) to every
-    right-hand side (the inertia margins E and μ).
-    """
+    """Today's :func:`robot.safety_filter.variants.ball_constraints` (documented there)."""
     feats = _Features(field, x_m, y_m, eps_m, n)
     rows, bs, ne, nv = _features_rows(
         feats, x_m, y_m, eps_m, params, gamma_extra_m=gamma_extra_m, margin_mps=margin_mps
@@ -259,11 +255,7 @@ def ball_constraints(
 
 
 def local_beta(field: DistanceField, x_m: float, y_m: float, eps_m: float, n: int = 16) -> float:
-    """β(x̂) (dimensionless, in [0, 2]): the largest ‖∇d(x) − ∇d(x̂)‖ over the ball, from samples.
-
-    Max over the sample gradients and the cone end directions of the vertices
-    found (module docstring); 2 if the centre sample is not in free space.
-    """
+    """Today's :func:`robot.safety_filter.variants.local_beta` (documented there)."""
     feats = _Features(field, x_m, y_m, eps_m, n)
     return _local_beta_eps(feats, eps_m)
 
@@ -485,34 +477,10 @@ def solve_halfplanes(
     params: RcbfParams,
     slack: bool = True,
 ) -> FilterResult:
-    r"""Project ``u_ref`` onto a set of half-planes ``A u ≥ b − δ`` (k × 2), exactly.
-
-    Solves ``min ½‖u − r‖² + ρδ`` s.t. ``A u + δ ≥ b``, ``δ ≥ 0`` (one shared
-    slack; ``δ ≡ 0`` if ``slack`` is False) and ``‖u‖ ≤ v_max`` if set. Only
-    ``params.slack_weight`` (ρ) and ``params.v_max_mps`` are used; the caller
-    builds the half-planes (e.g. ``∇h(x)·u ≥ −α(h(x))`` sampled over the
-    ε-ball).
-
-    Method: for any u the best slack is ``δ(u) = max(0, maxᵢ(bᵢ − aᵢ·u))``,
-    so the problem is ``min_{‖u‖≤V} F(u) = ½‖u − r‖² + ρδ(u)``. At the
-    optimum some set S of constraints is active; the optimum is the minimiser
-    of the objective over the affine set of S (intersected with the disc).
-    Enumerating every S with at most 3 independent constraints in (u, δ)
-    space — δ = 0: none (u = r), one half-plane (projection on its line), two
-    (their vertex); δ > 0: one (u = r + ρaᵢ), two (projection of r + ρaᵢ on
-    the line (aᵢ − aⱼ)·u = bᵢ − bⱼ), three (the 3 × 3 system aᵢ·u + δ = bᵢ);
-    with the circle: V·r̂, V·(r + ρaᵢ)/‖·‖, and the circle's intersections
-    with the lines above — gives a finite candidate list containing the
-    optimum, so the feasible candidate of least F is exact. Shortcut: the hard
-    problem (δ = 0 candidates only, O(k²) candidates × k rows) is solved first;
-    if it is feasible and its KKT multipliers (non-negative least squares over
-    the active rows and the disc) sum to at most ρ, it is the slack problem's
-    optimum too (the penalty is exact) and the O(k⁴) slack enumeration is
-    skipped. The δ > 0 candidates are always skipped when slack is False.
-    Status: OK (u = u_ref), ACTIVE, RELAXED
-    (δ > 1e-9 m/s), INFEASIBLE (slack=False and no feasible u: u = 0),
-    INVALID_INPUT. ``h`` is NaN; ``residual = minᵢ(aᵢ·u − bᵢ)``.
-    """
+    """Today's :func:`robot.safety_filter.rcbf.solve_halfplanes` (the same problem and
+    results, documented there): every candidate point of every active set enumerated
+    with numpy over all k rows (O(k⁴) with the slack), the hard problem first with its
+    exact-penalty check by scipy's NNLS."""
     args = halfplane_inputs(u_ref, A, b)
     if args is None:
         return _stop(FilterStatus.INVALID_INPUT)
@@ -651,17 +619,8 @@ def gate(
     model: LagModel,
     certified_before: bool,
 ) -> Gate:
-    """Choose the command to apply (Theorem 3 of docs/robust_constraint.md).
-
-    Candidates ``s·u`` for s in :data:`SCALES`, then 0. The first that passes
-    :func:`clearance_m` is applied, certified. If none passes and the previous
-    command was certified on this field, braking (u = 0) is applied: it
-    continues the path the previous check accepted, so it is certified too.
-    Otherwise (a new field, e.g. a zone just reported, or no certificate
-    yet) nothing is known: the candidate whose path keeps the largest field
-    distance (the longest of equals) is applied, not certified — the
-    filter's command when it leads away, braking when it heads in.
-    """
+    """Today's :func:`robot.safety_filter.braking.gate` (the same decisions, documented
+    there): every path sample of every candidate queried with ``field.query_many``."""
     best: tuple[float, tuple[float, float], float] | None = None
     for s in (*SCALES, 0.0):
         cand = (s * float(u[0]), s * float(u[1]))
