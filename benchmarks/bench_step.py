@@ -17,7 +17,9 @@ appears, as in the run), and random states near obstacles (field distance of x̂
 in [0, 1] m) on the scenario's map ∪ zones field, stepped in sequence so that the
 braking certificate carries over. Ours is timed over several passes, apart
 from the reference (no interleaving); compile time is excluded (``warm_up``
-first) and reported. Prints p50/p99 (µs), ratios and the goals, writes JSON.
+first) and reported. Prints p50/p99 (µs), ratios and the goals — judged on the p99
+over states of each state's median over the passes, beside the p99 of every
+sample — and writes JSON.
 Usage: ``python -m benchmarks.bench_step --out F.json [--quick] [--cold]``.
 """
 
@@ -289,7 +291,7 @@ def _options(
 
 
 def _cache_stats() -> tuple[int, int]:
-    """(kernels loaded from the cache, kernels compiled) in this process."""
+    """(entry points loaded from the cache, entry points compiled) in this process."""
     hits = misses = 0
     for obj in vars(fast).values():
         stats = getattr(obj, "stats", None)
@@ -368,8 +370,8 @@ def _print(out: dict[str, Any]) -> None:
     c = out["compile"]
     cold = c["cold_compile_s"]
     print(
-        f"compile: warm_up {c['warm_up_s']:.2f} s ({c['kernels_loaded_from_cache']} kernels from "
-        f"the cache, {c['kernels_compiled']} compiled)"
+        f"compile: warm_up {c['warm_up_s']:.2f} s ({c['kernels_loaded_from_cache']} entry points "
+        f"loaded from the cache, {c['kernels_compiled']} compiled)"
         + (f"; cold (no cache) {cold:.1f} s" if cold is not None else "")
     )
     p = out["paper"]
