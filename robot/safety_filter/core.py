@@ -48,6 +48,8 @@ class SafetyFilterCore:
         self.options = None if options is None or options.is_paper else options
         #: Braking check: the last applied command was certified on this field.
         self.brake_certified = False
+        #: The compiled step's buffers (robot.safety_filter.variants), made on first use.
+        self.kernel_plan: object | None = None
         if field is not None:
             self.set_field(field)
 

@@ -1,0 +1,79 @@
+"""Compile (or load from numba's cache) the filter's compiled step before the first step.
+
+:func:`warm_up` runs every kernel of :mod:`robot.safety_filter.fast` once, with
+the argument types of the onboard step, on a small union of an occupancy and a
+polygon field, so that no step compiles. The filter node calls it before it
+declares itself alive: ~1 s with the cache, about a minute without (the first
+run after an install or a change of fast.py). If loading or saving the cache
+fails, the kernels are compiled again without it. Where the package's folder
+is read-only, point ``NUMBA_CACHE_DIR`` at a writable one (the container
+image does).
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from typing import Literal
+
+import numpy as np
+from shapely.geometry import box
+
+from robot.safety_filter import braking, fast, variants
+from robot.safety_filter.core import SafetyFilterCore
+from robot.safety_filter.rcbf import RcbfParams, solve_halfplanes
+from robot.safety_filter.variants import FilterOptions
+from safenav.field import DistanceField
+
+log = logging.getLogger(__name__)
+
+
+def warm_up() -> float:
+    """Compile (or load) every kernel; the time it took (s)."""
+    t0 = time.perf_counter()
+    try:
+        _exercise()
+    except Exception:
+        log.exception("compiled kernels failed with the cache; compiling without it")
+        fast.uncache()
+        _exercise()
+    return time.perf_counter() - t0
+
+
+def _exercise() -> None:
+    """Every kernel, once, with the onboard argument types."""
+    grid = np.zeros((20, 20), dtype=bool)
+    grid[8:12, 8:12] = True
+    occ = DistanceField.from_occupancy(grid, resolution=0.1, origin=(0.0, 0.0))
+    poly = DistanceField.from_polygons(
+        [box(0.3, 0.3, 0.6, 0.6)], bounds=(0.0, 0.0, 2.0, 2.0), resolution=0.1
+    )
+    field = occ.union(poly)
+    params = RcbfParams(epsilon=0.1, beta=0.5, gamma=0.1, alpha=1.0, v_max_mps=0.5)
+    constraints: tuple[Literal["ball", "local_beta", "beta"], ...] = ("ball", "local_beta", "beta")
+    for constraint in constraints:
+        opts = FilterOptions(
+            constraint=constraint,
+            latency_aware=True,
+            sampled_data=True,
+            braking=True,
+            dt_s=0.1,
+            lag_tau_s=0.3,
+            accel_max_mps2=1.0,
+        )
+        core = SafetyFilterCore(params, field, options=opts)
+        for xy in ((1.0, 0.25), (0.2, 0.2), (1.5, 1.5)):
+            core.step(xy[0], xy[1], (0.4, -0.1), pose_age_s=0.05, v_now=(0.1, 0.0))
+    variants.ball_constraints(field, 1.0, 0.25, 0.1, params)
+    variants.local_beta(field, 1.0, 0.25, 0.1)
+    solve_halfplanes((0.1, 0.2), [[1.0, 0.0], [0.0, 1.0], [1.0, 1.0]], [0.2, 0.3, 0.1], params)
+    braking.gate(
+        field,
+        (1.0, 0.25),
+        (0.3, 0.0),
+        eps_m=0.1,
+        gamma_m=0.1,
+        v_now=(0.1, 0.0),
+        model=braking.LagModel(0.1, 0.3, 1.0),
+        certified_before=False,
+    )
