@@ -10,7 +10,7 @@
 # before the sources are copied, so a code change rebuilds only the last layers.
 ARG BASE=python:3.11-slim
 FROM ${BASE}
-ENV PYTHONUNBUFFERED=1 MPLCONFIGDIR=/tmp/matplotlib PIP_DISABLE_PIP_VERSION_CHECK=1 VIRTUAL_ENV=/opt/venv PATH=/opt/venv/bin:$PATH
+ENV PYTHONUNBUFFERED=1 MPLCONFIGDIR=/tmp/matplotlib PIP_DISABLE_PIP_VERSION_CHECK=1 VIRTUAL_ENV=/opt/venv PATH=/opt/venv/bin:$PATH NUMBA_CACHE_DIR=/opt/numba-cache
 WORKDIR /app
 RUN python3 -m venv /opt/venv
 COPY wheelhouse/ /wheelhouse/
@@ -28,5 +28,8 @@ COPY services services
 COPY sim sim
 COPY app app
 RUN pip install --no-cache-dir --no-deps --no-build-isolation --no-index . && rm -rf build *.egg-info
+# the filter's compiled step, built once into a cache every user of the image may read and write
+RUN mkdir -p /opt/numba-cache && python -c 'from robot.safety_filter.warmup import warm_up; warm_up()' \
+    && chmod -R a+rwX /opt/numba-cache
 USER nobody
 CMD ["safenav", "--help"]

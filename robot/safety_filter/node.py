@@ -57,6 +57,7 @@ from robot.safety_filter.build import build_filter
 from robot.safety_filter.config import SafetyFilterConfig
 from robot.safety_filter.rcbf import FilterResult
 from robot.safety_filter.rcbf import FilterStatus as SolveStatus
+from robot.safety_filter.warmup import warm_up
 from safenav.bus import Bus
 from safenav.errors import FieldFormatError, MessageError
 from safenav.field import DistanceField
@@ -155,7 +156,10 @@ class SafetyFilterNode(NodeBase):
     # --- lifecycle ------------------------------------------------------------------
 
     def on_start(self) -> None:
-        """Subscribe, ask for the field, start the timers, declare liveliness."""
+        """Compile the options' step (if any), subscribe, ask for the field, start the timers,
+        declare liveliness."""
+        if self.core.options is not None:
+            log.info("filter step compiled in %.2f s", warm_up())
         t = self.topics
         self.subscribe(t.field, self._on_field, history=True)
         self.subscribe(t.pose_estimate, self._on_pose)
