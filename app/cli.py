@@ -54,7 +54,9 @@ def _experiment(args: argparse.Namespace) -> int:
 def _up(args: argparse.Namespace) -> int:
     from app.up import up
 
-    doc = up(args.scenario, Path(args.out), secure=args.secure, record=args.record)
+    doc = up(
+        args.scenario, Path(args.out), secure=args.secure, record=args.record, robots=args.robots
+    )
     return 0 if doc["outcome"] != "violated" else 1
 
 
@@ -120,6 +122,14 @@ def build_parser() -> argparse.ArgumentParser:
     )
     up.add_argument(
         "--record", default=None, metavar="FILE.mcap", help="record every message to MCAP"
+    )
+    up.add_argument(
+        "--robots",
+        type=int,
+        default=None,
+        metavar="N",
+        help="a fleet of N robots on free starts and goals (deterministic from the seed),"
+        " one edge for all",
     )
     up.set_defaults(func=_up)
 

@@ -54,7 +54,7 @@ from sim.experiments.robot import CONFIGS, filter_for
 from sim.run import Prepared, Variation
 from sim.scenario import (
     ConstantBiasSpec,
-    Scenario,
+    absolute_paths,
     load_scenario,
     scenario_from_dict,
     scenario_path,
@@ -69,24 +69,13 @@ START_DELAY_S = 10.0
 RUN_SLACK_S = 60.0
 
 
-def _absolute(scn: Scenario, data: dict[str, Any]) -> None:
-    """Rewrite the file references of a scenario mapping as absolute paths."""
-    loc = data.get("localization") or {}
-    for key in ("file", "reference"):
-        if loc.get(key):
-            loc[key] = str(scn.resolve(loc[key]).resolve())
-    mp = data.get("map") or {}
-    if mp.get("file"):
-        mp["file"] = str(scn.resolve(mp["file"]).resolve())
-
-
 def run_scenario(prep: Prepared, config: str, seed: int) -> tuple[dict[str, Any], Variation]:
     """The scenario mapping of one networked run (validated) and its variation."""
     scn = prep.scenario
     assert scn.source is not None
     var = monte_carlo.vary(prep, seed)
     data: dict[str, Any] = yaml.safe_load(Path(scn.source).read_text(encoding="utf-8"))
-    _absolute(scn, data)
+    absolute_paths(scn, data)
     data["name"] = scn.name
     data["start"] = [float(v) for v in var.start]
     data["goal"] = [float(v) for v in var.path[-1]]

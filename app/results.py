@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import logging
 import math
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -14,7 +15,7 @@ from shapely.geometry import Polygon
 from app.monitor import Monitor, filter_config_reported
 from safenav.errors import SafenavError
 from sim import plots
-from sim.scenario import Scenario
+from sim.scenario import RobotSpec, Scenario
 from sim.world import World, build_world, true_distance_at, zones_of
 
 log = logging.getLogger(__name__)
@@ -24,16 +25,36 @@ def results(
     scn: Scenario, path: Path, out: Path, mon: Monitor, codes: dict[str, int]
 ) -> dict[str, Any]:
     """The run's results from the world's record (truth: map ∪ zones active at t)."""
-    rec_path = out / "trajectory.json"
-    if not rec_path.is_file():
-        raise SafenavError(f"the world wrote no trajectory ({rec_path}); see {out / 'logs'}")
-    rec = json.loads(rec_path.read_text())
+    doc, rec, world = robot_results(scn, out / "trajectory.json", mon, out)
+    doc = {"scenario": str(path), **doc, "exit_codes": codes}
+    plans = [np.asarray(m.poses, dtype=float) for _t, m in mon.path_history]
+    unique = [p for i, p in enumerate(plans) if i == 0 or not np.array_equal(p, plans[i - 1])]
+    t, x, xh, h = _arrays(rec)
+    _figure(scn, world, (t, x, xh, h), out / "run.png", plans=unique)
+    doc["figure"] = "run.png"
+    return doc
+
+
+def _arrays(
+    rec: dict[str, Any],
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     t = np.asarray(rec["t_s"], dtype=float)
     x = np.asarray(rec["x_m"], dtype=float).reshape(-1, 2)
     xh = np.asarray(rec["xhat_m"], dtype=float).reshape(-1, 2)
-    world = build_world(scn.map, scn)
-    zones = zones_of(scn)
     h = np.asarray(rec["true_h_m"], dtype=float) if len(t) else np.array([math.nan])
+    return t, x, xh, h
+
+
+def robot_results(
+    scn: Scenario, rec_path: Path, mon: Monitor, out: Path, world: World | None = None
+) -> tuple[dict[str, Any], dict[str, Any], World]:
+    """One robot's results from its world's record: ``(summary, record, world)``."""
+    if not rec_path.is_file():
+        raise SafenavError(f"the world wrote no trajectory ({rec_path}); see {out / 'logs'}")
+    rec = json.loads(rec_path.read_text())
+    t, _x, xh, h = _arrays(rec)
+    world = world if world is not None else build_world(scn.map, scn)
+    zones = zones_of(scn)
     he = (
         true_distance_at(world, zones, t, xh[:, 0], xh[:, 1]) - scn.filter.gamma_m
         if len(t)
@@ -43,7 +64,6 @@ def results(
     outcome = rec.get("outcome") or ("violated" if violated else "stuck")
     f = mon.filter
     doc: dict[str, Any] = {
-        "scenario": str(path),
         "outcome": outcome,
         "world_outcome": mon.world.outcome if mon.world else None,
         "min_true_h_m": float(np.nanmin(h)),
@@ -55,13 +75,141 @@ def results(
         # what the filter node reported it runs, and the plant the world ran
         "filter_config": filter_config_reported(f),
         "plant": rec.get("plant"),
-        "exit_codes": codes,
     }
-    plans = [np.asarray(m.poses, dtype=float) for _t, m in mon.path_history]
-    unique = [p for i, p in enumerate(plans) if i == 0 or not np.array_equal(p, plans[i - 1])]
-    _figure(scn, world, (t, x, xh, h), out / "run.png", plans=unique)
-    doc["figure"] = "run.png"
+    return doc, rec, world
+
+
+def fleet_results(
+    scn: Scenario,
+    out: Path,
+    tasks: Sequence[RobotSpec],
+    monitors: Mapping[str, Monitor],
+    codes: dict[str, int],
+) -> dict[str, Any]:
+    """A fleet's results: one record per robot (``robots``), the fleet's totals, the closest
+    approach of any two robots (they do not see each other), one figure of every robot."""
+    world = build_world(scn.map, scn)
+    robots: list[dict[str, Any]] = []
+    trajs: dict[str, dict[str, Any]] = {}
+    for task in tasks:
+        rec_path = out / "robots" / task.name / "trajectory.json"
+        doc, rec, _ = robot_results(scn, rec_path, monitors[task.name], out, world)
+        trajs[task.name] = rec
+        robots.append(
+            {
+                "robot": task.name,
+                "start_xy_m": list(task.start),
+                "goal_xy_m": list(task.goal),
+                "outcome": doc["outcome"],
+                "min_true_h_m": doc["min_true_h_m"],
+                "min_estimate_h_m": doc["min_estimate_h_m"],
+                "true_violation": doc["true_violation"],
+                "time_s": doc["time_s"],
+                "samples": doc["samples"],
+                "filter_config": doc["filter_config"],
+                "plant": doc["plant"],
+                "filter_counts": (doc["filter_status"] or {}).get("counts"),
+            }
+        )
+    approach = closest_approach(trajs)
+    outcomes = [r["outcome"] for r in robots]
+    doc = {
+        "scenario": scn.name,
+        "robots": robots,
+        "fleet": {
+            "robots": len(robots),
+            "reached": outcomes.count("reached"),
+            "stuck": outcomes.count("stuck"),
+            "violated": outcomes.count("violated"),
+            "true_violation": any(r["true_violation"] for r in robots),
+            "min_true_h_m": min(r["min_true_h_m"] for r in robots),
+            "time_s": max(r["time_s"] for r in robots),
+            "closest_approach": approach,
+        },
+        # the fleet's outcome: violated if any robot was, reached if all were, else stuck
+        "outcome": (
+            "violated"
+            if "violated" in outcomes
+            else ("reached" if all(o == "reached" for o in outcomes) else "stuck")
+        ),
+        "min_true_h_m": min(r["min_true_h_m"] for r in robots),
+        "true_violation": any(r["true_violation"] for r in robots),
+        "exit_codes": codes,
+        "figure": "run.png",
+    }
+    _fleet_figure(scn, world, trajs, approach, out / "run.png")
     return doc
+
+
+def closest_approach(trajs: Mapping[str, Mapping[str, Any]]) -> dict[str, Any] | None:
+    """The closest any two robots came (true positions, resampled at 20 Hz on the common
+    time base): ``{"distance_m", "t_s", "robots"}``; None with fewer than two robots."""
+    names = [n for n, r in trajs.items() if len(r["t_s"]) > 1]
+    if len(names) < 2:
+        return None
+    t0 = max(float(trajs[n]["t_s"][0]) for n in names)
+    t1 = max(float(trajs[n]["t_s"][-1]) for n in names)
+    grid = np.arange(t0, t1 + 0.05, 0.05)
+    pos = {}
+    for n in names:
+        t = np.asarray(trajs[n]["t_s"], dtype=float)
+        x = np.asarray(trajs[n]["x_m"], dtype=float).reshape(-1, 2)
+        # a robot that is done stands where it ended (np.interp holds the last value)
+        pos[n] = np.stack((np.interp(grid, t, x[:, 0]), np.interp(grid, t, x[:, 1])), axis=1)
+    best: dict[str, Any] | None = None
+    for i, a in enumerate(names):
+        for b in names[i + 1 :]:
+            d = np.hypot(*(pos[a] - pos[b]).T)
+            k = int(np.argmin(d))
+            if best is None or float(d[k]) < best["distance_m"]:
+                best = {"distance_m": round(float(d[k]), 4), "t_s": round(float(grid[k]), 3),
+                        "robots": [a, b]}  # fmt: skip
+    return best
+
+
+def _fleet_figure(
+    scn: Scenario,
+    world: World,
+    trajs: Mapping[str, Mapping[str, Any]],
+    approach: Mapping[str, Any] | None,
+    path: Path,
+) -> None:
+    fig, ax = plots.new_map_axes(world)
+    plots.draw_margins(ax, world, [scn.filter.gamma_m], ["--"])
+    for z in scn.zones:
+        plots.draw_geometry(
+            ax, Polygon(z.polygon), facecolor="tab:orange", alpha=0.5, edgecolor="tab:red", lw=1
+        )
+    colors = plt_colors(len(trajs))
+    for (name, rec), c in zip(trajs.items(), colors, strict=True):
+        x = np.asarray(rec["x_m"], dtype=float).reshape(-1, 2)
+        if not len(x):
+            continue
+        h = np.asarray(rec["true_h_m"], dtype=float)
+        ax.plot(x[:, 0], x[:, 1], color=c, lw=1.3, label=f"{name}: {rec.get('outcome')}")
+        ax.plot(*x[0], "s", color=c, ms=5)
+        ax.plot(*x[-1], "*", color=c, ms=9)
+        if np.any(h < 0):
+            ax.plot(x[h < 0, 0], x[h < 0, 1], "r.", ms=4)
+    title = f"safenav up --robots {len(trajs)}: {scn.name} (one edge, {len(trajs)} onboard stacks)"
+    if approach is not None:
+        title += (
+            f"\nclosest approach {approach['distance_m']:.2f} m"
+            f" ({' & '.join(approach['robots'])}, t = {approach['t_s']:.1f} s)"
+        )
+    ax.plot([], [], "ks", ms=5, label="start")
+    ax.plot([], [], "k*", ms=9, label="end (goal when reached)")
+    ax.set_title(title, fontsize=10)
+    ax.legend(loc="lower right", fontsize=7, ncol=2)
+    plots.save(fig, path)
+
+
+def plt_colors(n: int) -> list[Any]:
+    """``n`` distinct colours."""
+    import matplotlib.pyplot as plt  # noqa: PLC0415
+
+    cmap = plt.get_cmap("tab10" if n <= 10 else "tab20")
+    return [cmap(i % cmap.N) for i in range(n)]
 
 
 def _figure(

@@ -44,18 +44,22 @@ import math
 import signal
 import time
 from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import yaml
+
 from app.monitor import Monitor
-from app.results import results
+from app.results import fleet_results, results
 from safenav.bus import Closeable, FaultSpec, ZenohBus, ZenohBusConfig
 from safenav.bus.faults import ENV_VAR as FAULTS_ENV
 from safenav.errors import ConfigError, SafenavError
-from safenav.io import atomic_write_json
+from safenav.io import atomic_write_json, atomic_write_text
 from safenav.procs import Child, ProcessGroup, free_port, wait_port
-from safenav.topics import Topics
-from sim.scenario import Scenario, load_scenario, scenario_path
+from safenav.topics import ALIVE_ALL, DEFAULT_ROBOT, Topics, identity
+from sim.fleet import fleet
+from sim.scenario import RobotSpec, Scenario, absolute_paths, load_scenario, scenario_path
 
 log = logging.getLogger(__name__)
 
@@ -67,20 +71,37 @@ RECORDER = "recorder"
 #: Default certificate directory of ``safenav up --secure``.
 DEFAULT_CERT_DIR = Path("out/certs")
 
-#: name → python module of every service of the stack, in start order.
-SERVICES = {
+#: The edge services (one each for the site) and the onboard nodes (one each per robot),
+#: name → python module, in start order.
+EDGE = {
     "edf_server": "services.edf_server",
     "planner": "services.planner",
     "external_sensor": "services.external_sensor",
+}
+ONBOARD = {
     "safety_filter": "robot.safety_filter",
     "path_follower": "robot.path_follower",
     "sim": "sim",
 }
+SERVICES = {**EDGE, **ONBOARD}
 
 
-def service_args(name: str, scn_path: Path, scn: Scenario, out: Path, t0: float) -> list[str]:
-    """The service-specific part of one service's command line (after the bus options)."""
+@dataclass(frozen=True)
+class Proc:
+    """One process of the stack: its name (``planner``; ``safety_filter`` for a single
+    robot, ``r2/safety_filter`` in a fleet), its service and its robot (None: the edge)."""
+
+    name: str
+    service: str
+    robot: str | None = None
+
+
+def service_args(
+    proc: Proc, scn_path: Path, scn: Scenario, *, record: Path, t0: float, task: RobotSpec | None
+) -> list[str]:
+    """The service-specific part of one process's command line (after the bus options)."""
     s = str(scn_path)
+    name = proc.service
     if name in ("edf_server", "safety_filter", "path_follower"):
         return ["--scenario", s]
     if name == "planner":
@@ -88,14 +109,13 @@ def service_args(name: str, scn_path: Path, scn: Scenario, out: Path, t0: float)
     if name == "external_sensor":
         return ["--scenario", s, "--t0", repr(t0)]
     if name == "sim":
+        ends = []
+        if task is not None:
+            ends = ["--start", f"{task.start[0]!r},{task.start[1]!r}"]
+            ends += ["--goal", f"{task.goal[0]!r},{task.goal[1]!r}"]
         return [
-            "--scenario",
-            s,
-            "--record",
-            str(out / "trajectory.json"),
-            "--t0",
-            repr(t0),
-            "--exit-on-done",
+            *("--scenario", s, "--record", str(record), "--t0", repr(t0), "--exit-on-done"),
+            *ends,
         ]
     raise KeyError(name)
 
@@ -130,7 +150,8 @@ class Stack:
         extra_args: Mapping[str, Sequence[str]] | None = None,
         env: Mapping[str, str] | None = None,
         service_env: Mapping[str, Mapping[str, str]] | None = None,
-        robot: str = "r1",
+        robot: str = DEFAULT_ROBOT,
+        robots: int | None = None,
         ready_timeout_s: float = 60.0,
         say: Callable[[str], None] | None = None,
         secure: str | Path | None = None,
@@ -142,8 +163,16 @@ class Stack:
             raise ConfigError("must be >= 0 s", field="start_delay_s", value=start_delay_s)
         self.start_delay_s = float(start_delay_s)
         self.scn = load_scenario(self.path)  # fails before anything runs
+        #: The robots the stack drives (one, the scenario's ``robots:`` or ``robots`` placed).
+        self.tasks = fleet(self.scn, robots, robot=robot)
+        self.is_fleet = robots is not None or bool(self.scn.robots)
+        self.procs: dict[str, Proc] = {n: Proc(n, n) for n in EDGE}
+        for task in self.tasks:
+            for service in ONBOARD:
+                name = f"{task.name}/{service}" if self.is_fleet else service
+                self.procs[name] = Proc(name, service, task.name)
         unknown = set(extra_args or {}) | set(service_env or {})
-        unknown -= {*SERVICES, ROUTER}
+        unknown -= {*SERVICES, *self.procs, ROUTER}
         if unknown:
             raise SafenavError(
                 f"unknown service(s) {', '.join(sorted(unknown))}; known: {', '.join(SERVICES)}"
@@ -155,11 +184,13 @@ class Stack:
         self.extra_args = {k: list(v) for k, v in (extra_args or {}).items()}
         self.env = dict(env or {})
         self.service_env = {k: dict(v) for k, v in (service_env or {}).items()}
-        self.topics = Topics(robot)
-        self.robot = robot
+        self.robot = self.tasks[0].name
+        self.topics = Topics(self.robot)
         self.ready_timeout_s = ready_timeout_s
         self.say = say if say is not None else log.info
-        self.monitor = Monitor()
+        #: What the launcher hears, per robot; ``monitor`` is the first robot's.
+        self.monitors = {t.name: Monitor() for t in self.tasks}
+        self.monitor = self.monitors[self.robot]
         self.port = 0
         self.endpoint = ""
         self.t0 = math.nan
@@ -185,11 +216,36 @@ class Stack:
     def __exit__(self, *exc: object) -> None:
         self.stop()
 
+    def _run_scenario(self) -> Path:
+        """The scenario file the processes read: the given one, or for a fleet a copy with
+        its ``robots:`` list (the planner reads the goals there, the worlds get theirs)."""
+        if not self.is_fleet:
+            return self.path
+        data = yaml.safe_load(self.path.read_text(encoding="utf-8"))
+        absolute_paths(self.scn, data)
+        data["robots"] = [t.model_dump() for t in self.tasks]
+        path = self.out / "scenario.yaml"
+        atomic_write_text(path, yaml.safe_dump(data, sort_keys=False))
+        return path
+
+    def task(self, robot: str) -> RobotSpec:
+        """The start and goal of ``robot``."""
+        return next(t for t in self.tasks if t.name == robot)
+
+    def record_path_of(self, robot: str) -> Path:
+        """Where ``robot``'s world writes its record."""
+        return (
+            self.out / "robots" / robot / "trajectory.json"
+            if self.is_fleet
+            else (self.out / "trajectory.json")
+        )
+
     def command(self, name: str) -> tuple[str, list[str]]:
         """``(module, args)`` of one process: the only place command lines are made."""
         tls = ["--tls-dir", str(self.cert_dir)] if self.cert_dir is not None else []
         if name == ROUTER:
-            acl = [*tls, "--acl", "--robot", self.robot] if tls else []
+            robots = [a for t in self.tasks for a in ("--robot", t.name)]
+            acl = [*tls, "--acl", *robots] if tls else []
             return "safenav.router", [
                 "--listen",
                 self.endpoint,
@@ -209,16 +265,28 @@ class Stack:
                 str(self.record_path),
                 *tls,
             ]
-        common = ["--robot", self.robot, "--mode", "client", "--connect", self.endpoint]
+        proc = self.procs[name]
+        robot = proc.robot or self.robot
+        common = ["--robot", robot, "--mode", "client", "--connect", self.endpoint]
         common += ["--fault-t0", repr(self.t0), *tls]
-        args = service_args(name, self.path, self.scn, self.out, self.t0)
-        return SERVICES[name], [*common, *args, *self.extra_args.get(name, [])]
+        ident = identity(proc.service, robot)
+        if tls and ident != proc.service:
+            common += ["--identity", ident]
+        task = self.task(proc.robot) if proc.robot is not None and self.is_fleet else None
+        rec = self.record_path_of(robot)
+        args = service_args(proc, self.run_path, self.scn, record=rec, t0=self.t0, task=task)
+        extra = [*self.extra_args.get(proc.service, []), *self.extra_args.get(name, [])]
+        if name == proc.service:
+            extra = self.extra_args.get(name, [])
+        return SERVICES[proc.service], [*common, *args, *extra]
 
     def process_env(self, name: str) -> dict[str, str]:
-        """The environment of one process: ``env``, then ``service_env[name]``, with the
-        scenario's fault rules for ``name`` put before any ``$SAFENAV_FAULTS`` rules."""
-        env = {**self.env, **self.service_env.get(name, {})}
-        rules = self.scenario_faults.get(name)
+        """The environment of one process: ``env``, then ``service_env`` of its service and
+        of its name, with the scenario's fault rules for its service put before any
+        ``$SAFENAV_FAULTS`` rules."""
+        service = self.procs[name].service if name in self.procs else name
+        env = {**self.env, **self.service_env.get(service, {}), **self.service_env.get(name, {})}
+        rules = self.scenario_faults.get(service)
         if rules:
             given = FaultSpec.from_env(env)
             merged = FaultSpec.from_dict(rules).merged(given)
@@ -238,6 +306,7 @@ class Stack:
     def start(self) -> None:
         """Start the router and every service; return once all are alive."""
         self.out.mkdir(parents=True, exist_ok=True)
+        self.run_path = self._run_scenario()
         self.port = free_port()
         monitor_extra: dict[str, Any] = {}
         if self.cert_dir is not None:
@@ -263,20 +332,23 @@ class Stack:
         self._bus = bus = ZenohBus.open(
             ZenohBusConfig(mode="client", connect=(self.endpoint,), extra=monitor_extra)
         )
-        m, t = self.monitor, self.topics
-        self._subs = [
-            bus.subscribe(t.world_status, m.on_world),
-            bus.subscribe(t.filter_status, m.on_filter),
-            bus.subscribe(t.cmd_safe, m.on_cmd),
-            bus.subscribe(t.pose_true, m.on_true_pose),
-            bus.subscribe(t.path, m.on_path, history=True),
-        ]
+        self._subs = []
+        for robot, m in self.monitors.items():
+            t = self.topics.of_robot(robot)
+            self._subs += [
+                bus.subscribe(t.world_status, m.on_world),
+                bus.subscribe(t.filter_status, m.on_filter),
+                bus.subscribe(t.cmd_safe, m.on_cmd),
+                bus.subscribe(t.pose_true, m.on_true_pose),
+                bus.subscribe(t.path, m.on_path, history=True),
+            ]
         self.t0 = time.monotonic() + self.start_delay_s
-        for name in SERVICES:
+        for name in self.procs:
             self._spawn(name)
-        self.wait_alive(SERVICES, self.ready_timeout_s)
+        self.wait_alive(list(self.procs), self.ready_timeout_s)
         self.alive_at = time.monotonic()
-        self.say(f"all {len(SERVICES)} services alive after {time.monotonic() - self.t0:.1f} s")
+        n = len(self.procs)
+        self.say(f"all {n} services alive after {time.monotonic() - self.t0:.1f} s")
 
     def stop(self) -> dict[str, int]:
         """Stop every process (idempotent); returns the exit codes (killed ones included)."""
@@ -313,11 +385,19 @@ class Stack:
     # --- liveliness -----------------------------------------------------------------
 
     def alive(self) -> set[str]:
-        """Services whose liveliness token is declared right now."""
+        """The processes whose liveliness token is declared right now (by name)."""
         if self._bus is None:
             return set()
-        keys = self._bus.liveliness_get(self.topics.alive_any, timeout_s=1.0)
-        return {Topics.service_of(k) for k in keys}
+        keys = self._bus.liveliness_get(ALIVE_ALL, timeout_s=1.0)
+        out = set()
+        for k in keys:
+            service = Topics.service_of(k)
+            robot = self.topics.robot_of(k)
+            if robot is None:
+                out.add(service)
+            else:
+                out.add(f"{robot}/{service}" if self.is_fleet else service)
+        return out
 
     def wait_alive(self, names: Sequence[str] | Mapping[str, str], timeout_s: float) -> None:
         """Wait until every service in ``names`` is alive; SafenavError on timeout or exit."""
@@ -384,9 +464,14 @@ class Stack:
 
     # --- waiting ------------------------------------------------------------------
 
+    def _is_world(self, name: str) -> bool:
+        return name in self.procs and self.procs[name].service == "sim"
+
     def failed(self) -> list[Child]:
-        """Processes that exited on their own, other than the world finishing its run."""
-        return [c for c in self.group.dead() if not (c.name == "sim" and c.proc.returncode == 0)]
+        """Processes that exited on their own, other than a world finishing its run."""
+        return [
+            c for c in self.group.dead() if not (self._is_world(c.name) and c.proc.returncode == 0)
+        ]
 
     def check(self) -> None:
         """SafenavError if a process exited unexpectedly."""
@@ -414,12 +499,18 @@ class Stack:
                 return False
             time.sleep(poll_s)
 
-    def world_finished(self) -> bool:
-        """The world reported done, or exited cleanly (it does so when done)."""
-        if self.monitor.done.is_set():
+    def _world(self, robot: str) -> str:
+        return f"{robot}/sim" if self.is_fleet else "sim"
+
+    def world_finished(self, robot: str | None = None) -> bool:
+        """``robot``'s world (default: every robot's) reported done or exited cleanly (it
+        does so when done)."""
+        if robot is None:
+            return all(self.world_finished(t.name) for t in self.tasks)
+        if self.monitors[robot].done.is_set():
             return True
         try:
-            c = self.group.get("sim")
+            c = self.group.get(self._world(robot))
         except KeyError:
             return False
         return c.proc.poll() == 0
@@ -430,18 +521,17 @@ class Stack:
         *,
         on_tick: Callable[[], None] | None = None,
     ) -> bool:
-        """Wait until the world's run is done (True) or ``timeout_s`` (default: the
+        """Wait until every robot's run is done (True) or ``timeout_s`` (default: the
         scenario's ``max_time_s`` plus the ready timeout) passed (False)."""
         timeout = self.scn.run.max_time_s + self.ready_timeout_s if timeout_s is None else timeout_s
         deadline = time.monotonic() + timeout
-        while not self.monitor.done.wait(0.2):
-            if self.world_finished():
-                return True
+        while not self.world_finished():
             self.check()
             if time.monotonic() > deadline:
                 return False
             if on_tick is not None:
                 on_tick()
+            time.sleep(0.2)
         return True
 
     def elapsed_s(self) -> float:
@@ -450,29 +540,40 @@ class Stack:
 
     # --- results ------------------------------------------------------------------
 
-    def record(self) -> dict[str, Any]:
-        """The world's record (``trajectory.json``; written when the world stops)."""
+    def record(self, robot: str | None = None) -> dict[str, Any]:
+        """``robot``'s world record (default: the first robot's; written when it stops)."""
         self.stop_world()
-        rec_path = self.out / "trajectory.json"
-        if not rec_path.is_file():
-            raise SafenavError(
-                f"the world wrote no trajectory ({rec_path}); see {self.out / 'logs'}"
-            )
-        doc: dict[str, Any] = json.loads(rec_path.read_text())
-        return doc
+        return read_record(self.record_path_of(robot or self.robot), self.out)
 
     def stop_world(self) -> None:
-        """Stop the world (SIGTERM: it writes its record) if it still runs."""
-        if self.running("sim"):
-            self.kill("sim", sig=signal.SIGTERM, timeout_s=10.0)
+        """Stop every world (SIGTERM: it writes its record) that still runs."""
+        for t in self.tasks:
+            if self.running(self._world(t.name)):
+                self.kill(self._world(t.name), sig=signal.SIGTERM, timeout_s=10.0)
 
     def results(self) -> dict[str, Any]:
         """Stop everything, then the run's results document (also written to results.json)."""
         self.stop_world()
         codes = self.stop()
-        doc = results(self.scn, self.path, self.out, self.monitor, codes)
-        atomic_write_json(self.out / "results.json", doc)
-        return doc
+        return write_results(self, codes)
+
+
+def read_record(path: Path, out: Path) -> dict[str, Any]:
+    """A world's record (``trajectory.json``); SafenavError naming the logs if it is missing."""
+    if not path.is_file():
+        raise SafenavError(f"the world wrote no trajectory ({path}); see {out / 'logs'}")
+    doc: dict[str, Any] = json.loads(path.read_text())
+    return doc
+
+
+def write_results(stack: Stack, codes: dict[str, int]) -> dict[str, Any]:
+    """The run's results document (one robot, or the fleet's), written to results.json."""
+    if stack.is_fleet:
+        doc = fleet_results(stack.scn, stack.out, stack.tasks, stack.monitors, codes)
+    else:
+        doc = results(stack.scn, stack.path, stack.out, stack.monitor, codes)
+    atomic_write_json(stack.out / "results.json", doc)
+    return doc
 
 
 def scenario_faults(scn: Scenario, path: Path) -> dict[str, list[dict[str, Any]]]:

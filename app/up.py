@@ -9,9 +9,7 @@ from pathlib import Path
 from typing import Any
 
 from app.monitor import status_line
-from app.results import results
-from app.stack import Stack
-from safenav.io import atomic_write_json
+from app.stack import Stack, write_results
 
 log = logging.getLogger(__name__)
 
@@ -26,11 +24,14 @@ def up(
     echo: bool = True,
     secure: str | Path | None = None,
     record: str | Path | None = None,
+    robots: int | None = None,
 ) -> dict[str, Any]:
     """Run the stack to the end of the scenario; returns the results document.
 
     ``secure``: certificate directory (mTLS + access control, see :class:`Stack`);
-    ``record``: MCAP file of every message of the run.
+    ``record``: MCAP file of every message of the run; ``robots``: a fleet of that
+    many robots placed on free starts and goals (else the scenario's ``robots:`` or its
+    one robot), one edge for all.
     """
     say: Callable[[str], None] = (lambda s: print(s, flush=True)) if echo else (lambda _s: None)
     stack = Stack(
@@ -42,14 +43,20 @@ def up(
         say=say,
         secure=secure,
         record=record,
+        robots=robots,
     )
+    if stack.is_fleet:
+        for t in stack.tasks:
+            say(f"{t.name}: {t.start[0]:.2f},{t.start[1]:.2f} → {t.goal[0]:.2f},{t.goal[1]:.2f}")
     last = [0.0]
 
     def tick() -> None:
         now = time.monotonic()
         if echo and now - last[0] >= 1.0:
             last[0] = now
-            print("  " + status_line(stack.monitor, stack.elapsed_s()), flush=True)
+            for name, m in stack.monitors.items():
+                head = f"{name}: " if stack.is_fleet else ""
+                print("  " + head + status_line(m, stack.elapsed_s()), flush=True)
 
     with stack:
         try:
@@ -60,8 +67,15 @@ def up(
         stack.stop_world()
         codes = stack.stop()
     say("stopped: " + ", ".join(f"{k} {v}" for k, v in codes.items()))
-    doc = results(stack.scn, stack.path, stack.out, stack.monitor, codes)
-    atomic_write_json(stack.out / "results.json", doc)
+    doc = write_results(stack, codes)
+    if stack.is_fleet:
+        for r in doc["robots"]:
+            say(f"  {r['robot']}: {r['outcome']}, min true h {r['min_true_h_m']:.3f} m,"
+                f" {r['time_s']:.1f} s")  # fmt: skip
+        ca = doc["fleet"]["closest_approach"]
+        if ca is not None:
+            say(f"  closest approach of two robots: {ca['distance_m']:.2f} m"
+                f" ({' & '.join(ca['robots'])} at t = {ca['t_s']:.1f} s)")  # fmt: skip
     say(
         f"outcome: {doc['outcome']}, min true h {doc['min_true_h_m']:.3f} m;"
         f" results in {stack.out / 'results.json'}, figure {stack.out / 'run.png'}"

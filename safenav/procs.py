@@ -67,7 +67,8 @@ class ProcessGroup:
     def start_argv(self, name: str, argv: list[str]) -> Child:
         """Any command, owned like the others."""
         self.log_dir.mkdir(parents=True, exist_ok=True)
-        log_path = self.log_dir / f"{name}.log"
+        log_path = self.log_dir / f"{name}.log"  # a name "r2/sim" logs to r2/sim.log
+        log_path.parent.mkdir(parents=True, exist_ok=True)
         fh = log_path.open("wb")
         env = {**os.environ, **(self.env or {}), "PYTHONUNBUFFERED": "1"}
         proc = subprocess.Popen(

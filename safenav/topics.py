@@ -77,6 +77,19 @@ DEFAULT_SITE: Final = "site"
 #: The edge services: one per site, serving every robot; their liveliness tokens live in
 #: the site's namespace (``Topics.site_alive``), the onboard nodes' in their robot's.
 SITE_SERVICES: Final = ("edf_server", "planner", "external_sensor")
+#: The onboard nodes: one of each per robot, each with an identity of its robot's.
+ONBOARD_SERVICES: Final = ("safety_filter", "path_follower", "sim")
+
+
+def identity(service: str, robot: str = DEFAULT_ROBOT) -> str:
+    """The identity (certificate common name) of ``service`` on ``robot``: an onboard node's
+    carries its robot's name (``safety_filter.r3``) and may use only that robot's keys; the
+    default robot's keep the plain service names (``safety_filter``), and the edge services,
+    the launcher and the recorder are one identity for the whole site."""
+    if service not in ONBOARD_SERVICES or robot == DEFAULT_ROBOT:
+        return service
+    return f"{service}.{robot}"
+
 
 #: A robot or service name: one key chunk without any Zenoh special character.
 NAME_RE: Final = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")

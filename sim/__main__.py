@@ -23,7 +23,7 @@ from typing import Any
 
 from safenav.bus import Bus
 from safenav.errors import ConfigError
-from safenav.runtime.config import add_layer_args, config_from_args, parse_float
+from safenav.runtime.config import add_layer_args, config_from_args, parse_float, parse_point
 from safenav.runtime.main import node_main
 from safenav.runtime.options import CommonOptions, add_common_args
 from sim.scenario import load_scenario, scenario_path
@@ -52,6 +52,8 @@ def build_parser() -> argparse.ArgumentParser:
         scenario_required=True,
     )
     p.add_argument("--seed", help="localization error seed (default: the scenario's)")
+    p.add_argument("--start", help="the robot's start X,Y, m (default: the scenario's)")
+    p.add_argument("--goal", help="the robot's goal X,Y, m (default: the scenario's)")
     p.add_argument("--record", metavar="FILE", help="write the trajectories as JSON on stop")
     p.add_argument("--exit-on-done", action="store_true", help="stop once the run is done")
     p.add_argument("--t0", help="time origin on the monotonic clock, s (default: start)")
@@ -70,6 +72,10 @@ def _make(
             extra["seed"] = int(args.seed)
         except ValueError:
             raise ConfigError("must be an integer", field="--seed", value=args.seed) from None
+    for flag in ("start", "goal"):
+        point = parse_point(getattr(args, flag), f"--{flag}")
+        if point is not None:
+            extra[flag] = point
     config = config_from_args(WorldConfig, args, FLAGS, extra=extra)
     on_done = stop.set if args.exit_on_done else None
     t0 = parse_float(args.t0, "--t0")

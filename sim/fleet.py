@@ -2,7 +2,8 @@
 
 :func:`place_robots` draws N starts and goals in the free space of a
 scenario's map, deterministically from the seed: each at least
-``monte_carlo.min_clearance_m`` from every obstacle (exact geometry), starts
+``monte_carlo.min_clearance_m`` from every obstacle and every zone the
+scenario will report (exact geometry), starts
 and goals at least ``2·γ + clearance`` apart from each other (the robots do
 not see each other), and a goal the planner can reach from its start on the
 map. :func:`fleet` gives a scenario's fleet: its ``robots:`` list, N placed
@@ -31,7 +32,9 @@ def place_robots(prep: Prepared, n: int, seed: int) -> list[RobotSpec]:
         raise ConfigError("must be >= 1", field="--robots", value=n)
     scn = prep.scenario
     rng = np.random.default_rng([seed, 0xF1EE7])
-    x0, y0, x1, y1 = prep.world.bounds
+    # the free space at every time: clear of the map and of every zone it will report
+    space = prep.world.with_zones([z.polygon for z in prep.zones])
+    x0, y0, x1, y1 = space.bounds
     clearance = scn.monte_carlo.min_clearance_m
     apart = 2.0 * scn.filter.gamma_m + clearance
     taken: list[tuple[float, float]] = []
@@ -39,7 +42,7 @@ def place_robots(prep: Prepared, n: int, seed: int) -> list[RobotSpec]:
     def free_point() -> tuple[float, float] | None:
         for _ in range(_TRIES):
             p = (float(rng.uniform(x0, x1)), float(rng.uniform(y0, y1)))
-            d = float(prep.world.true_distance(np.array([p[0]]), np.array([p[1]]))[0])
+            d = float(space.true_distance(np.array([p[0]]), np.array([p[1]]))[0])
             if d >= clearance and all(math.dist(p, q) >= apart for q in taken):
                 return p
         return None

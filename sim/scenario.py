@@ -239,6 +239,18 @@ def load_scenario(path: str | Path) -> Scenario:
 SCENARIO_DIR = Path(__file__).parent / "scenarios"
 
 
+def absolute_paths(scn: Scenario, data: dict[str, Any]) -> None:
+    """Rewrite the file references of ``scn``'s mapping ``data`` as absolute paths (for a copy
+    of the scenario written elsewhere)."""
+    loc = data.get("localization") or {}
+    for key in ("file", "reference"):
+        if loc.get(key):
+            loc[key] = str(scn.resolve(loc[key]).resolve())
+    mp = data.get("map") or {}
+    if mp.get("file"):
+        mp["file"] = str(scn.resolve(mp["file"]).resolve())
+
+
 def scenario_path(text: str | Path | None, default: str = "fig1_room") -> Path:
     """The one resolver of a scenario argument: a YAML path, or a shipped scenario's name
     (``beta_sweep`` → sim/scenarios/beta_sweep.yaml); ``default`` when empty."""

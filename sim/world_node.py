@@ -225,6 +225,9 @@ class WorldNode(NodeBase):
         h = self._h
         return {
             "scenario": self.name,
+            "robot": self.topics.robot,
+            "start_xy_m": list(self.config.start),
+            "goal_xy_m": list(self.config.goal),
             "outcome": self.outcome if self.done else None,
             "done": self.done,
             "reached": self.reached,

@@ -32,7 +32,7 @@ from cryptography.hazmat.primitives.asymmetric import ec
 from cryptography.x509.oid import ExtendedKeyUsageOID, NameOID
 
 from safenav.errors import ConfigError
-from safenav.topics import validate_name
+from safenav.topics import DEFAULT_ROBOT, ONBOARD_SERVICES, identity, validate_name
 
 #: Every identity of the stack: the router, each service, and the launcher/monitor.
 IDENTITIES: Final = (
@@ -46,6 +46,15 @@ IDENTITIES: Final = (
     "launcher",
     "recorder",
 )
+
+
+def fleet_identities(robots: Sequence[str] = (DEFAULT_ROBOT,)) -> tuple[str, ...]:
+    """:data:`IDENTITIES` plus the onboard nodes of every other robot of the fleet
+    (``safety_filter.r2``, …: :func:`safenav.topics.identity`)."""
+    extra = [identity(s, r) for r in robots for s in ONBOARD_SERVICES]
+    return tuple(dict.fromkeys([*IDENTITIES, *extra]))
+
+
 CA_NAME: Final = "safenav development CA"
 #: Default validity of the CA and the leaves, days.
 DEFAULT_DAYS: Final = 365
@@ -235,7 +244,7 @@ def common_name(cert_path: str | Path) -> str:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """``safenav certs init DIR [--host NAME]... [--days N] [--force]``; the exit status.
+    """``safenav certs init DIR [--host NAME]... [--robot R]... [--days N] [--force]``.
 
     Also runs as ``python -m safenav.security.certs init DIR``.
     """
@@ -252,11 +261,23 @@ def main(argv: Sequence[str] | None = None) -> int:
         default=[],
         help="extra SAN of every certificate, e.g. the router's DNS name (repeatable)",
     )
+    p.add_argument(
+        "--robot",
+        action="append",
+        default=[],
+        help="a robot of the fleet: its onboard nodes get certificates of their own (repeatable)",
+    )
     p.add_argument("--days", type=int, default=DEFAULT_DAYS)
     p.add_argument("--force", action="store_true", help="replace an existing CA")
     args = ap.parse_args(list(argv) if argv is not None else None)
     try:
-        made = init_certs(args.dir, hosts=args.host, days=args.days, overwrite=args.force)
+        made = init_certs(
+            args.dir,
+            identities=fleet_identities(args.robot or (DEFAULT_ROBOT,)),
+            hosts=args.host,
+            days=args.days,
+            overwrite=args.force,
+        )
     except ConfigError as exc:
         print(f"safenav certs: error: {exc}", file=sys.stderr)
         return 2

@@ -51,7 +51,15 @@ from dataclasses import dataclass, field
 from typing import Any, Final
 
 from safenav.security.certs import Identity
-from safenav.topics import ALIVE_ALL, Topics, grants
+from safenav.topics import (
+    ALIVE_ALL,
+    ONBOARD_SERVICES,
+    SITE_SERVICES,
+    Topic,
+    Topics,
+    grants,
+    identity,
+)
 
 #: Suffix under which zenoh-ext advanced publishers keep their cache and tokens.
 ADV_SUFFIX: Final = "@adv/**"
@@ -132,11 +140,20 @@ def _rule(
     }
 
 
-def grant_rules(name: str, grant: Grant, topics: Topics) -> list[dict[str, Any]]:
-    """The allow rules of identity ``name`` on ``topics``' robot (ids ``<name>-<robot>-…``)."""
+def grant_rules(
+    name: str, grant: Grant, topics: Topics, *, every_robot: bool = False
+) -> list[dict[str, Any]]:
+    """The allow rules of identity ``name`` on ``topics``' robot (ids ``<name>-<robot>-…``);
+    ``every_robot``: the robot's keys as ``safenav/*/…`` (an edge service serving all)."""
+
+    def key(attr: str) -> str:
+        spec = getattr(Topics, attr, None)
+        if every_robot and isinstance(spec, Topic) and spec.scope == "robot":
+            return topics.every_robot(spec)
+        return str(getattr(topics, attr))
 
     def keys(attrs: Sequence[str]) -> list[str]:
-        return [getattr(topics, a) for a in attrs]
+        return [key(a) for a in attrs]
 
     def adv(attrs: Sequence[str]) -> list[str]:
         return [f"{k}/{ADV_SUFFIX}" for k in keys(attrs)]
@@ -171,7 +188,7 @@ def grant_rules(name: str, grant: Grant, topics: Topics) -> list[dict[str, Any]]
     add("qbl-q", ["query"], _EGR, keys(grant.queryables))
     add("query", ["query"], _ING, keys(grant.queries))
     add("query-r", ["reply"], _EGR, keys(grant.queries))
-    add("alive", ["liveliness_token"], _ING, [topics.token(name)])
+    add("alive", ["liveliness_token"], _ING, [topics.token(grant_service(name))])
     watch = [topics.alive_any, topics.site_alive_any, ALIVE_ALL]
     add("alive-watch", ["declare_liveliness_subscriber", "liveliness_query"], _ING, watch)
     add("alive-see", ["liveliness_token", "reply"], _EGR, watch)
@@ -180,27 +197,45 @@ def grant_rules(name: str, grant: Grant, topics: Topics) -> list[dict[str, Any]]
     return rules
 
 
+def grant_service(ident: str) -> str:
+    """The service an identity is (``safety_filter.r3`` → ``safety_filter``)."""
+    return ident.split(".", 1)[0]
+
+
 def acl_config(
     robots: Sequence[str] = ("r1",), *, policy: Mapping[str, Grant] = POLICY
 ) -> dict[str, Any]:
-    """The router's ``access_control`` object for ``robots`` (deny by default).
+    """The router's ``access_control`` object for the fleet ``robots`` (deny by default).
 
     One subject per identity (``cert_common_names``), one policy per identity
-    binding it to its rules. Declarations flowing *to* a client (egress
+    binding it to its rules. An onboard node's identity (:func:`identity`: one
+    per robot) gets its grant on its robot's keys only, so ``safety_filter.r3``
+    can drive only r3; the edge services get theirs on every robot's keys
+    (``safenav/*/…``: they serve the whole site), the launcher and the recorder
+    on each robot of the fleet. Declarations flowing *to* a client (egress
     ``declare_subscriber`` / ``declare_queryable``) are allowed for every
     identity on ``safenav/**``: they only tell it which keys exist.
     """
     rules: list[dict[str, Any]] = []
     subjects: list[dict[str, Any]] = []
     policies: list[dict[str, Any]] = []
+
+    def bind(ident: str, rs: list[dict[str, Any]]) -> None:
+        rules.extend(rs)
+        subjects.append({"id": f"cn-{ident}", "cert_common_names": [ident]})
+        policies.append(
+            {"id": f"policy-{ident}", "rules": [r["id"] for r in rs], "subjects": [f"cn-{ident}"]}
+        )
+
     for name, grant in policy.items():
-        ids: list[str] = []
-        for robot in robots:
-            rs = grant_rules(name, grant, Topics(robot))
-            rules.extend(rs)
-            ids.extend(r["id"] for r in rs)
-        subjects.append({"id": f"cn-{name}", "cert_common_names": [name]})
-        policies.append({"id": f"policy-{name}", "rules": ids, "subjects": [f"cn-{name}"]})
+        if name in ONBOARD_SERVICES:
+            for robot in robots:
+                ident = identity(name, robot)
+                bind(ident, grant_rules(ident, grant, Topics(robot)))
+        elif name in SITE_SERVICES:
+            bind(name, grant_rules(name, grant, Topics(robots[0]), every_robot=True))
+        else:
+            bind(name, [r for robot in robots for r in grant_rules(name, grant, Topics(robot))])
     everyone = [s["id"] for s in subjects]
     rules.append(
         _rule(

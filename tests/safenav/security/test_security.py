@@ -72,7 +72,7 @@ def test_only_the_owner_may_put_the_safety_critical_keys() -> None:
     }
     for key, owner in owners.items():
         assert [cn for cn in POLICY if key in _puts(acl, cn)] == [owner]
-    assert Topics("r2").cmd_safe in _puts(acl, "safety_filter")
+    assert Topics("r2").cmd_safe in _puts(acl, "safety_filter.r2")
 
 
 def test_rate_limited_log_writes_one_line_per_period_and_counts_the_rest(caplog) -> None:
@@ -89,3 +89,27 @@ def test_rate_limited_log_writes_one_line_per_period_and_counts_the_rest(caplog)
         "rejected c",
         "rejected d (+1 similar suppressed)",
     ]
+
+
+def test_a_robots_identities_drive_only_that_robot() -> None:
+    """The fleet's policy: safety_filter.r3 may put r3's cmd_vel/safe, not r5's."""
+    acl = acl_config(("r1", "r3", "r5"))
+    r3, r5 = Topics("r3"), Topics("r5")
+    assert r3.cmd_safe in _puts(acl, "safety_filter.r3")
+    assert r5.cmd_safe not in _puts(acl, "safety_filter.r3")
+    assert r5.cmd_safe in _puts(acl, "safety_filter.r5")
+    assert r3.pose_estimate in _puts(acl, "sim.r3")
+    assert r5.pose_estimate not in _puts(acl, "sim.r3")
+    assert r3.cmd_ref not in _puts(acl, "path_follower")  # r1's follower, not r3's
+    for ident in ("safety_filter.r3", "path_follower.r5", "sim.r3"):
+        assert not any(k.startswith("safenav/r1/") for k in _puts(acl, ident)), ident
+    # the edge serves every robot of the site: one planner, paths for all
+    assert "safenav/*/path" in _puts(acl, "planner")
+    assert T.field in _puts(acl, "edf_server")
+
+
+def test_certs_for_a_fleet_give_each_robots_nodes_their_own(tmp_path) -> None:
+    assert main(["init", str(tmp_path), "--robot", "r1", "--robot", "r3"]) == 0
+    for ident in ("safety_filter", "safety_filter.r3", "path_follower.r3", "sim.r3", "planner"):
+        assert common_name(tmp_path / f"{ident}.pem") == ident
+    assert not (tmp_path / "safety_filter.r1.pem").exists()  # r1 keeps the plain names
