@@ -181,6 +181,8 @@ class Stack:
         self.cert_dir = Path(secure) if secure is not None else None
         self.record_path = Path(record) if record is not None else None
         self.out = Path(out)
+        #: The scenario file the processes read (a fleet's copy holds its robots: list).
+        self.run_path = self.out / "scenario.yaml" if self.is_fleet else self.path
         self.extra_args = {k: list(v) for k, v in (extra_args or {}).items()}
         self.env = dict(env or {})
         self.service_env = {k: dict(v) for k, v in (service_env or {}).items()}
@@ -216,17 +218,15 @@ class Stack:
     def __exit__(self, *exc: object) -> None:
         self.stop()
 
-    def _run_scenario(self) -> Path:
-        """The scenario file the processes read: the given one, or for a fleet a copy with
-        its ``robots:`` list (the planner reads the goals there, the worlds get theirs)."""
+    def _write_run_scenario(self) -> None:
+        """For a fleet, the copy of the scenario with its ``robots:`` list (the planner reads
+        the goals there, the worlds get theirs on their command lines)."""
         if not self.is_fleet:
-            return self.path
+            return
         data = yaml.safe_load(self.path.read_text(encoding="utf-8"))
         absolute_paths(self.scn, data)
         data["robots"] = [t.model_dump() for t in self.tasks]
-        path = self.out / "scenario.yaml"
-        atomic_write_text(path, yaml.safe_dump(data, sort_keys=False))
-        return path
+        atomic_write_text(self.run_path, yaml.safe_dump(data, sort_keys=False))
 
     def task(self, robot: str) -> RobotSpec:
         """The start and goal of ``robot``."""
@@ -306,7 +306,7 @@ class Stack:
     def start(self) -> None:
         """Start the router and every service; return once all are alive."""
         self.out.mkdir(parents=True, exist_ok=True)
-        self.run_path = self._run_scenario()
+        self._write_run_scenario()
         self.port = free_port()
         monitor_extra: dict[str, Any] = {}
         if self.cert_dir is not None:
