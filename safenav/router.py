@@ -59,6 +59,13 @@ def build_parser() -> argparse.ArgumentParser:
     """The router's argument parser."""
     ap = argparse.ArgumentParser(prog=PROG, description=__doc__)
     ap.add_argument("--listen", action="append", required=True, metavar="ENDPOINT")
+    ap.add_argument(
+        "--connect",
+        action="append",
+        default=[],
+        metavar="ENDPOINT",
+        help="another router to mesh with (router to router, e.g. the edge's), repeatable",
+    )
     ap.add_argument("--log-level", default="INFO")
     ap.add_argument("--zenoh-config", metavar="FILE", help="JSON/YAML extra Zenoh config entries")
     ap.add_argument("--tls-dir", metavar="DIR", help="mutual TLS with 'safenav certs init' files")
@@ -78,11 +85,16 @@ def main(argv: list[str] | None = None) -> int:
     logging.basicConfig(level=getattr(logging, args.log_level.upper(), logging.INFO))
     with signals_stop(threading.Event(), "router") as stop:
         try:
-            router = run_router(args.listen, extra=router_extra(args))
+            router = run_router(args.listen, connect=args.connect, extra=router_extra(args))
         except SafenavError as exc:
             return fail(PROG, exc)
         mode = "mTLS + ACL" if args.acl else ("mTLS" if args.tls_dir else "plain")
-        log.info("router listening on %s (%s)", ", ".join(args.listen), mode)
+        log.info(
+            "router listening on %s (%s)%s",
+            ", ".join(args.listen),
+            mode,
+            f", meshed with {', '.join(args.connect)}" if args.connect else "",
+        )
         try:
             run_until_stopped(stop)
         finally:
