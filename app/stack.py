@@ -97,7 +97,7 @@ class Proc:
 
 
 def service_args(
-    proc: Proc, scn_path: Path, scn: Scenario, *, record: Path, t0: float, task: RobotSpec | None
+    proc: Proc, scn_path: Path, scn: Scenario, *, record: Path, t0: float
 ) -> list[str]:
     """The service-specific part of one process's command line (after the bus options)."""
     s = str(scn_path)
@@ -108,15 +108,8 @@ def service_args(
         return ["--scenario", s, "--inflation", str(scn.stack.planner_inflation_m)]
     if name == "external_sensor":
         return ["--scenario", s, "--t0", repr(t0)]
-    if name == "sim":
-        ends = []
-        if task is not None:
-            ends = ["--start", f"{task.start[0]!r},{task.start[1]!r}"]
-            ends += ["--goal", f"{task.goal[0]!r},{task.goal[1]!r}"]
-        return [
-            *("--scenario", s, "--record", str(record), "--t0", repr(t0), "--exit-on-done"),
-            *ends,
-        ]
+    if name == "sim":  # a fleet's world finds its start and goal in the robots: list
+        return ["--scenario", s, "--record", str(record), "--t0", repr(t0), "--exit-on-done"]
     raise KeyError(name)
 
 
@@ -272,9 +265,8 @@ class Stack:
         ident = identity(proc.service, robot)
         if tls and ident != proc.service:
             common += ["--identity", ident]
-        task = self.task(proc.robot) if proc.robot is not None and self.is_fleet else None
         rec = self.record_path_of(robot)
-        args = service_args(proc, self.run_path, self.scn, record=rec, t0=self.t0, task=task)
+        args = service_args(proc, self.run_path, self.scn, record=rec, t0=self.t0)
         extra = [*self.extra_args.get(proc.service, []), *self.extra_args.get(name, [])]
         if name == proc.service:
             extra = self.extra_args.get(name, [])

@@ -52,8 +52,14 @@ def build_parser() -> argparse.ArgumentParser:
         scenario_required=True,
     )
     p.add_argument("--seed", help="localization error seed (default: the scenario's)")
-    p.add_argument("--start", help="the robot's start X,Y, m (default: the scenario's)")
-    p.add_argument("--goal", help="the robot's goal X,Y, m (default: the scenario's)")
+    p.add_argument(
+        "--start",
+        help="the robot's start X,Y, m (default: its entry of the scenario's robots:, else start)",
+    )
+    p.add_argument(
+        "--goal",
+        help="the robot's goal X,Y, m (default: its entry of the scenario's robots:, else goal)",
+    )
     p.add_argument("--record", metavar="FILE", help="write the trajectories as JSON on stop")
     p.add_argument("--exit-on-done", action="store_true", help="stop once the run is done")
     p.add_argument("--t0", help="time origin on the monotonic clock, s (default: start)")
@@ -72,8 +78,17 @@ def _make(
             extra["seed"] = int(args.seed)
         except ValueError:
             raise ConfigError("must be an integer", field="--seed", value=args.seed) from None
+    mine = next((r for r in scn.robots if r.name == opts.robot), None)
+    if scn.robots and mine is None:
+        raise ConfigError(
+            f"no robot {opts.robot!r} in the scenario's robots: list",
+            source=args.scenario,
+            field="--robot",
+        )
     for flag in ("start", "goal"):
         point = parse_point(getattr(args, flag), f"--{flag}")
+        if point is None and mine is not None:
+            point = getattr(mine, flag)
         if point is not None:
             extra[flag] = point
     config = config_from_args(WorldConfig, args, FLAGS, extra=extra)
