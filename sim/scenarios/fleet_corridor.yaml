@@ -18,7 +18,7 @@ goal: [9.0, 1.2]
 path: null
 robots:
   - {name: r1, start: [1.0, 1.2], goal: [9.0, 1.2]}
-  - {name: r2, start: [0.9, 3.0], goal: [2.6, 3.2]}
+  - {name: r2, start: [0.7, 2.2], goal: [3.0, 3.1]}
 zones:
   - zone_id: pallet
     polygon: [[0.3, 0.2], [1.2, 0.2], [1.2, 0.6], [0.3, 0.6]]

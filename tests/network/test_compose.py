@@ -18,62 +18,26 @@ import json
 import logging
 import os
 import random
-import shutil
 import subprocess
 import sys
 import time
-from collections.abc import Sequence
 from pathlib import Path
 
 import pytest
 
+from tests.network.compose import BASE_TAG, ROOT, build_images, engine_reason, timed
+
 log = logging.getLogger(__name__)
-ROOT = Path(__file__).resolve().parents[2]
-BASE_TAG = "safenav-base:bookworm"
 SCENARIO = "fig1_room"
 
 pytestmark = [pytest.mark.docker, pytest.mark.slow, pytest.mark.timeout(900)]
-
-
-def _engine_reason() -> str | None:
-    for tool in ("docker", "docker-compose"):
-        if shutil.which(tool) is None:
-            return f"{tool} is not installed (run scripts/ci_setup.sh as root)"
-    try:
-        r = subprocess.run(
-            ["docker", "info"], capture_output=True, text=True, timeout=20, check=False
-        )
-    except subprocess.TimeoutExpired:
-        return "`docker info` did not answer within 20 s"
-    if r.returncode != 0:
-        return f"no Docker engine answers (`docker info`: {r.stderr.strip()[:200]})"
-    return None
-
-
-def _timed(argv: Sequence[str], env: dict[str, str], timeout_s: float) -> tuple[float, str]:
-    """Run a command from the repository root; returns (seconds, output); fails on error."""
-    t = time.monotonic()
-    r = subprocess.run(
-        list(argv),
-        cwd=ROOT,
-        env=env,
-        stdin=subprocess.DEVNULL,
-        capture_output=True,
-        text=True,
-        timeout=timeout_s,
-        check=False,
-    )
-    dt = time.monotonic() - t
-    out = r.stdout + r.stderr
-    assert r.returncode == 0, f"{' '.join(argv)} exited {r.returncode}:\n{out[-3000:]}"
-    return dt, out
 
 
 @pytest.mark.parametrize("secure", [False, True], ids=["plain", "secure"])
 def test_compose_stack_reaches_goal_safely(
     tmp_path: Path, record_property: object, secure: bool
 ) -> None:
-    if reason := _engine_reason():
+    if reason := engine_reason():
         pytest.skip(reason)
     out = tmp_path / "compose"
     out.mkdir()
@@ -87,19 +51,17 @@ def test_compose_stack_reaches_goal_safely(
         "PYTHON": sys.executable,
     }
     times: dict[str, float] = {}
-    times["base_image_s"], _ = _timed(["scripts/build_base_image.sh", BASE_TAG], env, 600)
-    times["wheelhouse_s"], _ = _timed(["scripts/build_wheelhouse.sh"], env, 600)
     compose = ["docker-compose", "-p", project, "-f", "docker-compose.yml"]
     if secure:
         compose += ["-f", "docker-compose.secure.yml"]
-    times["image_s"], _ = _timed([*compose, "build", "router"], env, 900)
+    times.update(build_images(compose, env, service="router"))
     try:
         # the zone timeline's shared origin (containers share the host's monotonic clock)
         env["SAFENAV_T0"] = repr(time.monotonic())
         if secure:
-            times["certs_s"], _ = _timed([*compose, "run", "--rm", "certs"], env, 120)
+            times["certs_s"], _ = timed([*compose, "run", "--rm", "certs"], env, 120)
         up = [*compose, "up", "--abort-on-container-exit", "--exit-code-from", "sim"]
-        times["run_s"], logs = _timed(up, env, 300)
+        times["run_s"], logs = timed(up, env, 300)
     finally:
         subprocess.run(
             [*compose, "down", "-v", "--remove-orphans"],
