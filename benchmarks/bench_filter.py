@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 import scipy.sparse as sp
 
-from robot.safety_filter.rcbf import FilterStatus, RcbfParams, solve
+from robot.safety_filter.rcbf import RcbfParams, SolveStatus, solve
 from safenav.io import atomic_write_json
 
 
@@ -115,9 +115,9 @@ def main(argv: list[str] | None = None) -> int:
         u_c, _, dt = _clarabel(r, d, g, p)
         t_clar.append(dt)
         err_exact.append(float(np.linalg.norm(ex.u - u_c)))
-        if qo.status is FilterStatus.SOLVER_ERROR:
+        if qo.status is SolveStatus.SOLVER_ERROR:
             osqp_errors += 1
-        elif ex.status is not FilterStatus.RELAXED and qo.status is not FilterStatus.RELAXED:
+        elif ex.status is not SolveStatus.RELAXED and qo.status is not SolveStatus.RELAXED:
             err_osqp.append(float(np.linalg.norm(qo.u - ex.u)))
             if p.beta < 0.9:
                 scale = max(float(np.linalg.norm(ex.u)), p.v_max_mps or 0.0, 1e-12)

@@ -66,7 +66,7 @@ from robot.safety_filter.config import (
     SafetyFilterConfig,
     SingleIntegratorSpec,
 )
-from robot.safety_filter.rcbf import FilterStatus as SolveStatus
+from robot.safety_filter.rcbf import SolveStatus
 from safenav.errors import ConfigError, SafenavError, TrajectoryError
 from safenav.field import DistanceField
 from safenav.io import atomic_write_json

@@ -20,9 +20,7 @@ import logging
 import math
 from typing import TYPE_CHECKING
 
-import numpy as np
-
-from robot.safety_filter.rcbf import FilterResult, FilterStatus, RcbfParams, solve
+from robot.safety_filter.rcbf import FilterResult, RcbfParams, SolveStatus, solve, stop_result
 from robot.safety_filter.variants import FilterOptions, filter_step
 
 if TYPE_CHECKING:
@@ -88,7 +86,7 @@ class SafetyFilterCore:
         """
         field = self.field
         if field is None or not (math.isfinite(x_m) and math.isfinite(y_m)):
-            return stop_result(FilterStatus.INVALID_INPUT)
+            return stop_result(SolveStatus.INVALID_INPUT)
         if self.options is None:
             d, grad = field.query(x_m, y_m)
             return solve(u_ref, d, grad, self.params)
@@ -96,9 +94,4 @@ class SafetyFilterCore:
             return filter_step(self, x_m, y_m, u_ref, pose_age_s=pose_age_s, v_now=v_now)
         except Exception:  # never raise on the hot path
             _log.exception("filter variant step failed")
-            return stop_result(FilterStatus.SOLVER_ERROR)
-
-
-def stop_result(status: FilterStatus) -> FilterResult:
-    """A stop (u = 0) with ``status`` and no barrier value."""
-    return FilterResult(np.zeros(2), 0.0, status, math.nan, 0.0, math.nan)
+            return stop_result(SolveStatus.SOLVER_ERROR)

@@ -55,8 +55,7 @@ from dataclasses import dataclass
 
 from robot.safety_filter.build import build_filter
 from robot.safety_filter.config import SafetyFilterConfig
-from robot.safety_filter.rcbf import FilterResult
-from robot.safety_filter.rcbf import FilterStatus as SolveStatus
+from robot.safety_filter.rcbf import FilterResult, SolveStatus
 from robot.safety_filter.warmup import warm_up
 from safenav.bus import Bus
 from safenav.errors import FieldFormatError, MessageError

@@ -116,11 +116,12 @@ from safenav.errors import ConfigError
 
 __all__ = [
     "FilterResult",
-    "FilterStatus",
     "RcbfParams",
+    "SolveStatus",
     "solve",
     "solve_halfplanes",
     "solve_multi",
+    "stop_result",
 ]
 
 _log = logging.getLogger(__name__)
@@ -136,7 +137,7 @@ _MAX_ITER = 100
 SLACK_TOL_MPS = 1e-9
 
 
-class FilterStatus(enum.Enum):
+class SolveStatus(enum.Enum):
     """What the filter did with a reference."""
 
     OK = "ok"  #: constraint inactive: u = u_ref (clipped to v_max if set)
@@ -163,7 +164,7 @@ class FilterResult(NamedTuple):
 
     u: FloatArray
     slack: float
-    status: FilterStatus
+    status: SolveStatus
     h: float
     multiplier: float
     residual: float
@@ -242,12 +243,13 @@ class RcbfParams:
         return self.alpha
 
 
-def _stop(status: FilterStatus, h: float = math.nan, slack: float = 0.0) -> FilterResult:
+def stop_result(status: SolveStatus, h: float = math.nan, slack: float = 0.0) -> FilterResult:
+    """A stop (u = 0) with ``status``, the barrier value ``h`` if known, and ``slack``."""
     return FilterResult(np.zeros(2), slack, status, h, 0.0, math.nan)
 
 
 def _invalid() -> FilterResult:
-    return _stop(FilterStatus.INVALID_INPUT)
+    return stop_result(SolveStatus.INVALID_INPUT)
 
 
 def _read2(v: object) -> tuple[float, float] | None:
@@ -290,7 +292,7 @@ def solve(
         return _solve_exact(r, dd, g, params)
     except Exception:  # never raise on the hot path
         _log.exception("exact RCBF solve failed")
-        return _stop(FilterStatus.SOLVER_ERROR)
+        return stop_result(SolveStatus.SOLVER_ERROR)
 
 
 def _solve_exact(
@@ -317,8 +319,8 @@ def _solve_exact(
     f0 = (s0 * (rg / n0 - beta) - c) if n0 > 0.0 else -c
     if f0 >= 0.0:
         if not (_ISFINITE(u1) and _ISFINITE(u2) and _ISFINITE(f0)):
-            return _stop(FilterStatus.SOLVER_ERROR, h)
-        return FilterResult(np.array((u1, u2)), 0.0, FilterStatus.OK, h, 0.0, f0)
+            return stop_result(SolveStatus.SOLVER_ERROR, h)
+        return FilterResult(np.array((u1, u2)), 0.0, SolveStatus.OK, h, 0.0, f0)
 
     def phi(lam: float) -> tuple[float, float, float, float]:
         """(φ(λ), u₁, u₂, φ'(λ)) of the shrinkage u(λ)."""
@@ -345,8 +347,8 @@ def _solve_exact(
     if fr < 0.0:
         slack = -fr
         if not (_ISFINITE(u1) and _ISFINITE(u2) and _ISFINITE(slack)):
-            return _stop(FilterStatus.SOLVER_ERROR, h)
-        return FilterResult(np.array((u1, u2)), slack, FilterStatus.RELAXED, h, rho, fr)
+            return stop_result(SolveStatus.SOLVER_ERROR, h)
+        return FilterResult(np.array((u1, u2)), slack, SolveStatus.RELAXED, h, rho, fr)
 
     tol = 1e-13 * (1.0 + abs(c))
     lo, hi = 0.0, rho
@@ -374,8 +376,8 @@ def _solve_exact(
             lam, u1, u2, f = hi, hi_u1, hi_u2, hi_f
             break
     if not (_ISFINITE(u1) and _ISFINITE(u2) and _ISFINITE(f)):
-        return _stop(FilterStatus.SOLVER_ERROR, h)
-    return FilterResult(np.array((u1, u2)), 0.0, FilterStatus.ACTIVE, h, lam, f)
+        return stop_result(SolveStatus.SOLVER_ERROR, h)
+    return FilterResult(np.array((u1, u2)), 0.0, SolveStatus.ACTIVE, h, lam, f)
 
 
 # ---------------------------------------------------------------------------
@@ -446,7 +448,7 @@ def _solve_multi_checked(
         return _solve_multi_impl(r, ds, grads, p)
     except Exception:  # never raise on the hot path
         _log.exception("OSQP RCBF solve failed")
-        return _stop(FilterStatus.SOLVER_ERROR)
+        return stop_result(SolveStatus.SOLVER_ERROR)
 
 
 def _solve_multi_impl(
@@ -465,7 +467,7 @@ def _solve_multi_impl(
         n0 = _HYPOT(r[0], r[1])
         k = vmax / n0 if vmax is not None and n0 > vmax else 1.0
         return FilterResult(
-            np.array((r[0] * k, r[1] * k)), 0.0, FilterStatus.OK, h_min, 0.0, math.inf
+            np.array((r[0] * k, r[1] * k)), 0.0, SolveStatus.OK, h_min, 0.0, math.inf
         )
     qp = _qp(m, p.polygon_sides)
     g_arr = np.array(grads, dtype=np.float64).reshape(m, 2)
@@ -475,7 +477,7 @@ def _solve_multi_impl(
     sol = qp.solve(r, g_arr, c_arr, p.beta, v_max=vmax)
     if not sol.ok:
         slack0 = max(0.0, *cs)
-        return _stop(FilterStatus.SOLVER_ERROR, h_min, slack0)
+        return stop_result(SolveStatus.SOLVER_ERROR, h_min, slack0)
     u1, u2 = sol.u1, sol.u2
     if not sol.from_qp:
         u1, u2 = _refine_vertex(qp, r, (u1, u2), g_arr=g_arr, c_arr=c_arr, p=p)
@@ -490,15 +492,15 @@ def _solve_multi_impl(
     # The slack actually needed by u with the true norm (≤ the polygonal one).
     slack_out = max(0.0, -res_min)
     if slack_out > SLACK_TOL_MPS:
-        status = FilterStatus.RELAXED
+        status = SolveStatus.RELAXED
         lam = p.slack_weight  # δ > 0 ⇒ λ = ρ (KKT of the penalised problem)
     else:
-        status = FilterStatus.ACTIVE if res_min <= 1e-7 else FilterStatus.OK
+        status = SolveStatus.ACTIVE if res_min <= 1e-7 else SolveStatus.OK
         lam = float(np.max(np.abs(sol.duals)))
-    if status is FilterStatus.OK and _HYPOT(u1 - r[0], u2 - r[1]) > 1e-7:
-        status = FilterStatus.ACTIVE
+    if status is SolveStatus.OK and _HYPOT(u1 - r[0], u2 - r[1]) > 1e-7:
+        status = SolveStatus.ACTIVE
     if not (_ISFINITE(u1) and _ISFINITE(u2)):
-        return _stop(FilterStatus.SOLVER_ERROR, h_min)
+        return stop_result(SolveStatus.SOLVER_ERROR, h_min)
     return FilterResult(np.array((u1, u2)), slack_out, status, h_min, lam, res_min)
 
 
@@ -524,7 +526,7 @@ def _refine_vertex(
     A, b = qp.halfplanes(g_arr, c_arr - need - 1e-12 * (1.0 + np.abs(c_arr)), p.beta, p.v_max_mps)
     with np.errstate(all="ignore"):
         st, u1, u2, _, _ = _halfplanes_fast(r, A, b, rho=1.0, v_max=None, slack=False)
-    if STATUS_BY_CODE[st] is not FilterStatus.ACTIVE and STATUS_BY_CODE[st] is not FilterStatus.OK:
+    if STATUS_BY_CODE[st] is not SolveStatus.ACTIVE and STATUS_BY_CODE[st] is not SolveStatus.OK:
         return v
     return u1, u2
 
@@ -532,14 +534,14 @@ def _refine_vertex(
 # ---------------------------------------------------------------------------
 # Half-plane sets: exact active-set enumeration (compiled, robot.safety_filter.fast).
 
-#: FilterStatus of each status code of the compiled kernels (robot.safety_filter.fast).
+#: SolveStatus of each status code of the compiled kernels (robot.safety_filter.fast).
 STATUS_BY_CODE = (
-    FilterStatus.OK,
-    FilterStatus.ACTIVE,
-    FilterStatus.RELAXED,
-    FilterStatus.INFEASIBLE,
-    FilterStatus.INVALID_INPUT,
-    FilterStatus.SOLVER_ERROR,
+    SolveStatus.OK,
+    SolveStatus.ACTIVE,
+    SolveStatus.RELAXED,
+    SolveStatus.INFEASIBLE,
+    SolveStatus.INVALID_INPUT,
+    SolveStatus.SOLVER_ERROR,
 )
 
 
@@ -613,10 +615,10 @@ def solve_halfplanes(
         )
     except Exception:
         _log.exception("half-plane solve failed")
-        return _stop(FilterStatus.SOLVER_ERROR)
+        return stop_result(SolveStatus.SOLVER_ERROR)
     status = STATUS_BY_CODE[st]
-    if status in (FilterStatus.INFEASIBLE, FilterStatus.SOLVER_ERROR):
-        return _stop(status)
+    if status in (SolveStatus.INFEASIBLE, SolveStatus.SOLVER_ERROR):
+        return stop_result(status)
     return FilterResult(np.array((u1, u2)), dl, status, math.nan, 0.0, res)
 
 

@@ -33,10 +33,11 @@ from robot.safety_filter.braking import SCALES, Gate, LagModel, clearance_m, ine
 from robot.safety_filter.rcbf import (
     SLACK_TOL_MPS,
     FilterResult,
-    FilterStatus,
     RcbfParams,
+    SolveStatus,
     halfplane_inputs,
     solve,
+    stop_result,
 )
 from robot.safety_filter.variants import (
     _ARCS,
@@ -54,7 +55,6 @@ from robot.safety_filter.variants import (
     _finite2,
     _ring,
     _speed_bound,
-    _stop,
 )
 
 if TYPE_CHECKING:
@@ -78,12 +78,12 @@ def step(
 ) -> FilterResult:
     """``core.step`` (a core with options) through this module's :func:`filter_step`."""
     if core.field is None or not (math.isfinite(x_m) and math.isfinite(y_m)):
-        return _stop(FilterStatus.INVALID_INPUT)
+        return stop_result(SolveStatus.INVALID_INPUT)
     try:
         return filter_step(core, x_m, y_m, u_ref, pose_age_s=pose_age_s, v_now=v_now)
     except Exception:  # never raise on the hot path
         _log.exception("filter variant step failed")
-        return _stop(FilterStatus.SOLVER_ERROR)
+        return stop_result(SolveStatus.SOLVER_ERROR)
 
 
 # ---------------------------------------------------------------------------
@@ -334,7 +334,7 @@ def filter_step(
     assert field is not None
     r = _finite2(u_ref)
     if r is None or not math.isfinite(pose_age_s):
-        return _stop(FilterStatus.INVALID_INPUT)
+        return stop_result(SolveStatus.INVALID_INPUT)
     vb = _speed_bound(params, opts)
     if opts.braking and vb is not None:
         # the inner filter keeps the estimate where the braking check can pass
@@ -353,7 +353,7 @@ def filter_step(
         feats = _Features(field, x_m, y_m, eps, opts.ball_samples)
     d0, grad0 = field.query(x_m, y_m)
     if not math.isfinite(d0):
-        return _stop(FilterStatus.INVALID_INPUT)
+        return stop_result(SolveStatus.INVALID_INPUT)
     h0 = d0 - params.field_margin_m - core.params.gamma
     beta = params.beta
     if opts.constraint == "local_beta":
@@ -372,7 +372,7 @@ def filter_step(
         return solve(r, d0, grad0, p1)
 
     res1 = first_pass()
-    if not inertia or res1.status in (FilterStatus.INVALID_INPUT, FilterStatus.SOLVER_ERROR):
+    if not inertia or res1.status in (SolveStatus.INVALID_INPUT, SolveStatus.SOLVER_ERROR):
         return _braked(core, (x_m, y_m), res1, pose_age_s=pose_age_s, v_now=vn)
     # Second pass: the inertia margins for a trust region around the plant velocity.
     u1 = (float(res1.u[0]), float(res1.u[1]))
@@ -428,7 +428,7 @@ def _braked(
     assert opts is not None
     if not opts.braking or v_now is None or core.field is None:
         return res
-    if res.status in (FilterStatus.INVALID_INPUT, FilterStatus.SOLVER_ERROR):
+    if res.status in (SolveStatus.INVALID_INPUT, SolveStatus.SOLVER_ERROR):
         return res
     vb = _speed_bound(core.params, opts) or 0.0
     eps = core.params.epsilon + vb * max(0.0, pose_age_s)
@@ -446,7 +446,7 @@ def _braked(
     core.brake_certified = g.certified
     if g.scale == 1.0:
         return res._replace(certified=g.certified)
-    return res._replace(u=np.array(g.u), status=FilterStatus.ACTIVE, certified=g.certified)
+    return res._replace(u=np.array(g.u), status=SolveStatus.ACTIVE, certified=g.certified)
 
 
 # ---------------------------------------------------------------------------
@@ -483,14 +483,14 @@ def solve_halfplanes(
     exact-penalty check by scipy's NNLS."""
     args = halfplane_inputs(u_ref, A, b)
     if args is None:
-        return _stop(FilterStatus.INVALID_INPUT)
+        return stop_result(SolveStatus.INVALID_INPUT)
     r, Am, bv = args
     try:
         with np.errstate(all="ignore"):
             return _halfplanes_impl(np.array(r), Am, bv, params, slack)
     except Exception:
         _log.exception("half-plane solve failed")
-        return _stop(FilterStatus.SOLVER_ERROR)
+        return stop_result(SolveStatus.SOLVER_ERROR)
 
 
 def _halfplanes_impl(
@@ -498,7 +498,7 @@ def _halfplanes_impl(
 ) -> FilterResult:
     if use_slack and A.shape[0] > 2:
         hard = _halfplanes_enumerate(r, A, b, p, use_slack=False)
-        if hard.status != FilterStatus.INFEASIBLE and _penalty_exact(r, hard.u, A, b, p):
+        if hard.status != SolveStatus.INFEASIBLE and _penalty_exact(r, hard.u, A, b, p):
             return hard
     return _halfplanes_enumerate(r, A, b, p, use_slack=use_slack)
 
@@ -588,7 +588,7 @@ def _halfplanes_enumerate(
         ok = viol <= 1e-9 * scale
         U, delta, obj = U[ok], delta[ok], obj[ok]
         if len(U) == 0:
-            return _stop(FilterStatus.INFEASIBLE)
+            return stop_result(SolveStatus.INFEASIBLE)
     best = int(np.argmin(obj))
     u = np.array(U[best], dtype=np.float64)
     dl = float(delta[best])
@@ -596,11 +596,11 @@ def _halfplanes_enumerate(
     if not use_slack:
         dl = 0.0
     if dl > SLACK_TOL_MPS:
-        status = FilterStatus.RELAXED
+        status = SolveStatus.RELAXED
     elif u[0] == r[0] and u[1] == r[1]:
-        status = FilterStatus.OK
+        status = SolveStatus.OK
     else:
-        status = FilterStatus.ACTIVE
+        status = SolveStatus.ACTIVE
     return FilterResult(u, dl, status, math.nan, 0.0, res)
 
 

@@ -62,9 +62,10 @@ from robot.safety_filter.braking import inertia_drift_m
 from robot.safety_filter.rcbf import (
     STATUS_BY_CODE,
     FilterResult,
-    FilterStatus,
     RcbfParams,
+    SolveStatus,
     solve,
+    stop_result,
 )
 from safenav.errors import ConfigError
 
@@ -278,10 +279,6 @@ _LB_PARAMS = RcbfParams(epsilon=0.0, beta=0.0, gamma=0.0, alpha=1.0)
 # The step
 
 
-def _stop(status: FilterStatus, h: float = math.nan) -> FilterResult:
-    return FilterResult(np.zeros(2), 0.0, status, h, 0.0, math.nan)
-
-
 def _finite2(v: object) -> tuple[float, float] | None:
     try:
         a = float(v[0])  # type: ignore[index]
@@ -393,7 +390,7 @@ def filter_step(
     assert field is not None
     r = _finite2(u_ref)
     if r is None or not math.isfinite(pose_age_s):
-        return _stop(FilterStatus.INVALID_INPUT)
+        return stop_result(SolveStatus.INVALID_INPUT)
     vn = _finite2(v_now) if v_now is not None else None
     plan = _kernel_plan(core)
     tables = field.kernel_tables()
@@ -453,7 +450,7 @@ def _first_pass_python(
         eps += vb * opts.dt_s
     d0, grad0 = field.query(xy_m[0], xy_m[1])
     if not math.isfinite(d0):
-        return _stop(FilterStatus.INVALID_INPUT)
+        return stop_result(SolveStatus.INVALID_INPUT)
     beta = params.beta
     if opts.constraint == "local_beta":
         beta = local_beta(field, xy_m[0], xy_m[1], eps, opts.ball_samples)

@@ -28,7 +28,7 @@ from shapely.geometry import Polygon, box
 from robot.safety_filter import braking, fast, reference, variants, warmup
 from robot.safety_filter.braking import LagModel
 from robot.safety_filter.core import SafetyFilterCore
-from robot.safety_filter.rcbf import FilterResult, FilterStatus, RcbfParams, solve_halfplanes
+from robot.safety_filter.rcbf import FilterResult, RcbfParams, SolveStatus, solve_halfplanes
 from robot.safety_filter.variants import FilterOptions
 from safenav.field import DistanceField
 from sim.scenario import builtin_scenario, load_scenario
@@ -447,14 +447,14 @@ def test_compiled_step_never_raises_and_stops_like_the_reference() -> None:
             e = reference.step(r_core, x, y, u, pose_age_s=age, v_now=v)
             assert a.status is e.status, (config, x, y, u, age, v, a, e)
             assert a.certified == e.certified
-            if a.status in (FilterStatus.INVALID_INPUT, FilterStatus.SOLVER_ERROR):
+            if a.status in (SolveStatus.INVALID_INPUT, SolveStatus.SOLVER_ERROR):
                 assert a.u.tolist() == [0.0, 0.0]
             else:
                 assert np.max(np.abs(a.u - e.u)) <= TOL_U
         # u_ref = 1e300 m/s: every candidate's objective overflows to inf (a tie the
         # reference breaks by candidate order); the compiled step still answers
         a = a_core.step(1.0, 1.0, (1e300, 0.0), pose_age_s=0.1, v_now=(1e300, 0.0))
-        assert a.status in (FilterStatus.ACTIVE, FilterStatus.RELAXED, FilterStatus.SOLVER_ERROR)
+        assert a.status in (SolveStatus.ACTIVE, SolveStatus.RELAXED, SolveStatus.SOLVER_ERROR)
         assert np.all(np.isfinite(a.u))
         assert float(np.hypot(*a.u)) <= V_MAX * (1 + 1e-12)
 
@@ -519,5 +519,5 @@ def test_nearly_parallel_normals_are_one_half_plane() -> None:
     ref = SafetyFilterCore(params, field, options=FilterOptions(constraint="ball"))
     a = core.step(x, y, u_ref, pose_age_s=0.12, v_now=(0.02, -0.06))
     e = reference.step(ref, x, y, u_ref, pose_age_s=0.12, v_now=(0.02, -0.06))
-    assert a.status is e.status is FilterStatus.RELAXED
+    assert a.status is e.status is SolveStatus.RELAXED
     assert np.max(np.abs(a.u - e.u)) <= TOL_U

@@ -14,8 +14,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from robot.safety_filter.rcbf import (
-    FilterStatus,
     RcbfParams,
+    SolveStatus,
     solve,
     solve_halfplanes,
     solve_multi,
@@ -110,7 +110,7 @@ def exact_vs_clarabel() -> list[tuple[float, float, float, float, float, bool]]:
                 objective(res.u, res.slack, r, p) - objective(u_c, dl_c, r, p),
                 res.residual + res.slack,
                 vgap,
-                res.status is FilterStatus.RELAXED,
+                res.status is SolveStatus.RELAXED,
             )
         )
     return out
@@ -169,7 +169,7 @@ def test_inactive_returns_u_ref_exactly() -> None:
     p = RcbfParams(epsilon=0.25, beta=0.95, gamma=GAMMA, alpha=1.0)
     r = [0.3, -0.2]
     res = solve(r, 2.0, [1.0, 0.0], p)
-    assert res.status is FilterStatus.OK
+    assert res.status is SolveStatus.OK
     assert res.u.tolist() == r
     assert res.slack == 0.0
     assert res.u.shape == (2,)
@@ -183,7 +183,7 @@ def test_beta_ge_one_below_epsilon_is_stuck(beta: float, h: float) -> None:
         res = solve(r, GAMMA + h, [1.0, 0.0], p)
         assert np.linalg.norm(res.u) <= 1e-12
         assert res.slack == pytest.approx(p.alpha * (p.epsilon - h), abs=1e-12)
-        expected = FilterStatus.RELAXED if h < p.epsilon else FilterStatus.ACTIVE
+        expected = SolveStatus.RELAXED if h < p.epsilon else SolveStatus.ACTIVE
         assert res.status is expected
 
 
@@ -227,19 +227,19 @@ def test_non_finite_inputs_give_invalid_input(bad: float) -> None:
     ):
         for backend in ("exact", "osqp"):
             res = solve(*args, dataclasses.replace(p, backend=backend))
-            assert res.status is FilterStatus.INVALID_INPUT
+            assert res.status is SolveStatus.INVALID_INPUT
             assert res.u.tolist() == [0.0, 0.0]
     res = solve_multi([0.1, 0.0], [1.0, bad], [[1.0, 0.0], [0.0, 1.0]], p)
-    assert res.status is FilterStatus.INVALID_INPUT
+    assert res.status is SolveStatus.INVALID_INPUT
     res = solve_halfplanes([0.1, 0.0], [[1.0, bad]], [0.0], p)
-    assert res.status is FilterStatus.INVALID_INPUT
+    assert res.status is SolveStatus.INVALID_INPUT
 
 
 def test_malformed_inputs_give_invalid_input() -> None:
     p = RcbfParams(epsilon=0.25, beta=0.95, gamma=GAMMA, alpha=1.0)
     for u_ref, grad in (([1.0], [1.0, 0.0]), ([1.0, 2.0, 3.0], [1.0, 0.0]), ("ab", [1.0, 0.0])):
         res = solve(u_ref, 1.0, grad, p)  # type: ignore[arg-type]
-        assert res.status is FilterStatus.INVALID_INPUT
+        assert res.status is SolveStatus.INVALID_INPUT
 
 
 floats = st.floats(allow_nan=True, allow_infinity=True)
@@ -266,7 +266,7 @@ def test_never_raises_and_stays_bounded(
     if vmax is not None:
         assert np.linalg.norm(res.u) <= vmax * (1.0 + 1e-12)
     if not all(math.isfinite(x) for x in (r1, r2, d, g1, g2)):
-        assert res.status is FilterStatus.INVALID_INPUT
+        assert res.status is SolveStatus.INVALID_INPUT
         assert res.u.tolist() == [0.0, 0.0]
 
 
@@ -330,16 +330,16 @@ def test_osqp_backend_is_never_less_cautious_and_never_fails() -> None:
         r, d, g, p = random_case(rng)
         ex = solve(r, d, g, p)
         q = solve(r, d, g, dataclasses.replace(p, backend="osqp"))
-        assert q.status is not FilterStatus.SOLVER_ERROR
+        assert q.status is not SolveStatus.SOLVER_ERROR
         nu = float(np.linalg.norm(q.u))
         c = p.alpha * (p.epsilon - (d - p.gamma))
         assert g @ q.u - p.beta * nu + q.slack >= c - 1e-9
         assert q.residual + q.slack >= -1e-12
         if p.v_max_mps is not None:
             assert nu <= p.v_max_mps * (1 + 1e-12)
-        if q.status is FilterStatus.RELAXED:
+        if q.status is SolveStatus.RELAXED:
             n_relaxed += 1
-        elif ex.status is not FilterStatus.RELAXED and p.beta < 0.9:
+        elif ex.status is not SolveStatus.RELAXED and p.beta < 0.9:
             scale = max(float(np.linalg.norm(ex.u)), p.v_max_mps or 0.0)
             assert np.linalg.norm(q.u - ex.u) <= 0.3 * scale + 1e-6
             if p.beta == 0.0 and p.v_max_mps is None:
@@ -351,7 +351,7 @@ def test_osqp_backend_exact_penalty_gives_zero_slack_when_feasible() -> None:
     """δ = 0 exactly where the hard problem is feasible, also far inside the penalty."""
     p = RcbfParams(epsilon=0.25, beta=0.5, gamma=GAMMA, alpha=2.0, backend="osqp")
     res = solve([-0.5, 0.2], GAMMA + 0.1, [1.0, 0.0], p)  # c = 0.3 > 0: must move away
-    assert res.status is FilterStatus.ACTIVE
+    assert res.status is SolveStatus.ACTIVE
     assert res.slack == 0.0
     assert res.u[0] > 0.3
 
@@ -360,7 +360,7 @@ def test_osqp_backend_stuck_case_reports_least_slack() -> None:
     """β = 2 below ε: no u satisfies the hard constraint; u = 0 with δ = c, not SOLVER_ERROR."""
     p = RcbfParams(epsilon=0.25, beta=2.0, gamma=GAMMA, alpha=2.0, backend="osqp")
     res = solve([0.5, 0.3], GAMMA + 0.1, [1.0, 0.0], p)
-    assert res.status is FilterStatus.RELAXED
+    assert res.status is SolveStatus.RELAXED
     assert np.linalg.norm(res.u) <= 1e-9
     assert res.slack == pytest.approx(0.3, abs=1e-9)
 
@@ -369,7 +369,7 @@ def test_solve_multi_least_slack_between_two_walls() -> None:
     """Two walls both violated (each needs 0.1 m/s outwards): the slack is shared, not a stop."""
     p = RcbfParams(epsilon=0.25, beta=0.0, gamma=GAMMA, alpha=1.0, v_max_mps=1.0)
     res = solve_multi([0.5, 0.3], [0.44, 0.44], [[0.0, 1.0], [0.0, -1.0]], p)
-    assert res.status is FilterStatus.RELAXED
+    assert res.status is SolveStatus.RELAXED
     # ±u_y ≥ 0.1 − δ_± : least total slack 0.2, so the reported (largest) slack is ≤ 0.2
     assert 0.1 - 1e-9 <= res.slack <= 0.2 + 1e-9
     assert res.residual + res.slack >= -1e-12
@@ -379,7 +379,7 @@ def test_solve_multi_two_walls_corridor() -> None:
     """Two facing walls 1.1 m apart: the robust filter stops lateral motion."""
     p = RcbfParams(epsilon=0.25, beta=0.0, gamma=GAMMA, alpha=1.0, v_max_mps=1.0)
     res = solve_multi([0.5, 0.3], [0.55, 0.55], [[0.0, 1.0], [0.0, -1.0]], p)
-    assert res.status is FilterStatus.ACTIVE
+    assert res.status is SolveStatus.ACTIVE
     # each wall: ±u_y ≥ a(ε − h) = 0.25 − 0.26 = −0.01 ⇒ |u_y| ≤ 0.01
     assert abs(res.u[1]) <= 0.01 + 1e-6
     assert res.u[0] == pytest.approx(0.5, abs=1e-5)
@@ -438,8 +438,8 @@ def test_halfplanes_hard_infeasible_stops() -> None:
     A = [[1.0, 0.0], [-1.0, 0.0]]
     b = [0.5, 0.5]  # u_x ≥ 0.5 and u_x ≤ −0.5
     hard = solve_halfplanes([0.2, 0.1], A, b, p, slack=False)
-    assert hard.status is FilterStatus.INFEASIBLE
+    assert hard.status is SolveStatus.INFEASIBLE
     assert hard.u.tolist() == [0.0, 0.0]
     soft = solve_halfplanes([0.2, 0.1], A, b, p)
-    assert soft.status is FilterStatus.RELAXED
+    assert soft.status is SolveStatus.RELAXED
     assert soft.slack == pytest.approx(0.5, abs=1e-9)

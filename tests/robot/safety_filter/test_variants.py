@@ -20,7 +20,7 @@ from robot.safety_filter.config import (
     SingleIntegratorSpec,
 )
 from robot.safety_filter.core import SafetyFilterCore
-from robot.safety_filter.rcbf import FilterStatus, RcbfParams
+from robot.safety_filter.rcbf import RcbfParams, SolveStatus
 from robot.safety_filter.variants import ball_constraints, inertia_drift_m, local_beta
 from safenav.errors import ConfigError
 from safenav.field import DistanceField
@@ -85,7 +85,7 @@ def test_ball_moves_along_a_1_1m_corridor_where_beta_2_is_stuck() -> None:
     for x in (2.0, 5.0, 8.0):
         for y in (0.55, 0.545, 0.555):
             res = ball.step(x, y, (0.5, 0.0))
-            assert res.status is not FilterStatus.RELAXED
+            assert res.status is not SolveStatus.RELAXED
             assert res.u[0] >= 0.45  # a useful speed along the walls
             pts = _disc(rng, np.array((x, y)), EPS, 2000)
             assert np.min(_true_condition(obst, pts, res.u, PARAMS)) >= -TOL_MPS
@@ -121,7 +121,7 @@ def test_ball_holds_the_true_cbf_condition_over_the_ball_in_random_worlds() -> N
             u_ref *= 0.5 / np.linalg.norm(u_ref)
             res = core.step(float(xh[0]), float(xh[1]), (float(u_ref[0]), float(u_ref[1])))
             cases += 1
-            if res.status is FilterStatus.RELAXED:  # slack > 1e-9 m/s: no guarantee claimed
+            if res.status is SolveStatus.RELAXED:  # slack > 1e-9 m/s: no guarantee claimed
                 relaxed += 1
                 continue
             worst = np.min(_true_condition(obst, _disc(rng, xh, EPS, 2000), res.u, p))
@@ -277,11 +277,11 @@ def test_the_builder_refuses_an_option_the_plant_cannot_run() -> None:
 def test_variant_step_never_raises_and_stops_on_bad_input() -> None:
     field, _ = _corridor()
     core = make(field, constraint="ball", latency_aware=True)
-    assert core.step(5.0, 0.55, (math.nan, 0.0)).status is FilterStatus.INVALID_INPUT
+    assert core.step(5.0, 0.55, (math.nan, 0.0)).status is SolveStatus.INVALID_INPUT
     assert core.step(5.0, 0.55, (0.1, 0.0), pose_age_s=math.inf).status is (
-        FilterStatus.INVALID_INPUT
+        SolveStatus.INVALID_INPUT
     )
-    assert core.step(math.nan, 0.55, (0.1, 0.0)).status is FilterStatus.INVALID_INPUT
+    assert core.step(math.nan, 0.55, (0.1, 0.0)).status is SolveStatus.INVALID_INPUT
     res = core.step(5.0, 0.55, (0.1, 0.0), v_now=(math.nan, 1.0))
     assert np.all(np.isfinite(res.u))
 
