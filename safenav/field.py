@@ -42,11 +42,13 @@ raises; NaN or infinite input returns ``(nan, (0.0, 0.0))``.
 from __future__ import annotations
 
 import array
+import functools
 import hashlib
+import logging
 import math
 import struct
 import zlib
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from typing import Any
 
 import msgpack
@@ -59,6 +61,8 @@ from safenav.errors import FieldFormatError
 from safenav.maps import OccupancyMap, grid_shape_for_bounds
 
 __all__ = ["FORMAT_VERSION", "MAGIC", "DistanceField"]
+
+_LOG = logging.getLogger(__name__)
 
 MAGIC = b"SNDF"
 FORMAT_VERSION = 2
@@ -144,17 +148,19 @@ class DistanceField:
         outside of the box), the point of ``S`` nearest to a lattice vertex
         (cell corner) is itself a lattice vertex of ``S`` (the distance from an
         integer point to a closed unit lattice square is attained at the
-        clamp of its coordinates, a corner of the square) — so one
-        ``distance_transform_edt`` over the ``(ny+1)×(nx+1)`` vertex lattice
-        gives the *exact* distance ``D(v) = dist(v, S)`` and a nearest
-        obstacle vertex ``w(v)`` at every corner. A query at ``p`` in cell
+        clamp of its coordinates, a corner of the square) — so one exact
+        Euclidean feature transform over the ``(ny+1)×(nx+1)`` vertex lattice
+        (scipy's ``distance_transform_edt`` algorithm, compiled with numba:
+        see ``_vertex_codes``) gives the *exact* distance ``D(v) = dist(v, S)``
+        and a nearest obstacle vertex ``w(v)`` at every corner. A query at ``p`` in cell
         ``C`` takes the features ``w(v_k)`` of the 4 corners of ``C`` and
         returns the exact distance from ``p`` to the obstacle edges leaving
         them (their "stars"), or ``‖p − w(v_k)‖`` where the projection falls
         outside an edge. The free set ``F̄`` inside obstacles (``d < 0``) is
         handled the same way; both signs share the one EDT, seeded with the
-        vertices on the boundary ``∂S`` (see ``_vertex_codes``). Cost: one EDT
-        and a few byte-wide passes over the lattice.
+        vertices on the boundary ``∂S`` (see ``_vertex_codes``). Cost: one
+        feature transform (two passes over the lattice) that also computes
+        the star bits and writes the per-vertex table.
 
         Margin (rigorous, r = cell edge). Let ``p`` lie in a free cell ``C``,
         ``q*`` be its nearest point of ``S`` (``d_true = ‖p − q*‖``) and ``e =
@@ -183,7 +189,10 @@ class DistanceField:
            outward normal; grid certificate over ``p`` and ``u``: ``≤ 0.510 r``),
            the second ``≤ 0.016 r``: ``E ≤ 0.526 r``.
 
-        Hence ``margin = 0.54 r``. Outside the box the answer
+        Hence ``margin = 0.54 r``. The proof uses of ``w(v)`` only that it is
+        *a* nearest obstacle vertex, ``‖v − w(v)‖ = D(v)`` (and ``w(v) = v``
+        when ``D(v) = 0``, the only vertex at distance 0), so it holds
+        whichever nearest vertex a transform picks at ties. Outside the box the answer
         ``d(p') − ‖p − p'‖`` inherits the bound (``d_true`` is 1-Lipschitz).
         The relaxation in step 4 ignores the stars; the measured worst case on
         random maps is ``0.45 r`` at uniform points and ``0.49 r`` at points
@@ -441,14 +450,17 @@ class _OccupancyField(DistanceField):
         nxv = nx + 1
         if nxv > _MAX_VERTICES_PER_SIDE or ny + 1 > _MAX_VERTICES_PER_SIDE:
             raise ValueError(f"grid too large: shape {self.shape}, at most 65534 cells per side")
-        # ``codes`` (decoded from the wire) replaces the EDT.
-        if codes is None:
-            codes = self._vertex_codes(self._grid, nxv)
         self._cells = self._grid.ravel().view(np.uint8)
         # array.array indexing is ~2x faster than ndarray.item() on the hot path;
         # the ndarray views the same memory (one copy of the table, not two).
-        self._a_codes = array.array("q")
-        self._a_codes.frombytes(np.ascontiguousarray(codes, dtype=np.int64).data.cast("B"))
+        if codes is None:
+            # Built in place: the transform writes into the table's own buffer.
+            self._a_codes = array.array("q", [0]) * ((ny + 1) * nxv)
+            self._vertex_codes(self._grid, nxv, np.frombuffer(self._a_codes, dtype=np.int64))
+        else:
+            # ``codes`` (decoded from the wire) replaces the transform.
+            self._a_codes = array.array("q")
+            self._a_codes.frombytes(np.ascontiguousarray(codes, dtype=np.int64).data.cast("B"))
         self._codes: npt.NDArray[np.int64] = np.frombuffer(self._a_codes, dtype=np.int64)
         self._a_cells = array.array("b")
         self._a_cells.frombytes(self._cells.data.cast("B"))
@@ -459,13 +471,15 @@ class _OccupancyField(DistanceField):
         self._p = (x0, y0, 1.0 / r, r, nx, ny, nxv, xmin, ymin, xmax, ymax)
 
     @staticmethod
-    def _vertex_codes(grid: npt.NDArray[np.bool_], nxv: int) -> npt.NDArray[np.int64]:
+    def _vertex_codes(
+        grid: npt.NDArray[np.bool_], nxv: int, out: npt.NDArray[np.int64] | None = None
+    ) -> npt.NDArray[np.int64]:
         """Per lattice vertex: ``neg(w) << 36 | pos(w) << 32 | w_i << 16 | w_j``.
 
         ``w`` is the vertex's feature and ``pos(w)`` / ``neg(w)`` its star bits
         in ``S`` (obstacle side, read by free cells) and in ``F̄`` (free side,
-        read by occupied cells). Both sides share **one** EDT over the
-        boundary vertices ``∂`` (vertices touching an occupied and a free
+        read by occupied cells). Both sides share **one** exact feature
+        transform over the boundary vertices ``∂`` (vertices touching an occupied and a free
         padded cell): for a vertex ``v ∉ S`` the nearest point of ``S`` is a
         lattice vertex ``w`` of ``S`` (see :meth:`DistanceField.from_occupancy`)
         with a free cell next to it (else ``w`` is interior to ``S`` and the
@@ -476,40 +490,22 @@ class _OccupancyField(DistanceField):
         ``F̄``), so every vertex a query reads carries the exact nearest
         feature of the side it reads. Returns −1 everywhere when ``∂`` is
         empty (every cell occupied).
+
+        The transform is :mod:`safenav._vertex_ft` (numba), bit-identical to
+        :func:`_vertex_codes_scipy` (scipy's ``distance_transform_edt``, the
+        reference and the fallback where numba cannot be loaded): the same
+        feature at every vertex, ties included, hence the same tables and
+        checksum whichever runs. ``out`` (int64, one item per vertex), if
+        given, receives the codes.
         """
-        ny, nx = grid.shape
-        pad = np.ones((ny + 2, nx + 2), dtype=bool)
-        pad[1:-1, 1:-1] = grid
-        c_ll = pad[:-1, :-1]  # cell (i-1, j-1)
-        c_lr = pad[:-1, 1:]  # cell (i-1, j)
-        c_ul = pad[1:, :-1]  # cell (i, j-1)
-        c_ur = pad[1:, 1:]  # cell (i, j)
-        # A unit edge leaving a vertex is in S iff a cell beside it is occupied,
-        # in F̄ iff a cell beside it is free (i.e. not both occupied).
-        e_r, e_l = c_lr | c_ur, c_ll | c_ul
-        e_u, e_d = c_ul | c_ur, c_ll | c_lr
-        f_r, f_l = c_lr & c_ur, c_ll & c_ul
-        f_u, f_d = c_ul & c_ur, c_ll & c_lr
-        boundary = (e_r | e_l) & ~(f_r & f_l)  # touches an occupied and a free cell
-        if not boundary.any():
-            return np.full(boundary.size, -1, dtype=np.int64)
-        u8 = np.uint8
-        pos = e_r.view(u8) | (e_l.view(u8) << 1) | (e_u.view(u8) << 2) | (e_d.view(u8) << 3)
-        full = (f_r.view(u8) << 4) | (f_l.view(u8) << 5) | (f_u.view(u8) << 6) | (f_d.view(u8) << 7)
-        stars = pos | (np.uint8(0xF0) ^ full)
-        ind = ndimage.distance_transform_edt(~boundary, return_distances=False, return_indices=True)
-        fi = ind[0].ravel()
-        fj = ind[1].ravel()
-        if boundary.size > np.iinfo(np.int32).max:
-            f = fi.astype(np.int64) * nxv + fj
-        else:
-            f = fi * np.int32(nxv) + fj
-        fi_w = fi.astype(np.int64) if ny + 1 >= 1 << 15 else fi  # w_i << 16 fits in int32?
-        loc = (fi_w << 16) | fj
-        codes: npt.NDArray[np.int64] = stars.ravel()[f].astype(np.int64)
-        codes <<= 32
-        codes |= loc
-        return codes
+        fast = _fast_vertex_codes()
+        if fast is not None:
+            return fast(grid, out)
+        codes = _vertex_codes_scipy(grid, nxv)
+        if out is None:
+            return codes
+        out[:] = codes
+        return out
 
     def query(self, x: float, y: float) -> tuple[float, tuple[float, float]]:
         if x - x != 0.0 or y - y != 0.0:  # NaN or ±inf
@@ -690,6 +686,66 @@ class _OccupancyField(DistanceField):
         obj["di"] = _deflate(fi.astype("<u2").tobytes())
         obj["stars"] = _deflate((c >> 32).astype(np.uint8).tobytes())
         return obj
+
+
+@functools.cache
+def _fast_vertex_codes() -> (
+    Callable[[npt.NDArray[np.bool_], npt.NDArray[np.int64] | None], npt.NDArray[np.int64]] | None
+):
+    """:func:`safenav._vertex_ft.vertex_codes`, or None where numba cannot load it.
+
+    Imported on the first occupancy build only (decoding and queries never
+    import numba). Where it fails (numba missing, or no writable cache
+    location for its compiled kernels) the build falls back to the scipy
+    reference, which gives the same codes, and says so once in the log.
+    """
+    try:
+        from safenav import _vertex_ft  # noqa: PLC0415 (lazy: numba only where fields are built)
+    except (ImportError, RuntimeError) as exc:
+        _LOG.warning("occupancy fields: numba feature transform unavailable (%s); using scipy", exc)
+        return None
+    return _vertex_ft.vertex_codes
+
+
+def _vertex_codes_scipy(grid: npt.NDArray[np.bool_], nxv: int) -> npt.NDArray[np.int64]:
+    """``_OccupancyField._vertex_codes`` with scipy's feature transform: the reference.
+
+    :mod:`safenav._vertex_ft` computes the same codes bit for bit (the tests
+    compare both); this one runs where numba cannot be loaded.
+    """
+    ny, nx = grid.shape
+    pad = np.ones((ny + 2, nx + 2), dtype=bool)
+    pad[1:-1, 1:-1] = grid
+    c_ll = pad[:-1, :-1]  # cell (i-1, j-1)
+    c_lr = pad[:-1, 1:]  # cell (i-1, j)
+    c_ul = pad[1:, :-1]  # cell (i, j-1)
+    c_ur = pad[1:, 1:]  # cell (i, j)
+    # A unit edge leaving a vertex is in S iff a cell beside it is occupied,
+    # in F̄ iff a cell beside it is free (i.e. not both occupied).
+    e_r, e_l = c_lr | c_ur, c_ll | c_ul
+    e_u, e_d = c_ul | c_ur, c_ll | c_lr
+    f_r, f_l = c_lr & c_ur, c_ll & c_ul
+    f_u, f_d = c_ul & c_ur, c_ll & c_lr
+    boundary = (e_r | e_l) & ~(f_r & f_l)  # touches an occupied and a free cell
+    if not boundary.any():
+        return np.full(boundary.size, -1, dtype=np.int64)
+    u8 = np.uint8
+    pos = e_r.view(u8) | (e_l.view(u8) << 1) | (e_u.view(u8) << 2) | (e_d.view(u8) << 3)
+    full = (f_r.view(u8) << 4) | (f_l.view(u8) << 5) | (f_u.view(u8) << 6) | (f_d.view(u8) << 7)
+    stars = pos | (np.uint8(0xF0) ^ full)
+    ind = ndimage.distance_transform_edt(~boundary, return_distances=False, return_indices=True)
+    fi = ind[0].ravel()
+    fj = ind[1].ravel()
+    if boundary.size > np.iinfo(np.int32).max:
+        f = fi.astype(np.int64) * nxv + fj
+    else:
+        f = fi * np.int32(nxv) + fj
+    fi_w = fi.astype(np.int64) if ny + 1 >= 1 << 15 else fi  # w_i << 16 fits in int32?
+    loc = (fi_w << 16) | fj
+    codes: npt.NDArray[np.int64] = stars.ravel()[f].astype(np.int64)
+    codes <<= 32
+    codes |= loc
+    return codes
 
 
 # ----------------------------------------------------------------- polygons

@@ -6,6 +6,7 @@ import hashlib
 import logging
 import math
 import struct
+import sys
 import zlib
 
 import msgpack
@@ -216,6 +217,40 @@ def test_occupancy_wall_distance_is_exact_in_front_of_a_flat_wall() -> None:
         d, g = f.query(x, y)
         assert d == pytest.approx(min(x - 0.25, y, 2.0 - y, 2.0 - x), abs=1e-12)
         assert g == pytest.approx((1.0, 0.0)) or d < x - 0.25
+
+
+def test_feature_transform_matches_the_scipy_reference_bit_for_bit() -> None:
+    """The numba transform picks scipy's nearest vertex everywhere, ties included."""
+    from safenav import _vertex_ft
+
+    rng = np.random.default_rng(15)
+    grids = [np.zeros((1, 1), bool), np.ones((1, 1), bool), np.ones((4, 3), bool)]
+    grids += [np.zeros((7, 1), bool), np.zeros((1, 9), bool), np.eye(6, dtype=bool)]
+    for k in range(120):
+        grids.append(_random_grid(rng, "noise" if k % 2 else "boxes"))
+        ny, nx = (int(v) for v in rng.integers(1, 70, 2))
+        grids.append(rng.random((ny, nx)) < rng.uniform(0.0, 0.9))
+    big = rng.random((530, 610)) < 0.03  # two threads
+    big[100:400, 200:205] = True
+    grids += [big, ~big]
+    for g in grids:
+        ref = field_mod._vertex_codes_scipy(g, g.shape[1] + 1)
+        assert np.array_equal(_vertex_ft.vertex_codes(g), ref), g.shape
+
+
+def test_occupancy_build_falls_back_to_scipy_with_the_same_field(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    import safenav
+
+    grid = np.random.default_rng(4).random((40, 50)) < 0.1
+    fast = DistanceField.from_occupancy(grid, resolution=R, origin=(1.0, -2.0))
+    monkeypatch.delattr(safenav, "_vertex_ft")
+    monkeypatch.setitem(sys.modules, "safenav._vertex_ft", None)
+    assert field_mod._fast_vertex_codes.__wrapped__() is None  # numba cannot be loaded
+    monkeypatch.setattr(field_mod, "_fast_vertex_codes", lambda: None)
+    slow = DistanceField.from_occupancy(grid, resolution=R, origin=(1.0, -2.0))
+    assert slow.checksum == fast.checksum
 
 
 # ------------------------------------------------------------------ gradients
