@@ -10,7 +10,7 @@
 # before the sources are copied, so a code change rebuilds only the last layers.
 ARG BASE=python:3.11-slim
 FROM ${BASE}
-ENV PYTHONUNBUFFERED=1 MPLCONFIGDIR=/tmp/matplotlib PIP_DISABLE_PIP_VERSION_CHECK=1 VIRTUAL_ENV=/opt/venv PATH=/opt/venv/bin:$PATH
+ENV PYTHONUNBUFFERED=1 MPLCONFIGDIR=/tmp/matplotlib NUMBA_CACHE_DIR=/tmp/numba PIP_DISABLE_PIP_VERSION_CHECK=1 VIRTUAL_ENV=/opt/venv PATH=/opt/venv/bin:$PATH
 WORKDIR /app
 RUN python3 -m venv /opt/venv
 COPY wheelhouse/ /wheelhouse/
