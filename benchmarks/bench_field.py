@@ -9,13 +9,30 @@ sizes. Wire cases: 20 m and 100 m maps at 5 cm (structured and 5 % random
 occupancy), the beta_sweep scenario's polygon field, and a 20 m map ∪
 polygons union.
 
+Transform comparison (``transforms`` in the JSON, printed first): on the
+field's own input (the boundary vertices of the ``(ny+1)×(nx+1)`` lattice of
+each 20 m / 100 m grid), scipy's feature transform (the reference), OpenCV's
+``distanceTransform`` (exact mask: distances only) and
+``distanceTransformWithLabels`` (5×5 mask, per-pixel labels), the ``edt``
+package (distances only; 1 and 2 threads), and safenav's numba transform
+(1 and 2 threads), all timed round-robin, each with its worst distance error
+against scipy's and whether it gives the nearest feature; then the full
+field build with the numba transform and with the scipy fallback. OpenCV and
+``edt`` are optional (``pip install opencv-python-headless edt``): missing,
+their columns are empty. Also the first build in a fresh process (numba
+import and its cached kernels) and the polygon field of a few zones on the
+100 m grid.
+
     python -m benchmarks.bench_field --out bench_field.json [--repeats N] [--quick]
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import platform
+import subprocess
+import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -25,6 +42,7 @@ import numpy as np
 from scipy import ndimage
 from scipy.interpolate import RegularGridInterpolator
 
+from safenav import _vertex_ft
 from safenav import field as field_mod
 from safenav.field import DistanceField
 from safenav.io import atomic_write_json
@@ -65,19 +83,208 @@ def _pct(xs: list[float], q: float) -> float:
     return float(np.percentile(np.asarray(xs), q))
 
 
-def _bench_build(size_m: float, kind: str, repeats: int) -> dict[str, Any]:
-    g = _grid(size_m, kind)
-    ours = _times(
-        lambda: DistanceField.from_occupancy(g, resolution=RES_M, origin=(0.0, 0.0)), repeats
+def _lattice_seeds(g: np.ndarray) -> np.ndarray:
+    """The field's seeds: vertices touching an occupied and a free (padded) cell."""
+    pad = np.ones((g.shape[0] + 2, g.shape[1] + 2), dtype=bool)
+    pad[1:-1, 1:-1] = g
+    quad = (pad[:-1, :-1], pad[:-1, 1:], pad[1:, :-1], pad[1:, 1:])
+    anyocc = quad[0] | quad[1] | quad[2] | quad[3]
+    allocc = quad[0] & quad[1] & quad[2] & quad[3]
+    out: np.ndarray = anyocc & ~allocc
+    return out
+
+
+def _transforms(seeds: np.ndarray, g: np.ndarray) -> dict[str, tuple[Callable[[], Any], str]]:
+    """name -> (call, what it gives) on the lattice seeds (``g``: the cell grid)."""
+    free8 = np.ascontiguousarray((~seeds).view(np.uint8))
+    out: dict[str, tuple[Callable[[], Any], str]] = {
+        "scipy": (
+            lambda: ndimage.distance_transform_edt(
+                ~seeds, return_distances=False, return_indices=True
+            ),
+            "exact features",
+        ),
+    }
+    try:
+        import cv2
+
+        out["opencv"] = (
+            lambda: cv2.distanceTransform(free8, cv2.DIST_L2, cv2.DIST_MASK_PRECISE),
+            "exact distances only",
+        )
+        out["opencv_labels"] = (
+            lambda: cv2.distanceTransformWithLabels(
+                free8, cv2.DIST_L2, cv2.DIST_MASK_5, labelType=cv2.DIST_LABEL_PIXEL
+            ),
+            "approximate (5x5 mask) distances and features",
+        )
+    except ImportError:
+        pass
+    try:
+        import edt
+
+        out["edt"] = (lambda: edt.edt(free8, black_border=False, parallel=1), "distances only")
+        out["edt_2threads"] = (
+            lambda: edt.edt(free8, black_border=False, parallel=2),
+            "distances only",
+        )
+    except ImportError:
+        pass
+    out["safenav_numba"] = (
+        lambda: _vertex_ft.vertex_codes(g, threads=1),
+        "exact features (scipy's, bit for bit) + star bits + codes",
     )
-    ref = _times(lambda: ndimage.distance_transform_edt(~g, return_indices=True), repeats)
+    out["safenav_numba_2threads"] = (
+        lambda: _vertex_ft.vertex_codes(g, threads=2),
+        "exact features (scipy's, bit for bit) + star bits + codes",
+    )
+    return out
+
+
+def _dist_error_cells(name: str, res: Any, exact: np.ndarray, seeds: np.ndarray) -> float | None:
+    """Worst |distance − exact| (cells) of a transform's output (features: of the feature)."""
+    if name == "scipy" or name.startswith("safenav"):
+        return 0.0  # safenav's codes are checked equal to the scipy path's separately
+    if name == "opencv_labels":
+        _, labels = res
+        si, sj = np.nonzero(seeds)  # DIST_LABEL_PIXEL numbers the zero pixels in raster order
+        if not np.array_equal(labels[si, sj], np.arange(1, len(si) + 1)):
+            return None
+        k = labels.ravel() - 1
+        ii, jj = np.indices(seeds.shape)
+        d = np.hypot(ii.ravel() - si[k], jj.ravel() - sj[k])
+        return float(np.abs(d - exact.ravel()).max())
+    return float(np.abs(np.asarray(res, dtype=np.float64) - exact).max())
+
+
+def _bench_build(size_m: float, kind: str, repeats: int) -> tuple[dict[str, Any], dict[str, Any]]:
+    """(main-table row, transform comparison) for one grid; every timing round-robin."""
+    g = _grid(size_m, kind)
+    seeds = _lattice_seeds(g)
+    exact = ndimage.distance_transform_edt(~seeds)
+    methods = _transforms(seeds, g)
+
+    def build() -> DistanceField:
+        return DistanceField.from_occupancy(g, resolution=RES_M, origin=(0.0, 0.0))
+
+    def build_scipy() -> DistanceField:
+        real = field_mod._fast_vertex_codes
+        field_mod._fast_vertex_codes = lambda: None  # type: ignore[assignment]
+        try:
+            return build()
+        finally:
+            field_mod._fast_vertex_codes = real
+
+    calls: dict[str, Callable[[], Any]] = {k: v[0] for k, v in methods.items()}
+    calls["build"] = build
+    calls["build_scipy"] = build_scipy
+    calls["scipy_edt_cells"] = lambda: ndimage.distance_transform_edt(~g, return_indices=True)
+    errors = {k: _dist_error_cells(k, fn(), exact, seeds) for k, (fn, _) in methods.items()}
+    identical = bool(
+        np.array_equal(_vertex_ft.vertex_codes(g), field_mod._vertex_codes_scipy(g, g.shape[1] + 1))
+        and build().checksum == build_scipy().checksum
+    )
+    load0 = os.getloadavg()
+    times: dict[str, list[float]] = {k: [] for k in calls}
+    for _ in range(repeats):
+        for name, fn in calls.items():
+            t0 = time.perf_counter()
+            fn()
+            times[name].append(time.perf_counter() - t0)
+    load1 = os.getloadavg()
+    ms = {k: (1e3 * _pct(v, 50), 1e3 * _pct(v, 99)) for k, v in times.items()}
+    case = f"build {size_m:g} m {kind} {g.shape[0]}x{g.shape[1]}"
+    row = {
+        "case": case,
+        "ours_p50_ms": ms["build"][0],
+        "ours_p99_ms": ms["build"][1],
+        "ref_p50_ms": ms["scipy_edt_cells"][0],
+        "ref_p99_ms": ms["scipy_edt_cells"][1],
+        "ratio_p50": ms["build"][0] / ms["scipy_edt_cells"][0],
+    }
+    comparison = {
+        "case": case,
+        "lattice": list(seeds.shape),
+        "seeds": int(seeds.sum()),
+        "repeats": repeats,
+        "loadavg_1m_before_after": [load0[0], load1[0]],
+        "numba_codes_identical_to_scipy": identical,
+        "methods": {
+            k: {
+                "p50_ms": ms[k][0],
+                "p99_ms": ms[k][1],
+                "ratio_p50_vs_scipy": ms[k][0] / ms["scipy"][0],
+                "gives": methods[k][1] if k in methods else "full field build",
+                "max_distance_error_cells": errors.get(k),
+            }
+            for k in calls
+        },
+    }
+    return row, comparison
+
+
+def _print_transforms(comps: list[dict[str, Any]]) -> None:
+    names = list(comps[0]["methods"])
+    print(
+        f"{'transform / build (p50 / p99 ms)':<26}"
+        + "".join(f" {c['case'][6:22]:>19}" for c in comps)
+    )
+    for name in names:
+        cells = []
+        for c in comps:
+            m = c["methods"].get(name)
+            cells.append(f"{m['p50_ms']:>8.1f} / {m['p99_ms']:<8.1f}" if m else f"{'—':>19}")
+        print(f"{name:<26}" + " ".join(cells))
+    for c in comps:
+        errs = {
+            k: m["max_distance_error_cells"]
+            for k, m in c["methods"].items()
+            if m["max_distance_error_cells"]
+        }
+        print(
+            f"{c['case']}: load {c['loadavg_1m_before_after'][0]:.2f} -> "
+            f"{c['loadavg_1m_before_after'][1]:.2f}, numba codes identical to scipy: "
+            f"{c['numba_codes_identical_to_scipy']}, distance errors (cells): {errs}"
+        )
+
+
+def _cold_build_s() -> float:
+    """First occupancy build in a fresh process (imports and numba's cached kernels)."""
+    code = (
+        "import time; t0 = time.perf_counter(); import numpy as np; "
+        "from safenav.field import DistanceField; "
+        "DistanceField.from_occupancy(np.eye(8, dtype=bool), resolution=0.05, origin=(0, 0)); "
+        "print(time.perf_counter() - t0)"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=600
+    )
+    return float(out.stdout.strip().splitlines()[-1])
+
+
+def _bench_zones(repeats: int) -> dict[str, Any]:
+    import shapely
+
+    rng = np.random.default_rng(3)
+    zones = [
+        shapely.box(x, y, x + float(w), y + float(h))
+        for x, y, w, h in zip(
+            *rng.uniform(5.0, 90.0, (2, 3)), *rng.uniform(1.0, 5.0, (2, 3)), strict=True
+        )
+    ]
+    times = _times(
+        lambda: DistanceField.from_polygons(
+            zones, bounds=(0.0, 0.0, 100.0, 100.0), resolution=RES_M
+        ),
+        repeats,
+    )
     return {
-        "case": f"build {size_m:g} m {kind} {g.shape[0]}x{g.shape[1]}",
-        "ours_p50_ms": 1e3 * _pct(ours, 50),
-        "ours_p99_ms": 1e3 * _pct(ours, 99),
-        "ref_p50_ms": 1e3 * _pct(ref, 50),
-        "ref_p99_ms": 1e3 * _pct(ref, 99),
-        "ratio_p50": _pct(ours, 50) / _pct(ref, 50),
+        "case": "build 100 m polygons (3 zones, 2000x2000)",
+        "ours_p50_ms": 1e3 * _pct(times, 50),
+        "ours_p99_ms": 1e3 * _pct(times, 99),
+        "ref_p50_ms": None,
+        "ref_p99_ms": None,
+        "ratio_p50": None,
     }
 
 
@@ -194,8 +401,13 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     reps = 3 if args.quick else args.repeats
     nq = 5_000 if args.quick else 50_000
-    rows: list[dict[str, Any]] = [_bench_build(20.0, k, reps) for k in ("random", "structured")]
-    rows += [_bench_build(100.0, k, max(2, reps // 5)) for k in ("random", "structured")]
+    builds = [_bench_build(20.0, k, reps) for k in ("structured", "random")]
+    builds += [_bench_build(100.0, k, max(3, reps // 2)) for k in ("structured", "random")]
+    rows: list[dict[str, Any]] = [b[0] for b in builds]
+    comps = [b[1] for b in builds]
+    _print_transforms(comps)
+    cold_s = _cold_build_s()
+    rows.append(_bench_zones(1 if args.quick else 2))
     g = _grid(20.0, "structured")
     t0 = time.perf_counter()
     fpoly = _polygon_field(20.0)
@@ -240,6 +452,7 @@ def main(argv: list[str] | None = None) -> int:
         f"occupancy margin: {focc.margin * 1e3:.1f} mm = {focc.margin / RES_M:.2f} cells "
         f"(polygons: {fpoly.margin:.0e} m)"
     )
+    print(f"first occupancy build in a fresh process (imports, numba kernels): {cold_s:.2f} s")
     print(
         "reference: build = scipy distance_transform_edt(return_indices=True); "
         "query = RegularGridInterpolator (linear) on the same field; "
@@ -254,7 +467,9 @@ def main(argv: list[str] | None = None) -> int:
             "resolution_m": RES_M,
             "occupancy_margin_m": focc.margin,
             "polygon_margin_m": fpoly.margin,
+            "first_build_in_fresh_process_s": cold_s,
             "rows": rows,
+            "transforms": comps,
         },
     )
     return 0

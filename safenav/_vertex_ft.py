@@ -188,13 +188,17 @@ def _halves(fn: Callable[..., None], args: tuple[Any, ...], n: int, threads: int
 
 
 def vertex_codes(
-    grid: npt.NDArray[np.bool_], out: npt.NDArray[np.int64] | None = None
+    grid: npt.NDArray[np.bool_],
+    out: npt.NDArray[np.int64] | None = None,
+    *,
+    threads: int | None = None,
 ) -> npt.NDArray[np.int64]:
     """Codes of the ``(ny+1)·(nx+1)`` lattice vertices of ``grid`` (flat, row-major).
 
     ``star_bits << 32 | w_i << 16 | w_j`` per vertex, ``-1`` everywhere when no
     vertex is a seed (every cell occupied). ``out`` (int64, that size) receives
-    the codes if given.
+    the codes if given. ``threads``: 1 or 2 (default: 2 from 2¹⁸ vertices up
+    where the machine has two cores); the result does not depend on it.
     """
     ny, nx = grid.shape
     nvi, nvj = ny + 1, nx + 1
@@ -203,7 +207,8 @@ def vertex_codes(
     stars = np.empty((nvi, nvj), dtype=np.uint8)
     rows = np.empty((nvi, nvj), dtype=np.int32)
     has = np.empty(nvj, dtype=np.bool_)
-    threads = 2 if nvi * nvj >= _THREAD_MIN_VERTICES and (os.cpu_count() or 1) >= 2 else 1
+    if threads is None:
+        threads = 2 if nvi * nvj >= _THREAD_MIN_VERTICES and (os.cpu_count() or 1) >= 2 else 1
     _halves(_columns, (pad, stars, rows, has), nvj, threads)
     codes = np.empty(nvi * nvj, dtype=np.int64) if out is None else out
     if not has.any():
