@@ -83,6 +83,15 @@ def _pct(xs: list[float], q: float) -> float:
     return float(np.percentile(np.asarray(xs), q))
 
 
+_GIVES = {
+    "build": "full field build (numba transform)",
+    "build_scipy": "full field build (scipy fallback, the previous build)",
+    "scipy_edt_cells": "scipy EDT of the cell grid with indices (the README's reference)",
+    "numba_column_pass": "numba pass 1: star bits, nearest seed per column",
+    "numba_row_pass": "numba pass 2: nearest seed per row, codes",
+}
+
+
 def _lattice_seeds(g: np.ndarray) -> np.ndarray:
     """The field's seeds: vertices touching an occupied and a free (padded) cell."""
     pad = np.ones((g.shape[0] + 2, g.shape[1] + 2), dtype=bool)
@@ -157,6 +166,22 @@ def _dist_error_cells(name: str, res: Any, exact: np.ndarray, seeds: np.ndarray)
     return float(np.abs(np.asarray(res, dtype=np.float64) - exact).max())
 
 
+def _numba_passes(g: np.ndarray) -> dict[str, Callable[[], Any]]:
+    """The numba transform's two passes alone (one thread, buffers allocated once)."""
+    ny, nx = g.shape
+    pad = np.ones((ny + 2, nx + 2), dtype=np.uint8)
+    pad[1:-1, 1:-1] = g
+    stars = np.empty((ny + 1, nx + 1), dtype=np.uint8)
+    rows = np.empty((ny + 1, nx + 1), dtype=np.int32)
+    has = np.empty(nx + 1, dtype=np.bool_)
+    codes = np.empty((ny + 1) * (nx + 1), dtype=np.int64)
+    _vertex_ft._columns(pad, stars, rows, has, 0, nx + 1)
+    return {
+        "numba_column_pass": lambda: _vertex_ft._columns(pad, stars, rows, has, 0, nx + 1),
+        "numba_row_pass": lambda: _vertex_ft._rows(rows, has, stars, codes, 0, ny + 1),
+    }
+
+
 def _bench_build(size_m: float, kind: str, repeats: int) -> tuple[dict[str, Any], dict[str, Any]]:
     """(main-table row, transform comparison) for one grid; every timing round-robin."""
     g = _grid(size_m, kind)
@@ -179,6 +204,7 @@ def _bench_build(size_m: float, kind: str, repeats: int) -> tuple[dict[str, Any]
     calls["build"] = build
     calls["build_scipy"] = build_scipy
     calls["scipy_edt_cells"] = lambda: ndimage.distance_transform_edt(~g, return_indices=True)
+    calls.update(_numba_passes(g))
     errors = {k: _dist_error_cells(k, fn(), exact, seeds) for k, (fn, _) in methods.items()}
     identical = bool(
         np.array_equal(_vertex_ft.vertex_codes(g), field_mod._vertex_codes_scipy(g, g.shape[1] + 1))
@@ -214,7 +240,7 @@ def _bench_build(size_m: float, kind: str, repeats: int) -> tuple[dict[str, Any]
                 "p50_ms": ms[k][0],
                 "p99_ms": ms[k][1],
                 "ratio_p50_vs_scipy": ms[k][0] / ms["scipy"][0],
-                "gives": methods[k][1] if k in methods else "full field build",
+                "gives": methods[k][1] if k in methods else _GIVES.get(k, ""),
                 "max_distance_error_cells": errors.get(k),
             }
             for k in calls
