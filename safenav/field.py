@@ -78,6 +78,8 @@ _ZLIB_LEVEL = 1
 _MAX_V1_BODY_BYTES = 1 << 30
 # Format 2: largest grid decoded (8192² cells, 410 m square at 5 cm).
 _MAX_DECODE_CELLS = 1 << 26
+#: Most zone parts one field (or one zone delta) may have.
+_MAX_ZONE_PARTS = 4096
 # Format 2: largest |coordinate| (m) or normal component in a segment table.
 _MAX_SEG_ABS = 1.0e9
 _POLY_MARGIN_M = 1e-9
@@ -116,6 +118,10 @@ META_COLS = (
 )
 KIND_OCCUPANCY = 0.0
 KIND_POLYGONS = 1.0
+#: A zone part (:meth:`DistanceField.zone_part`): polygon tables on a window of the union's
+#: lattice; +inf outside its window and in a cell with no candidate; a point outside the
+#: union's box is answered at the nearest point of the union's box (child 0's).
+KIND_ZONE = 2.0
 
 
 class KernelTables(NamedTuple):
@@ -123,7 +129,7 @@ class KernelTables(NamedTuple):
 
     One row of ``meta`` and ``offs`` per child: one for a plain field, a union's
     children in order. ``meta`` (float64, nchild × 13, columns :data:`META_COLS`):
-    kind (0 occupancy, 1 polygons), the grid (origin, 1/r, r, nx, ny, nx + 1), the
+    kind (0 occupancy, 1 polygons, 2 zone part), the grid (origin, 1/r, r, nx, ny, nx + 1), the
     box bounds and the box diagonal. ``offs`` (int64, nchild × 5): where the child's
     part starts in ``cells``, ``codes``, ``segs`` (rows), ``ptr`` and ``idx``, the
     children's query tables concatenated: ``cells`` (uint8, 1 = occupied) and
@@ -198,6 +204,8 @@ class DistanceField:
         self._obj: dict[str, Any] | None = None
         self._dgrid: FloatArray | None = None
         self._ktables: KernelTables | None = None
+        self._ubound: FloatArray | None = None
+        self._utiles: FloatArray | None = None
 
     # ------------------------------------------------------------------ build
     @classmethod
@@ -399,6 +407,132 @@ class DistanceField:
             self._ktables = _kernel_tables(children)
         return self._ktables
 
+    # ------------------------------------------------------------ zone parts
+    def cell_upper_bounds(self) -> FloatArray:
+        """``U[i, j] ≥ sup d(p)`` over the points ``p`` of cell ``(i, j)``, shape ``(ny, nx)``
+        (what :meth:`query` answers, not the true distance; computed once, cached)."""
+        if self._ubound is None:
+            self._ubound = self._upper_bounds()
+        return self._ubound
+
+    def _upper_bounds(self) -> FloatArray:
+        raise NotImplementedError
+
+    def _tile_upper_bounds(self) -> FloatArray:
+        """The largest :meth:`cell_upper_bounds` of each tile of ``_TILE`` × ``_TILE`` cells."""
+        if self._utiles is None:
+            ub = self.cell_upper_bounds()
+            ny, nx = ub.shape
+            ty, tx = -(-ny // _TILE), -(-nx // _TILE)
+            pad = np.full((ty * _TILE, tx * _TILE), -np.inf)
+            pad[:ny, :nx] = ub
+            self._utiles = pad.reshape(ty, _TILE, tx, _TILE).max(axis=(1, 3))
+        return self._utiles
+
+    def zone_part(
+        self, key: str, geometry: Any, *, everywhere: bool = False
+    ) -> DistanceField | None:
+        """One forbidden zone (shapely polygon) as a part of this field (the base: the map).
+
+        ``key`` names the part (:func:`zone_part_key`). The part stores, on a
+        window of this field's lattice, each cell's boundary segments of the zone
+        that can be nearest to a point of the cell — only in the cells where the
+        zone can be nearer than this field. Elsewhere it answers ``+inf``. None
+        if the zone is nearer nowhere (or has no area).
+
+        Why the union with the part equals the union with the zone's full exact
+        field: for a cell ``C`` with centre ``c`` and half-diagonal ``ρ``, the
+        zone's signed distance ``s`` is 1-Lipschitz, so ``s(p) ≥ s(c) − ρ`` on
+        ``C``, and this field's answer is at most ``U(C)``
+        (:meth:`cell_upper_bounds`). Where ``s(c) − ρ > U(C)`` the zone's
+        distance exceeds this field's everywhere in ``C``: the minimum — and its
+        gradient, the first child's on a tie — is this field's, with or without
+        the zone. The search window is the tiles of ``_TILE`` cells whose box
+        meets the zone's bounding box or whose gap to it, less ``ρ``, is at most
+        the tile's largest ``U``. In a kept cell the nearest segment ``s*`` to
+        any ``p ∈ C`` has ``dist(c, s*) ≤ dist(p, s*) + ρ ≤ dist(c) + 2ρ``
+        (``dist(c)`` the distance from ``c`` to the boundary), so every segment
+        within ``dist(c) + 2ρ`` is stored. The part depends only on the zone and
+        on this field: a field with zone parts is the same, bit for bit,
+        whatever order the parts were built and added in (:meth:`with_zone_parts`).
+
+        ``everywhere=True`` keeps every cell of the grid instead: the zone's field on
+        the whole grid, as a part (the whole rebuild, the reference of the tests and
+        of ``bench_zones``).
+        """
+        if self.zone_parts:
+            raise ValueError("zone_part needs the base field (without zone parts)")
+        return _build_zone_part(self, key, geometry, everywhere)
+
+    @property
+    def zone_parts(self) -> dict[str, DistanceField]:
+        """The zone parts of this field, by key (empty for a field without zones)."""
+        return {}
+
+    @property
+    def base_field(self) -> DistanceField:
+        """This field without its zone parts."""
+        return self
+
+    def with_zone_parts(self, parts: Iterable[DistanceField]) -> DistanceField:
+        """The base of this field with ``parts`` (from :meth:`zone_part` of that base):
+        the base's children, then the parts in the order of their keys (so the result
+        does not depend on the order they are given in). Raises ValueError for a part
+        not on this field's lattice, or two parts with one key."""
+        base = self.base_field
+        zs = sorted(parts, key=lambda z: z.key if isinstance(z, _ZoneField) else "")
+        keys = [z.key for z in zs if isinstance(z, _ZoneField)]
+        if len(keys) != len(zs):
+            raise ValueError("with_zone_parts takes zone parts (from zone_part)")
+        if len(set(keys)) != len(keys):
+            raise ValueError(f"with_zone_parts: a key given twice in {keys}")
+        for z in zs:
+            _check_on_lattice(z, base)
+        if not zs:
+            return base
+        children = base._children if isinstance(base, _UnionField) else [base]
+        return _UnionField([*children, *zs])
+
+    def zone_delta_bytes(self) -> bytes:
+        """This field's zone parts, as a delta on its :attr:`base_field` that
+        :meth:`with_zone_delta` of that base reads back (msgpack: the parts' bodies in
+        key order; empty for a field without zones). Cumulative: the delta carries
+        every part, so a receiver needs only the base and the latest delta."""
+        parts = [self.zone_parts[k]._wire_obj() for k in sorted(self.zone_parts)]
+        return msgpack.packb({"zone_parts": parts}, use_bin_type=True)
+
+    def with_zone_delta(self, data: bytes) -> DistanceField:
+        """The base of this field with the zone parts of ``data`` (:meth:`zone_delta_bytes`
+        of a field on the same base): equal, bit for bit, to the field that wrote it.
+
+        Raises:
+            FieldFormatError: undecodable data, a part that is not a zone part, two parts
+                with one key or out of order, or a part off this field's lattice.
+        """
+        try:
+            obj = msgpack.unpackb(data, raw=False)
+        except Exception as exc:  # msgpack raises several types
+            raise FieldFormatError(
+                f"zone delta: undecodable ({type(exc).__name__}: {exc})"
+            ) from exc
+        if not isinstance(obj, dict) or set(obj) != {"zone_parts"}:
+            raise FieldFormatError("zone delta: must be a map with the one key 'zone_parts'")
+        items = _get(obj, "zone_parts", list)
+        if len(items) > _MAX_ZONE_PARTS:
+            raise FieldFormatError(
+                f"zone delta: {len(items)} zone parts, at most {_MAX_ZONE_PARTS}"
+            )
+        parts = [_from_obj(item, depth=1) for item in items]
+        keys = [p.key if isinstance(p, _ZoneField) else None for p in parts]
+        if None in keys:
+            raise FieldFormatError("zone delta: an item is not a zone part")
+        if keys != sorted(set(keys)):  # type: ignore[type-var]
+            raise FieldFormatError(f"zone delta: keys must be distinct and in order ({keys})")
+        try:
+            return self.with_zone_parts(parts)
+        except ValueError as exc:
+            raise FieldFormatError(f"zone delta: {exc}") from exc
+
     @property
     def distance_grid(self) -> FloatArray:
         """Signed distance (m) at every cell centre, shape ``(ny, nx)`` (for plots)."""
@@ -519,7 +653,13 @@ def _kernel_tables(children: list[DistanceField]) -> KernelTables:
     for c, f in enumerate(children):
         ny, nx = f.shape
         xmin, ymin, xmax, ymax = f.bounds
-        kind = KIND_OCCUPANCY if isinstance(f, _OccupancyField) else KIND_POLYGONS
+        kind = (
+            KIND_OCCUPANCY
+            if isinstance(f, _OccupancyField)
+            else KIND_ZONE
+            if isinstance(f, _ZoneField)
+            else KIND_POLYGONS
+        )
         r = f.resolution
         meta[c] = (
             kind,
@@ -642,6 +782,21 @@ class _OccupancyField(DistanceField):
         if out is None:
             return codes
         out[:] = codes
+        return out
+
+    def _upper_bounds(self) -> FloatArray:
+        """A free cell's query is at most the distance to a corner's feature vertex, so at
+        most ``min_k ‖v_k − w_k‖ + √2 r`` over its corners ``v_k``; an occupied cell's is ≤ 0."""
+        ny, nx = self.shape
+        r = self.resolution
+        codes = self._codes.reshape(ny + 1, nx + 1)
+        if codes[0, 0] < 0:  # every cell occupied
+            return np.zeros(self.shape)
+        vi, vj = np.indices(codes.shape)
+        dv = r * np.hypot(vi - ((codes >> 16) & 0xFFFF), vj - (codes & 0xFFFF))
+        m = np.minimum(np.minimum(dv[:-1, :-1], dv[:-1, 1:]), np.minimum(dv[1:, :-1], dv[1:, 1:]))
+        out: FloatArray = m + math.sqrt(2.0) * r
+        out[self._grid] = 0.0
         return out
 
     def query(self, x: float, y: float) -> tuple[float, tuple[float, float]]:
@@ -907,6 +1062,8 @@ class _PolygonField(DistanceField):
             self._init_grid(resolution, (float(bounds[0]), float(bounds[1])), shape)
             segs, ptr, idx = arrays
         self.margin = _POLY_MARGIN_M
+        #: The answer in a cell with no candidate segment (no free space anywhere).
+        self._empty_result: tuple[float, tuple[float, float]] = (-self._diag, (1.0, 0.0))
         self._segs = segs
         self._ptr = ptr
         self._idx = idx
@@ -1029,6 +1186,17 @@ class _PolygonField(DistanceField):
         result: npt.NDArray[np.int64] = owner[nearest_cell]
         return result
 
+    def _upper_bounds(self) -> FloatArray:
+        """Exact to ``margin`` and 1-Lipschitz: at most ``d(c) + ρ + margin`` on a cell."""
+        ny, nx = self.shape
+        r = self.resolution
+        xs = self.origin[0] + (np.arange(nx) + 0.5) * r
+        ys = self.origin[1] + (np.arange(ny) + 0.5) * r
+        xx, yy = np.meshgrid(xs, ys)
+        d = self._inside_many(xx.ravel(), yy.ravel())[0].reshape(ny, nx)
+        out: FloatArray = d + (r / math.sqrt(2.0) + self.margin)
+        return out
+
     def query(self, x: float, y: float) -> tuple[float, tuple[float, float]]:
         if x - x != 0.0 or y - y != 0.0:  # NaN or ±inf
             return _NAN_RESULT
@@ -1045,8 +1213,8 @@ class _PolygonField(DistanceField):
         ptr = self._a_ptr
         a = ptr[k]
         b = ptr[k + 1]
-        if a == b:  # no free space anywhere
-            return (-self._diag, (1.0, 0.0))
+        if a == b:  # no free space anywhere (a zone part: the zone is farther than the map)
+            return self._empty_result
         rows = self._seg_rows
         idx = self._a_idx
         best = math.inf
@@ -1091,13 +1259,22 @@ class _PolygonField(DistanceField):
     ) -> tuple[FloatArray, FloatArray, FloatArray]:
         x0, y0, inv_r, nx, ny, *_ = self._p
         n = xc.shape[0]
+        empty_d = self._empty_result[0]
         if len(self._segs) == 0:
-            return np.full(n, -self._diag), np.ones(n), np.zeros(n)
+            return np.full(n, empty_d), np.ones(n), np.zeros(n)
         j = np.minimum(((xc - x0) * inv_r).astype(np.int64), nx - 1)
         i = np.minimum(((yc - y0) * inv_r).astype(np.int64), ny - 1)
         k = i * nx + j
         a = self._ptr[k]
         cnt = self._ptr[k + 1] - a
+        if not cnt.all():  # cells with no candidate: the empty answer
+            d = np.full(n, empty_d)
+            gx = np.ones(n)
+            gy = np.zeros(n)
+            some = cnt > 0
+            if some.any():
+                d[some], gx[some], gy[some] = _PolygonField._inside_many(self, xc[some], yc[some])
+            return d, gx, gy
         starts = np.cumsum(cnt) - cnt
         total = int(cnt.sum())
         grp = np.repeat(np.arange(n), cnt)
@@ -1165,20 +1342,326 @@ def _seg_dist(px: FloatArray, py: FloatArray, seg: FloatArray) -> FloatArray:
     return out
 
 
+# --------------------------------------------------------------- zone parts
+#: Cells per side of the tiles over which a zone part's search window is found.
+_TILE = 16
+#: Segments above which a zone part's distances come from shapely's tree, not a brute force.
+_BRUTE_MAX_SEGS = 256
+#: Cell × segment pairs per brute-force chunk.
+_PAIR_CHUNK = 1 << 20
+_FAR: tuple[float, tuple[float, float]] = (math.inf, (1.0, 0.0))
+
+
+def zone_part_key(zone_id: str, vertices: Iterable[tuple[float, float]]) -> str:
+    """The identity of a zone's part of a field: its id and a digest of its vertices
+    (two zones with one id, or a zone whose polygon changed, are different parts)."""
+    h = hashlib.sha256(repr(tuple((float(x), float(y)) for x, y in vertices)).encode())
+    return f"{zone_id}#{h.hexdigest()[:16]}"
+
+
+class _ZoneField(_PolygonField):
+    """One forbidden zone's exact signed distance, kept only where it can beat the base's.
+
+    A part of a union (:meth:`DistanceField.with_zone_parts`), never a field on its
+    own: on a window of the base's lattice (its own ``origin`` and ``shape``), each
+    cell stores the zone's boundary segments that can be nearest in it — or none
+    where the zone's distance exceeds the base's everywhere in the cell, and
+    outside its window. There (and only there) it answers ``+inf``, so the union's
+    minimum is the base's, exactly as with the full zone field (proof in
+    :meth:`DistanceField.zone_part`).
+    """
+
+    def __init__(
+        self,
+        key: str,
+        resolution: float,
+        origin: tuple[float, float],
+        shape: tuple[int, int],
+        arrays: tuple[FloatArray, npt.NDArray[np.int64], npt.NDArray[np.int32]],
+    ) -> None:
+        ny, nx = shape
+        bounds = (origin[0], origin[1], origin[0] + nx * resolution, origin[1] + ny * resolution)
+        super().__init__(None, bounds, resolution, arrays=arrays, shape=shape)
+        self.key = key
+        self._empty_result = _FAR
+
+    def query(self, x: float, y: float) -> tuple[float, tuple[float, float]]:
+        """On its own: the zone's distance in a kept cell, ``+inf`` elsewhere (in a union
+        the union's box rule applies: :meth:`_in_box`)."""
+        if x - x != 0.0 or y - y != 0.0:
+            return _NAN_RESULT
+        xmin, ymin, xmax, ymax = self.bounds
+        if not (xmin <= x <= xmax and ymin <= y <= ymax):
+            return _FAR
+        return _PolygonField.query(self, x, y)
+
+    def _in_box(
+        self, x: float, y: float, box: tuple[float, float, float, float]
+    ) -> tuple[float, tuple[float, float]]:
+        """The answer as a child of a union whose box is ``box``: a point outside the box
+        is answered at the nearest point of the box less the distance to it, as every
+        child answers it (:meth:`DistanceField._outside`)."""
+        if x - x != 0.0 or y - y != 0.0:
+            return _NAN_RESULT
+        xc = min(max(x, box[0]), box[2])
+        yc = min(max(y, box[1]), box[3])
+        xmin, ymin, xmax, ymax = self.bounds
+        if not (xmin <= xc <= xmax and ymin <= yc <= ymax):
+            return _FAR
+        d, g = _PolygonField.query(self, xc, yc)
+        if xc == x and yc == y:
+            return d, g
+        ox = xc - x
+        oy = yc - y
+        dist = math.sqrt(ox * ox + oy * oy)
+        return d - dist, (ox / dist, oy / dist)
+
+    def _inside_many(
+        self, xc: FloatArray, yc: FloatArray
+    ) -> tuple[FloatArray, FloatArray, FloatArray]:
+        xmin, ymin, xmax, ymax = self.bounds
+        win = (xc >= xmin) & (xc <= xmax) & (yc >= ymin) & (yc <= ymax)
+        d = np.full(xc.shape, math.inf)
+        gx = np.ones(xc.shape)
+        gy = np.zeros(xc.shape)
+        if win.any():
+            d[win], gx[win], gy[win] = _PolygonField._inside_many(self, xc[win], yc[win])
+        return d, gx, gy
+
+    def query_many(
+        self, xs: npt.ArrayLike, ys: npt.ArrayLike
+    ) -> tuple[FloatArray, FloatArray, FloatArray]:
+        x, y = np.broadcast_arrays(
+            np.asarray(xs, dtype=np.float64), np.asarray(ys, dtype=np.float64)
+        )
+        xf, yf = x.ravel(), y.ravel()
+        finite = np.isfinite(xf) & np.isfinite(yf)
+        d, gx, gy = self._inside_many(np.where(finite, xf, np.inf), np.where(finite, yf, np.inf))
+        d[~finite] = np.nan
+        gx[~finite] = 0.0
+        return d.reshape(x.shape), gx.reshape(x.shape), gy.reshape(x.shape)
+
+    def _many_in_box(
+        self, xs: npt.ArrayLike, ys: npt.ArrayLike, box: tuple[float, float, float, float]
+    ) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """Vectorised :meth:`_in_box` (the same formulas as :meth:`DistanceField.query_many`)."""
+        x, y = np.broadcast_arrays(
+            np.asarray(xs, dtype=np.float64), np.asarray(ys, dtype=np.float64)
+        )
+        shp = x.shape
+        xf, yf = x.ravel(), y.ravel()
+        finite = np.isfinite(xf) & np.isfinite(yf)
+        xs0 = np.where(finite, xf, box[0])
+        ys0 = np.where(finite, yf, box[1])
+        xc = np.minimum(np.maximum(xs0, box[0]), box[2])
+        yc = np.minimum(np.maximum(ys0, box[1]), box[3])
+        d, gx, gy = self._inside_many(xc, yc)
+        ox = xc - xs0
+        oy = yc - ys0
+        out = ((ox != 0.0) | (oy != 0.0)) & np.isfinite(d)
+        if out.any():
+            dist = np.sqrt(ox[out] * ox[out] + oy[out] * oy[out])
+            d[out] = d[out] - dist
+            gx[out] = ox[out] / dist
+            gy[out] = oy[out] / dist
+        d[~finite] = np.nan
+        gx[~finite] = 0.0
+        gy[~finite] = 0.0
+        return d.reshape(shp), gx.reshape(shp), gy.reshape(shp)
+
+    def cell_upper_bounds(self) -> FloatArray:
+        raise TypeError("a zone part bounds nothing: ask the field it is a part of")
+
+    def _to_obj(self) -> dict[str, Any]:
+        return {**super()._to_obj(), "kind": "zone", "key": self.key}
+
+
+def _zone_segments(geometry: Any) -> FloatArray:
+    """Oriented boundary segments of a (valid) zone: outside on the left; or an empty table."""
+    g = shapely.orient_polygons(geometry, exterior_cw=True)
+    rows: list[FloatArray] = []
+    for part in shapely.get_parts(g):
+        if part.geom_type != "Polygon" or part.is_empty or part.area <= 0.0:
+            continue
+        for ring in (part.exterior, *part.interiors):
+            rr = _PolygonField._ring_rows(np.asarray(ring.coords, dtype=np.float64))
+            if rr is not None:
+                rows.append(rr)
+    return np.ascontiguousarray(np.concatenate(rows)) if rows else np.zeros((0, _SEG_COLS))
+
+
+def _near_segments(
+    cx: FloatArray, cy: FloatArray, segs: FloatArray, slack: float, tree: Any
+) -> tuple[FloatArray, npt.NDArray[np.int64], npt.NDArray[np.int32]]:
+    """For each point: the distance to the nearest segment, and every (point, segment)
+    pair with ``dist(point, segment) ≤ that distance + slack``, sorted by point then
+    segment. Brute force in chunks, or shapely's tree for many segments."""
+    if tree is not None:
+        pts = shapely.points(cx, cy)
+        _, dmin = tree.query_nearest(pts, return_distance=True, all_matches=False)
+        dmin = np.asarray(dmin, dtype=np.float64)
+        pairs = tree.query(pts, predicate="dwithin", distance=dmin + slack)
+        order = np.lexsort((pairs[1], pairs[0]))
+        return dmin, pairs[0][order].astype(np.int64), pairs[1][order].astype(np.int32)
+    dmins: list[FloatArray] = []
+    pts_: list[npt.NDArray[np.int64]] = []
+    sgs: list[npt.NDArray[np.int64]] = []
+    step = max(1, _PAIR_CHUNK // max(1, len(segs)))
+    ax, ay, ex, ey, il2 = (segs[None, :, c] for c in range(5))
+    for a in range(0, len(cx), step):
+        px, py = cx[a : a + step, None], cy[a : a + step, None]
+        t = np.clip(((px - ax) * ex + (py - ay) * ey) * il2, 0.0, 1.0)
+        dist = np.hypot(px - ax - t * ex, py - ay - t * ey)
+        dmin = dist.min(axis=1)
+        pi, si = np.nonzero(dist <= (dmin + slack)[:, None])  # row-major: sorted
+        dmins.append(dmin)
+        pts_.append(pi + a)
+        sgs.append(si)
+    return (
+        np.concatenate(dmins),
+        np.concatenate(pts_).astype(np.int64),
+        np.concatenate(sgs).astype(np.int32),
+    )
+
+
+def _rect_gap(
+    x0: FloatArray, y0: FloatArray, x1: FloatArray, y1: FloatArray, box: tuple[float, ...]
+) -> FloatArray:
+    """Distance from each rectangle ``[x0, x1] × [y0, y1]`` to the rectangle ``box``."""
+    bx0, by0, bx1, by1 = box
+    gx = np.maximum(0.0, np.maximum(bx0 - x1, x0 - bx1))
+    gy = np.maximum(0.0, np.maximum(by0 - y1, y0 - by1))
+    out: FloatArray = np.hypot(gx, gy)
+    return out
+
+
+def _check_on_lattice(part: DistanceField, base: DistanceField) -> None:
+    """ValueError unless ``part``'s window is whole cells of ``base``'s grid."""
+    r = base.resolution
+    ny, nx = base.shape
+    fj = (part.origin[0] - base.origin[0]) / r
+    fi = (part.origin[1] - base.origin[1]) / r
+    j0, i0 = round(fj), round(fi)
+    h, w = part.shape
+    if (
+        not _same_float(part.resolution, r, r)
+        or abs(fj - j0) > 1e-6
+        or abs(fi - i0) > 1e-6
+        or j0 < 0
+        or i0 < 0
+        or j0 + w > nx
+        or i0 + h > ny
+    ):
+        raise ValueError(
+            f"zone part {getattr(part, 'key', '?')!r} is not on the field's lattice: window"
+            f" origin {part.origin}, shape {part.shape}, resolution {part.resolution}; field"
+            f" origin {base.origin}, shape {base.shape}, resolution {r}"
+        )
+
+
+def _build_zone_part(
+    base: DistanceField, key: str, geometry: Any, everywhere: bool
+) -> _ZoneField | None:
+    """:meth:`DistanceField.zone_part` (the docstring there has the rule and its proof)."""
+    if not geometry.is_valid:
+        geometry = shapely.make_valid(geometry)
+    segs = _zone_segments(geometry)
+    if len(segs) == 0:
+        return None
+    ny, nx = base.shape
+    r = base.resolution
+    x0, y0 = base.origin
+    rho = r / math.sqrt(2.0)
+    tol = 1e-9 * max(1.0, base._diag)
+    ub = base.cell_upper_bounds()
+    tiles = base._tile_upper_bounds()
+    if everywhere:
+        ub, tiles = np.full_like(ub, np.inf), np.full_like(tiles, np.inf)
+    # 1. The window: tiles where the zone can be nearer than the base somewhere.
+    tny, tnx = tiles.shape
+    ti, tj = np.meshgrid(np.arange(tny), np.arange(tnx), indexing="ij")
+    tx0 = (x0 + tj * _TILE * r).astype(np.float64)
+    ty0 = (y0 + ti * _TILE * r).astype(np.float64)
+    zbox = tuple(float(v) for v in shapely.bounds(geometry))
+    gap = _rect_gap(tx0, ty0, tx0 + _TILE * r, ty0 + _TILE * r, zbox)
+    cand = (gap == 0.0) | (gap - rho - tol <= tiles)  # a tile meeting the box may be inside
+    if not cand.any():
+        return None
+    rows_t, cols_t = np.nonzero(cand)
+    i0, i1 = int(rows_t.min()) * _TILE, min(ny, (int(rows_t.max()) + 1) * _TILE)
+    j0, j1 = int(cols_t.min()) * _TILE, min(nx, (int(cols_t.max()) + 1) * _TILE)
+    # 2. Signed distance of the zone at every cell centre of the window.
+    ii, jj = np.meshgrid(np.arange(i0, i1), np.arange(j0, j1), indexing="ij")
+    cx = (x0 + (jj + 0.5) * r).ravel().astype(np.float64)
+    cy = (y0 + (ii + 0.5) * r).ravel().astype(np.float64)
+    tree = None
+    if len(segs) > _BRUTE_MAX_SEGS:
+        ends = np.stack([segs[:, 0:2], segs[:, 0:2] + segs[:, 2:4]], axis=1)
+        tree = shapely.STRtree(shapely.linestrings(ends))
+    dist, pc, sc = _near_segments(cx, cy, segs, 2.0 * rho + tol, tree)
+    shapely.prepare(geometry)
+    inside = shapely.contains_xy(geometry, cx, cy)
+    sd = np.where(inside, -dist, dist)
+    # 3. Keep the cells where the zone can beat the base: sd(c) − ρ ≤ U(C).
+    keep = (sd - rho - tol <= ub[i0:i1, j0:j1].ravel()).reshape(ii.shape)
+    if not keep.any():
+        return None
+    kr, kc = np.nonzero(keep)
+    a0, a1, b0, b1 = int(kr.min()), int(kr.max()) + 1, int(kc.min()), int(kc.max()) + 1
+    keep = keep[a0:a1, b0:b1]
+    # 4. Candidates of the kept cells: every segment within dist(c) + 2ρ of the centre
+    #    (the nearest segment to any point of the cell is), renumbered in the shrunk window.
+    h, w = a1 - a0, b1 - b0
+    sub = np.full(ii.shape, -1, dtype=np.int64)
+    sub[a0:a1, b0:b1] = np.where(keep, np.arange(h * w).reshape(h, w), -1)
+    cell = sub.ravel()[pc]
+    mine = cell >= 0
+    counts = np.bincount(cell[mine], minlength=h * w)
+    ptr = np.zeros(h * w + 1, dtype=np.int64)
+    np.cumsum(counts, out=ptr[1:])
+    origin = (x0 + (j0 + b0) * r, y0 + (i0 + a0) * r)
+    return _ZoneField(key, r, origin, (h, w), (segs, ptr, sc[mine]))
+
+
 # -------------------------------------------------------------------- union
 class _UnionField(DistanceField):
     def __init__(self, children: list[DistanceField]) -> None:
         first = children[0]
+        if isinstance(first, _ZoneField):
+            raise ValueError("a union's first child is a base field, not a zone part")
         self._init_grid(first.resolution, first.origin, first.shape)
         self._children = children
         self.margin = max(c.margin for c in children)
+        self._base: DistanceField | None = None
+
+    @property
+    def zone_parts(self) -> dict[str, DistanceField]:
+        return {c.key: c for c in self._children if isinstance(c, _ZoneField)}
+
+    @property
+    def base_field(self) -> DistanceField:
+        if self._base is None:
+            kids = [c for c in self._children if not isinstance(c, _ZoneField)]
+            same = len(kids) == len(self._children)
+            self._base = self if same else kids[0] if len(kids) == 1 else _UnionField(kids)
+        return self._base
+
+    def _upper_bounds(self) -> FloatArray:
+        kids = [c for c in self._children if not isinstance(c, _ZoneField)]
+        out = kids[0].cell_upper_bounds().copy()
+        for c in kids[1:]:
+            np.minimum(out, c.cell_upper_bounds(), out=out)
+        return out
 
     def query(self, x: float, y: float) -> tuple[float, tuple[float, float]]:
         best = self._children[0].query(x, y)
         if best[0] != best[0]:
             return best
         for child in self._children[1:]:
-            res = child.query(x, y)
+            if isinstance(child, _ZoneField):
+                res = child._in_box(x, y, self.bounds)
+            else:
+                res = child.query(x, y)
             if res[0] < best[0]:
                 best = res
         return best
@@ -1201,7 +1684,10 @@ class _UnionField(DistanceField):
         # The outside-box rule is applied per child, as query() does.
         d, gx, gy = self._children[0].query_many(xs, ys)
         for child in self._children[1:]:
-            d2, gx2, gy2 = child.query_many(xs, ys)
+            if isinstance(child, _ZoneField):
+                d2, gx2, gy2 = child._many_in_box(xs, ys, self.bounds)
+            else:
+                d2, gx2, gy2 = child.query_many(xs, ys)
             upd = d2 < d
             d = np.where(upd, d2, d)
             gx = np.where(upd, gx2, gx)
@@ -1246,6 +1732,8 @@ def _to_obj_v1(f: DistanceField) -> dict[str, Any]:
     grid = {"shape": list(f.shape), "resolution": f.resolution, "origin": list(f.origin)}
     if isinstance(f, _OccupancyField):
         return {"kind": "occupancy", **grid, "grid": np.packbits(f._grid.ravel()).tobytes()}
+    if isinstance(f, _ZoneField):
+        raise ValueError("format 1 has no zone parts")
     assert isinstance(f, _PolygonField)
     return {
         "kind": "polygons",
@@ -1412,6 +1900,25 @@ def _occupancy_v2(
 def _polygons_v2(
     obj: dict[str, Any], shape: tuple[int, int], res: float, origin: tuple[float, float]
 ) -> DistanceField:
+    bounds = (origin[0], origin[1], origin[0] + shape[1] * res, origin[1] + shape[0] * res)
+    arrays = _polygon_tables(obj, shape, empty_cells=False)
+    return _PolygonField(None, bounds, res, arrays=arrays, shape=shape)
+
+
+def _zone_v2(
+    obj: dict[str, Any], shape: tuple[int, int], res: float, origin: tuple[float, float]
+) -> DistanceField:
+    key = _get(obj, "key", str)
+    if not 0 < len(key) <= 256:
+        raise FieldFormatError(f"distance field: zone part key of {len(key)} characters")
+    return _ZoneField(key, res, origin, shape, _polygon_tables(obj, shape, empty_cells=True))
+
+
+def _polygon_tables(
+    obj: dict[str, Any], shape: tuple[int, int], *, empty_cells: bool
+) -> tuple[FloatArray, npt.NDArray[np.int64], npt.NDArray[np.int32]]:
+    """The segment table and candidate lists of a polygon field or zone part, checked
+    (``empty_cells``: whether a cell may have no candidate, as a zone part's may)."""
     ny, nx = shape
     ncell = ny * nx
     nseg = _get(obj, "nseg", int)
@@ -1440,10 +1947,9 @@ def _polygons_v2(
             f"distance field: shape mismatch: {nidx} candidate indices, counts sum to "
             f"{int(ptr[-1])}, {nseg} segments"
         )
-    if nseg and int(counts.min()) == 0:
+    if nseg and not empty_cells and int(counts.min()) == 0:
         raise FieldFormatError("distance field: shape mismatch: a cell has no candidate")
-    bounds = (origin[0], origin[1], origin[0] + nx * res, origin[1] + ny * res)
-    return _PolygonField(None, bounds, res, arrays=(segs.astype(np.float64), ptr, idx), shape=shape)
+    return segs.astype(np.float64), ptr, idx
 
 
 def _from_obj(obj: Any, depth: int = 0) -> DistanceField:
@@ -1458,7 +1964,20 @@ def _from_obj(obj: Any, depth: int = 0) -> DistanceField:
             raise FieldFormatError("distance field: union with no children")
         fields = [_from_obj(c, depth + 1) for c in children]
         f0 = fields[0]
+        if isinstance(f0, _ZoneField):
+            raise FieldFormatError("distance field: a union's first child is a zone part")
+        keys = [f.key for f in fields if isinstance(f, _ZoneField)]
+        if keys != sorted(set(keys)):
+            raise FieldFormatError(
+                f"distance field: a union's zone parts must have distinct keys in order ({keys})"
+            )
         for f in fields[1:]:
+            if isinstance(f, _ZoneField):
+                try:
+                    _check_on_lattice(f, f0)
+                except ValueError as exc:
+                    raise FieldFormatError(f"distance field: {exc}") from exc
+                continue
             if (
                 f.shape != f0.shape
                 or not _same_float(f.resolution, f0.resolution, f0.resolution)
@@ -1480,6 +1999,8 @@ def _from_obj(obj: Any, depth: int = 0) -> DistanceField:
         field = _occupancy_v2(obj, shape, res, origin)
     elif kind == "polygons":
         field = _polygons_v2(obj, shape, res, origin)
+    elif kind == "zone" and depth > 0:
+        field = _zone_v2(obj, shape, res, origin)
     else:
         raise FieldFormatError(f"distance field: unknown kind {kind!r}")
     field._obj = obj

@@ -72,6 +72,8 @@ MAX_ZONE_VERTICES_TOTAL: Final = 10_000
 MAX_PATH_POSES: Final = 100_000
 #: Largest serialized distance field or map, bytes.
 MAX_GRID_BYTES: Final = 48 * 1024 * 1024
+#: Largest zone delta (the zone parts of one field).
+MAX_DELTA_BYTES: Final = 8 * 1024 * 1024
 #: Largest |coordinate| accepted anywhere (map frame), m.
 MAX_COORD_M: Final = 1.0e6
 #: Largest speed a VelocityCommand may carry (each component and the norm), m/s.
@@ -360,6 +362,64 @@ class FieldMsg(Message):
         )
 
 
+def delta_checksum(base_checksum: str, data: bytes) -> str:
+    """The checksum :class:`FieldDeltaMsg` carries: SHA-256 over its base's checksum
+    (32 bytes) and ``data``, hex — it covers base + delta."""
+    return hashlib.sha256(bytes.fromhex(base_checksum) + data).hexdigest()
+
+
+class FieldDeltaMsg(Message):
+    """The zone parts of field ``version`` on a base field the receiver holds.
+
+    ``data`` is ``DistanceField.zone_delta_bytes()`` (every zone part of the field,
+    cumulative: the latest delta alone completes the base). ``base_checksum`` is
+    the base's ``DistanceField.checksum`` (content, not version: a restarted server
+    with the same map keeps its base); ``base_version`` the version of the
+    ``FieldMsg`` that carried it. ``checksum`` must equal :func:`delta_checksum` of
+    the two. Build one with :meth:`from_data`.
+    """
+
+    TAG: ClassVar[str] = "field_delta"
+    MAX_BYTES: ClassVar[int] = MAX_DELTA_BYTES + 4096
+    version: NonNegInt
+    base_version: NonNegInt
+    base_checksum: Annotated[str, Strict(), Field(pattern=r"^[0-9a-f]{64}$")]
+    checksum: Annotated[str, Strict(), Field(pattern=r"^[0-9a-f]{64}$")]
+    data: Annotated[bytes, Strict(), Field(min_length=1, max_length=MAX_DELTA_BYTES)]
+
+    @model_validator(mode="after")
+    def _check_checksum(self) -> Self:
+        if delta_checksum(self.base_checksum, self.data) != self.checksum:
+            msg = "checksum does not match base_checksum + data"
+            raise ValueError(msg)
+        if self.base_version >= self.version:
+            msg = f"base_version {self.base_version} must be below version {self.version}"
+            raise ValueError(msg)
+        return self
+
+    @classmethod
+    def from_data(
+        cls,
+        version: int,
+        base_version: int,
+        base_checksum: str,
+        data: bytes,
+        *,
+        seq: int = 0,
+        stamp_s: float = 0.0,
+    ) -> Self:
+        """Wrap a zone delta on a base, computing the checksum."""
+        return cls(
+            version=version,
+            base_version=base_version,
+            base_checksum=base_checksum,
+            checksum=delta_checksum(base_checksum, data),
+            data=data,
+            seq=seq,
+            stamp_s=stamp_s,
+        )
+
+
 class MapMsg(Message):
     """An occupancy map like ROS ``nav_msgs/OccupancyGrid``.
 
@@ -469,6 +529,7 @@ _BODY_LIMITS: Final[dict[type[Message], _Limits]] = {
     Path: {**_DEFAULT_LIMITS, "max_array_len": MAX_PATH_POSES},
     ZoneList: {**_DEFAULT_LIMITS, "max_array_len": max(MAX_ZONES, MAX_POLYGON_VERTICES)},
     FieldMsg: {**_DEFAULT_LIMITS, "max_bin_len": MAX_GRID_BYTES},
+    FieldDeltaMsg: {**_DEFAULT_LIMITS, "max_bin_len": MAX_DELTA_BYTES},
     MapMsg: {**_DEFAULT_LIMITS, "max_bin_len": MAX_GRID_BYTES},
 }
 

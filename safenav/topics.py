@@ -35,6 +35,7 @@ attribute              key                                    message
 ``world_status``       ``safenav/<r>/sim/status``             ``WorldStatus``
 ``zones``              ``safenav/<site>/zones``               ``ZoneList`` (latched)
 ``field``              ``safenav/<site>/field``               ``FieldMsg`` (latched)
+``field_delta``        ``safenav/<site>/field/delta``         ``FieldDeltaMsg`` (latched)
 ``field_query``        ``safenav/<site>/field/query``         queryable → ``FieldMsg``
 ``map``                ``safenav/<site>/map``                 ``MapMsg`` (latched)
 ``alive(service)``     ``safenav/<r>/alive/<service>``        liveliness token (onboard)
@@ -54,6 +55,7 @@ from typing import Any, Final, Generic, Literal, TypeVar, overload
 
 from safenav.errors import ConfigError, MessageError
 from safenav.messages import (
+    FieldDeltaMsg,
     FieldMsg,
     FilterStatus,
     Goal,
@@ -201,6 +203,14 @@ class Topics:
     )
     field = Topic(
         "field", FieldMsg, ("edf_server",), ("safety_filter", "launcher"), "latched", "site"
+    )
+    field_delta = Topic(
+        "field/delta",
+        FieldDeltaMsg,
+        ("edf_server",),
+        ("safety_filter", "launcher"),
+        "latched",
+        "site",
     )
     field_query = Topic(
         "field/query",

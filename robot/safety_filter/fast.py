@@ -334,11 +334,13 @@ def _cell_query(
         if inside:
             return 0.0, -ux / nn, -uy / nn
         return 0.0, ux / nn, uy / nn
-    # polygons
+    # polygons, or a zone part (kind 2: no candidate means the zone is farther than the base)
     k = offs[c, 3] + i * nx + j
     a = ptr[k]
     b = ptr[k + 1]
     if a == b:
+        if meta[c, 0] == 2.0:
+            return _INF, 1.0, 0.0
         return -meta[c, 12], 1.0, 0.0
     so = offs[c, 2]
     io = offs[c, 4]
@@ -419,6 +421,34 @@ def _child_query(
 
 
 @_jit_inline
+def _zone_query(
+    meta: FloatArray,
+    offs: IntArray,
+    cells: npt.NDArray[np.uint8],
+    codes: IntArray,
+    segs: FloatArray,
+    ptr: IntArray,
+    idx: npt.NDArray[np.int32],
+    c: int,
+    x: float,
+    y: float,
+) -> tuple[float, float, float]:
+    """A zone part's answer (``_ZoneField._in_box``): the point clamped to the union's box
+    (child 0's), +inf outside the part's window, the outside-box rule of the union."""
+    xc = _pmin(_pmax(x, meta[0, 8]), meta[0, 10])
+    yc = _pmin(_pmax(y, meta[0, 9]), meta[0, 11])
+    if not (meta[c, 8] <= xc <= meta[c, 10] and meta[c, 9] <= yc <= meta[c, 11]):
+        return _INF, 1.0, 0.0
+    d, gx, gy = _cell_query(meta, offs, cells, codes, segs, ptr, idx, c, xc, yc)
+    if xc == x and yc == y:
+        return d, gx, gy
+    ox = xc - x
+    oy = yc - y
+    dist = math.sqrt(ox * ox + oy * oy)
+    return d - dist, ox / dist, oy / dist
+
+
+@_jit_inline
 def _query(
     meta: FloatArray,
     offs: IntArray,
@@ -438,7 +468,10 @@ def _query(
     gx = 0.0
     gy = 0.0
     for c in range(meta.shape[0]):
-        d2, gx2, gy2 = _child_query(meta, offs, cells, codes, segs, ptr, idx, c, x, y)
+        if meta[c, 0] == 2.0:
+            d2, gx2, gy2 = _zone_query(meta, offs, cells, codes, segs, ptr, idx, c, x, y)
+        else:
+            d2, gx2, gy2 = _child_query(meta, offs, cells, codes, segs, ptr, idx, c, x, y)
         if c == 0 or d2 < d:
             d = d2
             gx = gx2

@@ -61,6 +61,7 @@ from safenav.bus import Bus
 from safenav.errors import FieldFormatError, MessageError
 from safenav.field import DistanceField
 from safenav.messages import (
+    FieldDeltaMsg,
     FieldMsg,
     FilterMode,
     FilterStatus,
@@ -86,6 +87,8 @@ COUNT_NAMES = (
     "rejected",
     "old",
     "field_swaps",
+    "delta_swaps",
+    "delta_no_base",
     "field_queries",
     "stale_velocity",
     "uncertified",
@@ -95,11 +98,13 @@ COUNT_NAMES = (
 
 @dataclass(frozen=True)
 class _Decoded:
-    """Result of the (possibly offloaded) field decode."""
+    """Result of the (possibly offloaded) decode of a field or a zone delta."""
 
-    msg: FieldMsg | None
+    msg: FieldMsg | FieldDeltaMsg | None
     field: DistanceField | None
     error: str | None
+    #: Checksum of the field's base (what a zone delta must name to apply on it).
+    base_checksum: str | None = None
 
 
 class SafetyFilterNode(NodeBase):
@@ -139,8 +144,12 @@ class SafetyFilterNode(NodeBase):
         self._published_s = -math.inf
         self._due_s = math.nan  # when the heartbeat is due (bus clock)
         self._ratelog = RateLimitedLog(log)
+        #: The last whole field swapped in (deltas since are in :attr:`field_version`).
         self.field_msg: FieldMsg | None = None
+        self.field_version: int | None = None
         self.field_rx_s = -math.inf
+        self._base_checksum: str | None = None
+        self._pending_delta: bytes | None = None
         self.mode = FilterMode.NO_FIELD
         self.last_result: FilterResult | None = None
         self.last_command: VelocityCommand | None = None
@@ -161,6 +170,7 @@ class SafetyFilterNode(NodeBase):
             log.info("filter step compiled in %.2f s", warm_up())
         t = self.topics
         self.subscribe(t.field, self._on_field, history=True)
+        self.subscribe(t.field_delta, self._on_delta, history=True)
         self.subscribe(t.pose_estimate, self._on_pose)
         self.subscribe(t.cmd_ref, self._on_ref)
         if self.core.needs_velocity:
@@ -188,11 +198,6 @@ class SafetyFilterNode(NodeBase):
     def field(self) -> DistanceField | None:
         """The field in use (None before the first valid one)."""
         return self.core.field
-
-    @property
-    def field_version(self) -> int | None:
-        """Version of the field in use, or None."""
-        return None if self.field_msg is None else self.field_msg.version
 
     # --- filtering ------------------------------------------------------------------
 
@@ -340,12 +345,23 @@ class SafetyFilterNode(NodeBase):
 
         self._offload.submit(work, self._swap)
 
-    def _swap(self, dec: _Decoded) -> None:
-        """Swap in a decoded field whole, or reject / ignore it."""
+    def _on_delta(self, _key: str, payload: bytes) -> None:
         if self._closed:
             return
+        current, base, base_checksum = self.field_version, self.core.field, self._base_checksum
+
+        def work() -> _Decoded:
+            return _decode_delta(payload, current, base, base_checksum)
+
+        self._offload.submit(work, lambda dec: self._swap(dec, payload))
+
+    def _swap(self, dec: _Decoded, delta_payload: bytes | None = None) -> None:
+        """Swap in a decoded field or zone delta whole, or reject / ignore it."""
+        if self._closed:
+            return
+        kind = "field" if delta_payload is None else "delta"
         if dec.error is not None:
-            self._reject("field", dec.error)
+            self._reject(kind, dec.error)
             return
         msg = dec.msg
         assert msg is not None
@@ -353,20 +369,41 @@ class SafetyFilterNode(NodeBase):
         if current is not None and msg.version <= current:
             if msg.version < current:
                 self.counts["old"] += 1
-                log.info("ignored field v%d (have v%d)", msg.version, current)
+                log.info("ignored %s v%d (have v%d)", kind, msg.version, current)
             return
         field = dec.field
-        assert field is not None
+        if field is None or (kind == "delta" and dec.base_checksum != self._base_checksum):
+            # A delta on a base this node does not hold (yet): keep the field in use,
+            # apply the delta once its base arrives, ask for the whole field now.
+            assert delta_payload is not None
+            self._pending_delta = delta_payload
+            self.counts["delta_no_base"] += 1
+            self._ratelog.warning(
+                "delta_no_base", "zone delta v%d on a base this node lacks: asking", msg.version
+            )
+            self.request_field()
+            return
         try:
             # One swap: the field and the solver's margin for it, on the clock thread.
             self.core.set_field(field)
         except Exception as exc:  # a field with an unusable margin
-            self._reject("field", f"unusable margin {field.margin!r}: {exc}")
+            self._reject(kind, f"unusable margin {field.margin!r}: {exc}")
             return
-        self.field_msg = msg
+        self.field_version = msg.version
         self.field_rx_s = self.clock.now()
-        self.counts["field_swaps"] += 1
-        log.info("field v%d swapped in (%s)", msg.version, field.shape)
+        if isinstance(msg, FieldMsg):
+            self.field_msg = msg
+            self._base_checksum = dec.base_checksum
+            self.counts["field_swaps"] += 1
+            log.info("field v%d swapped in (%s)", msg.version, field.shape)
+            pending, self._pending_delta = self._pending_delta, None
+            if pending is not None:
+                self._on_delta(self.topics.field_delta, pending)
+        else:
+            self.counts["delta_swaps"] += 1
+            log.info(
+                "field v%d swapped in (delta, %d zone parts)", msg.version, len(field.zone_parts)
+            )
 
     # --- field query ----------------------------------------------------------------
 
@@ -409,8 +446,35 @@ def _decode_field(payload: bytes, current_version: int | None) -> _Decoded:
         return _Decoded(msg, None, None)  # old or a re-send: no need to build it
     try:
         field = DistanceField.from_bytes(msg.data)
+        base_checksum = field.base_field.checksum
     except FieldFormatError as exc:
         return _Decoded(None, None, str(exc))
     except Exception as exc:  # malformed inner structure
         return _Decoded(None, None, f"undecodable field: {type(exc).__name__}: {exc}")
-    return _Decoded(msg, field, None)
+    return _Decoded(msg, field, None, base_checksum)
+
+
+def _decode_delta(
+    payload: bytes,
+    current_version: int | None,
+    field: DistanceField | None,
+    base_checksum: str | None,
+) -> _Decoded:
+    """Decode a FieldDeltaMsg and apply it on the base of ``field`` (whose base has
+    ``base_checksum``); ``field`` None in the result when the delta names another
+    base. Never raises."""
+    try:
+        msg = decode(payload, FieldDeltaMsg)
+    except MessageError as exc:
+        return _Decoded(None, None, str(exc))
+    if current_version is not None and msg.version <= current_version:
+        return _Decoded(msg, None, None)
+    if field is None or msg.base_checksum != base_checksum:
+        return _Decoded(msg, None, None, msg.base_checksum)
+    try:
+        new = field.with_zone_delta(msg.data)
+    except FieldFormatError as exc:
+        return _Decoded(None, None, str(exc))
+    except Exception as exc:  # malformed inner structure
+        return _Decoded(None, None, f"undecodable zone delta: {type(exc).__name__}: {exc}")
+    return _Decoded(msg, new, None, base_checksum)

@@ -23,7 +23,7 @@ ZoneList         geometry_msgs/PolygonStamped, one per zone
 MapMsg           nav_msgs/OccupancyGrid
 ===============  =============================================
 
-Distance fields (``FieldMsg``) and undecodable samples are not written; they
+Distance fields (``FieldMsg``, ``FieldDeltaMsg``) and undecodable samples are not written; they
 are counted in :attr:`McapRecorder.counts`. The file is finished (summary and
 index written) on close — on SIGINT/SIGTERM for the process.
 """
@@ -47,6 +47,7 @@ from mcap.writer import CompressionType, Writer
 from safenav.bus import Bus
 from safenav.errors import MessageError
 from safenav.messages import (
+    FieldDeltaMsg,
     FieldMsg,
     FilterStatus,
     Goal,
@@ -188,6 +189,7 @@ TO_ROS: Final[dict[type[Message], Callable[[Any, int, str], RosOut] | None]] = {
     ZoneList: _zones,
     MapMsg: _map,
     FieldMsg: None,  # distance fields are the project's own: counted, not written
+    FieldDeltaMsg: None,
 }
 
 
@@ -234,7 +236,7 @@ class McapRecorder:
         except MessageError:
             self.counts["undecodable"] += 1
             return 0
-        if isinstance(msg, FieldMsg):
+        if isinstance(msg, FieldMsg | FieldDeltaMsg):
             self.counts["skipped:field"] += 1
             return 0
         now = time.time_ns() if log_time_ns is None else log_time_ns

@@ -12,13 +12,16 @@
   ``zone_wait_s`` late; a zone list arriving later gives a new version, as
   always. Until then the server answers no field query and publishes nothing
   (the filter keeps its last field, or stops with ``no_field``).
-- Publishes every new field as an encoded ``FieldMsg`` on ``Topics.field``,
-  latched and reliable, versions strictly increasing, and re-sends the
-  current one every ``republish_period_s`` (default 1 s; the filter ignores
-  a version it has).
-- Answers queries on ``Topics.field_query`` with the current encoded
-  ``FieldMsg`` (the handler may run on a transport thread: it only reads one
-  attribute holding immutable bytes).
+- Publishes the first field whole (``FieldMsg`` on ``Topics.field``) and every
+  later one as its zone delta (``FieldDeltaMsg`` on ``Topics.field_delta``:
+  the zone parts on the map field, which every whole field carries), both
+  latched and reliable, versions strictly increasing across the two; re-sends
+  the first whole field and the current delta every ``republish_period_s``
+  (default 1 s; the filter ignores a version it has).
+- Answers queries on ``Topics.field_query`` with the current field whole, as
+  an encoded ``FieldMsg`` (what a filter missing the base asks for; the
+  handler may run on a transport thread: it only reads one attribute holding
+  immutable bytes, encoded on the clock thread after the delta went out).
 - Re-evaluates zone times (``appear_s`` / ``expire_s``, s since ``t0_s`` on
   the bus clock) at the next boundary.
 - Declares the liveliness token ``Topics.alive("edf_server")`` once the
@@ -71,7 +74,9 @@ class EdfServerNode(NodeBase):
             self.static_map.field, first_version=first_version, stamp_s=self.clock.now()
         )
         self._zones: tuple[Zone, ...] = ()
-        self._payload: bytes = encode(self.core.current.msg)
+        self._payload: bytes = encode(self.core.current.msg)  # the current field, whole
+        self._base_payload = self._payload  # the whole field published first
+        self._delta_payload: bytes | None = None
         self._ready = False
         #: How the first field was released: "zones" (list arrived), "timeout" or "no_wait".
         self.ready_reason: str | None = None
@@ -130,7 +135,10 @@ class EdfServerNode(NodeBase):
         self._ready = True
         self.ready_reason = reason
         self.cancel("zone_wait")
-        self._publish(self.core.current)
+        self._base_payload = self._payload = encode(self.core.current.msg)
+        self.bus.publish_latched(self.topics.field, self._base_payload)
+        self.published += 1
+        self._publish_delta(self.core.current)
         self.declare_alive()
         log.info(
             "edf_server up (%s): field v%d %s with zones %s, map bounds %s",
@@ -163,8 +171,13 @@ class EdfServerNode(NodeBase):
     def _refresh(self) -> None:
         t = self.t_s()
         update = self.core.set_zones(self._zones, t, stamp_s=self.clock.now())
-        if update is not None and self._ready:
-            self._publish(update)
+        if update is None:
+            pass
+        elif self._ready:
+            self._publish_delta(update)
+            self._payload = encode(update.msg)
+        else:
+            self._payload = encode(update.msg)
         self._schedule_zone_timer(t)
 
     def _schedule_zone_timer(self, t: float) -> None:
@@ -173,12 +186,18 @@ class EdfServerNode(NodeBase):
         if nxt is not None:
             self.later("zone_change", max(0.0, nxt - t) + 1e-6, self._refresh)
 
-    def _publish(self, update: FieldUpdate) -> None:
-        self._payload = encode(update.msg)
-        self.bus.publish_latched(self.topics.field, self._payload)
+    def _publish_delta(self, update: FieldUpdate) -> None:
+        if update.delta is None:
+            return
+        self._delta_payload = encode(update.delta)
+        self.bus.publish_latched(self.topics.field_delta, self._delta_payload)
         self.published += 1
-        log.debug("published field v%d (%d bytes)", update.version, len(self._payload))
+        log.debug(
+            "published field v%d as a delta (%d bytes)", update.version, len(self._delta_payload)
+        )
 
     def _republish(self) -> None:
         if not self._closed and self._ready:
-            self.bus.publish_latched(self.topics.field, self._payload)
+            self.bus.publish_latched(self.topics.field, self._base_payload)
+            if self._delta_payload is not None:
+                self.bus.publish_latched(self.topics.field_delta, self._delta_payload)

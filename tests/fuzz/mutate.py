@@ -22,6 +22,7 @@ from shapely.geometry import box
 
 from safenav.field import DistanceField
 from safenav.messages import (
+    FieldDeltaMsg,
     FieldMsg,
     FilterMode,
     FilterStatus,
@@ -59,6 +60,7 @@ def seeds() -> list[Message]:
         Goal(x_m=4.0, y_m=1.0, goal_id=1),
         ZoneList(zones=[Zone(zone_id="crate", polygon=sq, appear_s=1.0, expire_s=9.0)], seq=5),
         FieldMsg.from_data(2, FIELD_BYTES, seq=2),
+        FieldDeltaMsg.from_data(3, 2, FIELD.checksum, FIELD.zone_delta_bytes(), seq=3),
         MapMsg(width=4, height=2, resolution_m=0.05, data=bytes([0, 100, 255, 0, 0, 0, 50, 0])),
         WorldStatus(t_s=3.0, min_distance_m=0.5, seq=9),
     ]

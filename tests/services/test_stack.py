@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from safenav.bus import FaultSpec, FaultyBus, MemoryNetwork
 from safenav.field import DistanceField
-from safenav.messages import FieldMsg, Path, decode
+from safenav.messages import FieldDeltaMsg, FieldMsg, Path, decode
 from safenav.runtime.main import Node
 from safenav.topics import Topics
 from services.edf_server.config import EdfServerConfig
@@ -42,15 +42,19 @@ def test_a_zone_from_the_sensor_reaches_the_field_and_the_path(
     fields: list[FieldMsg] = []
     paths: list[Path] = []
     robot = net.bus("robot")
+    deltas: list[FieldDeltaMsg] = []
     robot.subscribe(T.field, lambda _k, p: fields.append(decode(p, FieldMsg)), history=True)
+    robot.subscribe(T.field_delta, lambda _k, p: deltas.append(decode(p, FieldDeltaMsg)))
     robot.subscribe(T.path, lambda _k, p: paths.append(decode(p, Path)), history=True)
     net.clock.run_until(1.5)
     # Re-sends (every 1 s) repeat the same version / plan.
     assert list(dict.fromkeys(f.version for f in fields)) == [1]
     assert list(dict.fromkeys(p.plan_id for p in paths)) == [1]
     net.clock.run_until(10.0)
-    assert fields[-1].version == 2
-    assert DistanceField.from_bytes(fields[-1].data).query(4.3, 3.0)[0] < 0.21
+    assert {f.version for f in fields} == {1}  # the base; the zone comes as a delta
+    assert deltas[-1].version == 2
+    base = DistanceField.from_bytes(fields[-1].data)
+    assert base.with_zone_delta(deltas[-1].data).query(4.3, 3.0)[0] < 0.21
     assert paths[-1].plan_id == 2
     assert sorted(Topics.service_of(k) for k in robot.liveliness_get(T.site_alive_any)) == [
         "edf_server",

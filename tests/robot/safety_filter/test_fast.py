@@ -101,10 +101,17 @@ def _random_fields(seed: int) -> list[tuple[str, list[DistanceField], float, flo
             grid |= (abs(xx - cx) <= w) & (abs(yy - cy) <= h)
     grid |= rng.random((n, n)) < 0.002  # single cells
     occ = DistanceField.from_occupancy(grid, resolution=res, origin=(0.0, 0.0))
+    base = occ.union(poly)
+    # zone parts, one across the box's edge (the union's outside-box rule)
+    zones = [*_random_polygons(rng, bounds)[:3], box(5.5, 2.0, 6.5, 3.0)]
+    parts = [base.zone_part(f"z{k}", z) for k, z in enumerate(zones)]
+    with_zones = base.with_zone_parts([p for p in parts if p is not None])
+    assert len(with_zones.zone_parts) >= 2
     return [
         ("polygons", [poly], 0.29, 1.0),
         ("occupancy", [occ], 0.29, 1.0),
         ("union", [occ.union(poly), occ], 0.5, 2.0),
+        ("zone parts", [with_zones], 0.29, 1.0),
     ]
 
 
@@ -227,6 +234,19 @@ class Tally:
     statuses: dict[str, int] = dataclasses.field(default_factory=dict)
     certified: dict[str, int] = dataclasses.field(default_factory=dict)
     diffs: list[str] = dataclasses.field(default_factory=list)
+    fast_better: int = 0
+
+
+def _better_relaxation(a: FilterResult, b: FilterResult, u_ref: tuple[float, float]) -> bool:
+    """Both relaxed with one slack, and the compiled u meets every row with it and is
+    nearer u_ref: the same optimum of the slack, the reference's u the worse point of a
+    degenerate tie (seen once in 10,000 steps: two rows fix u_x, u_y is free)."""
+    return (
+        a.status is b.status is SolveStatus.RELAXED
+        and abs(a.slack - b.slack) <= 1e-9
+        and a.residual + a.slack >= -1e-12
+        and math.dist(a.u, u_ref) <= math.dist(b.u, u_ref) + 1e-15
+    )
 
 
 def _compare(
@@ -235,6 +255,8 @@ def _compare(
     cores: tuple[SafetyFilterCore, SafetyFilterCore],
     tally: Tally,
     case: str,
+    *,
+    u_ref: tuple[float, float] = (0.0, 0.0),
 ) -> None:
     a, b = results
     ca, cb = cores
@@ -252,7 +274,9 @@ def _compare(
         and a.certified == b.certified
         and ca.brake_certified == cb.brake_certified
     )
-    if not same:
+    if not same and _better_relaxation(a, b, u_ref):
+        tally.fast_better += 1  # a tie the reference's enumeration breaks worse (see below)
+    elif not same:
         tally.diffs.append(f"{name}: {case}\n  fast {a}\n  ref  {b}")
         cb.brake_certified = ca.brake_certified  # go on from the same state
 
@@ -290,7 +314,7 @@ def _run(
             a = fcore.step(x, y, u_ref, pose_age_s=age, v_now=v_now)
             b = reference.step(rcore, x, y, u_ref, pose_age_s=age, v_now=v_now)
             case = f"{name} field {fi} x̂=({x!r}, {y!r}) u_ref={u_ref!r} age={age!r} v_now={v_now!r}"
-            _compare(config, (a, b), (fcore, rcore), tally, case)
+            _compare(config, (a, b), (fcore, rcore), tally, case, u_ref=u_ref)
             applied = (float(a.u[0]), float(a.u[1]))
     return tally
 

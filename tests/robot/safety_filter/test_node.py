@@ -15,8 +15,9 @@ from robot.safety_filter.config import FilterConfig, SafetyFilterConfig
 from robot.safety_filter.node import SafetyFilterNode
 from safenav.bus import MemoryBus, MemoryNetwork
 from safenav.errors import ConfigError
-from safenav.field import DistanceField
+from safenav.field import DistanceField, zone_part_key
 from safenav.messages import (
+    FieldDeltaMsg,
     FieldMsg,
     FilterMode,
     FilterStatus,
@@ -531,3 +532,71 @@ def test_the_node_reads_its_sections_of_a_scenario_file(tmp_path: Path) -> None:
     bad.write_text("plant: {model: first_order_lag, tau_s: -1}\n")
     with pytest.raises(ConfigError, match=r"bad.yaml: plant\.tau_s"):
         load_config(build_parser().parse_args(["--scenario", str(bad)]))
+
+
+def _zone_delta(version: int, base: DistanceField, *zones: tuple[str, object]) -> bytes:
+    parts = [base.zone_part(zone_part_key(k, []), z) for k, z in zones]
+    f = base.with_zone_parts([p for p in parts if p is not None])
+    return encode(FieldDeltaMsg.from_data(version, 1, base.checksum, f.zone_delta_bytes()))
+
+
+def test_a_zone_delta_on_the_held_base_is_applied_and_a_new_one_replaces_it(
+    field_payload: bytes,
+) -> None:
+    rig = Rig()
+    rig.start()
+    rig.field(field_payload)
+    rig.clock.advance(0.0)
+    base = wall_field()
+    rig.probe.publish_latched(
+        T.field_delta, _zone_delta(2, base, ("crate", box(0.5, -0.5, 1.0, 0.5)))
+    )
+    rig.clock.advance(0.0)
+    assert (rig.node.field_version, rig.node.counts["delta_swaps"]) == (2, 1)
+    assert rig.node.field is not None
+    assert rig.node.field.query(0.0, 0.0)[0] == pytest.approx(0.5, abs=1e-9)  # the crate
+    # Cumulative: the next delta (the crate gone, another zone) replaces it whole.
+    rig.probe.publish_latched(
+        T.field_delta, _zone_delta(3, base, ("cone", box(-1.0, 0.8, 1.0, 1.0)))
+    )
+    rig.clock.advance(0.0)
+    assert rig.node.field_version == 3
+    assert rig.node.field.query(0.0, 0.0)[0] == pytest.approx(0.8, abs=1e-9)
+    rig.probe.publish_latched(
+        T.field_delta, _zone_delta(2, base, ("crate", box(0.5, -0.5, 1.0, 0.5)))
+    )
+    rig.clock.advance(0.0)
+    assert (rig.node.field_version, rig.node.counts["old"]) == (3, 1)
+    rig.run(0.03, x=0.0, y=0.0, u_ref=(0.3, 0.0))
+    assert rig.node.mode is FilterMode.FILTERING
+
+
+def test_a_delta_on_a_missing_base_keeps_the_field_and_waits_for_the_base() -> None:
+    rig = Rig()
+    rig.start()
+    old = wall_field(1.0)  # the field in use: another base
+    rig.field(encode(FieldMsg.from_data(1, old.to_bytes(), seq=1)))
+    rig.clock.advance(0.0)
+    queries = rig.node.counts["field_queries"]
+    base = wall_field()
+    rig.probe.publish_latched(
+        T.field_delta, _zone_delta(5, base, ("crate", box(0.5, -0.5, 1.0, 0.5)))
+    )
+    rig.clock.advance(0.0)
+    assert rig.node.counts["delta_no_base"] == 1
+    assert rig.node.counts["field_queries"] == queries + 1  # asks for the whole field
+    assert rig.node.field is not None
+    assert rig.node.field_version == 1
+    assert rig.node.field.query(0.0, 0.0)[0] == pytest.approx(1.0, abs=1e-9)  # kept
+    rig.field(encode(FieldMsg.from_data(4, base.to_bytes(), seq=4)))  # the base arrives
+    rig.clock.advance(0.0)
+    assert rig.node.field_version == 5  # the held delta applied on it
+    assert rig.node.field.query(0.0, 0.0)[0] == pytest.approx(0.5, abs=1e-9)
+    # A delta whose checksum does not cover its base + data is rejected.
+    good = decode(_zone_delta(6, base), FieldDeltaMsg).model_dump()
+    bad = msgpack.packb(["field_delta", {**good, "base_checksum": "0" * 64}], use_bin_type=True)
+    rejected = rig.node.counts["rejected"]
+    rig.probe.publish_latched(T.field_delta, bad)
+    rig.clock.advance(0.0)
+    assert rig.node.counts["rejected"] == rejected + 1
+    assert rig.node.field_version == 5

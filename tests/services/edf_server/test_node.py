@@ -10,7 +10,7 @@ import pytest
 from safenav.bus import MemoryNetwork
 from safenav.field import DistanceField
 from safenav.maps import OccupancyMap, save_map_yaml
-from safenav.messages import FieldMsg, Zone, ZoneList, decode, encode
+from safenav.messages import FieldDeltaMsg, FieldMsg, Zone, ZoneList, decode, encode
 from safenav.topics import Topics
 from services.edf_server.config import EdfServerConfig, load_config
 from services.edf_server.node import EdfServerNode
@@ -50,24 +50,35 @@ def test_publishes_a_latched_field_and_declares_liveliness(
     assert field.query(3.0, 2.9)[0] == pytest.approx(0.3, abs=1e-6)  # 0.3 m above the wall
 
 
-def test_a_zone_change_publishes_a_new_version_and_the_query_answers_it(
+def test_a_zone_change_publishes_a_delta_and_the_query_answers_the_whole_field(
     net: MemoryNetwork, node: EdfServerNode
 ) -> None:
     sensor, client = net.bus("sensor"), net.bus("filter")
-    got: list[bytes] = []
-    client.subscribe(T.field, lambda _k, p: got.append(p))
+    whole: list[bytes] = []
+    deltas: list[bytes] = []
+    client.subscribe(T.field, lambda _k, p: whole.append(p), history=True)
+    client.subscribe(T.field_delta, lambda _k, p: deltas.append(p))
+    net.clock.advance(0.0)
     sensor.publish_latched(T.zones, encode(ZoneList(zones=[ZONE])))
     net.clock.advance(0.0)
-    assert [m.version for m in _fields(got)] == [11]
+    assert [m.version for m in _fields(whole)] == [10]  # only the delta goes out
+    (delta,) = [decode(p, FieldDeltaMsg) for p in deltas]
+    assert (delta.version, delta.base_version) == (11, 10)
+    base = DistanceField.from_bytes(_fields(whole)[0].data)
+    assert delta.base_checksum == base.checksum
     sensor.publish_latched(T.zones, encode(ZoneList(zones=[ZONE], seq=2)))  # same set again
     net.clock.advance(0.0)
-    assert len(got) == 1
+    assert len(deltas) == 1
     replies = client.query(T.field_query)
     assert len(replies) == 1
     msg = decode(replies[0], FieldMsg)
     assert msg.version == 11
-    d, _ = DistanceField.from_bytes(msg.data).query(1.25, 2.8)
+    queried = DistanceField.from_bytes(msg.data)
+    applied = base.with_zone_delta(delta.data)
+    assert applied.checksum == queried.checksum  # base + delta == the whole field
+    d, _ = applied.query(1.25, 2.8)
     assert d == pytest.approx(0.2, abs=1e-6)  # 0.2 m below the zone
+    assert len(delta.data) < len(msg.data) / 2
 
 
 def test_an_undecodable_zone_list_is_rejected_and_the_field_kept(
