@@ -65,7 +65,7 @@ from app.stack import EDGE, ROUTER, Stack
 from safenav.bus import Closeable, ZenohBus, ZenohBusConfig
 from safenav.errors import MessageError
 from safenav.io import atomic_write_json
-from safenav.messages import FieldMsg, VelocityCommand, ZoneList, decode
+from safenav.messages import FieldDeltaMsg, FieldMsg, VelocityCommand, ZoneList, decode
 from safenav.topics import Topics
 
 SCENARIO = "fleet_warehouse"
@@ -116,7 +116,8 @@ def listen(bus: ZenohBus, topics: Topics, heard: Heard) -> list[Closeable]:
 
     def on_field(_key: str, payload: bytes) -> None:
         now = time.monotonic()
-        msg = decode(payload, FieldMsg)
+        msg = decode(payload)
+        assert isinstance(msg, FieldMsg | FieldDeltaMsg)
         with heard.lock:
             heard.fields.append((now, msg.version, msg.stamp_s))
             heard.edge_bytes.append((now, len(payload)))
@@ -130,6 +131,7 @@ def listen(bus: ZenohBus, topics: Topics, heard: Heard) -> list[Closeable]:
         bus.subscribe(topics.every_robot(Topics.cmd_safe), commands(heard.safes)),
         bus.subscribe(topics.zones, on_zones),
         bus.subscribe(topics.field, on_field),
+        bus.subscribe(topics.field_delta, on_field),
         bus.subscribe(topics.every_robot(Topics.path), on_path),
     ]
 

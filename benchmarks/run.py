@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from benchmarks import bench_field, bench_filter, bench_stack, bench_step
+from benchmarks import bench_field, bench_filter, bench_fleet, bench_stack, bench_step, bench_zones
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -17,6 +17,8 @@ def main(argv: list[str] | None = None) -> int:
         ("filter", bench_filter),
         ("step", bench_step),
         ("stack", bench_stack),
+        ("zones", bench_zones),
+        ("fleet", bench_fleet),
     ):
         print(f"\n=== {name} ===", flush=True)
         mod.main(["--out", str(args.out / f"{name}.json")])

@@ -418,6 +418,11 @@ class DistanceField:
     def _upper_bounds(self) -> FloatArray:
         raise NotImplementedError
 
+    def prepare_zone_parts(self) -> None:
+        """Compute now what :meth:`zone_part` reads of this field (the cell and tile upper
+        bounds, once: a few hundred ms on a 2000 × 2000 grid), so the first zone is fast."""
+        self._tile_upper_bounds()
+
     def _tile_upper_bounds(self) -> FloatArray:
         """The largest :meth:`cell_upper_bounds` of each tile of ``_TILE`` × ``_TILE`` cells."""
         if self._utiles is None:

@@ -112,6 +112,7 @@ class EdfCore:
         if first_version < 0:
             raise ValueError(f"first_version must be >= 0 (got {first_version})")
         self.map_field = map_field
+        map_field.prepare_zone_parts()
         self.base_version = first_version
         self.base_checksum = map_field.checksum
         self._key: ZoneKey = ()
