@@ -234,7 +234,7 @@ def _local(grid: np.ndarray, changes: list[list[Zone]], n_ref: int) -> dict[str,
         filter_base.with_zone_delta(delta)
         apply_s.append(time.perf_counter() - t0)
     ref: list[dict[str, float]] = []
-    for zones in changes[:n_ref]:
+    for zones in [c for c in changes if c][:n_ref]:
         t0 = time.perf_counter()
         zf = zone_field(zones, base)
         t1 = time.perf_counter()
