@@ -66,6 +66,7 @@ from safenav.bus import Closeable, ZenohBus, ZenohBusConfig
 from safenav.errors import MessageError
 from safenav.io import atomic_write_json
 from safenav.messages import FieldDeltaMsg, FieldMsg, VelocityCommand, ZoneList, decode
+from safenav.procs import interrupt_on_sigterm
 from safenav.topics import Topics
 
 SCENARIO = "fleet_warehouse"
@@ -294,7 +295,11 @@ def summarize(
     zone_rx = [(rx, stamp) for rx, stamp, ids in heard.zones if ZONE_ID in ids]
     zone_stamp = zone_rx[0][1] if zone_rx else math.nan
     versions_before = {v for rx, v, _ in heard.fields if zone_rx and rx < zone_rx[0][0]}
-    new_versions = sorted({v for rx, v, _ in heard.fields if zone_rx and rx >= zone_rx[0][0]})
+    # Versions newer than any heard before the zone (re-sends of the base do not count).
+    last_before = max(versions_before, default=-1)
+    new_versions = sorted(
+        {v for rx, v, _ in heard.fields if zone_rx and rx >= zone_rx[0][0] and v > last_before}
+    )
     new_version = new_versions[0] if new_versions else None
     #: The edge's part: zone stamp → the new field heard here (build + publish + one hop).
     edge_ms = next(((rx - zone_stamp) * 1e3 for rx, v, _ in heard.fields if v == new_version), None)
@@ -573,6 +578,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--resume", action="store_true", help="skip the N already in --out")
     ap.add_argument("--quick", action="store_true", help="N = 1 and 3 only")
     args = ap.parse_args(argv)
+    interrupt_on_sigterm()
     if any(n < 1 for n in args.robots):
         ap.error(f"--robots: every N must be >= 1, got {args.robots}")
     ns = [1, 3] if args.quick else sorted(set(args.robots))

@@ -59,7 +59,7 @@ from safenav.field import DistanceField, zone_part_key
 from safenav.io import atomic_write_json
 from safenav.maps import OccupancyMap, save_map_yaml
 from safenav.messages import FieldDeltaMsg, FilterStatus, Zone, ZoneList, decode, encode
-from safenav.procs import ProcessGroup, free_port
+from safenav.procs import ProcessGroup, free_port, interrupt_on_sigterm
 from safenav.topics import Topics
 from safenav.zones import zone_geometry
 from services.edf_server.core import zone_field
@@ -325,6 +325,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--changes", type=int, default=40, help="zone changes per site")
     ap.add_argument("--gap", type=float, default=0.3, help="seconds between changes")
     args = ap.parse_args(argv)
+    interrupt_on_sigterm()
     n = 10 if args.quick else args.changes
     n_ref = 1 if args.quick else 3
     tmp = Path(tempfile.mkdtemp(prefix="bench_zones."))

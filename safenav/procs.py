@@ -25,6 +25,17 @@ from safenav.errors import SafenavError
 log = logging.getLogger(__name__)
 
 
+def interrupt_on_sigterm() -> None:
+    """Make SIGTERM raise KeyboardInterrupt in the main thread, as Ctrl-C does: a
+    ``with ProcessGroup(...)`` block then stops its children (which run in sessions of
+    their own, so the signal reaches only this process) before the process ends."""
+
+    def on_term(_signum: int, _frame: object) -> None:
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGTERM, on_term)
+
+
 def free_port(host: str = "127.0.0.1") -> int:
     """A TCP port that was free a moment ago (bind to port 0 and read it back)."""
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:

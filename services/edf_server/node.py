@@ -16,8 +16,9 @@
   later one as its zone delta (``FieldDeltaMsg`` on ``Topics.field_delta``:
   the zone parts on the map field, which every whole field carries), both
   latched and reliable, versions strictly increasing across the two; re-sends
-  the first whole field and the current delta every ``republish_period_s``
-  (default 1 s; the filter ignores a version it has).
+  the current delta (or, before the first, the whole field) every
+  ``republish_period_s`` (default 1 s; the filter ignores a version it has,
+  and one lacking the delta's base asks the queryable for the whole field).
 - Answers queries on ``Topics.field_query`` with the current field whole, as
   an encoded ``FieldMsg`` (what a filter missing the base asks for; the
   handler may run on a transport thread: it only reads one attribute holding
@@ -197,7 +198,11 @@ class EdfServerNode(NodeBase):
         )
 
     def _republish(self) -> None:
-        if not self._closed and self._ready:
+        """Re-send the current field in its smallest form: the delta once there is one
+        (a filter that lacks its base asks for the whole field), else the whole field."""
+        if self._closed or not self._ready:
+            return
+        if self._delta_payload is None:
             self.bus.publish_latched(self.topics.field, self._base_payload)
-            if self._delta_payload is not None:
-                self.bus.publish_latched(self.topics.field_delta, self._delta_payload)
+        else:
+            self.bus.publish_latched(self.topics.field_delta, self._delta_payload)
