@@ -349,6 +349,7 @@ def summarize(
         "run_s": run_s,
         "reached": fleet.get("reached"),
         "violations": sum(bool(r["true_violation"]) for r in doc.get("robots", [])),
+        "per_robot": doc.get("robots", []),
         "configured_rate_hz": rate_hz,
         "rate_hz": {"min": min(rates, default=None), "p50": _pct(rates, 50), "n": len(rates)},
         "rate_fraction_min": (min(rates) / rate_hz) if rates else None,
