@@ -45,6 +45,7 @@ from scipy.interpolate import RegularGridInterpolator
 from safenav import _vertex_ft
 from safenav import field as field_mod
 from safenav.field import DistanceField
+from safenav.field import occupancy as field_occupancy
 from safenav.io import atomic_write_json
 
 RES_M = 0.05
@@ -193,12 +194,12 @@ def _bench_build(size_m: float, kind: str, repeats: int) -> tuple[dict[str, Any]
         return DistanceField.from_occupancy(g, resolution=RES_M, origin=(0.0, 0.0))
 
     def build_scipy() -> DistanceField:
-        real = field_mod._fast_vertex_codes
-        field_mod._fast_vertex_codes = lambda: None  # type: ignore[assignment]
+        real = field_occupancy._fast_vertex_codes
+        field_occupancy._fast_vertex_codes = lambda: None  # type: ignore[assignment]
         try:
             return build()
         finally:
-            field_mod._fast_vertex_codes = real
+            field_occupancy._fast_vertex_codes = real
 
     calls: dict[str, Callable[[], Any]] = {k: v[0] for k, v in methods.items()}
     calls["build"] = build
@@ -207,7 +208,9 @@ def _bench_build(size_m: float, kind: str, repeats: int) -> tuple[dict[str, Any]
     calls.update(_numba_passes(g))
     errors = {k: _dist_error_cells(k, fn(), exact, seeds) for k, (fn, _) in methods.items()}
     identical = bool(
-        np.array_equal(_vertex_ft.vertex_codes(g), field_mod._vertex_codes_scipy(g, g.shape[1] + 1))
+        np.array_equal(
+            _vertex_ft.vertex_codes(g), field_occupancy._vertex_codes_scipy(g, g.shape[1] + 1)
+        )
         and build().checksum == build_scipy().checksum
     )
     load0 = os.getloadavg()

@@ -18,6 +18,8 @@ from scipy import ndimage
 from safenav import field as field_mod
 from safenav.errors import FieldFormatError
 from safenav.field import FORMAT_VERSION, MAGIC, DistanceField
+from safenav.field import occupancy as field_occupancy
+from safenav.field import polygons as field_polygons
 
 LOG = logging.getLogger(__name__)
 R = 0.05
@@ -234,7 +236,7 @@ def test_feature_transform_matches_the_scipy_reference_bit_for_bit() -> None:
     big[100:400, 200:205] = True
     grids += [big, ~big]
     for g in grids:
-        ref = field_mod._vertex_codes_scipy(g, g.shape[1] + 1)
+        ref = field_occupancy._vertex_codes_scipy(g, g.shape[1] + 1)
         assert np.array_equal(_vertex_ft.vertex_codes(g), ref), g.shape
 
 
@@ -247,8 +249,8 @@ def test_occupancy_build_falls_back_to_scipy_with_the_same_field(
     fast = DistanceField.from_occupancy(grid, resolution=R, origin=(1.0, -2.0))
     monkeypatch.delattr(safenav, "_vertex_ft")
     monkeypatch.setitem(sys.modules, "safenav._vertex_ft", None)
-    assert field_mod._fast_vertex_codes.__wrapped__() is None  # numba cannot be loaded
-    monkeypatch.setattr(field_mod, "_fast_vertex_codes", lambda: None)
+    assert field_occupancy._fast_vertex_codes.__wrapped__() is None  # numba cannot be loaded
+    monkeypatch.setattr(field_occupancy, "_fast_vertex_codes", lambda: None)
     slow = DistanceField.from_occupancy(grid, resolution=R, origin=(1.0, -2.0))
     assert slow.checksum == fast.checksum
 
@@ -436,9 +438,9 @@ def test_decoding_runs_no_distance_transform_or_geometry(
         raise AssertionError("from_bytes must not compute the field")
 
     monkeypatch.setattr(ndimage, "distance_transform_edt", forbidden)
-    monkeypatch.setattr(field_mod._OccupancyField, "_vertex_codes", staticmethod(forbidden))
-    monkeypatch.setattr(field_mod._PolygonField, "_segments", forbidden)
-    monkeypatch.setattr(field_mod._PolygonField, "_candidates", forbidden)
+    monkeypatch.setattr(field_occupancy._OccupancyField, "_vertex_codes", staticmethod(forbidden))
+    monkeypatch.setattr(field_polygons._PolygonField, "_segments", forbidden)
+    monkeypatch.setattr(field_polygons._PolygonField, "_candidates", forbidden)
     monkeypatch.setattr(shapely, "STRtree", forbidden)
     for f, b in zip(all_fields, encoded, strict=True):
         _assert_same_field(DistanceField.from_bytes(b), f, 50)
