@@ -177,8 +177,14 @@ class Sampler:
     def sample(self) -> None:
         for c in self.st.group.children:
             s = read_proc(c.proc.pid)
-            if s is not None:
-                self.last[c.name] = s
+            if s is None:
+                continue
+            prev = self.last.get(c.name)
+            if prev is not None and s.hwm_kib < prev.hwm_kib:
+                # A process that exited and is not reaped yet (a zombie) has no VmHWM:
+                # keep the peak seen while it ran.
+                s = ProcSample(s.cpu_s, prev.hwm_kib, max(s.wchar, prev.wchar))
+            self.last[c.name] = s
 
     def mark_base(self) -> None:
         self.sample()

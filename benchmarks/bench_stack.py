@@ -198,6 +198,12 @@ def _role_periodic(args: argparse.Namespace) -> int:
     return 0
 
 
+def _case_topics(robot: str) -> Topics:
+    """A field case's keys: a site of its own (the field key is the site's, so cases on one
+    site would hear each other's latched fields)."""
+    return Topics(robot, site=f"{robot}-site")
+
+
 def _role_field_pub(args: argparse.Namespace) -> int:
     """Publish the planned field cases; write every sample's put time to ``--result``."""
     import zenoh
@@ -211,7 +217,7 @@ def _role_field_pub(args: argparse.Namespace) -> int:
     else:
         bus = ZenohBus.open(ZenohBusConfig(mode="client", connect=(args.connect,)))
     for case in plan["cases"]:
-        key = Topics(case["robot"]).field
+        key = _case_topics(case["robot"]).field
         data = Path(case["file"]).read_bytes()
         size = int(case["size"])
         rows: list[list[float]] = []
@@ -552,7 +558,7 @@ class _FieldSink:
         self.rows: dict[int, dict[str, float]] = {}
         self._q: queue.Queue[tuple[float, bytes] | None] = queue.Queue()
         self._raw = raw
-        key = Topics(robot).field
+        key = _case_topics(robot).field
         self._worker = threading.Thread(target=self._work, name=f"sink-{robot}", daemon=True)
         self._worker.start()
         if raw:
