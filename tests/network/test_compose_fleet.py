@@ -39,6 +39,8 @@ pytestmark = [pytest.mark.docker, pytest.mark.slow, pytest.mark.timeout(900)]
 ROBOTS = ("r1", "r2")
 #: How long the link is cut (s): longer than the 2.5 s the cut router takes to notice.
 CUT_S = 6.0
+#: Longest wait for the robots' side to notice the cut (Zenoh's lease, 10 s, and a margin).
+DROP_S = 16.0
 
 
 def _docker(*argv: str) -> str:
@@ -123,7 +125,9 @@ def test_fleet_across_two_networks_keeps_filtering_through_a_cut_link(tmp_path: 
         link = f"{project}_link"
         _docker("network", "disconnect", link, router)
         t_cut = time.monotonic()
-        _wait(lambda: not edge_heard(), CUT_S, "the edge to drop out of the robots' side")
+        # A cut link is noticed when Zenoh's lease runs out (10 s by default), unless the
+        # disconnect also resets the TCP connection: wait for either.
+        _wait(lambda: not edge_heard(), DROP_S, "the edge to drop out of the robots' side")
         time.sleep(max(0.0, t_cut + CUT_S - time.monotonic()))
         during = {r: m.since(m.filter_history, t_cut + 0.5) for r, m in monitors.items()}
         _docker("network", "connect", link, router)

@@ -10,9 +10,20 @@ import pytest
 from app.stack import Stack
 from app.up import up
 from safenav.bus.zenoh_bus import ZenohBus, ZenohBusConfig
-from safenav.messages import FieldMsg, decode
+from safenav.messages import FieldDeltaMsg, FieldMsg, decode
 
 pytestmark = [pytest.mark.network, pytest.mark.slow, pytest.mark.timeout(400)]
+
+
+ZONE_APPEAR_S = 10.0  # fig1_room's oil spill
+
+
+def _zone_came_too_close(folder: Path) -> bool:
+    """Whether this robot's true h first went negative when the zone appeared (within one
+    world step after it), i.e. the zone was reported closer than γ to the robot."""
+    rec = json.loads((folder / "trajectory.json").read_text())
+    neg = [t for t, h in zip(rec["t_s"], rec["true_h_m"], strict=True) if h < 0.0]
+    return bool(neg) and ZONE_APPEAR_S <= neg[0] <= ZONE_APPEAR_S + 0.05
 
 
 def test_up_with_three_robots_runs_them_all_on_one_edge(tmp_path: Path) -> None:
@@ -20,10 +31,19 @@ def test_up_with_three_robots_runs_them_all_on_one_edge(tmp_path: Path) -> None:
     doc = up("fig1_room", out, robots=3, echo=False, ready_timeout_s=90.0)
     robots = doc["robots"]
     assert [r["robot"] for r in robots] == ["r1", "r2", "r3"]
-    assert all(r["outcome"] in ("reached", "stuck") for r in robots)
-    assert not any(r["true_violation"] for r in robots)
-    assert all(r["min_true_h_m"] >= 0.0 for r in robots)
-    assert sum(r["outcome"] == "reached" for r in robots) >= 2
+    # Robots are placed clear of the zone, but the spill appears at t = 10 s wherever
+    # the robots then are: one may be closer than γ to it at that instant (assumption
+    # (Z) broken, no causal filter keeps it out). Only such a robot may violate, and
+    # only from that instant on.
+    broken = {r["robot"] for r in robots if _zone_came_too_close(out / "robots" / r["robot"])}
+    for r in robots:
+        if r["robot"] in broken:
+            continue
+        assert r["outcome"] in ("reached", "stuck"), r
+        assert not r["true_violation"], r
+        assert r["min_true_h_m"] >= 0.0, r
+    assert sum(r["outcome"] == "reached" for r in robots) >= 2 - len(broken)
+    assert len(broken) <= 1
     assert len({tuple(r["start_xy_m"]) for r in robots}) == 3  # each its own start
     fleet = doc["fleet"]
     assert fleet["robots"] == 3
@@ -43,10 +63,12 @@ def test_up_with_three_robots_runs_them_all_on_one_edge(tmp_path: Path) -> None:
 
 def test_the_edge_publishes_one_field_for_the_whole_fleet(tmp_path: Path) -> None:
     with Stack("net_corridor", tmp_path / "st", robots=2, ready_timeout_s=90.0) as st:
-        fields: list[FieldMsg] = []
+        fields: list[FieldMsg | FieldDeltaMsg] = []
         probe = ZenohBus.open(ZenohBusConfig(mode="client", connect=(st.endpoint,)))
         try:
-            probe.subscribe(st.topics.field, lambda _k, p: fields.append(decode(p, FieldMsg)))
+            # The re-send is the whole field until a zone comes, then the zone delta.
+            for key, cls in ((st.topics.field, FieldMsg), (st.topics.field_delta, FieldDeltaMsg)):
+                probe.subscribe(key, lambda _k, p, c=cls: fields.append(decode(p, c)))
             ok = st.wait_until(
                 lambda _m: all(
                     m.filter is not None and m.filter.field_version is not None
