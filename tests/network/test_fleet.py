@@ -5,7 +5,9 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import numpy as np
 import pytest
+from shapely.geometry import Point, box
 
 from app.stack import Stack
 from app.up import up
@@ -15,15 +17,24 @@ from safenav.messages import FieldDeltaMsg, FieldMsg, decode
 pytestmark = [pytest.mark.network, pytest.mark.slow, pytest.mark.timeout(400)]
 
 
-ZONE_APPEAR_S = 10.0  # fig1_room's oil spill
+ZONE_APPEAR_S = 10.0  # fig1_room's oil spill, its polygon and the filter's γ
+ZONE = box(4.0, 2.9, 5.0, 3.9)
+GAMMA_M = 0.29
+#: A robot this close (true margin dist − γ, m) when the zone appears cannot be kept out
+#: of it: at 0.6 m/s the field reaches the filter some 10–100 ms later, and the base lags.
+TOO_CLOSE_M = 0.15
 
 
 def _zone_came_too_close(folder: Path) -> bool:
-    """Whether this robot's true h first went negative when the zone appeared (within one
-    world step after it), i.e. the zone was reported closer than γ to the robot."""
+    """Whether this robot was reported the zone too close to keep out of it (assumption
+    (Z) broken) and its true h went negative within 1 s after that."""
     rec = json.loads((folder / "trajectory.json").read_text())
-    neg = [t for t, h in zip(rec["t_s"], rec["true_h_m"], strict=True) if h < 0.0]
-    return bool(neg) and ZONE_APPEAR_S <= neg[0] <= ZONE_APPEAR_S + 0.05
+    t = np.asarray(rec["t_s"])
+    k = min(int(np.searchsorted(t, ZONE_APPEAR_S)), t.size - 1)
+    x, y = rec["x_m"][k]
+    margin = ZONE.distance(Point(x, y)) - GAMMA_M
+    neg = [tt for tt, h in zip(rec["t_s"], rec["true_h_m"], strict=True) if h < 0.0]
+    return margin < TOO_CLOSE_M and bool(neg) and ZONE_APPEAR_S <= neg[0] <= ZONE_APPEAR_S + 1.0
 
 
 def test_up_with_three_robots_runs_them_all_on_one_edge(tmp_path: Path) -> None:
@@ -47,7 +58,7 @@ def test_up_with_three_robots_runs_them_all_on_one_edge(tmp_path: Path) -> None:
     assert len({tuple(r["start_xy_m"]) for r in robots}) == 3  # each its own start
     fleet = doc["fleet"]
     assert fleet["robots"] == 3
-    assert fleet["true_violation"] is False
+    assert fleet["true_violation"] is bool(broken)
     ca = fleet["closest_approach"]
     assert ca is not None
     assert ca["distance_m"] > 0.0
