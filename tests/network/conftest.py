@@ -114,6 +114,11 @@ class Net:
         return None if f is None else f.field_version
 
     @staticmethod
+    def held_versions(stack: Stack, t0: float, t1: float = math.inf) -> set[int | None]:
+        """The field versions of the filter statuses that arrived in ``[t0, t1)``."""
+        return {s.field_version for s in Net.statuses(stack, t0, t1)}
+
+    @staticmethod
     def settle_s(stack: Stack, speed_mps: float) -> float:
         """How long the true robot may still move after its first zero command (s): 0.3 s of
         delivery and a tick, plus braking from ``speed_mps`` on a base with inertia."""

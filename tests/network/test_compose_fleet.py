@@ -119,7 +119,6 @@ def test_fleet_across_two_networks_keeps_filtering_through_a_cut_link(tmp_path: 
             return {"edf_server", "planner"} <= {Topics.service_of(k) for k in keys}
 
         assert edge_heard()  # the edge's tokens reach the robots' side across the mesh
-        held = {r: m.filter.field_version for r, m in monitors.items() if m.filter}
         # cut the only link between the robots' network and the edge's
         router = _container(project, "robot-router")
         link = f"{project}_link"
@@ -129,7 +128,14 @@ def test_fleet_across_two_networks_keeps_filtering_through_a_cut_link(tmp_path: 
         # disconnect also resets the TCP connection: wait for either.
         _wait(lambda: not edge_heard(), DROP_S, "the edge to drop out of the robots' side")
         time.sleep(max(0.0, t_cut + CUT_S - time.monotonic()))
-        during = {r: m.since(m.filter_history, t_cut + 0.5) for r, m in monitors.items()}
+        settled = t_cut + 0.5  # what was in flight at the cut has arrived
+        during = {r: m.since(m.filter_history, settled) for r, m in monitors.items()}
+        # the version each robot held once the cut settled (a zone delta may have come just
+        # before the cut: the version is taken then, not when the robots first filtered)
+        held = {
+            r: [st.field_version for t, st in m.since(m.filter_history) if t < settled][-1]
+            for r, m in monitors.items()
+        }
         _docker("network", "connect", link, router)
         for r, statuses in during.items():
             end = monitors[r].done_at

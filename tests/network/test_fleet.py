@@ -80,16 +80,15 @@ def test_the_edge_publishes_one_field_for_the_whole_fleet(tmp_path: Path) -> Non
             # The re-send is the whole field until a zone comes, then the zone delta.
             for key, cls in ((st.topics.field, FieldMsg), (st.topics.field_delta, FieldDeltaMsg)):
                 probe.subscribe(key, lambda _k, p, c=cls: fields.append(decode(p, c)))
-            ok = st.wait_until(
-                lambda _m: all(
-                    m.filter is not None and m.filter.field_version is not None
-                    for m in st.monitors.values()
-                ),
-                60.0,
-            )
-            assert ok
-            versions = {m.filter.field_version for m in st.monitors.values() if m.filter}
-            assert len(versions) == 1  # both robots use the one field of the site
+
+            # Both robots come to hold the one field of the site. Their statuses are read
+            # at one moment: a zone delta may have reached one robot and not yet the
+            # other, so wait for them to agree rather than compare one sample.
+            def agreed(_m: object) -> bool:
+                held = [m.filter.field_version if m.filter else None for m in st.monitors.values()]
+                return None not in held and len(set(held)) == 1
+
+            assert st.wait_until(agreed, 60.0), "the robots never held the same field"
             n0, t0 = len(fields), st.elapsed_s()
             st.wait_until(lambda _m: st.elapsed_s() > t0 + 4.0, 10.0)
             sent = len(fields) - n0

@@ -160,15 +160,17 @@ def test_partition_keeps_last_field_and_stale_pose_still_stops(
 ) -> None:
     out = tmp_path / "probe.jsonl"
     _start(lab, out)
-    recs = _wait(out, _has_field, 60.0, lab)
-    version = next(r["field_version"] for r in _statuses(recs) if r["field_version"] is not None)
+    _wait(out, _has_field, 60.0, lab)
     log.info("partition: %s", lab.partition())
     t_cut = _now(out)
     # the edge is gone: the pose source is onboard, so the filter keeps filtering
     recs = _wait(out, lambda r: _last(r) > t_cut + 4.0, 15.0, lab)
     _assert_filtering(recs, t_cut + 0.2)
     st = _statuses(recs, t_cut + 0.2)
-    assert {r["field_version"] for r in st} == {version}
+    # the field it held once the cut settled (the spill's delta may have come just before
+    # the cut: the version is taken then, not when the filter first had a field)
+    before = [r for r in _statuses(recs) if float(str(r["t_s"])) < t_cut + 0.2]
+    assert {r["field_version"] for r in st} == {before[-1]["field_version"]}
     ages = [float(str(r["field_age_s"])) for r in st if r["field_age_s"] is not None]
     log.info("field age during the partition: %.2f → %.2f s", ages[0], ages[-1])
     # the robot's own pose going stale still stops it, partition or not

@@ -24,6 +24,7 @@ from safenav.bus.zenoh_bus import ZenohBus, ZenohBusConfig
 from safenav.errors import ConfigError
 from safenav.field import DistanceField
 from safenav.messages import (
+    FieldDeltaMsg,
     FieldMsg,
     FilterStatus,
     VelocityCommand,
@@ -79,6 +80,7 @@ class Heard:
     cmds: list[VelocityCommand] = field(default_factory=list)
     zones: list[ZoneList] = field(default_factory=list)
     fields: list[FieldMsg] = field(default_factory=list)
+    deltas: list[FieldDeltaMsg] = field(default_factory=list)
     status: list[FilterStatus] = field(default_factory=list)
     undecodable: int = 0
 
@@ -129,6 +131,7 @@ def stack(tmp_path_factory: pytest.TempPathFactory) -> Iterator[SecureStack]:
         monitor.subscribe(T.cmd_safe, heard.add(VelocityCommand, heard.cmds))
         monitor.subscribe(T.zones, heard.add(ZoneList, heard.zones), history=True)
         monitor.subscribe(T.field, heard.add(FieldMsg, heard.fields), history=True)
+        monitor.subscribe(T.field_delta, heard.add(FieldDeltaMsg, heard.deltas), history=True)
         monitor.subscribe(T.filter_status, heard.add(FilterStatus, heard.status))
 
         def all_alive() -> bool:
@@ -199,7 +202,7 @@ def test_a_valid_certificate_of_the_wrong_identity_cannot_drive_the_robot(
     rogue = _client(stack.endpoint, stack.certs, "planner")  # valid CA, wrong identity
     try:
         with h.lock:
-            n_fields, n_zone_lists = len(h.fields), len(h.zones)
+            n_fields, n_deltas, n_zone_lists = len(h.fields), len(h.deltas), len(h.zones)
             first = DistanceField.from_bytes(h.fields[-1].data)
         # A rogue zone on free space: if the EDF server took it, d there would drop below 0.
         cx, cy = _free_point(first)
@@ -224,15 +227,21 @@ def test_a_valid_certificate_of_the_wrong_identity_cannot_drive_the_robot(
         with h.lock:
             sources = {c.source for c in h.cmds}
             zone_ids = {z.zone_id for zl in h.zones for z in zl.zones}
-            new_fields = h.fields[n_fields:]
+            new_fields = [DistanceField.from_bytes(f.data) for f in h.fields[n_fields:]]
+            # a zone change goes out as a delta on the base: every one heard since, applied
+            new_fields += [first.with_zone_delta(d.data) for d in h.deltas[n_deltas:]]
             n_zone_lists_after = len(h.zones)
             recent = list(h.cmds[-20:])
         assert sent > 100
         assert sources == {"safety_filter"}  # no rogue command reached the subscriber
         assert "rogue" not in zone_ids
-        # The EDF server never saw the rogue zones: no field contains them.
-        for f in new_fields:
-            assert DistanceField.from_bytes(f.data).query(cx, cy)[0] > 0.3
+        # The EDF server never saw the rogue zones: no field it sent since (whole or as a
+        # delta) contains them, nor the current field it answers a query with.
+        assert new_fields, "no field re-send heard in 4 s"
+        current = [decode(r, FieldMsg) for r in stack.monitor.query(T.field_query, timeout_s=2.0)]
+        assert current, "the EDF server answered no field query"
+        for f in [*new_fields, *(DistanceField.from_bytes(c.data) for c in current)]:
+            assert f.query(cx, cy)[0] > 0.3
         assert n_zone_lists_after >= n_zone_lists
         # The stack kept running meanwhile: fresh filter output at its own rate.
         assert recent

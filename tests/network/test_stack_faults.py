@@ -10,7 +10,6 @@ the map and the zones active at t) and on the safety filter's status.
 from __future__ import annotations
 
 import math
-import threading
 import time
 from pathlib import Path
 
@@ -18,9 +17,9 @@ import pytest
 import yaml
 from shapely.geometry import LineString, Point, Polygon
 
-from safenav.bus.zenoh_bus import ZenohBus, ZenohBusConfig
 from safenav.field import DistanceField
-from safenav.messages import FieldMsg, FilterMode, decode
+from safenav.messages import FilterMode
+from tests.network.probes import FieldProbe
 
 pytestmark = [pytest.mark.network, pytest.mark.timeout(240)]
 
@@ -74,21 +73,28 @@ def test_planner_killed_mid_run_robot_keeps_being_filtered_on_last_path(start_st
 
 def test_edf_server_killed_filter_keeps_field_and_picks_up_restarted_server(start_stack, net):
     st = start_stack(net.corridor, extra_args={"path_follower": list(net.slow)})
-    net.wait_moving(st, 0.5)
-    v1 = net.field_version(st)
-    assert v1 is not None
-    st.kill("edf_server")
-    t_kill = time.monotonic()
-    net.wait_for_s(st, 2.0)
+    with FieldProbe(st) as probe:
+        net.wait_moving(st, 0.5)
+        assert net.field_version(st) is not None
+        st.kill("edf_server")
+        t_kill = time.monotonic()
+        old = probe.heard()  # all the killed server published (the zone may have come)
+        net.wait_for_s(st, 2.0)
 
-    during = net.driving_statuses(st, t_kill)
-    assert len(during) >= 5
-    assert {s.field_version for s in during} == {v1}
-    assert all(net.filtering(s) for s in during), [s.mode.value for s in during]
+        during = net.driving_statuses(st, t_kill)
+        assert len(during) >= 5
+        # The filter keeps the dead server's field: no version but the ones it published.
+        assert {s.field_version for s in during} <= set(old), sorted(old)
+        assert all(net.filtering(s) for s in during), [s.mode.value for s in during]
 
-    t_restart = st.restart("edf_server")
-    assert st.wait_until(lambda _m: (net.field_version(st) or 0) > v1, net.wait_s)
-    picked = [t for t, s in st.monitor.since(st.monitor.filter_history) if s.field_version != v1]
+        t_restart = st.restart("edf_server")
+        assert st.wait_until(lambda _m: (net.field_version(st) or 0) > max(old), net.wait_s)
+        assert probe.conflicts == [], f"versions heard with two contents: {probe.conflicts}"
+    picked = [
+        t
+        for t, s in st.monitor.since(st.monitor.filter_history)
+        if (s.field_version or 0) > max(old)
+    ]
     st.say(f"restarted edf_server's field picked up {picked[0] - t_restart:.2f} s after start")
     net.assert_driving_at(st, picked[0], "the restarted server's field")
     net.wait_for_s(st, 1.0)
@@ -213,41 +219,32 @@ def test_edf_server_restarted_while_a_zone_is_active_filter_never_loses_the_zone
     st = start_stack(net.corridor, extra_args={"path_follower": list(net.slow)})
     zone = st.scn.zones[0]
     inside = Polygon(zone.polygon).representative_point()
-    fields: list[FieldMsg] = []
-    lock = threading.Lock()
 
-    def on_field(_k: str, p: bytes) -> None:
-        with lock:
-            fields.append(decode(p, FieldMsg))
+    def has_zone(f: DistanceField) -> bool:
+        return f.query(inside.x, inside.y)[0] < 0.05
 
-    probe = ZenohBus.open(ZenohBusConfig(mode="client", connect=(st.endpoint,)))
-    try:
-        probe.subscribe(st.topics.field, on_field)
-        v0 = net.field_version(st)
+    # Every version either server publishes, whole or as a delta, with its content: the
+    # versions with the zone are taken from the messages, never from a status sampled at
+    # some moment (a status may still name the map-only field after the zone appeared).
+    with FieldProbe(st) as probe:
         assert st.wait_until(
-            lambda _m: st.elapsed_s() > zone.appear_s and (net.field_version(st) or 0) > (v0 or 0),
-            net.wait_s,
-        )
-        v_zone = net.field_version(st)
+            lambda _m: net.field_version(st) in probe.where(has_zone), net.wait_s
+        ), "the filter never held a field with the zone"
         st.kill("edf_server")
+        old = probe.heard()  # all the first server published (it is dead)
         t_restart = st.restart("edf_server")
-        assert st.wait_until(lambda _m: (net.field_version(st) or 0) > (v_zone or 0), net.wait_s)
+        assert st.wait_until(lambda _m: (net.field_version(st) or 0) > max(old), net.wait_s)
         net.wait_for_s(st, 2.0)
-    finally:
-        probe.close()
-    with lock:
-        after = [f for f in fields if f.version > (v_zone or 0)]
-    assert after, "the restarted server published nothing"
-
-    def has_zone(f: FieldMsg) -> bool:
-        return DistanceField.from_bytes(f.data).query(inside.x, inside.y)[0] < 0.05
-
-    assert all(has_zone(f) for f in after), [(f.version, has_zone(f)) for f in after]
-    with_zone = {f.version for f in after} | {v_zone}
-    held = {s.field_version for s in net.statuses(st, t_restart)}
-    assert held <= with_zone, (held, with_zone)
+        heard = probe.heard()
+        with_zone = probe.where(has_zone)
+        assert probe.conflicts == [], f"versions heard with two contents: {probe.conflicts}"
+    new = {v for v in heard if v > max(old)}
+    assert new, "the restarted server published nothing"
+    assert new <= with_zone, sorted((v, v in with_zone) for v in new)
+    held = net.held_versions(st, t_restart)
+    assert held <= with_zone, (held, sorted(with_zone))
     m = st.monitor
-    picked = next(t for t, s in m.since(m.filter_history) if (s.field_version or 0) > (v_zone or 0))
+    picked = next(t for t, s in m.since(m.filter_history) if (s.field_version or 0) > max(old))
     net.assert_driving_at(st, picked + 1.0, "the restarted server's field")
     since = net.driving_statuses(st, t_restart)
     assert all(net.filtering(s) for s in since), [s.mode.value for s in since]

@@ -7,7 +7,7 @@ from robot.safety_filter.config import SafetyFilterConfig
 from robot.safety_filter.node import SafetyFilterNode
 from safenav.bus import FaultSpec, FaultyBus, MemoryNetwork
 from safenav.field import DistanceField
-from safenav.messages import FieldMsg, decode
+from safenav.messages import FieldDeltaMsg, FieldMsg, decode
 from safenav.topics import Topics
 from services.edf_server.config import EdfServerConfig
 from services.edf_server.node import EdfServerNode
@@ -104,3 +104,54 @@ def test_edf_server_restarted_while_a_zone_is_active_filter_never_loses_the_zone
     sensor.close()
     edf2.close()
     filt.close()
+
+
+def test_every_field_version_names_one_content_across_whole_fields_deltas_and_a_restart(
+    room_map: dict[str, object],
+) -> None:
+    """What a filter may hold under a version is one field: the whole field and the delta of
+    one version (a restarted server sends both), every re-send and a restarted server's
+    versions each name one content, and versions rise in the order they are published."""
+    net = MemoryNetwork(latency_s=0.005)
+    timeline = [
+        {"zone_id": "box", "polygon": BOX, "appear_s": 1.0, "expire_s": 6.0},
+        {"zone_id": "late", "polygon": [[3.0, 1.0], [3.5, 1.0], [3.5, 1.5]], "appear_s": 2.5},
+    ]
+    sensor = ExternalSensorNode(
+        net.bus("sensor"), ExternalSensorConfig.from_dict({"zones": timeline})
+    )
+    edf_config = EdfServerConfig.from_dict({"map": room_map})
+    heard: list[tuple[str, int, bytes]] = []  # (kind, version, data) in arrival order
+    probe = net.bus("probe")
+    probe.subscribe(
+        T.field, lambda _k, p: heard.append(("whole", (m := decode(p, FieldMsg)).version, m.data))
+    )
+    probe.subscribe(
+        T.field_delta,
+        lambda _k, p: heard.append(("delta", (m := decode(p, FieldDeltaMsg)).version, m.data)),
+    )
+    sensor.start()
+    edf1 = EdfServerNode(net.bus("edf1"), edf_config, first_version=100)
+    edf1.start()
+    net.clock.run_until(3.0)  # map, box, box + late: whole, then deltas, with re-sends
+    edf1.close()
+    edf2 = EdfServerNode(net.bus("edf2"), edf_config, first_version=1000)
+    edf2.start()  # comes up with both zones active: whole + delta of one version
+    net.clock.run_until(8.0)  # box expires at 6 s
+    sensor.close()
+    edf2.close()
+
+    base = DistanceField.from_bytes(next(d for k, _v, d in heard if k == "whole"))
+    content: dict[int, set[str]] = {}
+    for kind, version, data in heard:
+        field = DistanceField.from_bytes(data) if kind == "whole" else base.with_zone_delta(data)
+        content.setdefault(version, set()).add(field.checksum)
+    assert all(len(c) == 1 for c in content.values()), content
+    firsts = list(dict.fromkeys(v for _k, v, _d in heard))  # versions in order of first arrival
+    assert firsts == sorted(firsts)
+    # map, box, box + late; the restarted server: box + late (whole and delta), late
+    assert firsts == [100, 101, 102, 1001, 1002]
+    assert {k for k, v, _d in heard if v == 1001} == {"whole", "delta"}
+    assert content[1001] == content[102]  # same zones, new server: a new version is allowed
+    for server in ([100, 101, 102], [1001, 1002]):  # one server bumps only on a change
+        assert len({next(iter(content[v])) for v in server}) == len(server)
