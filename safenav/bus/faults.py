@@ -46,7 +46,8 @@ Compact CLI syntax (one rule per ``--fault``; see :func:`parse_fault_arg`)::
 Options: ``dir`` (in|out|both), ``delay``, ``jitter``, ``dist``
 (uniform|normal), ``drop``, ``burst`` (``p_gb/p_bg[/drop_in_bad[/drop_in_good]]``),
 ``dup``, ``reorder``, ``hold`` (reorder_hold_s), ``partition``
-(``t0-t1`` windows joined by ``+``). Without ``KEY:`` the rule matches ``**``.
+(``t0-t1`` windows joined by ``+``), ``active`` (windows in the same form: when
+the rule's other faults apply). Without ``KEY:`` the rule matches ``**``.
 ``SAFENAV_FAULTS`` holds JSON: a list of rules or ``{"rules": [...]}``.
 """
 
@@ -109,6 +110,9 @@ class FaultRule(BaseModel):
     reorder_p: _Prob = 0.0
     reorder_hold_s: Annotated[float, Field(gt=0.0, allow_inf_nan=False)] = 1.0
     partitions: tuple[tuple[_NonNeg, _NonNeg], ...] = ()
+    #: Windows ``[t0, t1)`` (s since the time base) in which the faults other than the
+    #: partitions apply; empty: always.
+    active: tuple[tuple[_NonNeg, _NonNeg], ...] = ()
 
     @field_validator("key_expr")
     @classmethod
@@ -120,12 +124,17 @@ class FaultRule(BaseModel):
         return v
 
     @model_validator(mode="after")
-    def _check_partitions(self) -> Self:
-        for t0, t1 in self.partitions:
-            if not t1 > t0:
-                msg = f"partition window [{t0}, {t1}) must have t1 > t0"
-                raise ValueError(msg)
+    def _check_windows(self) -> Self:
+        for what, windows in (("partition", self.partitions), ("active", self.active)):
+            for t0, t1 in windows:
+                if not t1 > t0:
+                    msg = f"{what} window [{t0}, {t1}) must have t1 > t0"
+                    raise ValueError(msg)
         return self
+
+    def active_at(self, t_s: float) -> bool:
+        """Whether the rule's faults other than its partitions apply at ``t_s``."""
+        return not self.active or any(t0 <= t_s < t1 for t0, t1 in self.active)
 
     def applies(self, key: str, direction: Literal["in", "out"]) -> bool:
         """True when this rule covers ``key`` travelling in ``direction``."""
@@ -203,6 +212,7 @@ _CLI_KEYS: Final = {
     "hold": "reorder_hold_s",
     "burst": "burst",
     "partition": "partitions",
+    "active": "active",
 }
 
 
@@ -244,12 +254,12 @@ def _cli_value(field: str, value: str) -> Any:
             raise ValueError(msg)
         names = ("p_good_to_bad", "p_bad_to_good", "drop_in_bad", "drop_in_good")
         return dict(zip(names, nums, strict=False))
-    if field == "partitions":
+    if field in ("partitions", "active"):
         windows = []
         for w in value.split("+"):
             t0, dash, t1 = w.partition("-")
             if not dash:
-                msg = "partition is t0-t1[+t0-t1...]"
+                msg = f"{field} is t0-t1[+t0-t1...]"
                 raise ValueError(msg)
             windows.append((float(t0), float(t1)))
         return windows
@@ -354,6 +364,14 @@ class FaultyBus:
                     return True
         return False
 
+    def _active(self, idx: tuple[int, ...]) -> tuple[int, ...]:
+        """The rules of ``idx`` whose faults apply now (their ``active`` windows)."""
+        rules = self.spec.rules
+        if not any(rules[i].active for i in idx):
+            return idx
+        t = self.elapsed_s()
+        return tuple(i for i in idx if rules[i].active_at(t))
+
     def _lost(self, idx: tuple[int, ...], channel: _Channel, key: str) -> bool:
         rng = self._rng
         lost = False
@@ -388,6 +406,7 @@ class FaultyBus:
             if self._partitioned(idx):
                 stats.partitioned += 1
                 return
+            idx = self._active(idx)
             if self._lost(idx, channel, key):
                 stats.dropped += 1
                 return
@@ -469,7 +488,7 @@ class FaultyBus:
             if self._partitioned(idx):
                 self.stats.partitioned += 1
                 return True
-            for i in idx:
+            for i in self._active(idx):
                 if (
                     self.spec.rules[i].drop_p > 0.0
                     and self._rng.random() < self.spec.rules[i].drop_p

@@ -77,6 +77,30 @@ def test_partition_drops_exactly_inside_the_window() -> None:
     assert min(t for t in times if t >= 7.0) == pytest.approx(7.0)
 
 
+def test_active_windows_time_the_other_faults() -> None:
+    # loss only in [2, 3) and delay only in [5, 6): a timed episode, then the link heals
+    got, fb = _run(
+        FaultSpec.from_cli(
+            [
+                "safenav/*/cmd_vel/**:drop=1.0,active=2-3",
+                "safenav/*/cmd_vel/**:delay=0.5,active=5-6",
+            ]
+        ),
+        seed=0,
+        n=1000,
+        period_s=0.01,
+    )
+    sent = {i: i * 0.01 for i in range(1000)}
+    received = {i: t for t, i in got}
+    assert set(sent) - set(received) == {i for i in sent if 2.0 <= sent[i] < 3.0 - 1e-9}
+    assert fb.stats.dropped == 100
+    late = {i for i, t in received.items() if t - sent[i] > 1e-9}
+    assert late == {i for i in received if 5.0 - 1e-9 <= sent[i] < 6.0 - 1e-9}
+    assert all(received[i] - sent[i] == pytest.approx(0.5) for i in late)
+    with pytest.raises(ConfigError, match="active window"):
+        parse_fault_arg("**:drop=0.5,active=3-2")
+
+
 def test_delay_and_jitter_are_scheduled_on_the_clock() -> None:
     got, fb = _run(_spec(delay_s=0.2), seed=0, n=50)
     assert [i for _, i in got] == list(range(50))
