@@ -23,7 +23,8 @@ tick at time ``t`` (s since :meth:`WorldNode.start`):
    ``goal_tolerance_m``; done when reached or ``max_time_s`` elapsed. The
    outcome (same words as :mod:`sim.run`): ``violated`` (wins), ``reached``,
    else ``stuck``;
-5. records ``(t, x, x̂, u)`` while not done.
+5. records ``(t, x, x̂, u)`` while not done, and the time each ``u_safe`` it took
+   arrived (``cmd_rx_t_s``: the gaps the base saw between commands).
 
 After done the plant stays put (u = 0) and estimates keep flowing. A ``t0``
 in the future (the launcher's ``start_delay_s``) holds the robot at its start
@@ -42,6 +43,7 @@ import logging
 import math
 from collections import Counter
 from collections.abc import Callable
+from itertools import pairwise
 from pathlib import Path
 from typing import Any
 
@@ -133,6 +135,8 @@ class WorldNode(NodeBase):
         self._xh: list[tuple[float, float]] = []
         self._u: list[tuple[float, float]] = []
         self._h: list[float] = []
+        #: Arrival times (s since t0) of the commands taken while the run went on.
+        self._cmd_rx: list[float] = []
         self._seq = 0
 
     @classmethod
@@ -221,7 +225,9 @@ class WorldNode(NodeBase):
 
     def record(self) -> dict[str, Any]:
         """The run as a JSON-ready dict: summary plus per-tick ``t_s``, ``x_m``, ``xhat_m``,
-        ``u_safe_mps`` (the command applied from that tick on) and ``true_h_m``."""
+        ``u_safe_mps`` (the command applied from that tick on) and ``true_h_m``; the
+        arrival time of every ``u_safe`` taken during the run (``cmd_rx_t_s``, s since t0)
+        and the longest silence between two of them (``max_cmd_gap_s``)."""
         h = self._h
         return {
             "scenario": self.name,
@@ -244,6 +250,8 @@ class WorldNode(NodeBase):
             "xhat_m": [[round(a, 6), round(b, 6)] for a, b in self._xh],
             "u_safe_mps": [[round(a, 6), round(b, 6)] for a, b in self._u],
             "true_h_m": [round(v, 6) for v in h],
+            "cmd_rx_t_s": [round(t, 4) for t in self._cmd_rx],
+            "max_cmd_gap_s": round(max_gap_s(self._cmd_rx), 4),
         }
 
     # --- the timer ------------------------------------------------------------------
@@ -355,6 +363,13 @@ class WorldNode(NodeBase):
             self.counts["old"] += 1
             return
         self.cmd, self.cmd_rx_s = msg, now
+        if not self.done and now >= self.t0_s:
+            self._cmd_rx.append(now - self.t0_s)
         if not self.done:  # the base executes a command when it arrives
             self._integrate(now)
             self.u_mps = np.array([msg.vx_mps, msg.vy_mps])
+
+
+def max_gap_s(times_s: list[float]) -> float:
+    """The longest interval between consecutive ``times_s`` (s); 0 with fewer than two."""
+    return max((b - a for a, b in pairwise(times_s)), default=0.0)

@@ -126,6 +126,19 @@ def test_watchdog_stops_the_plant_when_u_safe_goes_stale() -> None:
     assert rig.node.position_m[0] > x + 0.05
 
 
+def test_the_record_keeps_when_each_command_arrived_and_the_longest_silence() -> None:
+    rig = Rig(room(), watchdog_s=0.2)
+    rig.start()
+    rig.drive(0.5, 0.2, 0.0)  # a command every 50 ms
+    rig.clock.advance(0.7)  # then silence
+    rig.drive(0.5, 0.2, 0.0)
+    rec = rig.node.record()
+    rx = rec["cmd_rx_t_s"]
+    assert len(rx) == 20
+    assert rx == sorted(rx)
+    assert rec["max_cmd_gap_s"] == pytest.approx(0.75)  # the silence plus one period
+
+
 def test_reaching_the_goal_is_done_with_a_record(tmp_path: FsPath) -> None:
     out = tmp_path / "rec" / "world.json"
     rig = Rig(room(), record_path=out)
