@@ -5,8 +5,9 @@ as its own process (all owned by a :class:`safenav.procs.ProcessGroup`),
 waits until each has declared its liveliness token, listens to the stack
 (:class:`Monitor`: latest WorldStatus, FilterStatus, u_safe, true pose and
 path, with arrival times), can kill and restart single services with the
-same command line, and stops every process on exit, also when the body
-raised. :func:`up` runs it to the end of the scenario, shows progress and
+same command line, pause one (SIGSTOP, then SIGCONT: a hung process), and
+stops every process on exit, also when the body raised (continuing what it
+paused first). :func:`up` runs it to the end of the scenario, shows progress and
 the filter's live status, stops on Ctrl-C or when the world reports the
 scenario done, and writes the run's results (``results.json``: outcome,
 minimum true h against map ∪ forbidden zones, filter status counts;
@@ -42,6 +43,7 @@ import json
 import logging
 import math
 import signal
+import threading
 import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
@@ -131,8 +133,11 @@ class Stack:
     service runs, and the run begins at t = 0 as in :mod:`sim.run`), ``alive_at`` (all alive),
     ``started_at[name]`` (last spawn of each process). ``restarts`` counts
     :meth:`restart` calls per service; ``codes`` holds exit codes of stopped
-    processes. Fault windows (``--fault ...partition=t0-t1``, the scenario's
-    ``faults:``) are seconds since ``t0``: every service gets ``--fault-t0``.
+    processes. :meth:`pause` stops a process (SIGSTOP) for a while; :meth:`stop`
+    continues every paused process before it stops them, and once stopping the
+    stack starts no process any more (a restart under way is cancelled). Fault
+    windows (``--fault ...partition=t0-t1``, the scenario's ``faults:``) are
+    seconds since ``t0``: every service gets ``--fault-t0``.
     """
 
     def __init__(
@@ -197,6 +202,13 @@ class Stack:
         self._bus: ZenohBus | None = None
         self._subs: list[Closeable] = []
         self._stopped = False
+        #: Set when :meth:`stop` begins: pauses end, waits for liveliness give up.
+        self._stopping = threading.Event()
+        #: Guards spawning against stopping, the paused children (by pid), the killed ones.
+        self._lock = threading.Lock()
+        self._paused: dict[int, Child] = {}
+        #: Processes :meth:`kill` is stopping right now (their exit is not a failure).
+        self._killing: set[str] = set()
 
     # --- lifecycle ------------------------------------------------------------------
 
@@ -287,11 +299,14 @@ class Stack:
 
     def _spawn(self, name: str) -> Child:
         module, args = self.command(name)
-        self.group.env = self.process_env(name)
-        try:
-            child = self.group.start(name, module, args)
-        finally:
-            self.group.env = self.env
+        with self._lock:  # once stopping, nothing new starts (it would outlive the stack)
+            if self._stopping.is_set():
+                raise SafenavError(f"the stack is stopping; {name} not started")
+            self.group.env = self.process_env(name)
+            try:
+                child = self.group.start(name, module, args)
+            finally:
+                self.group.env = self.env
         self.started_at[name] = time.monotonic()
         return child
 
@@ -347,6 +362,9 @@ class Stack:
         if self._stopped:
             return self.codes
         self._stopped = True
+        with self._lock:
+            self._stopping.set()
+        self.resume_all()  # a stopped process acts on SIGTERM only once continued
         for s in self._subs:
             with contextlib.suppress(Exception):
                 s.close()
@@ -391,12 +409,20 @@ class Stack:
                 out.add(f"{robot}/{service}" if self.is_fleet else service)
         return out
 
-    def wait_alive(self, names: Sequence[str] | Mapping[str, str], timeout_s: float) -> None:
-        """Wait until every service in ``names`` is alive; SafenavError on timeout or exit."""
+    def wait_alive(
+        self,
+        names: Sequence[str] | Mapping[str, str],
+        timeout_s: float,
+        *,
+        cancel: threading.Event | None = None,
+    ) -> None:
+        """Wait until every service in ``names`` is alive; SafenavError on timeout or exit,
+        when the stack stops meanwhile, or when ``cancel`` is set."""
         want = set(names)
         deadline = time.monotonic() + timeout_s
         seen: set[str] = set()
         while time.monotonic() < deadline:
+            self._check_cancelled(cancel, f"waiting for {', '.join(sorted(want))}")
             now_seen = self.alive()
             for name in sorted(now_seen - seen):
                 self.say(f"  alive: {name}")
@@ -415,8 +441,15 @@ class Stack:
     # --- faults: kill and restart -------------------------------------------------
 
     def kill(self, name: str, *, sig: int = signal.SIGKILL, timeout_s: float = 5.0) -> int:
-        """Stop one process (default SIGKILL: a crash); returns its exit code."""
-        code = self.group.stop_one(name, sig=sig, timeout_s=timeout_s)
+        """Stop one process (default SIGKILL: a crash); returns its exit code. Meanwhile
+        :meth:`failed` does not count it (it may be called from another thread)."""
+        with self._lock:
+            self._killing.add(name)
+        try:
+            code = self.group.stop_one(name, sig=sig, timeout_s=timeout_s)
+        finally:
+            with self._lock:
+                self._killing.discard(name)
         self.codes[name] = code
         self.say(f"stopped {name} ({signal.Signals(sig).name}, exit {code})")
         return code
@@ -428,16 +461,28 @@ class Stack:
         except KeyError:
             return False
 
-    def restart(self, name: str, *, extra_args: Sequence[str] | None = None) -> float:
+    def restart(
+        self,
+        name: str,
+        *,
+        extra_args: Sequence[str] | None = None,
+        env: Mapping[str, str] | None = None,
+        cancel: threading.Event | None = None,
+    ) -> float:
         """Start ``name`` again with the same command line (``extra_args`` replaces its
-        extra arguments); kills it first if it runs. Returns once it is alive, with the
-        monotonic time it was started."""
+        extra arguments; ``env`` is added to its environment, for this and later starts);
+        kills it first if it runs. Returns once it is alive, with the monotonic time it
+        was started; SafenavError if ``cancel`` is set or the stack stops meanwhile (a
+        process started by then is the stack's and stopped with it)."""
         if self.running(name):
             self.kill(name)
         if name != ROUTER:
             gone = time.monotonic() + 5.0  # a killed session's token goes with its TCP link
             while name in self.alive() and time.monotonic() < gone:
+                self._check_cancelled(cancel, f"restarting {name}")
                 time.sleep(0.1)
+        if env:
+            self.service_env[name] = {**self.service_env.get(name, {}), **env}
         n = self.restarts.get(name, 0) + 1
         self.restarts[name] = n
         old_log = self.out / "logs" / f"{name}.log"
@@ -450,9 +495,59 @@ class Stack:
         if name == ROUTER:
             wait_port(self.port, 20.0)
         else:
-            self.wait_alive([name], self.ready_timeout_s)
+            self.wait_alive([name], self.ready_timeout_s, cancel=cancel)
         self.say(f"restarted {name}; alive after {time.monotonic() - started:.1f} s")
         return started
+
+    def _check_cancelled(self, cancel: threading.Event | None, what: str) -> None:
+        if self._stopping.is_set() or (cancel is not None and cancel.is_set()):
+            raise SafenavError(f"cancelled while {what}")
+
+    # --- faults: pause ------------------------------------------------------------
+
+    def pause(self, name: str, seconds: float, *, cancel: threading.Event | None = None) -> float:
+        """Stop ``name`` (SIGSTOP: it neither runs nor answers, its sockets stay open, as a
+        hung process) for ``seconds``, then continue it (SIGCONT); returns how long it was
+        stopped (s). Blocks; ends early when ``cancel`` is set or the stack stops. The
+        process is continued also when this thread is interrupted, and :meth:`stop`
+        continues every paused process before stopping it."""
+        if not (math.isfinite(seconds) and seconds >= 0.0):
+            raise ConfigError("must be >= 0 s", field="seconds", value=seconds)
+        child = self.group.get(name)
+        with self._lock:
+            cancelled = cancel is not None and cancel.is_set()
+            if self._stopping.is_set() or cancelled or child.proc.poll() is not None:
+                return 0.0
+            child.proc.send_signal(signal.SIGSTOP)
+            self._paused[child.proc.pid] = child
+        t = time.monotonic()
+        try:
+            deadline = t + seconds
+            while (left := deadline - time.monotonic()) > 0.0:
+                if self._stopping.wait(min(left, 0.05)) or (cancel is not None and cancel.is_set()):
+                    break
+        finally:
+            self._resume(child)
+        return time.monotonic() - t
+
+    def paused(self) -> list[str]:
+        """The names of the processes stopped by :meth:`pause` right now."""
+        with self._lock:
+            return [c.name for c in self._paused.values()]
+
+    def _resume(self, child: Child) -> None:
+        with self._lock:
+            if self._paused.pop(child.proc.pid, None) is None:
+                return
+            child.proc.send_signal(signal.SIGCONT)  # a no-op once the child was reaped
+        log.debug("continued %s (pid %d)", child.name, child.proc.pid)
+
+    def resume_all(self) -> None:
+        """Continue every process stopped by :meth:`pause`."""
+        with self._lock:
+            children = list(self._paused.values())
+        for c in children:
+            self._resume(c)
 
     # --- waiting ------------------------------------------------------------------
 
@@ -461,8 +556,12 @@ class Stack:
 
     def failed(self) -> list[Child]:
         """Processes that exited on their own, other than a world finishing its run."""
+        with self._lock:
+            killing = set(self._killing)
         return [
-            c for c in self.group.dead() if not (self._is_world(c.name) and c.proc.returncode == 0)
+            c
+            for c in self.group.dead()
+            if c.name not in killing and not (self._is_world(c.name) and c.proc.returncode == 0)
         ]
 
     def check(self) -> None:
