@@ -34,12 +34,15 @@ with every seed whose outcome differs.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import logging
 import math
 import os
 import sys
 import time
+from collections.abc import Callable, Mapping, Sequence
+from contextlib import AbstractContextManager
 from pathlib import Path
 from typing import Any
 
@@ -69,8 +72,15 @@ START_DELAY_S = 10.0
 RUN_SLACK_S = 60.0
 
 
-def run_scenario(prep: Prepared, config: str, seed: int) -> tuple[dict[str, Any], Variation]:
-    """The scenario mapping of one networked run (validated) and its variation."""
+def run_scenario(
+    prep: Prepared,
+    config: str,
+    seed: int,
+    *,
+    extra_faults: Mapping[str, Sequence[Mapping[str, Any]]] | None = None,
+) -> tuple[dict[str, Any], Variation]:
+    """The scenario mapping of one networked run (validated) and its variation;
+    ``extra_faults`` (FaultyBus rules per service) are added to its ``faults:`` section."""
     scn = prep.scenario
     assert scn.source is not None
     var = monte_carlo.vary(prep, seed)
@@ -95,6 +105,8 @@ def run_scenario(prep: Prepared, config: str, seed: int) -> tuple[dict[str, Any]
             "delay_s": scn.run.replan_delay_s,
         }
         faults["planner"] = [*faults.get("planner", []), delay]
+    for service, rules in (extra_faults or {}).items():
+        faults[service] = [*faults.get(service, []), *(dict(r) for r in rules)]
     data["faults"] = faults
     scenario_from_dict(data, source=f"{scn.name} seed {seed} ({config})")  # fails before a run
     return data, var
@@ -107,18 +119,28 @@ def run_one(
     folder: Path,
     *,
     start_delay_s: float = START_DELAY_S,
+    extra_faults: Mapping[str, Sequence[Mapping[str, Any]]] | None = None,
+    extra_args: Mapping[str, Sequence[str]] | None = None,
+    during: Callable[[Stack], AbstractContextManager[Any]] | None = None,
 ) -> dict[str, Any]:
-    """One networked run: the JSON record (keys as :func:`monte_carlo.run_one`'s)."""
+    """One networked run: the JSON record (keys as :func:`monte_carlo.run_one`'s).
+
+    ``extra_faults`` (FaultyBus rules per service) go into the run's scenario, ``extra_args``
+    onto the services' command lines; ``during(stack)`` is entered once every service
+    is alive and left when the run is done (before the results), also on an error.
+    """
     prep = monte_carlo.prepared_scenario(scenario_path)
-    data, var = run_scenario(prep, config, seed)
+    data, var = run_scenario(prep, config, seed, extra_faults=extra_faults)
     folder.mkdir(parents=True, exist_ok=True)
     path = folder / "scenario.yaml"
     path.write_text(yaml.safe_dump(data, sort_keys=False), encoding="utf-8")
     scn = load_scenario(path)
     t_wall = time.monotonic()
-    with Stack(path, folder, start_delay_s=start_delay_s, say=log.info) as st:
+    stack = Stack(path, folder, start_delay_s=start_delay_s, say=log.info, extra_args=extra_args)
+    with stack as st:
         startup_s = st.alive_at - (st.t0 - start_delay_s)
-        finished = st.wait_done(scn.run.max_time_s + start_delay_s + RUN_SLACK_S)
+        with during(st) if during is not None else contextlib.nullcontext():
+            finished = st.wait_done(scn.run.max_time_s + start_delay_s + RUN_SLACK_S)
         statuses = [s for _t, s in st.monitor.since(st.monitor.filter_history)]
         doc = st.results()
     rec_world = json.loads((folder / "trajectory.json").read_text(encoding="utf-8"))
