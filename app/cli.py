@@ -13,6 +13,30 @@ from safenav.errors import SafenavError
 def _experiment(args: argparse.Namespace) -> int:
     if args.scheduler and (args.name != "monte-carlo" or args.networked):
         raise SafenavError("--scheduler is for the in-process monte-carlo campaign only")
+    chaos_only = {"--schedule": args.schedule, "--kinds": args.kinds, "--events": args.events,
+                  "--replay": args.replay}  # fmt: skip
+    if args.name != "chaos" and (given := [k for k, v in chaos_only.items() if v is not None]):
+        raise SafenavError(f"{', '.join(given)}: for the chaos experiment only")
+    if args.name == "chaos":
+        from app.chaos import campaign
+
+        campaign.main(
+            args.scenario,
+            Path(args.out),
+            runs=args.runs,
+            configs=args.configs,
+            schedule=args.schedule,
+            kinds=args.kinds,
+            events=args.events,
+            start_delay_s=args.start_delay,
+            replay_run=args.replay,
+        )
+        return 0
+    if len(args.scenario) > 1:
+        raise SafenavError(f"{args.name} takes one scenario (got {len(args.scenario)})")
+    args.scenario = args.scenario[0] if args.scenario else None
+    if args.runs is None:
+        args.runs = 200
     if args.name == "beta-sweep":
         from sim.experiments import beta_sweep
 
@@ -78,14 +102,23 @@ def build_parser() -> argparse.ArgumentParser:
     sub = ap.add_subparsers(dest="command", required=True)
 
     ex = sub.add_parser("experiment", help="reproduce one of the paper's experiments")
-    ex.add_argument("name", choices=["beta-sweep", "robot", "monte-carlo"], help="which experiment")
-    ex.add_argument("scenario", nargs="?", default=None, help="scenario YAML or shipped name")
+    ex.add_argument(
+        "name", choices=["beta-sweep", "robot", "monte-carlo", "chaos"], help="which experiment"
+    )
+    ex.add_argument(
+        "scenario", nargs="*", default=[], help="scenario YAML or shipped name (chaos: several)"
+    )
     ex.add_argument("--out", default="out/experiment", help="output folder (results.json, PNGs)")
     ex.add_argument("--betas", type=float, nargs="+", default=None, help="override the β list")
     ex.add_argument(
         "--configs", nargs="+", default=None, help="filter configurations (robot, monte-carlo)"
     )
-    ex.add_argument("--runs", type=int, default=200, help="seeds per configuration (monte-carlo)")
+    ex.add_argument(
+        "--runs",
+        type=int,
+        default=None,
+        help="seeds per configuration (monte-carlo, default 200) or per scenario (chaos, 34)",
+    )
     ex.add_argument("--workers", type=int, default=2, help="worker processes (monte-carlo)")
     ex.add_argument(
         "--scheduler",
@@ -104,7 +137,36 @@ def build_parser() -> argparse.ArgumentParser:
         "--start-delay",
         type=float,
         default=10.0,
-        help="networked: the run starts this long after the processes are spawned, s",
+        help="networked, chaos: the run starts this long after the processes are spawned, s",
+    )
+    ex.add_argument(
+        "--schedule",
+        default=None,
+        metavar="FILE_OR_NAME",
+        help="chaos: this fixed fault schedule (YAML/JSON, or a shipped one's name) for every"
+        " run, instead of one drawn from each run's seed",
+    )
+    ex.add_argument(
+        "--kinds",
+        nargs="+",
+        default=None,
+        help="chaos: the fault kinds a drawn schedule may use (default all: pause restart"
+        " partition netem cpu_hog clock_step)",
+    )
+    ex.add_argument(
+        "--events",
+        type=int,
+        nargs=2,
+        default=None,
+        metavar=("MIN", "MAX"),
+        help="chaos: events per drawn schedule (default 2 4)",
+    )
+    ex.add_argument(
+        "--replay",
+        default=None,
+        metavar="RUN",
+        help="chaos: run a recorded run again exactly (its folder, or its id"
+        " SCENARIO/CONFIG/seedNNNN in --out)",
     )
     ex.set_defaults(func=_experiment)
 
