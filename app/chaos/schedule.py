@@ -91,7 +91,9 @@ class Event(BaseModel):
     @classmethod
     def __pydantic_init_subclass__(cls, **kwargs: Any) -> None:
         super().__pydantic_init_subclass__(**kwargs)
-        Event.KINDS[str(cls.model_fields["kind"].default)] = cls
+        kind = cls.model_fields["kind"].default
+        if isinstance(kind, str):  # a kind (the shared bases below have none)
+            Event.KINDS[kind] = cls
 
     @property
     def process(self) -> str | None:
@@ -145,31 +147,50 @@ def _pick(rng: Rng, options: tuple[str, ...] | list[str]) -> str:
     return str(options[int(rng.integers(len(options)))])
 
 
-def _target(v: str, allowed: tuple[str, ...] | dict[str, str], what: str) -> str:
-    if v not in allowed:
-        raise ValueError(f"{what} must be one of {', '.join(allowed)}")
-    return v
+class _Targeted(Event):
+    """An event on one service: ``target``, one of :attr:`TARGETS`."""
 
-
-class PauseEvent(Event):
-    """SIGSTOP ``target`` (any onboard or edge process), SIGCONT ``duration_s`` later."""
-
-    kind: Literal["pause"] = "pause"
+    #: The services the kind may act on, and what the target is called in a message.
+    TARGETS: ClassVar[tuple[str, ...]] = tuple(SERVICES)
+    ROLE: ClassVar[str] = "a target"
     target: str
-    duration_s: Annotated[float, Field(gt=0.0, le=PAUSE_MAX_S, allow_inf_nan=False)]
 
     @field_validator("target")
     @classmethod
     def _known(cls, v: str) -> str:
-        return _target(v, SERVICES, "a paused process")
+        if v not in cls.TARGETS:
+            raise ValueError(f"{cls.ROLE} must be one of {', '.join(cls.TARGETS)}")
+        return v
+
+    @classmethod
+    def draw_target(cls, rng: Rng) -> str:
+        return _pick(rng, cls.TARGETS)
+
+
+class _OnProcess(_Targeted):
+    """An event on the target's process (no other event acts on it meanwhile)."""
 
     @property
     def process(self) -> str:
         return self.target
 
+
+class _Lasting(Event):
+    """An event that lasts ``duration_s`` from ``t_s``."""
+
+    duration_s: Annotated[float, Field(gt=0.0, le=60.0, allow_inf_nan=False)]
+
     @property
     def end_s(self) -> float:
         return self.t_s + self.duration_s
+
+
+class PauseEvent(_OnProcess, _Lasting):
+    """SIGSTOP ``target`` (any onboard or edge process), SIGCONT ``duration_s`` later."""
+
+    ROLE = "a paused process"
+    kind: Literal["pause"] = "pause"
+    duration_s: Annotated[float, Field(gt=0.0, le=PAUSE_MAX_S, allow_inf_nan=False)]
 
     def run(self, act: Actions) -> dict[str, Any]:
         return {"paused_s": _r(act.pause(self.target, self.duration_s))}
@@ -180,24 +201,16 @@ class PauseEvent(Event):
     @classmethod
     def draw(cls, rng: Rng, horizon_s: float) -> PauseEvent:
         t = _t(rng, horizon_s)
-        return cls(t_s=t, target=_pick(rng, list(SERVICES)), duration_s=_r(rng.uniform(0.1, 2.0)))
+        return cls(t_s=t, target=cls.draw_target(rng), duration_s=_r(rng.uniform(0.1, 2.0)))
 
 
-class RestartEvent(Event):
+class RestartEvent(_OnProcess):
     """Kill edge service ``target`` (SIGKILL), start it again ``down_s`` later."""
 
+    TARGETS = tuple(EDGE)
+    ROLE = "a restarted service"
     kind: Literal["restart"] = "restart"
-    target: str
     down_s: Annotated[float, Field(ge=0.0, le=30.0, allow_inf_nan=False)] = 0.0
-
-    @field_validator("target")
-    @classmethod
-    def _edge(cls, v: str) -> str:
-        return _target(v, EDGE, "a restarted service")
-
-    @property
-    def process(self) -> str:
-        return self.target
 
     @property
     def end_s(self) -> float:
@@ -219,31 +232,30 @@ class RestartEvent(Event):
     @classmethod
     def draw(cls, rng: Rng, horizon_s: float) -> RestartEvent:
         t = _t(rng, horizon_s)
-        return cls(t_s=t, target=_pick(rng, list(EDGE)), down_s=_r(rng.uniform(0.0, 3.0)))
+        return cls(t_s=t, target=cls.draw_target(rng), down_s=_r(rng.uniform(0.0, 3.0)))
 
 
-class PartitionEvent(Event):
-    """``target``'s bus passes nothing on ``key_expr`` for ``duration_s``, then heals."""
+class _OnBus(_Targeted, _Lasting):
+    """An event on ``target``'s bus: the traffic on ``key_expr`` in ``direction``."""
 
-    kind: Literal["partition"] = "partition"
-    target: str
-    duration_s: Annotated[float, Field(gt=0.0, le=60.0, allow_inf_nan=False)]
     key_expr: str = "safenav/**"
     direction: Literal["in", "out", "both"] = "both"
-
-    @field_validator("target")
-    @classmethod
-    def _known(cls, v: str) -> str:
-        return _target(v, SERVICES, "a partitioned service")
 
     @field_validator("key_expr")
     @classmethod
     def _key(cls, v: str) -> str:
-        return _key_expr(v)
+        try:
+            validate_key_expr(v)
+        except ConfigError as exc:
+            raise ValueError(exc.problem) from None
+        return v
 
-    @property
-    def end_s(self) -> float:
-        return self.t_s + self.duration_s
+
+class PartitionEvent(_OnBus):
+    """``target``'s bus passes nothing on ``key_expr`` for ``duration_s``, then heals."""
+
+    ROLE = "a partitioned service"
+    kind: Literal["partition"] = "partition"
 
     def bus_rules(self) -> dict[str, list[dict[str, Any]]]:
         window = [self.t_s, self.end_s]
@@ -256,15 +268,7 @@ class PartitionEvent(Event):
     @classmethod
     def draw(cls, rng: Rng, horizon_s: float) -> PartitionEvent:
         t = _t(rng, horizon_s)
-        return cls(t_s=t, target=_pick(rng, list(SERVICES)), duration_s=_r(rng.uniform(0.5, 8.0)))
-
-
-def _key_expr(v: str) -> str:
-    try:
-        validate_key_expr(v)
-    except ConfigError as exc:
-        raise ValueError(exc.problem) from None
-    return v
+        return cls(t_s=t, target=cls.draw_target(rng), duration_s=_r(rng.uniform(0.5, 8.0)))
 
 
 def netem_links() -> list[tuple[str, str, Literal["in", "out"]]]:
@@ -282,38 +286,22 @@ def netem_links() -> list[tuple[str, str, Literal["in", "out"]]]:
     return out
 
 
-class NetemEvent(Event):
+class NetemEvent(_OnBus):
     """Delay (+ jitter, uniform) and loss on ``key_expr`` at ``target``'s bus, for
     ``duration_s`` (a FaultyBus rule with an ``active`` window)."""
 
+    ROLE = "a degraded service"
     kind: Literal["netem"] = "netem"
-    target: str
     key_expr: str
-    direction: Literal["in", "out", "both"] = "both"
     delay_s: Annotated[float, Field(ge=0.0, le=2.0, allow_inf_nan=False)] = 0.0
     jitter_s: Annotated[float, Field(ge=0.0, le=1.0, allow_inf_nan=False)] = 0.0
     drop_p: Annotated[float, Field(ge=0.0, le=1.0, allow_inf_nan=False)] = 0.0
-    duration_s: Annotated[float, Field(gt=0.0, le=60.0, allow_inf_nan=False)]
-
-    @field_validator("target")
-    @classmethod
-    def _known(cls, v: str) -> str:
-        return _target(v, SERVICES, "a degraded service")
-
-    @field_validator("key_expr")
-    @classmethod
-    def _key(cls, v: str) -> str:
-        return _key_expr(v)
 
     @model_validator(mode="after")
     def _does_something(self) -> Self:
         if self.delay_s == 0.0 and self.jitter_s == 0.0 and self.drop_p == 0.0:
             raise RuleError("delay_s", "a netem event needs delay_s, jitter_s or drop_p > 0", 0.0)
         return self
-
-    @property
-    def end_s(self) -> float:
-        return self.t_s + self.duration_s
 
     def bus_rules(self) -> dict[str, list[dict[str, Any]]]:
         rule = {
@@ -347,17 +335,12 @@ class NetemEvent(Event):
         )
 
 
-class CpuHogEvent(Event):
+class CpuHogEvent(_Lasting):
     """A process spinning on one core for ``duration_s`` beside the stack (``core``: an
     index into the cores the campaign may use, taken modulo their number)."""
 
     kind: Literal["cpu_hog"] = "cpu_hog"
     core: Annotated[int, Field(ge=0, le=1023)] = 0
-    duration_s: Annotated[float, Field(gt=0.0, le=60.0, allow_inf_nan=False)]
-
-    @property
-    def end_s(self) -> float:
-        return self.t_s + self.duration_s
 
     def run(self, act: Actions) -> dict[str, Any]:
         return act.hog(self.core, self.duration_s)
@@ -371,12 +354,14 @@ class CpuHogEvent(Event):
         return cls(t_s=t, core=int(rng.integers(2)), duration_s=_r(rng.uniform(1.0, 10.0)))
 
 
-class ClockStepEvent(Event):
+class ClockStepEvent(_OnProcess):
     """Restart the EDF server with its wall clock offset by ``offset_s`` (< 0: stepped
     back), through :data:`OFFSET_ENV` in its environment (kept for later restarts)."""
 
+    TARGETS = ("edf_server",)
+    ROLE = "the clock-stepped service"
     kind: Literal["clock_step"] = "clock_step"
-    target: Literal["edf_server"] = "edf_server"
+    target: str = "edf_server"
     offset_s: Annotated[float, Field(ge=-86400.0, le=86400.0, allow_inf_nan=False)]
 
     @field_validator("offset_s")
@@ -385,10 +370,6 @@ class ClockStepEvent(Event):
         if v == 0.0:
             raise ValueError("a clock step needs offset_s != 0")
         return v
-
-    @property
-    def process(self) -> str:
-        return self.target
 
     @property
     def busy_until_s(self) -> float:
