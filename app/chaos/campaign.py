@@ -34,12 +34,14 @@ the original.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import logging
 import math
+import signal
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import Any, TextIO
 
@@ -53,6 +55,7 @@ from app.chaos.schedule import KINDS, DrawSpace, Schedule, draw, load_schedule
 from app.stack import SERVICES
 from safenav.errors import ConfigError, SafenavError
 from safenav.io import atomic_write_json
+from safenav.procs import interrupt_on_sigterm
 from safenav.runtime.config import model_from_dict
 from sim.experiments import monte_carlo
 from sim.experiments.robot import CONFIGS
@@ -495,25 +498,40 @@ def main(
     start_delay_s: float = networked.START_DELAY_S,
     replay_run: str | None = None,
 ) -> dict[str, Any]:
-    """``safenav experiment chaos``: default the three certified scenarios."""
+    """``safenav experiment chaos``: default the three certified scenarios. A SIGTERM
+    stops the run under way as Ctrl-C does (its processes stopped, what it paused
+    continued); the campaign resumes where it stopped."""
     if replay_run is not None:
         if scenarios or runs is not None or schedule is not None:
             raise ConfigError(
                 "takes no scenario, --runs or --schedule: the run's own are used",
                 field="--replay",
             )
-        return replay(replay_run, out, start_delay_s=start_delay_s)
+        with _sigterm_interrupts():
+            return replay(replay_run, out, start_delay_s=start_delay_s)
     paths = [scenario_path(s) for s in (scenarios or DEFAULT_SCENARIOS)]
     ev = tuple(events) if events is not None else DEFAULT_EVENTS
     if len(ev) != 2:
         raise ConfigError("needs MIN MAX", field="--events", value=list(ev))
-    return campaign(
-        paths,
-        out,
-        runs=DEFAULT_RUNS if runs is None else runs,
-        configs=configs,
-        schedule=schedule,
-        kinds=kinds,
-        events=(int(ev[0]), int(ev[1])),
-        start_delay_s=start_delay_s,
-    )
+    with _sigterm_interrupts():
+        return campaign(
+            paths,
+            out,
+            runs=DEFAULT_RUNS if runs is None else runs,
+            configs=configs,
+            schedule=schedule,
+            kinds=kinds,
+            events=(int(ev[0]), int(ev[1])),
+            start_delay_s=start_delay_s,
+        )
+
+
+@contextlib.contextmanager
+def _sigterm_interrupts() -> Iterator[None]:
+    """SIGTERM raises KeyboardInterrupt meanwhile (the previous handler is put back)."""
+    before = signal.getsignal(signal.SIGTERM)
+    interrupt_on_sigterm()
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, before)

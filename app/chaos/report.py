@@ -180,8 +180,8 @@ def figure(records: Sequence[dict[str, Any]], path: Path, *, watchdog_s: float) 
     )
     for r in records:
         for e in r.get("events") or ():
-            if not e.get("fired") or e.get("max_cmd_gap_s") is None:
-                continue
+            if not e.get("fired") or not e.get("max_cmd_gap_s"):
+                continue  # no two commands overlap its window (e.g. the run had ended)
             x = cols.index(e["kind"]) + rng.uniform(-0.25, 0.25)
             bad = violated(r) and not excused(r)
             ax2.plot(x, e["max_cmd_gap_s"], "o", ms=4, alpha=0.7,
