@@ -52,12 +52,12 @@ def _experiment(args: argparse.Namespace) -> int:
 
 
 def _up(args: argparse.Namespace) -> int:
-    from app.up import up
+    from app.up import exit_code, up
 
     doc = up(
         args.scenario, Path(args.out), secure=args.secure, record=args.record, robots=args.robots
     )
-    return 0 if doc["outcome"] != "violated" else 1
+    return exit_code(doc)
 
 
 def _localization(args: argparse.Namespace) -> int:

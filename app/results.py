@@ -21,11 +21,23 @@ from sim.world import World, build_world, true_distance_at, zones_of
 log = logging.getLogger(__name__)
 
 
+#: The outcome of a run whose world had not finished when the stack stopped: on Ctrl-C
+#: (``interrupted``) or at the launcher's own time limit.
+UNFINISHED = ("interrupted", "stuck")
+
+
 def results(
-    scn: Scenario, path: Path, out: Path, mon: Monitor, codes: dict[str, int]
+    scn: Scenario,
+    path: Path,
+    out: Path,
+    mon: Monitor,
+    codes: dict[str, int],
+    *,
+    unfinished: str = "stuck",
 ) -> dict[str, Any]:
-    """The run's results from the world's record (truth: map ∪ zones active at t)."""
-    doc, rec, world = robot_results(scn, out / "trajectory.json", mon, out)
+    """The run's results from the world's record (truth: map ∪ zones active at t);
+    ``unfinished`` is the outcome if the world had not finished."""
+    doc, rec, world = robot_results(scn, out / "trajectory.json", mon, out, unfinished=unfinished)
     doc = {"scenario": str(path), **doc, "exit_codes": codes}
     plans = [np.asarray(m.poses, dtype=float) for _t, m in mon.path_history]
     unique = [p for i, p in enumerate(plans) if i == 0 or not np.array_equal(p, plans[i - 1])]
@@ -46,9 +58,18 @@ def _arrays(
 
 
 def robot_results(
-    scn: Scenario, rec_path: Path, mon: Monitor, out: Path, world: World | None = None
+    scn: Scenario,
+    rec_path: Path,
+    mon: Monitor,
+    out: Path,
+    world: World | None = None,
+    *,
+    unfinished: str = "stuck",
 ) -> tuple[dict[str, Any], dict[str, Any], World]:
-    """One robot's results from its world's record: ``(summary, record, world)``."""
+    """One robot's results from its world's record: ``(summary, record, world)``. A world
+    that had not finished gives ``unfinished`` (``violated`` wins: a true h < 0 was seen)."""
+    if unfinished not in UNFINISHED:
+        raise ValueError(f"unfinished must be one of {UNFINISHED} (got {unfinished!r})")
     if not rec_path.is_file():
         raise SafenavError(f"the world wrote no trajectory ({rec_path}); see {out / 'logs'}")
     rec = json.loads(rec_path.read_text())
@@ -61,7 +82,7 @@ def robot_results(
         else np.array([math.nan])
     )
     violated = bool(np.nanmin(h) < 0)
-    outcome = rec.get("outcome") or ("violated" if violated else "stuck")
+    outcome = rec.get("outcome") or ("violated" if violated else unfinished)
     f = mon.filter
     doc: dict[str, Any] = {
         "outcome": outcome,
@@ -85,6 +106,8 @@ def fleet_results(
     tasks: Sequence[RobotSpec],
     monitors: Mapping[str, Monitor],
     codes: dict[str, int],
+    *,
+    unfinished: str = "stuck",
 ) -> dict[str, Any]:
     """A fleet's results: one record per robot (``robots``), the fleet's totals, the closest
     approach of any two robots (they do not see each other), one figure of every robot."""
@@ -93,7 +116,9 @@ def fleet_results(
     trajs: dict[str, dict[str, Any]] = {}
     for task in tasks:
         rec_path = out / "robots" / task.name / "trajectory.json"
-        doc, rec, _ = robot_results(scn, rec_path, monitors[task.name], out, world)
+        doc, rec, _ = robot_results(
+            scn, rec_path, monitors[task.name], out, world, unfinished=unfinished
+        )
         trajs[task.name] = rec
         robots.append(
             {
@@ -126,11 +151,16 @@ def fleet_results(
             "time_s": max(r["time_s"] for r in robots),
             "closest_approach": approach,
         },
-        # the fleet's outcome: violated if any robot was, reached if all were, else stuck
+        # the fleet's outcome: violated if any robot was, reached if all were, interrupted
+        # if the run was, else stuck
         "outcome": (
             "violated"
             if "violated" in outcomes
-            else ("reached" if all(o == "reached" for o in outcomes) else "stuck")
+            else (
+                "reached"
+                if all(o == "reached" for o in outcomes)
+                else ("interrupted" if "interrupted" in outcomes else "stuck")
+            )
         ),
         "min_true_h_m": min(r["min_true_h_m"] for r in robots),
         "true_violation": any(r["true_violation"] for r in robots),

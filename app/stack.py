@@ -50,6 +50,7 @@ from typing import Any
 
 import yaml
 
+from app import preflight
 from app.monitor import Monitor
 from app.results import fleet_results, results
 from safenav.bus import Closeable, FaultSpec, ZenohBus, ZenohBusConfig
@@ -158,6 +159,7 @@ class Stack:
         self.scn = load_scenario(self.path)  # fails before anything runs
         #: The robots the stack drives (one, the scenario's ``robots:`` or ``robots`` placed).
         self.tasks = fleet(self.scn, robots, robot=robot)
+        preflight.check(self.scn, self.tasks)  # files and tasks, before anything runs
         self.is_fleet = robots is not None or bool(self.scn.robots)
         self.procs: dict[str, Proc] = {n: Proc(n, n) for n in EDGE}
         for task in self.tasks:
@@ -558,12 +560,19 @@ def read_record(path: Path, out: Path) -> dict[str, Any]:
     return doc
 
 
-def write_results(stack: Stack, codes: dict[str, int]) -> dict[str, Any]:
-    """The run's results document (one robot, or the fleet's), written to results.json."""
+def write_results(
+    stack: Stack, codes: dict[str, int], *, interrupted: bool = False
+) -> dict[str, Any]:
+    """The run's results document (one robot, or the fleet's), written to results.json;
+    with ``interrupted`` a world that had not finished gives the outcome ``interrupted``."""
+    unfinished = "interrupted" if interrupted else "stuck"
     if stack.is_fleet:
-        doc = fleet_results(stack.scn, stack.out, stack.tasks, stack.monitors, codes)
+        doc = fleet_results(
+            stack.scn, stack.out, stack.tasks, stack.monitors, codes, unfinished=unfinished
+        )
     else:
-        doc = results(stack.scn, stack.path, stack.out, stack.monitor, codes)
+        doc = results(stack.scn, stack.path, stack.out, stack.monitor, codes, unfinished=unfinished)
+    doc["interrupted"] = interrupted
     atomic_write_json(stack.out / "results.json", doc)
     return doc
 

@@ -13,6 +13,20 @@ from app.stack import Stack, write_results
 
 log = logging.getLogger(__name__)
 
+#: ``safenav up``'s exit status by outcome (README § exit codes); 2 is a bad scenario, file
+#: or option, or a start-up that failed (nothing ran, or not to the end).
+EXIT_CODES = {"reached": 0, "violated": 1, "stuck": 3, "deadlock": 3, "interrupted": 130}
+
+
+def exit_code(doc: dict[str, Any]) -> int:
+    """The exit status of a run's results: a true-state violation is 1 whatever the outcome
+    word (an interrupted run that violated is still 130: the user stopped it)."""
+    if doc.get("interrupted"):
+        return EXIT_CODES["interrupted"]
+    if doc.get("true_violation"):
+        return EXIT_CODES["violated"]
+    return EXIT_CODES.get(str(doc["outcome"]), 3)
+
 
 def up(
     scenario: str | None,
@@ -58,16 +72,18 @@ def up(
                 head = f"{name}: " if stack.is_fleet else ""
                 print("  " + head + status_line(m, stack.elapsed_s()), flush=True)
 
+    interrupted = False
     with stack:
         try:
             if not stack.wait_done(on_tick=tick):
                 say("time limit reached; stopping")
         except KeyboardInterrupt:
-            say("interrupted; stopping the stack")
+            interrupted = True
+            say("interrupted; stopping the stack (results as far as the run went)")
         stack.stop_world()
         codes = stack.stop()
     say("stopped: " + ", ".join(f"{k} {v}" for k, v in codes.items()))
-    doc = write_results(stack, codes)
+    doc = write_results(stack, codes, interrupted=interrupted)
     if stack.is_fleet:
         for r in doc["robots"]:
             say(f"  {r['robot']}: {r['outcome']}, min true h {r['min_true_h_m']:.3f} m,"

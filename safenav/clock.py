@@ -21,6 +21,11 @@ Thread-safety and execution model:
 
 Periodic timers fire at ``t0 + k·period_s`` (no drift); a WallClock that
 falls behind skips the missed ticks instead of bursting.
+
+Only log times and ROS stamps read the wall clock (:func:`wall_time_ns`); nothing
+that orders or ages data does. ``$SAFENAV_WALL_CLOCK_OFFSET_S`` (seconds, may be
+negative) shifts this process's wall clock: what a clock step looks like to it
+(the chaos campaign's ``clock_step``).
 """
 
 from __future__ import annotations
@@ -29,6 +34,7 @@ import heapq
 import itertools
 import logging
 import math
+import os
 import threading
 import time
 from collections.abc import Callable
@@ -37,6 +43,30 @@ from typing import Protocol, runtime_checkable
 from safenav.errors import ConfigError
 
 log = logging.getLogger(__name__)
+
+#: Environment variable: seconds added to this process's wall clock (a clock step).
+WALL_CLOCK_OFFSET_ENV = "SAFENAV_WALL_CLOCK_OFFSET_S"
+
+
+def _wall_offset_ns() -> int:
+    raw = os.environ.get(WALL_CLOCK_OFFSET_ENV, "").strip()
+    if not raw:
+        return 0
+    try:
+        value = float(raw)
+    except ValueError:
+        raise ConfigError(
+            "must be a number of seconds", field=WALL_CLOCK_OFFSET_ENV, value=raw
+        ) from None
+    if not math.isfinite(value):
+        raise ConfigError("must be finite", field=WALL_CLOCK_OFFSET_ENV, value=raw)
+    return round(value * 1e9)
+
+
+def wall_time_ns() -> int:
+    """This process's wall clock, ns since the Unix epoch (log times, ROS stamps):
+    ``time.time_ns()`` plus ``$SAFENAV_WALL_CLOCK_OFFSET_S``."""
+    return time.time_ns() + _wall_offset_ns()
 
 
 class TimerHandle:

@@ -31,7 +31,7 @@ from typing import Any
 import numpy as np
 import shapely
 import yaml
-from PIL import Image
+from PIL import Image, UnidentifiedImageError
 
 from safenav.errors import MapError
 from safenav.io import atomic_write_bytes
@@ -188,6 +188,8 @@ def _read_image(img_path: Path, yaml_path: Path) -> tuple[np.ndarray, float]:
         raise _err(
             yaml_path, "image", f"cannot read image file: {exc.strerror or exc}", str(img_path)
         ) from exc
+    if not data:
+        raise _err(yaml_path, "image", "empty file", str(img_path))
     if data[:2] in (b"P5", b"P2"):
         try:
             return _parse_pgm(data)
@@ -198,7 +200,12 @@ def _read_image(img_path: Path, yaml_path: Path) -> tuple[np.ndarray, float]:
             gray = im.convert("L")
             arr = np.asarray(gray, dtype=np.uint8)
     except Exception as exc:  # Pillow raises many types for bad files
-        raise _err(yaml_path, "image", f"unreadable image: {exc}", str(img_path)) from exc
+        what = (  # Pillow's own words name its in-memory buffer, not the file
+            f"not a PGM or an image format Pillow reads (first bytes {data[:8]!r})"
+            if isinstance(exc, UnidentifiedImageError)
+            else f"unreadable image: {type(exc).__name__}: {exc}"
+        )
+        raise _err(yaml_path, "image", what, str(img_path)) from exc
     return arr, 255.0
 
 

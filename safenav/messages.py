@@ -334,16 +334,23 @@ def field_checksum(data: bytes) -> str:
     return hashlib.sha256(data).hexdigest()
 
 
+#: Who minted a field: one run of one producer (:func:`safenav.versions.new_origin`).
+Origin = Annotated[str, Strict(), Field(max_length=64, pattern=r"^[A-Za-z0-9_.:/-]*$")]
+
+
 class FieldMsg(Message):
     """A versioned distance field: ``data`` is ``DistanceField.to_bytes()``.
 
-    ``checksum`` must equal :func:`field_checksum` of ``data`` (checked on
-    construction and on decode). Build one with :meth:`from_data`.
+    ``version`` orders the fields of one ``origin`` (the producer's run; the
+    receiver's rule is :class:`safenav.versions.VersionGate`). ``checksum`` must
+    equal :func:`field_checksum` of ``data`` (checked on construction and on
+    decode). Build one with :meth:`from_data`.
     """
 
     TAG: ClassVar[str] = "field"
     MAX_BYTES: ClassVar[int] = MAX_GRID_BYTES + 4096
     version: NonNegInt
+    origin: Origin = ""
     checksum: Annotated[str, Strict(), Field(pattern=r"^[0-9a-f]{64}$")]
     data: Annotated[bytes, Strict(), Field(min_length=1, max_length=MAX_GRID_BYTES)]
 
@@ -355,10 +362,17 @@ class FieldMsg(Message):
         return self
 
     @classmethod
-    def from_data(cls, version: int, data: bytes, *, seq: int = 0, stamp_s: float = 0.0) -> Self:
+    def from_data(
+        cls, version: int, data: bytes, *, origin: str = "", seq: int = 0, stamp_s: float = 0.0
+    ) -> Self:
         """Wrap serialized field bytes, computing the checksum."""
         return cls(
-            version=version, checksum=field_checksum(data), data=data, seq=seq, stamp_s=stamp_s
+            version=version,
+            origin=origin,
+            checksum=field_checksum(data),
+            data=data,
+            seq=seq,
+            stamp_s=stamp_s,
         )
 
 
@@ -382,6 +396,7 @@ class FieldDeltaMsg(Message):
     TAG: ClassVar[str] = "field_delta"
     MAX_BYTES: ClassVar[int] = MAX_DELTA_BYTES + 4096
     version: NonNegInt
+    origin: Origin = ""
     base_version: NonNegInt
     base_checksum: Annotated[str, Strict(), Field(pattern=r"^[0-9a-f]{64}$")]
     checksum: Annotated[str, Strict(), Field(pattern=r"^[0-9a-f]{64}$")]
@@ -405,12 +420,14 @@ class FieldDeltaMsg(Message):
         base_checksum: str,
         data: bytes,
         *,
+        origin: str = "",
         seq: int = 0,
         stamp_s: float = 0.0,
     ) -> Self:
         """Wrap a zone delta on a base, computing the checksum."""
         return cls(
             version=version,
+            origin=origin,
             base_version=base_version,
             base_checksum=base_checksum,
             checksum=delta_checksum(base_checksum, data),

@@ -36,6 +36,8 @@ The node's config (``python -m robot.safety_filter --config FILE``) adds::
                               # Hz (null: rate_hz)
     field_query_period_s: 0.5 # while no field: ask the EDF queryable this often
     field_query_timeout_s: 0.5
+    field_origin_timeout_s: 3 # take another producer's field, even of a lower version,
+                              # once the one held has been silent this long, s
     check_stamps: false       # also age inputs by their sender stamp (shared clock only)
     plant:                    # the base's dynamics, as the scenario's plant section
       model: first_order_lag
@@ -209,6 +211,7 @@ class SafetyFilterConfig(FilterConfig):
     refilter_max_hz: PosFloat | None = None
     field_query_period_s: PosFloat = 0.5
     field_query_timeout_s: PosFloat = 0.5
+    field_origin_timeout_s: PosFloat = 3.0
     check_stamps: bool = False
     plant: PlantSpec = SINGLE_INTEGRATOR
 

@@ -35,11 +35,16 @@ is replaced by u = 0, mode ``invalid``. Nothing unfiltered is ever sent.
 Fields are swapped in whole or not at all: decode (checksum of the message),
 :meth:`DistanceField.from_bytes` (its own checksum), then one swap of the
 field and the solver's margin for it. A field that fails any step is counted
-in ``rejected`` and the old one kept; a version older than the current one
-is counted in ``old`` and ignored; the current version again (a latched
-re-send) is ignored. Messages that fail decode are counted in ``rejected``;
-an older or equal ``seq`` than the last accepted is counted in ``old`` and
-ignored (see :class:`safenav.runtime.intake.Inbox`).
+in ``rejected`` and the old one kept. Which field is newer is the rule of
+:class:`safenav.versions.VersionGate`: within one producer run (``origin``) a
+higher version; another origin's field when its version is higher, or when
+the held origin has been silent for ``field_origin_timeout_s`` (its server is
+gone: a restart on another host or after a reboot may start lower; counted in
+``origin_changes``). An older version of the held origin is counted in ``old``
+and ignored; the current version again (a latched re-send) is ignored.
+Messages that fail decode are counted in ``rejected``; an older or equal
+``seq`` than the last accepted is counted in ``old`` and ignored (see
+:class:`safenav.runtime.intake.Inbox`).
 
 On a WallClock, field decoding and the blocking field query run on a worker
 thread (:class:`safenav.runtime.intake.Offloader`); on a SimClock everything is inline
@@ -51,6 +56,7 @@ from __future__ import annotations
 import logging
 import math
 from collections import Counter
+from collections.abc import Callable
 from dataclasses import dataclass
 
 from robot.safety_filter.build import build_filter
@@ -75,6 +81,7 @@ from safenav.ratelog import RateLimitedLog
 from safenav.runtime.intake import Inbox, Intake, Offloader
 from safenav.runtime.node import NodeBase
 from safenav.topics import DEFAULT_ROBOT
+from safenav.versions import VersionGate
 
 log = logging.getLogger(__name__)
 
@@ -86,6 +93,7 @@ COUNT_NAMES = (
     "stops",
     "rejected",
     "old",
+    "origin_changes",
     "field_swaps",
     "delta_swaps",
     "delta_no_base",
@@ -105,6 +113,8 @@ class _Decoded:
     error: str | None
     #: Checksum of the field's base (what a zone delta must name to apply on it).
     base_checksum: str | None = None
+    #: Not built: the version gate refused it when the decode was submitted.
+    skipped: bool = False
 
 
 class SafetyFilterNode(NodeBase):
@@ -146,7 +156,9 @@ class SafetyFilterNode(NodeBase):
         self._ratelog = RateLimitedLog(log)
         #: The last whole field swapped in (deltas since are in :attr:`field_version`).
         self.field_msg: FieldMsg | None = None
-        self.field_version: int | None = None
+        #: Which field is newer: versions within an origin, another origin's field once
+        #: the held one's producer fell silent (safenav.versions).
+        self.versions = VersionGate(config.field_origin_timeout_s)
         self.field_rx_s = -math.inf
         self._base_checksum: str | None = None
         self._pending_delta: bytes | None = None
@@ -335,48 +347,74 @@ class SafetyFilterNode(NodeBase):
             return
         self.intake.offer(self.velocity, msg, self.clock.now())
 
+    @property
+    def field_version(self) -> int | None:
+        """Version of the field in use (None before the first)."""
+        return self.versions.version
+
+    def _wanted(self) -> Callable[[str, int], bool]:
+        """Whether a field ``(origin, version)`` would be taken now (for the decode worker:
+        a re-send or an older field is not built; the swap decides again)."""
+        gate, now = self.versions, self.clock.now()
+        return lambda origin, version: gate.accepts(origin, version, now)
+
     def _on_field(self, _key: str, payload: bytes) -> None:
         if self._closed:
             return
-        current = self.field_version
+        wanted = self._wanted()
 
         def work() -> _Decoded:
-            return _decode_field(payload, current)
+            return _decode_field(payload, wanted)
 
-        self._offload.submit(work, self._swap)
+        self._offload.submit(work, lambda dec: self._swap(dec, payload))
 
     def _on_delta(self, _key: str, payload: bytes) -> None:
         if self._closed:
             return
-        current, base, base_checksum = self.field_version, self.core.field, self._base_checksum
+        wanted, base, base_checksum = self._wanted(), self.core.field, self._base_checksum
 
         def work() -> _Decoded:
-            return _decode_delta(payload, current, base, base_checksum)
+            return _decode_delta(payload, wanted, base, base_checksum)
 
-        self._offload.submit(work, lambda dec: self._swap(dec, payload))
+        self._offload.submit(work, lambda dec: self._swap(dec, payload, delta=True))
 
-    def _swap(self, dec: _Decoded, delta_payload: bytes | None = None) -> None:
+    def _swap(self, dec: _Decoded, payload: bytes, *, delta: bool = False) -> None:
         """Swap in a decoded field or zone delta whole, or reject / ignore it."""
         if self._closed:
             return
-        kind = "field" if delta_payload is None else "delta"
+        kind = "delta" if delta else "field"
         if dec.error is not None:
             self._reject(kind, dec.error)
             return
         msg = dec.msg
         assert msg is not None
-        current = self.field_version
-        if current is not None and msg.version <= current:
-            if msg.version < current:
+        now = self.clock.now()
+        gate, current = self.versions, self.versions.version
+        gate.heard(msg.origin, now)
+        if not gate.accepts(msg.origin, msg.version, now):
+            if current is not None and msg.version < current:
                 self.counts["old"] += 1
                 log.info("ignored %s v%d (have v%d)", kind, msg.version, current)
             return
+        if dec.skipped:  # refused when submitted, taken now (its origin's rival fell silent)
+            (self._on_delta if delta else self._on_field)(self.topics.field, payload)
+            return
+        if current is not None and msg.version <= current:
+            self.counts["origin_changes"] += 1
+            log.warning(
+                "field source changed: origin %s silent for %.1f s; taking %s v%d of origin %s",
+                gate.origin,
+                gate.origin_timeout_s,
+                kind,
+                msg.version,
+                msg.origin,
+            )
         field = dec.field
-        if field is None or (kind == "delta" and dec.base_checksum != self._base_checksum):
+        if field is None or (delta and dec.base_checksum != self._base_checksum):
             # A delta on a base this node does not hold (yet): keep the field in use,
             # apply the delta once its base arrives, ask for the whole field now.
-            assert delta_payload is not None
-            self._pending_delta = delta_payload
+            assert delta
+            self._pending_delta = payload
             self.counts["delta_no_base"] += 1
             self._ratelog.warning(
                 "delta_no_base", "zone delta v%d on a base this node lacks: asking", msg.version
@@ -389,8 +427,8 @@ class SafetyFilterNode(NodeBase):
         except Exception as exc:  # a field with an unusable margin
             self._reject(kind, f"unusable margin {field.margin!r}: {exc}")
             return
-        self.field_version = msg.version
-        self.field_rx_s = self.clock.now()
+        gate.took(msg.origin, msg.version, now)
+        self.field_rx_s = now
         if isinstance(msg, FieldMsg):
             self.field_msg = msg
             self._base_checksum = dec.base_checksum
@@ -436,14 +474,14 @@ class SafetyFilterNode(NodeBase):
             self._on_field(self.topics.field_query, payload)
 
 
-def _decode_field(payload: bytes, current_version: int | None) -> _Decoded:
-    """Decode and verify a FieldMsg and its field; never raises."""
+def _decode_field(payload: bytes, wanted: Callable[[str, int], bool]) -> _Decoded:
+    """Decode and verify a FieldMsg and its field (if ``wanted``); never raises."""
     try:
         msg = decode(payload, FieldMsg)
     except MessageError as exc:
         return _Decoded(None, None, str(exc))
-    if current_version is not None and msg.version <= current_version:
-        return _Decoded(msg, None, None)  # old or a re-send: no need to build it
+    if not wanted(msg.origin, msg.version):
+        return _Decoded(msg, None, None, skipped=True)  # old or a re-send: not built
     try:
         field = DistanceField.from_bytes(msg.data)
         base_checksum = field.base_field.checksum
@@ -456,19 +494,19 @@ def _decode_field(payload: bytes, current_version: int | None) -> _Decoded:
 
 def _decode_delta(
     payload: bytes,
-    current_version: int | None,
+    wanted: Callable[[str, int], bool],
     field: DistanceField | None,
     base_checksum: str | None,
 ) -> _Decoded:
-    """Decode a FieldDeltaMsg and apply it on the base of ``field`` (whose base has
-    ``base_checksum``); ``field`` None in the result when the delta names another
-    base. Never raises."""
+    """Decode a FieldDeltaMsg and apply it (if ``wanted``) on the base of ``field`` (whose
+    base has ``base_checksum``); ``field`` None in the result when the delta names
+    another base. Never raises."""
     try:
         msg = decode(payload, FieldDeltaMsg)
     except MessageError as exc:
         return _Decoded(None, None, str(exc))
-    if current_version is not None and msg.version <= current_version:
-        return _Decoded(msg, None, None)
+    if not wanted(msg.origin, msg.version):
+        return _Decoded(msg, None, None, skipped=True)
     if field is None or msg.base_checksum != base_checksum:
         return _Decoded(msg, None, None, msg.base_checksum)
     try:

@@ -52,13 +52,14 @@ from __future__ import annotations
 
 import logging
 import math
-import time
 from collections import Counter
 from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
+from safenav import versions
 from safenav.bus import Bus
+from safenav.clock import wall_time_ns
 from safenav.errors import MessageError
 from safenav.field import DistanceField
 from safenav.messages import (
@@ -146,6 +147,9 @@ class Ros2AdapterNode(NodeBase):
         self.ref_wz = 0.0
         self.ref_rx_s = -math.inf
         self.field_payload: bytes | None = None
+        #: This run's name on the fields it makes from /map, and their next version.
+        self.field_origin = versions.new_origin()
+        self._field_version = versions.first_version(self.clock.now())
         self.filter_mode: FilterMode | None = None
         self._seq: Counter[str] = Counter()
         self._cmd_pub: Any = None
@@ -280,8 +284,12 @@ class Ros2AdapterNode(NodeBase):
         field = DistanceField.from_occupancy(
             convert.occupancy_grid(m), resolution=m.resolution_m, origin=(m.origin[0], m.origin[1])
         )
+        self._field_version += 1
         fmsg = FieldMsg.from_data(
-            time.time_ns() // 1_000_000, field.to_bytes(), stamp_s=self.clock.now()
+            self._field_version,
+            field.to_bytes(),
+            origin=self.field_origin,
+            stamp_s=self.clock.now(),
         )
         payload = encode(fmsg)
         self.field_payload = payload
@@ -330,7 +338,7 @@ class Ros2AdapterNode(NodeBase):
                 vy,
                 wz,
                 stamped=c.cmd_out_stamped,
-                ts_ns=time.time_ns(),
+                ts_ns=wall_time_ns(),
                 frame=c.cmd_out_frame,
                 distro=c.distro,
             )
@@ -348,5 +356,5 @@ class Ros2AdapterNode(NodeBase):
             return
         name = f"safenav/{self.topics.robot}/safety_filter"
         self._diag_pub.publish(
-            convert.diagnostics(st, ts_ns=time.time_ns(), name=name, distro=self.config.distro)
+            convert.diagnostics(st, ts_ns=wall_time_ns(), name=name, distro=self.config.distro)
         )

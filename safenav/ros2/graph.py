@@ -20,7 +20,6 @@ from __future__ import annotations
 import json
 import logging
 import threading
-import time
 from collections import Counter
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -29,6 +28,7 @@ from typing import Any
 import zenoh
 import zenoh.ext
 
+from safenav.clock import wall_time_ns
 from safenav.errors import ConfigError
 from safenav.ros2 import wire
 
@@ -90,7 +90,7 @@ class RosPublisher:
             log.warning("cannot serialize %s on %s: %s", self.ros_type, self.topic, exc)
             return
         self.seq += 1
-        att = wire.Attachment(self.seq, time.time_ns(), self.gid).encode()
+        att = wire.Attachment(self.seq, wall_time_ns(), self.gid).encode()
         try:
             self.pub.put(payload, attachment=att)
             self.graph.counts[f"sent:{self.topic}"] += 1

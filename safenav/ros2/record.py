@@ -35,7 +35,6 @@ import logging
 import math
 import sys
 import threading
-import time
 from collections import Counter
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -45,6 +44,7 @@ import numpy as np
 from mcap.writer import CompressionType, Writer
 
 from safenav.bus import Bus
+from safenav.clock import wall_time_ns
 from safenav.errors import MessageError
 from safenav.messages import (
     FieldDeltaMsg,
@@ -239,7 +239,7 @@ class McapRecorder:
         if isinstance(msg, FieldMsg | FieldDeltaMsg):
             self.counts["skipped:field"] += 1
             return 0
-        now = time.time_ns() if log_time_ns is None else log_time_ns
+        now = wall_time_ns() if log_time_ns is None else log_time_ns
         out = to_ros(msg, self.distro)
         with self._lock:
             if self._closed:

@@ -18,7 +18,6 @@ from __future__ import annotations
 import argparse
 import sys
 import threading
-import time
 from collections.abc import Callable, Sequence
 from typing import Any
 
@@ -72,8 +71,6 @@ def _make(
         config = type(config).from_dict({**config.model_dump(), **overrides}, source="command line")
     t0 = parse_float(args.t0, "--t0")
     static_map = load_static_map(config.map)  # map errors before the bus opens
-    # Versions of a restarted server must exceed its predecessor's: start at epoch ms.
-    first_version = time.time_ns() // 1_000_000
 
     def make(bus: Bus) -> EdfServerNode:
         return EdfServerNode(
@@ -81,7 +78,6 @@ def _make(
             config,
             robot=opts.robot,
             t0_s=t0,
-            first_version=first_version,
             static_map=static_map,
         )
 

@@ -75,8 +75,11 @@ class FieldUpdate:
         zone_ids: tuple[str, ...],
         delta: FieldDeltaMsg | None,
         stamp_s: float,
+        *,
+        origin: str = "",
     ) -> None:
         self.version = version
+        self.origin = origin
         self.field = field
         self.zone_ids = zone_ids
         #: The zone parts on the map field (None for the first, map-only field).
@@ -90,7 +93,7 @@ class FieldUpdate:
         if self._msg is None:
             data = self.field.to_bytes()
             self._msg = FieldMsg.from_data(
-                self.version, data, seq=self.version, stamp_s=self.stamp_s
+                self.version, data, origin=self.origin, seq=self.version, stamp_s=self.stamp_s
             )
         return self._msg
 
@@ -99,7 +102,8 @@ class EdfCore:
     """Keeps the map field and the current zone set; builds versioned fields.
 
     ``first_version`` is the version of the map-only field made at construction;
-    each later change adds 1. A change builds the part of each new zone
+    each later change adds 1. ``origin`` names this server's run on every field
+    (:mod:`safenav.versions`). A change builds the part of each new zone
     (:meth:`DistanceField.zone_part`: only the cells the zone can affect; the
     parts of zones still active are kept) and the field map ∪ parts, with its
     zone delta on the map field (``base_version`` = ``first_version``,
@@ -107,17 +111,23 @@ class EdfCore:
     """
 
     def __init__(
-        self, map_field: DistanceField, *, first_version: int = 1, stamp_s: float = 0.0
+        self,
+        map_field: DistanceField,
+        *,
+        first_version: int = 1,
+        stamp_s: float = 0.0,
+        origin: str = "",
     ) -> None:
         if first_version < 0:
             raise ValueError(f"first_version must be >= 0 (got {first_version})")
+        self.origin = origin
         self.map_field = map_field
         map_field.prepare_zone_parts()
         self.base_version = first_version
         self.base_checksum = map_field.checksum
         self._key: ZoneKey = ()
         self._parts: dict[str, DistanceField | None] = {}
-        self._current = FieldUpdate(first_version, map_field, (), None, stamp_s)
+        self._current = FieldUpdate(first_version, map_field, (), None, stamp_s, origin=origin)
 
     @property
     def current(self) -> FieldUpdate:
@@ -166,9 +176,10 @@ class EdfCore:
             self.base_version,
             self.base_checksum,
             field.zone_delta_bytes(),
+            origin=self.origin,
             seq=version,
             stamp_s=stamp,
         )
-        self._current = FieldUpdate(version, field, ids, delta, stamp)
+        self._current = FieldUpdate(version, field, ids, delta, stamp, origin=self.origin)
         log.info("field version %d with %d zone(s) %s", self.version, len(ids), list(ids))
         return self._current

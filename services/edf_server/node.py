@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import logging
 
+from safenav import versions
 from safenav.bus import Bus
 from safenav.errors import MessageError
 from safenav.messages import Zone, ZoneList, decode, encode
@@ -51,7 +52,10 @@ class EdfServerNode(NodeBase):
     """EDF server on ``bus`` for ``robot``.
 
     ``t0_s``: clock time (s) at which zone time 0 is; default the clock's now at
-    construction. ``first_version``: version of the first (map-only) field.
+    construction. ``first_version``: version of the first (map-only) field (default
+    :func:`safenav.versions.first_version` of the clock: the host's monotonic ms
+    networked, so a restart starts above its predecessor whatever the wall clock did);
+    ``origin``: this run's name on every field (default a new random one).
     ``static_map``: the already loaded map (default: load ``config.map``).
     """
 
@@ -64,7 +68,8 @@ class EdfServerNode(NodeBase):
         *,
         robot: str = DEFAULT_ROBOT,
         t0_s: float | None = None,
-        first_version: int = 1,
+        first_version: int | None = None,
+        origin: str | None = None,
         static_map: StaticMap | None = None,
     ) -> None:
         super().__init__(bus, robot=robot)
@@ -72,7 +77,12 @@ class EdfServerNode(NodeBase):
         self.t0_s = self.clock.now() if t0_s is None else float(t0_s)
         self.static_map = static_map if static_map is not None else load_static_map(config.map)
         self.core = EdfCore(
-            self.static_map.field, first_version=first_version, stamp_s=self.clock.now()
+            self.static_map.field,
+            first_version=(
+                versions.first_version(self.clock.now()) if first_version is None else first_version
+            ),
+            stamp_s=self.clock.now(),
+            origin=versions.new_origin() if origin is None else origin,
         )
         self._zones: tuple[Zone, ...] = ()
         self._payload: bytes = encode(self.core.current.msg)  # the current field, whole

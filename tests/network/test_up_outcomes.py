@@ -1,0 +1,54 @@
+"""``safenav up`` as a user runs it: Ctrl-C ends the run ``interrupted`` with exit 130 and
+the results written as far as the run went."""
+
+from __future__ import annotations
+
+import json
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from sim.scenario import SCENARIO_DIR
+
+pytestmark = [pytest.mark.network, pytest.mark.timeout(180)]
+
+
+def test_ctrl_c_reports_interrupted_exits_130_and_writes_the_results(tmp_path: Path) -> None:
+    out = tmp_path / "up"
+    log = (tmp_path / "up.log").open("wb")
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "app.cli", "up", str(SCENARIO_DIR / "net_corridor.yaml"),
+         "--out", str(out)],
+        stdout=log,
+        stderr=subprocess.STDOUT,
+        stdin=subprocess.DEVNULL,
+    )  # fmt: skip
+    try:
+        deadline = time.monotonic() + 90.0
+        text = ""
+        while time.monotonic() < deadline and proc.poll() is None:
+            text = (tmp_path / "up.log").read_text(errors="replace")
+            if "services alive" in text and text.count("\n  ") >= 3:  # a few status lines
+                break
+            time.sleep(0.2)
+        assert proc.poll() is None, text
+        proc.send_signal(signal.SIGINT)  # what Ctrl-C in the terminal sends the launcher
+        code = proc.wait(timeout=60.0)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+        log.close()
+    text = (tmp_path / "up.log").read_text(errors="replace")
+    assert code == 130, text[-2000:]
+    doc = json.loads((out / "results.json").read_text())
+    assert doc["outcome"] == "interrupted"
+    assert doc["interrupted"] is True
+    assert doc["samples"] > 0  # the run as far as it went
+    assert doc["world_outcome"] is None  # the world had not finished: stopped early
+    assert (out / "run.png").is_file()
+    assert "outcome: interrupted" in text
