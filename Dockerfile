@@ -29,7 +29,7 @@ COPY sim sim
 COPY app app
 RUN pip install --no-cache-dir --no-deps --no-build-isolation --no-index . && rm -rf build *.egg-info
 # the filter's compiled step, built once into a cache every user of the image may read and write
-RUN mkdir -p /opt/numba-cache && python -c 'from robot.safety_filter.warmup import warm_up; warm_up()' \
+RUN mkdir -p /opt/numba-cache && python -m robot.safety_filter.warmup \
     && chmod -R a+rwX /opt/numba-cache
 USER nobody
 CMD ["safenav", "--help"]

@@ -117,7 +117,7 @@ def run_one(
     scn = load_scenario(path)
     t_wall = time.monotonic()
     with Stack(path, folder, start_delay_s=start_delay_s, say=log.info) as st:
-        startup_s = st.alive_at - (st.t0 - start_delay_s)
+        startup_s = st.alive_at - min(st.started_at[n] for n in st.procs)
         finished = st.wait_done(scn.run.max_time_s + start_delay_s + RUN_SLACK_S)
         statuses = [s for _t, s in st.monitor.since(st.monitor.filter_history)]
         doc = st.results()

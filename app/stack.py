@@ -16,11 +16,15 @@ folder. The network tests (``tests/network/``) drive the same class.
 Times in the monitor are ``time.monotonic()`` seconds, which on Linux is the
 same clock the services' WallClock uses (so message stamps compare).
 
-Fault schedules: every service gets ``--fault-t0 <t0>``, so partition windows
-(from ``--fault`` in ``extra_args``, ``$SAFENAV_FAULTS`` or the scenario's
-``faults:`` section) are seconds since the stack's t0, the zone timeline's
-origin. The scenario section maps a service name to a list of rule maps
-(:meth:`safenav.bus.FaultSpec.from_dict`), e.g.::
+The run's clock: every node is started with ``--t0 run`` / ``--fault-t0 run``
+and the launcher publishes the run's start (RunStart, latched) once every node
+is alive, so a slow start (a cold kernel cache, a loaded machine) delays the
+run and never shortens it: the world holds the robot at its start, the zone
+timeline and the fault windows wait. Partition windows (from ``--fault`` in
+``extra_args``, ``$SAFENAV_FAULTS`` or the scenario's ``faults:`` section) are
+seconds since that t0, the zone timeline's origin. The scenario section maps
+a service name to a list of rule maps (:meth:`safenav.bus.FaultSpec.from_dict`),
+e.g.::
 
     faults:
       planner:
@@ -57,7 +61,9 @@ from safenav.bus import Closeable, FaultSpec, ZenohBus, ZenohBusConfig
 from safenav.bus.faults import ENV_VAR as FAULTS_ENV
 from safenav.errors import ConfigError, SafenavError
 from safenav.io import atomic_write_json, atomic_write_text
+from safenav.messages import RunStart, encode
 from safenav.procs import Child, ProcessGroup, free_port, wait_port
+from safenav.runtime.config import T0_RUN
 from safenav.topics import ALIVE_ALL, DEFAULT_ROBOT, Topics, identity
 from sim.fleet import fleet
 from sim.scenario import RobotSpec, Scenario, absolute_paths, load_scenario, scenario_path
@@ -69,6 +75,11 @@ DEFAULT_SCENARIO = "fig1_room"
 ROUTER = "router"
 #: The MCAP recorder's name in the process group (started with ``record=``).
 RECORDER = "recorder"
+#: What a process's log says while it compiles its kernels (robot.safety_filter.warmup).
+START_NOTICE = "compiling the filter"
+#: How long after every service is alive the run starts (s): time for RunStart to reach
+#: every node before its t0 (a latched sample, a few ms on loopback).
+RUN_START_MARGIN_S = 0.5
 #: Default certificate directory of ``safenav up --secure``.
 DEFAULT_CERT_DIR = Path("out/certs")
 
@@ -97,9 +108,7 @@ class Proc:
     robot: str | None = None
 
 
-def service_args(
-    proc: Proc, scn_path: Path, scn: Scenario, *, record: Path, t0: float
-) -> list[str]:
+def service_args(proc: Proc, scn_path: Path, scn: Scenario, *, record: Path) -> list[str]:
     """The service-specific part of one process's command line (after the bus options)."""
     s = str(scn_path)
     name = proc.service
@@ -108,9 +117,9 @@ def service_args(
     if name == "planner":
         return ["--scenario", s, "--inflation", str(scn.stack.planner_inflation_m)]
     if name == "external_sensor":
-        return ["--scenario", s, "--t0", repr(t0)]
+        return ["--scenario", s, "--t0", T0_RUN]
     if name == "sim":  # a fleet's world finds its start and goal in the robots: list
-        return ["--scenario", s, "--record", str(record), "--t0", repr(t0), "--exit-on-done"]
+        return ["--scenario", s, "--record", str(record), "--t0", T0_RUN, "--exit-on-done"]
     raise KeyError(name)
 
 
@@ -126,10 +135,11 @@ class Stack:
     Logs go to ``out/logs/<name>.log`` (a restarted service's earlier log is
     kept as ``<name>.<n>.log``).
 
-    Times (monotonic s): ``t0`` (the world's and the zone timeline's origin,
-    taken just before the services are spawned, plus ``start_delay_s``: with a
-    delay longer than the start-up the robot is held at its start until every
-    service runs, and the run begins at t = 0 as in :mod:`sim.run`), ``alive_at`` (all alive),
+    Times (monotonic s): ``t0`` (the world's and the zone timeline's origin: once
+    every service is alive, :data:`RUN_START_MARGIN_S` later, and at least
+    ``start_delay_s`` after the spawn; told to every node by RunStart, so the run
+    begins at t = 0 with every service up, as in :mod:`sim.run`; NaN until then),
+    ``alive_at`` (all alive),
     ``started_at[name]`` (last spawn of each process). ``restarts`` counts
     :meth:`restart` calls per service; ``codes`` holds exit codes of stopped
     processes. Fault windows (``--fault ...partition=t0-t1``, the scenario's
@@ -263,12 +273,12 @@ class Stack:
         proc = self.procs[name]
         robot = proc.robot or self.robot
         common = ["--robot", robot, "--mode", "client", "--connect", self.endpoint]
-        common += ["--fault-t0", repr(self.t0), *tls]
+        common += ["--fault-t0", T0_RUN, *tls]
         ident = identity(proc.service, robot)
         if tls and ident != proc.service:
             common += ["--identity", ident]
         rec = self.record_path_of(robot)
-        args = service_args(proc, self.run_path, self.scn, record=rec, t0=self.t0)
+        args = service_args(proc, self.run_path, self.scn, record=rec)
         extra = [*self.extra_args.get(proc.service, []), *self.extra_args.get(name, [])]
         if name == proc.service:
             extra = self.extra_args.get(name, [])
@@ -336,13 +346,18 @@ class Stack:
                 bus.subscribe(t.pose_true, m.on_true_pose),
                 bus.subscribe(t.path, m.on_path, history=True),
             ]
-        self.t0 = time.monotonic() + self.start_delay_s
+        spawned = time.monotonic()
         for name in self.procs:
             self._spawn(name)
         self.wait_alive(list(self.procs), self.ready_timeout_s)
         self.alive_at = time.monotonic()
+        self.t0 = max(self.alive_at + RUN_START_MARGIN_S, spawned + self.start_delay_s)
+        bus.publish_latched(self.topics.run_start, encode(RunStart(t0_s=self.t0)))
         n = len(self.procs)
-        self.say(f"all {n} services alive after {time.monotonic() - self.t0:.1f} s")
+        self.say(
+            f"all {n} services alive after {self.alive_at - spawned:.1f} s;"
+            f" the run starts {self.t0 - self.alive_at:.1f} s later"
+        )
 
     def stop(self) -> dict[str, int]:
         """Stop every process (idempotent); returns the exit codes (killed ones included)."""
@@ -398,6 +413,7 @@ class Stack:
         want = set(names)
         deadline = time.monotonic() + timeout_s
         seen: set[str] = set()
+        told: set[str] = set()
         while time.monotonic() < deadline:
             now_seen = self.alive()
             for name in sorted(now_seen - seen):
@@ -405,6 +421,7 @@ class Stack:
             seen = now_seen
             if want <= seen:
                 return
+            self._relay_start_notices(want - seen, told)
             for c in self.group.dead():
                 if c.name in want or c.name == ROUTER:
                     raise SafenavError(
@@ -413,6 +430,22 @@ class Stack:
                     )
             time.sleep(0.2)
         raise SafenavError(f"not alive after {timeout_s:g} s: {', '.join(sorted(want - seen))}")
+
+    def _relay_start_notices(self, waiting: set[str], told: set[str]) -> None:
+        """Say once what a process still starting up says it is doing (the filter compiling
+        its kernels on a first run), so a long start-up is not a silent one."""
+        for c in self.group.children:
+            if c.name not in waiting or c.name in told:
+                continue
+            try:
+                text = c.log_path.read_text(encoding="utf-8", errors="replace")[-20_000:]
+            except OSError:
+                continue
+            for line in text.splitlines():
+                if START_NOTICE in line:
+                    told.add(c.name)
+                    self.say(f"  {c.name}: {line[line.index(START_NOTICE) :]}")
+                    break
 
     # --- faults: kill and restart -------------------------------------------------
 

@@ -193,10 +193,51 @@ class _PlanarVelocity(Message):
 
 
 class VelocityCommand(_PlanarVelocity):
-    """A planar velocity command (map frame, m/s); ``source`` names the sender."""
+    """A planar velocity command (map frame, m/s); ``source`` names the sender.
+
+    A certified command (the safety filter's ``u_safe``) says for how long it may be
+    applied, in the stack's time base (the host's monotonic clock, what ``stamp_s`` is
+    on): ``start_by_s``, the latest time the base may begin to apply it (a command that
+    arrives later is dropped: the previous one runs out), and ``deadline_s``, when the
+    base must brake (u = 0) unless a newer command came. The filter certified exactly
+    holding it until ``deadline_s`` and braking from there
+    (docs/robust_constraint.md § 5c). An executor also caps both at its own receive time
+    plus the same offsets (a sender whose clock runs ahead cannot stretch them). None:
+    not certified (a reference, u_ref): only the executor's watchdog applies.
+    """
 
     TAG: ClassVar[str] = "velocity_command"
     source: Name = "unknown"
+    start_by_s: Float | None = None
+    deadline_s: Float | None = None
+
+    @model_validator(mode="after")
+    def _check_window(self) -> Self:
+        if (self.start_by_s is None) != (self.deadline_s is None):
+            msg = "start_by_s and deadline_s come together"
+            raise ValueError(msg)
+        if (
+            self.deadline_s is not None
+            and self.start_by_s is not None
+            and not self.stamp_s <= self.start_by_s <= self.deadline_s
+        ):
+            msg = (
+                f"need stamp_s <= start_by_s <= deadline_s (got {self.stamp_s},"
+                f" {self.start_by_s}, {self.deadline_s})"
+            )
+            raise ValueError(msg)
+        return self
+
+    def window(self, rx_s: float) -> tuple[float, float]:
+        """``(start_by, deadline)`` for a command received at ``rx_s`` (receiver clock): the
+        sender's values capped at ``rx_s`` plus their offsets from ``stamp_s``; (+inf, +inf)
+        for a command without a deadline."""
+        if self.start_by_s is None or self.deadline_s is None:
+            return math.inf, math.inf
+        return (
+            min(self.start_by_s, rx_s + (self.start_by_s - self.stamp_s)),
+            min(self.deadline_s, rx_s + (self.deadline_s - self.stamp_s)),
+        )
 
 
 class MeasuredVelocity(_PlanarVelocity):
@@ -479,6 +520,18 @@ class WorldStatus(Message):
     done: Annotated[bool, Strict()] = False
     outcome: Name | None = None
     min_distance_m: Float | None = None
+
+
+class RunStart(Message):
+    """When the run begins: ``t0_s`` on the stack's time base (the host's monotonic clock).
+
+    ``safenav up`` publishes it (latched) once every node is alive; the nodes started with
+    ``--t0 run`` (the world, the external sensor) and ``--fault-t0 run`` hold their
+    timelines until it arrives, so a slow start delays the run and never shortens it.
+    """
+
+    TAG: ClassVar[str] = "run_start"
+    t0_s: Float
 
 
 M = TypeVar("M", bound=Message)

@@ -33,6 +33,7 @@ attribute              key                                    message
 ``path``               ``safenav/<r>/path``                   ``Path`` (latched)
 ``goal``               ``safenav/<r>/goal``                   ``Goal`` (latched)
 ``world_status``       ``safenav/<r>/sim/status``             ``WorldStatus``
+``run_start``          ``safenav/<site>/run/start``           ``RunStart`` (latched)
 ``zones``              ``safenav/<site>/zones``               ``ZoneList`` (latched)
 ``field``              ``safenav/<site>/field``               ``FieldMsg`` (latched)
 ``field_delta``        ``safenav/<site>/field/delta``         ``FieldDeltaMsg`` (latched)
@@ -64,6 +65,7 @@ from safenav.messages import (
     Message,
     Path,
     Pose2D,
+    RunStart,
     TruePose,
     VelocityCommand,
     WorldStatus,
@@ -193,6 +195,14 @@ class Topics:
     path = Topic("path", Path, ("planner",), ("path_follower", "launcher"), "latched")
     goal = Topic("goal", Goal, ("launcher",), ("planner",), "latched")
     world_status = Topic("sim/status", WorldStatus, ("sim",), ("launcher",))
+    run_start = Topic(
+        "run/start",
+        RunStart,
+        ("launcher",),
+        ("edf_server", "planner", "external_sensor", "safety_filter", "path_follower", "sim"),
+        "latched",
+        "site",
+    )
     zones = Topic(
         "zones",
         ZoneList,

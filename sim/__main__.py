@@ -23,7 +23,12 @@ from typing import Any
 
 from safenav.bus import Bus
 from safenav.errors import ConfigError
-from safenav.runtime.config import add_layer_args, config_from_args, parse_float, parse_point
+from safenav.runtime.config import (
+    add_layer_args,
+    config_from_args,
+    parse_point,
+    parse_t0,
+)
 from safenav.runtime.main import node_main
 from safenav.runtime.options import CommonOptions, add_common_args
 from sim.scenario import load_scenario, scenario_path
@@ -62,7 +67,11 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--record", metavar="FILE", help="write the trajectories as JSON on stop")
     p.add_argument("--exit-on-done", action="store_true", help="stop once the run is done")
-    p.add_argument("--t0", help="time origin on the monotonic clock, s (default: start)")
+    p.add_argument(
+        "--t0",
+        help="time origin on the monotonic clock, s, or 'run': the run's start, told on the"
+        " bus by the launcher (default: start); the robot is held at its start until then",
+    )
     add_common_args(p)
     return p
 
@@ -93,7 +102,7 @@ def _make(
             extra[flag] = point
     config = config_from_args(WorldConfig, args, FLAGS, extra=extra)
     on_done = stop.set if args.exit_on_done else None
-    t0 = parse_float(args.t0, "--t0")
+    t0 = parse_t0(args.t0, "--t0")
     return lambda bus: WorldNode.from_scenario(
         bus, scn, config, robot=opts.robot, on_done=on_done, record_path=args.record, t0_s=t0
     )

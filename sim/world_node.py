@@ -10,8 +10,14 @@ tick at time ``t`` (s since :meth:`WorldNode.start`):
    ``Topics.cmd_safe`` when it *arrives* (the plant is integrated up to the
    arrival time with the old command, then switches); nothing else ever moves
    the plant;
-2. drive watchdog: when the last ``u_safe`` is older than ``watchdog_s``
-   (or none came yet) the velocity is set to zero;
+2. command deadlines and the drive watchdog: a certified ``u_safe`` is applied
+   from its arrival until its ``deadline_s`` (capped at arrival + its offset:
+   :meth:`VelocityCommand.window`), and the plant is integrated with u = 0 from
+   that instant on (the base brakes at the deadline, also when the node itself
+   was paused and catches up); one that arrives after its ``start_by_s`` is
+   dropped (counted ``late``) and the previous one runs out. A command without
+   a deadline is stopped by the watchdog: when the last ``u_safe`` is older
+   than ``watchdog_s`` (or none came yet) the velocity is set to zero;
 3. samples the error model, publishes ``x̂ = x + e(t)`` (Pose2D) on
    ``Topics.pose_estimate``, ``x`` (TruePose) on ``Topics.pose_true`` and the
    plant's velocity (MeasuredVelocity, map frame: the base's odometry) on
@@ -26,10 +32,12 @@ tick at time ``t`` (s since :meth:`WorldNode.start`):
 5. records ``(t, x, x̂, u)`` while not done.
 
 After done the plant stays put (u = 0) and estimates keep flowing. A ``t0``
-in the future (the launcher's ``start_delay_s``) holds the robot at its start
-until then: estimates flow (with the error's first sample), commands are
-taken but the plant does not move, and nothing is recorded, so the run starts
-at t = 0 with every service up, as the in-process loop does. A
+in the future holds the robot at its start until then: estimates flow (with
+the error's first sample), commands are taken but the plant does not move,
+and nothing is recorded, so the run starts at t = 0 with every service up, as
+the in-process loop does. ``t0_s = inf`` (``--t0 run``) waits for the
+launcher's RunStart, which comes once every node is alive: a slow start-up
+delays the run, it never shortens it. A
 WorldStatus (``t_s``, ``done``, ``outcome``, ``min_distance_m`` = the smallest
 true ``d(x)`` so far) goes out at ``status_rate_hz`` and at once when done.
 ``close()`` writes the record (:meth:`WorldNode.record`, with the plant it
@@ -115,6 +123,8 @@ class WorldNode(NodeBase):
         self.error_model.reset(config.seed)
         self.cmd: VelocityCommand | None = None
         self.cmd_rx_s = -math.inf
+        #: When the base must brake: the current command's deadline (+inf: none).
+        self.deadline_s = math.inf
         self.u_mps = np.zeros(2)
         self.xhat_m = np.array(config.start, dtype=float)
         self.t0_s = math.nan
@@ -169,6 +179,8 @@ class WorldNode(NodeBase):
         self.subscribe(self.topics.cmd_safe, self._on_cmd)
         self._last_s = self._last_tick_s = self.clock.now()
         self.t0_s = self._last_s if self._t0_given is None else self._t0_given
+        if math.isinf(self.t0_s):
+            self.on_run_start(self._run_starts)
         self.tick()
         self.every(1.0 / self.config.rate_hz, self.tick)
         self._timers.append(
@@ -176,6 +188,10 @@ class WorldNode(NodeBase):
         )
         self.declare_alive()
         log.info("sim world up: %g Hz, start %s, goal %s", self.config.rate_hz, *self._ends())
+
+    def _run_starts(self, t0_s: float) -> None:
+        """The launcher's RunStart: the run (and its clock) begins at ``t0_s``."""
+        self.t0_s = t0_s
 
     def _ends(self) -> tuple[tuple[float, float], tuple[float, float]]:
         return self.config.start, self.config.goal
@@ -206,7 +222,7 @@ class WorldNode(NodeBase):
         """The current WorldStatus message."""
         md = self.min_distance_m
         return WorldStatus(
-            t_s=self.t_s,
+            t_s=self.t_s if math.isfinite(self.t_s) else 0.0,  # before the run: 0
             done=self.done,
             outcome=self.outcome if self.done else None,
             min_distance_m=md if math.isfinite(md) else None,
@@ -318,12 +334,27 @@ class WorldNode(NodeBase):
             self._finish()
 
     def _integrate(self, now: float) -> None:
-        """Move the plant to ``now`` with the velocity held since the last change (ZOH);
-        before ``t0`` the plant is held at the start."""
+        """Move the plant to ``now`` with the velocity held since the last change (ZOH) up
+        to the command's deadline and u = 0 after it; before ``t0`` the plant is held at
+        the start."""
         start = max(self._last_s, self.t0_s)
         if now > start and not self.done:
-            advance(self.plant, self.u_mps, now - start, self._max_step_s)
+            held_until = min(now, max(start, self.deadline_s))
+            if held_until > start:
+                advance(self.plant, self.u_mps, held_until - start, self._max_step_s)
+            if now > held_until:
+                self._brake_at_deadline()
+                advance(self.plant, self.u_mps, now - held_until, self._max_step_s)
+        elif now >= self.deadline_s:
+            self._brake_at_deadline()
         self._last_s = max(self._last_s, now)
+
+    def _brake_at_deadline(self) -> None:
+        if np.any(self.u_mps != 0.0):
+            self.counts["deadline"] += 1
+            log.info("u_safe deadline passed: braking")
+            self.u_mps = np.zeros(2)
+        self.deadline_s = math.inf
 
     def _cmd_fresh(self, now: float) -> bool:
         return self.cmd is not None and now - self.cmd_rx_s <= self.config.watchdog_s
@@ -354,7 +385,12 @@ class WorldNode(NodeBase):
         if self.cmd is not None and msg.seq <= self.cmd.seq and self._cmd_fresh(now):
             self.counts["old"] += 1
             return
+        start_by, deadline = msg.window(now)
+        if now > start_by:  # too late to begin: the previous command runs out
+            self.counts["late"] += 1
+            return
         self.cmd, self.cmd_rx_s = msg, now
         if not self.done:  # the base executes a command when it arrives
             self._integrate(now)
             self.u_mps = np.array([msg.vx_mps, msg.vy_mps])
+            self.deadline_s = deadline

@@ -6,14 +6,15 @@ either reaches the running filter or fails here (ConfigError naming the
 field). The stages the step composes (docs/robust_constraint.md):
 
 1. the ball radius ε' — ε, plus V·age (``latency_aware``), plus V·dt
-   (``sampled_data``);
+   (``sampled_data``, dt the horizon H below);
 2. the constraint — the paper's β (``beta``), β(x̂) from samples
    (``local_beta``) or the certified half-plane set (``ball``);
 3. the inertia margins of a lagging plant (``sampled_data`` with
    ``plant.tau_s`` / ``plant.accel_max_mps2``), with the measured velocity;
 4. the braking gate (``braking``): the command is applied only if the base,
-   holding it one period dt = 1 / ``rate_hz`` and then braking with the plant's
-   lag and acceleration limit, keeps its distance.
+   holding it for the horizon H = 1 / ``rate_hz`` + ``command_jitter_s`` (until the
+   deadline the command carries) and then braking with the plant's lag and
+   acceleration limit, keeps its distance.
 
 Without options the step is the paper's filter exactly (one field query and
 :func:`robot.safety_filter.rcbf.solve`).
@@ -53,7 +54,7 @@ def filter_options(
         v_max_mps=config.v_max_mps,
         sampled_data=config.sampled_data,
         braking=config.braking,
-        dt_s=1.0 / config.rate_hz,
+        dt_s=config.horizon_s,  # the hold the command's deadline allows
         lag_tau_s=lag.tau_s if lag is not None else 0.0,
         accel_max_mps2=lag.accel_max_mps2 if lag is not None else None,
     )

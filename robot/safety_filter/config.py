@@ -24,6 +24,8 @@ YAML (every key optional)::
     latency_aware: false      # ε' = ε + V·(age of the pose)
     sampled_data: false       # ε' += V·dt, and the plant's lag margins
     braking: false            # apply only commands the base can still stop safely after
+    command_jitter_s: 0.05    # how late a command may begin, and the horizon's extra over the
+                              # period: every u_safe is certified for 1/rate_hz + this, s
 
 The node's config (``python -m robot.safety_filter --config FILE``) adds::
 
@@ -119,6 +121,14 @@ class FilterConfig(NodeConfig):
     latency_aware: bool = False
     sampled_data: bool = False
     braking: bool = False
+    command_jitter_s: NonNegFloat = 0.05
+
+    @property
+    def horizon_s(self) -> float:
+        """How long every u_safe may be applied (s): the period plus the jitter. The options
+        that model holding (sampled_data, braking) certify exactly this horizon; the
+        command carries it as its deadline and the base brakes when it passes."""
+        return 1.0 / self.rate_hz + self.command_jitter_s
 
     @model_validator(mode="after")
     def _rules(self) -> Self:

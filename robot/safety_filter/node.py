@@ -10,10 +10,13 @@ no field, it also queries ``Topics.field_query``.
 **Filtering on arrival.** A new reference is filtered and published at once;
 a newer pose re-filters the held reference, at most ``refilter_max_hz``
 (default ``rate_hz``) times a second; and when nothing was published for one period
-(1 / ``rate_hz``) the heartbeat publishes, applying the stale-input rules,
-so the base never holds a command longer than one period (what
-``sampled_data`` and ``braking`` assume). Every published command is filtered
-at the newest pose. A FilterStatus goes out at ``status_rate_hz`` on
+(1 / ``rate_hz``) the heartbeat publishes, applying the stale-input rules.
+Every published command is filtered at the newest pose and carries its window
+(:class:`VelocityCommand`): ``start_by_s`` = its stamp + ``command_jitter_s``
+and ``deadline_s`` = its stamp + the horizon H = 1 / ``rate_hz`` +
+``command_jitter_s``, the hold ``sampled_data`` and ``braking`` certify; the
+base brakes at the deadline, so a starved filter (or a lost command) never
+makes it hold a command longer than certified. A FilterStatus goes out at ``status_rate_hz`` on
 ``Topics.filter_status``, with the filter configuration it runs
 (``config``: :meth:`FilterConfig.filter_values` plus the plant). Rules, first
 match wins (ages on the bus clock):
@@ -150,6 +153,10 @@ class SafetyFilterNode(NodeBase):
             **{f"plant_{k}": v for k, v in config.plant.model_dump().items()},
         }
         self._period_s = 1.0 / config.rate_hz
+        #: Every u_safe's window: begun within the jitter, held until the horizon the step
+        #: certified (its period plus the jitter), then the base brakes.
+        self._jitter_s = config.command_jitter_s
+        self._horizon_s = config.horizon_s
         self._refilter_s = 1.0 / (config.refilter_max_hz or config.rate_hz)
         self._published_s = -math.inf
         self._due_s = math.nan  # when the heartbeat is due (bus clock)
@@ -213,9 +220,12 @@ class SafetyFilterNode(NodeBase):
 
     # --- filtering ------------------------------------------------------------------
 
-    def compute(self) -> tuple[FilterMode, FilterResult | None, tuple[float, float]]:
-        """Apply the rules (module docstring) now: ``(mode, solver result, u_safe)``."""
-        now = self.clock.now()
+    def compute(
+        self, now: float | None = None
+    ) -> tuple[FilterMode, FilterResult | None, tuple[float, float]]:
+        """Apply the rules (module docstring) at ``now`` (default the clock's):
+        ``(mode, solver result, u_safe)``."""
+        now = self.clock.now() if now is None else now
         if self.core.field is None:
             return FilterMode.NO_FIELD, None, (0.0, 0.0)
         pose = self.pose.msg
@@ -249,7 +259,10 @@ class SafetyFilterNode(NodeBase):
     def _publish(self, *, heartbeat: bool) -> None:
         if self._closed:
             return
-        mode, res, (ux, uy) = self.compute()
+        # One instant for the inputs' ages and the command's window: a pause between the
+        # two (a starved process) shortens the window, it never stretches it.
+        now = self.clock.now()
+        mode, res, (ux, uy) = self.compute(now)
         if mode != self.mode:
             log.info("filter mode %s -> %s", self.mode.value, mode.value)
         if mode is FilterMode.STALE_VELOCITY:
@@ -269,12 +282,19 @@ class SafetyFilterNode(NodeBase):
         if res is not None and res.slack > 0.0:
             self.counts["relaxed"] += 1  # the constraint needed slack: no guarantee claimed
         self._seq += 1
-        now = self.clock.now()
-        cmd = VelocityCommand(vx_mps=ux, vy_mps=uy, source=SERVICE, seq=self._seq, stamp_s=now)
+        cmd = VelocityCommand(
+            vx_mps=ux,
+            vy_mps=uy,
+            source=SERVICE,
+            seq=self._seq,
+            stamp_s=now,
+            start_by_s=now + self._jitter_s,
+            deadline_s=now + self._horizon_s,
+        )
         self.last_command = cmd
         self.counts["commands"] += 1
         self.bus.publish(self.topics.cmd_safe, encode(cmd))
-        self._published_s = now
+        self._published_s = self.clock.now()
         self._arm_heartbeat(heartbeat)
 
     def _arm_heartbeat(self, after_heartbeat: bool = False) -> None:

@@ -4,7 +4,9 @@
 the argument types of the onboard step, on a small union of an occupancy and a
 polygon field, so that no step compiles. The filter node calls it before it
 declares itself alive: ~1 s with the cache, about a minute without (the first
-run after an install or a change of fast.py). If loading or saving the cache
+run after an install or a change of fast.py; it says so after
+:data:`SAY_AFTER_S`). ``python -m robot.safety_filter.warmup`` fills the cache:
+``make venv`` (the README's set-up) and the container image run it. If loading or saving the cache
 fails, the kernels are compiled again without it. Where the package's folder
 is read-only, point ``NUMBA_CACHE_DIR`` at a writable one (the container
 image does).
@@ -13,6 +15,8 @@ image does).
 from __future__ import annotations
 
 import logging
+import sys
+import threading
 import time
 from typing import Literal
 
@@ -28,16 +32,46 @@ from safenav.field import DistanceField
 log = logging.getLogger(__name__)
 
 
+#: When a warm-up still runs after this long (s), the kernels are being compiled: say so.
+SAY_AFTER_S = 3.0
+#: What compiling every kernel took here with an empty cache (2 cores, idle): the estimate
+#: the message gives.
+COLD_COMPILE_S = 50
+
+
 def warm_up() -> float:
-    """Compile (or load) every kernel; the time it took (s)."""
+    """Compile (or load) every kernel; the time it took (s). If it takes longer than
+    :data:`SAY_AFTER_S` (an empty cache: the first run after an install or a change of the
+    kernels), a warning says so and how long it will take."""
     t0 = time.perf_counter()
+    done = threading.Event()
+
+    def say() -> None:
+        if not done.wait(SAY_AFTER_S):
+            log.warning(
+                "compiling the filter, first run after an install or a change of its kernels:"
+                " about %d s on 2 cores (later runs load the cache in about 1 s)",
+                COLD_COMPILE_S,
+            )
+
+    threading.Thread(target=say, name="warm-up-notice", daemon=True).start()
     try:
         _exercise()
     except Exception:
         log.exception("compiled kernels failed with the cache; compiling without it")
         fast.uncache()
         _exercise()
+    finally:
+        done.set()
     return time.perf_counter() - t0
+
+
+def main() -> int:
+    """``python -m robot.safety_filter.warmup``: fill the kernel cache (what ``make venv``
+    and the container image run after installing)."""
+    logging.basicConfig(level=logging.INFO, format="%(message)s")
+    print(f"filter kernels ready in {warm_up():.1f} s")
+    return 0
 
 
 def _exercise() -> None:
@@ -77,3 +111,7 @@ def _exercise() -> None:
         model=braking.LagModel(0.1, 0.3, 1.0),
         certified_before=False,
     )
+
+
+if __name__ == "__main__":
+    sys.exit(main())

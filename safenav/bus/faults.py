@@ -335,6 +335,12 @@ class FaultyBus:
         """Seconds since the time base :attr:`t0_s` (the time partitions refer to)."""
         return self.clock.now() - self._t0
 
+    def set_time_base(self, t0_s: float) -> None:
+        """Move the time base of the partition windows to ``t0_s`` (clock s): the run's start,
+        once it is known (a time base of +inf opens no window until then)."""
+        with self._lock:
+            self.t0_s = self._t0 = float(t0_s)
+
     # --- the fault pipeline -------------------------------------------------------------
 
     def _rules_for(self, key: str, direction: Direction) -> tuple[int, ...]:

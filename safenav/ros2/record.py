@@ -55,6 +55,7 @@ from safenav.messages import (
     MeasuredVelocity,
     Message,
     Pose2D,
+    RunStart,
     TruePose,
     VelocityCommand,
     WorldStatus,
@@ -190,6 +191,7 @@ TO_ROS: Final[dict[type[Message], Callable[[Any, int, str], RosOut] | None]] = {
     MapMsg: _map,
     FieldMsg: None,  # distance fields are the project's own: counted, not written
     FieldDeltaMsg: None,
+    RunStart: None,  # the run's time origin: the stack's own bookkeeping
 }
 
 

@@ -258,6 +258,20 @@ def parse_float(text: str | None, name: str) -> float | None:
     return value
 
 
+#: ``--t0 run`` / ``--fault-t0 run``: the time origin is the run's start, which the
+#: launcher tells every node (RunStart on the bus) once all are alive; until then it is
+#: +inf (nothing has started: every ``now − t0`` is −inf).
+T0_RUN = "run"
+
+
+def parse_t0(text: str | None, name: str) -> float | None:
+    """A time origin on the monotonic clock (None stays None); ``run`` gives +inf, to be
+    set when the run's start arrives (:data:`T0_RUN`)."""
+    if text is not None and text.strip() == T0_RUN:
+        return math.inf
+    return parse_float(text, name)
+
+
 def parse_point(text: str | None, name: str) -> tuple[float, float] | None:
     """A CLI point ``X,Y`` (m) as floats (None stays None); ConfigError names the option."""
     if text is None:

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import math
 import os
 import signal
 import sys
@@ -29,9 +30,11 @@ from contextlib import contextmanager
 from types import FrameType
 from typing import Protocol
 
-from safenav.bus import Bus
-from safenav.errors import SafenavError
+from safenav.bus import Bus, FaultyBus
+from safenav.errors import MessageError, SafenavError
+from safenav.messages import RunStart, decode
 from safenav.runtime.options import CommonOptions, common_options, open_bus
+from safenav.topics import Topics
 
 log = logging.getLogger(__name__)
 
@@ -89,6 +92,7 @@ def run_node(
         bus = open_bus(opts, service=service)
         node: Node | None = None
         try:
+            _fault_time_base_from_run_start(bus, opts)
             node = make_node(bus)
             node.start()
             log.info("%s: running for robot %s", service, opts.robot)
@@ -99,6 +103,25 @@ def run_node(
             bus.close()
     log.info("%s: stopped", service)
     return 0
+
+
+def _fault_time_base_from_run_start(bus: Bus, opts: CommonOptions) -> None:
+    """With ``--fault-t0 run``, the fault windows count from the run's start (RunStart, heard
+    on the inner bus: the faults themselves do not delay or drop it)."""
+    if not (isinstance(bus, FaultyBus) and opts.fault_t0_s == math.inf):
+        return
+
+    def on_sample(_key: str, payload: bytes) -> None:
+        try:
+            t0 = decode(payload, RunStart).t0_s
+        except MessageError as exc:
+            log.warning("rejected run start: %s", exc)
+            return
+        if bus.t0_s == math.inf:
+            bus.set_time_base(t0)
+            log.info("fault windows count from the run's start, t0 = %.3f", t0)
+
+    bus.inner.subscribe(Topics(opts.robot).run_start, on_sample, history=True)
 
 
 def setup_logging(level: str) -> None:

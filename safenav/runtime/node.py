@@ -6,7 +6,8 @@ what it owns through the base — :meth:`~NodeBase.subscribe`,
 :meth:`~NodeBase.queryable`, :meth:`~NodeBase.every` (a periodic timer),
 :meth:`~NodeBase.later` (a one-shot timer in a named slot: arming a slot again
 cancels the previous one, so a re-armed heartbeat never piles up timers),
-:meth:`~NodeBase.declare_alive` — and the base undoes all of it on
+:meth:`~NodeBase.declare_alive`, :meth:`~NodeBase.on_run_start` (the run's t0 from the
+launcher) — and the base undoes all of it on
 :meth:`~NodeBase.close` (idempotent): timers cancelled, declarations undone in
 reverse order, then :meth:`~NodeBase.on_close` for what the node itself holds
 (a worker thread, a record to write). :meth:`~NodeBase.start` runs
@@ -16,12 +17,17 @@ check :attr:`~NodeBase.closed`.
 
 from __future__ import annotations
 
+import logging
 from collections.abc import Callable
 from typing import ClassVar
 
 from safenav.bus import Bus, Closeable, QueryHandler, SampleCallback
 from safenav.clock import TimerHandle
+from safenav.errors import MessageError
+from safenav.messages import RunStart, decode
 from safenav.topics import DEFAULT_ROBOT, Topics
+
+log = logging.getLogger(__name__)
 
 
 class NodeBase:
@@ -86,6 +92,33 @@ class NodeBase:
     def queryable(self, key_expr: str, handler: QueryHandler) -> None:
         """A queryable undone on close (``handler`` may run on a transport thread)."""
         self._handles.append(self.bus.declare_queryable(key_expr, handler))
+
+    def on_run_start(self, fn: Callable[[float], None]) -> None:
+        """Call ``fn(t0_s)`` once, when the launcher's RunStart arrives (latched: also if it
+        came before this node started); later ones with another t0 are logged and ignored."""
+        state: dict[str, float] = {}
+
+        def on_sample(_key: str, payload: bytes) -> None:
+            try:
+                msg = decode(payload, RunStart)
+            except MessageError as exc:
+                log.warning("%s: rejected run start: %s", self.SERVICE, exc)
+                return
+            if "t0" in state:
+                if msg.t0_s != state["t0"]:
+                    log.warning(
+                        "%s: ignored a second run start (t0 %.3f, have %.3f)",
+                        self.SERVICE,
+                        msg.t0_s,
+                        state["t0"],
+                    )
+                return
+            state["t0"] = msg.t0_s
+            log.info("%s: the run starts at t0 = %.3f (in %.2f s)", self.SERVICE, msg.t0_s,
+                     msg.t0_s - self.clock.now())  # fmt: skip
+            fn(msg.t0_s)
+
+        self.subscribe(self.topics.run_start, on_sample, history=True)
 
     def declare_alive(self) -> None:
         """The node's liveliness token ``alive/<SERVICE>`` (in the site's namespace for an

@@ -6,8 +6,9 @@
 and ``--log-level LEVEL``. Faults from ``$SAFENAV_FAULTS``
 (:meth:`FaultSpec.from_env`) come first, then the ``--fault`` rules.
 ``--fault-t0 T`` sets the time base of partition windows: ``T`` on the
-monotonic clock (the epoch ``--t0`` uses; the launcher passes its stack t0
-to every service), default the moment the bus opens.
+monotonic clock (the epoch ``--t0`` uses), default the moment the bus opens;
+``--fault-t0 run`` (what the launcher passes) is the run's start, told on the
+bus once every node is alive (RunStart; no window is open before it).
 
 Security (all optional; without them nothing changes): ``--zenoh-config
 FILE`` (a JSON/YAML mapping of raw Zenoh config entries ``{"json/path":
@@ -32,7 +33,7 @@ from typing import Any, Literal
 
 from safenav.bus import Bus, FaultSpec, wrap
 from safenav.errors import ConfigError
-from safenav.runtime.config import load_yaml_mapping, parse_float
+from safenav.runtime.config import load_yaml_mapping, parse_t0
 from safenav.topics import DEFAULT_ROBOT, validate_name
 
 log = logging.getLogger(__name__)
@@ -89,7 +90,8 @@ def add_common_args(parser: argparse.ArgumentParser) -> None:
     g.add_argument(
         "--fault-t0",
         metavar="T",
-        help="time base of fault partition windows, monotonic-clock s (default: bus start)",
+        help="time base of fault partition windows, monotonic-clock s, or 'run': the run's"
+        " start, told on the bus by the launcher (default: bus start)",
     )
     g.add_argument("--log-level", default="INFO", help="DEBUG, INFO, WARNING or ERROR")
     add_security_args(parser)
@@ -170,7 +172,7 @@ def common_options(
             f"must be one of {', '.join(LOG_LEVELS)}", field="--log-level", value=args.log_level
         )
     faults = FaultSpec.from_env(environ).merged(FaultSpec.from_cli(args.fault))
-    fault_t0 = parse_float(getattr(args, "fault_t0", None), "--fault-t0")
+    fault_t0 = parse_t0(getattr(args, "fault_t0", None), "--fault-t0")
     zenoh_config = getattr(args, "zenoh_config", None)
     tls_dir = getattr(args, "tls_dir", None)
     identity = getattr(args, "identity", None)

@@ -19,7 +19,7 @@ from collections.abc import Callable, Sequence
 from typing import Any
 
 from safenav.bus import Bus
-from safenav.runtime.config import load_yaml_mapping, parse_float
+from safenav.runtime.config import load_yaml_mapping, parse_float, parse_t0
 from safenav.runtime.main import node_main
 from safenav.runtime.options import CommonOptions, add_common_args
 from services.external_sensor.config import ExternalSensorConfig, load_config
@@ -34,7 +34,11 @@ def build_parser() -> argparse.ArgumentParser:
     src = p.add_mutually_exclusive_group(required=True)
     src.add_argument("--config", help="timeline YAML (services.external_sensor)")
     src.add_argument("--scenario", help="scenario YAML: its zones: list is the timeline")
-    p.add_argument("--t0", help="time origin on the monotonic clock, s (default: start)")
+    p.add_argument(
+        "--t0",
+        help="time origin on the monotonic clock, s, or 'run': the run's start, told on the"
+        " bus by the launcher (default: start)",
+    )
     p.add_argument("--republish-period", help="re-send the active set every S seconds")
     add_common_args(p)
     return p
@@ -54,7 +58,7 @@ def _make(
         )
     else:
         config = load_config(args.config, overrides)
-    t0 = parse_float(args.t0, "--t0")
+    t0 = parse_t0(args.t0, "--t0")
 
     def make(bus: Bus) -> ExternalSensorNode:
         return ExternalSensorNode(bus, config, robot=opts.robot, t0_s=t0)

@@ -9,6 +9,7 @@ publications. Declares ``Topics.alive("external_sensor")`` after the first.
 from __future__ import annotations
 
 import logging
+import math
 
 from safenav.bus import Bus
 from safenav.messages import encode
@@ -26,7 +27,8 @@ _EPS_S = 1e-6
 
 class ExternalSensorNode(NodeBase):
     """External sensor on ``bus`` for ``robot``; ``t0_s`` is time 0 on the bus clock
-    (default: the clock's now at construction)."""
+    (default: the clock's now at construction; +inf: the run's start, from the launcher's
+    RunStart — no zone is active before it)."""
 
     SERVICE = SERVICE
 
@@ -50,14 +52,23 @@ class ExternalSensorNode(NodeBase):
 
     def on_start(self) -> None:
         """Publish the current set, arm the timers, declare liveliness."""
+        if math.isinf(self.t0_s):
+            self.on_run_start(self._started_at)
         self._tick()
         self.every(self.config.republish_period_s, self._publish)
         self.declare_alive()
+
+    def _started_at(self, t0_s: float) -> None:
+        self.t0_s = t0_s
+        self._tick()
 
     def _tick(self) -> None:
         if self._closed:
             return
         t = self.t_s()
+        if not math.isfinite(t):  # the run has not started: nothing is active yet
+            self._publish()
+            return
         if self.core.update(t):
             log.info("t=%.3f s: active zones %s", t, [z.zone_id for z in self.core.active])
             self._publish()

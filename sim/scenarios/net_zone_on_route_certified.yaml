@@ -1,14 +1,14 @@
 # net_zone_on_route with the certified filter the project proves (constraint ball, latency-aware,
 # the braking check) on a base with inertia (first-order lag 0.3 s, 0.5 m/s^2):
 # tests/network runs every edge fault with it too. Otherwise as net_zone_on_route.yaml:
-# Network test (tests/network/): a forbidden zone appears at t = 4 s right on
+# Network test (tests/network/): a forbidden zone appears at t = 1.5 s right on
 # the straight route of an 8 m x 3 m corridor. In the test the planner's zone
 # input is partitioned, so its path keeps crossing the zone; only the EDF
 # server and the onboard filter learn of it, and the filter alone must keep
 # the true robot out (it stops in front: the gaps beside the zone are too
 # narrow for the robust margin). The run ends stuck at max_time_s.
 name: net_zone_on_route_certified
-description: Network tests - zone appearing at t = 4 s across the planned route. Certified filter (ball+latency+braking) on a base with inertia.
+description: Network tests - zone appearing at t = 1.5 s across the planned route. Certified filter (ball+latency+braking) on a base with inertia.
 map:
   bounds: [0.0, 0.0, 8.0, 3.0]
   resolution_m: 0.05
@@ -21,7 +21,7 @@ path: null                                                  # planned by service
 zones:
   - zone_id: spill
     polygon: [[3.6, 0.9], [4.4, 0.9], [4.4, 2.1], [3.6, 2.1]]
-    appear_s: 4.0
+    appear_s: 1.5
 filter:
   rate_hz: 20
   epsilon_m: 0.25

@@ -32,6 +32,7 @@ from safenav.messages import (
     Message,
     Path,
     Pose2D,
+    RunStart,
     TruePose,
     VelocityCommand,
     WorldStatus,
@@ -63,6 +64,7 @@ def seeds() -> list[Message]:
         FieldDeltaMsg.from_data(3, 2, FIELD.checksum, FIELD.zone_delta_bytes(), seq=3),
         MapMsg(width=4, height=2, resolution_m=0.05, data=bytes([0, 100, 255, 0, 0, 0, 50, 0])),
         WorldStatus(t_s=3.0, min_distance_m=0.5, seq=9),
+        RunStart(t0_s=1234.5, seq=1),
     ]
 
 

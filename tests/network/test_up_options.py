@@ -24,12 +24,14 @@ def _scenario_with_faults(tmp_path: Path, faults: object) -> Path:
     return p
 
 
-def test_every_service_gets_the_stacks_t0_as_its_fault_time_base(tmp_path: Path) -> None:
+def test_every_service_takes_the_runs_start_as_its_time_base(tmp_path: Path) -> None:
     st = Stack(CORRIDOR, tmp_path)
-    st.t0, st.endpoint = 123.5, "tcp/127.0.0.1:7447"
+    st.endpoint = "tcp/127.0.0.1:7447"
     for name in SERVICES:
         _module, args = st.command(name)
-        assert args[args.index("--fault-t0") + 1] == "123.5"
+        assert args[args.index("--fault-t0") + 1] == "run"  # RunStart, once all are alive
+        if name in ("sim", "external_sensor"):
+            assert args[args.index("--t0") + 1] == "run"
     assert "--fault-t0" not in st.command(ROUTER)[1]
 
 
@@ -67,7 +69,7 @@ def test_a_bad_scenario_fault_section_fails_before_anything_runs(
 
 def test_secure_command_lines_use_tls_everywhere(tmp_path: Path) -> None:
     st = Stack(CORRIDOR, tmp_path, secure=tmp_path / "certs", robot="r7")
-    st.t0, st.endpoint = 1.0, "tls/127.0.0.1:7447"
+    st.endpoint = "tls/127.0.0.1:7447"
     router = st.command(ROUTER)[1]
     assert router[:2] == ["--listen", "tls/127.0.0.1:7447"]
     assert router[router.index("--tls-dir") + 1] == str(tmp_path / "certs")

@@ -20,6 +20,7 @@ from safenav.messages import (
     MeasuredVelocity,
     Path,
     Pose2D,
+    RunStart,
     TruePose,
     VelocityCommand,
     WorldStatus,
@@ -124,6 +125,103 @@ def test_watchdog_stops_the_plant_when_u_safe_goes_stale() -> None:
     assert rig.node.counts["watchdog"] == 1
     rig.drive(0.2, 0.5, 0.0)  # fresh commands move it again
     assert rig.node.position_m[0] > x + 0.05
+
+
+def _certified(
+    rig: Rig, vx: float, *, stamp_s: float, start_by_s: float, deadline_s: float
+) -> None:
+    rig._seq += 1
+    msg = VelocityCommand(
+        vx_mps=vx,
+        vy_mps=0.0,
+        seq=rig._seq,
+        stamp_s=stamp_s,
+        start_by_s=start_by_s,
+        deadline_s=deadline_s,
+    )
+    rig.probe.publish(T.cmd_safe, encode(msg))
+
+
+def test_the_base_brakes_at_the_commands_deadline_whatever_the_watchdog_says() -> None:
+    rig = Rig(room(), watchdog_s=0.5)
+    rig.start()
+    now = rig.clock.now()
+    _certified(rig, 0.5, stamp_s=now, start_by_s=now + 0.05, deadline_s=now + 0.15)
+    rig.clock.advance(2.0)
+    # held 0.15 s (the deadline), not 0.5 s (the watchdog): to within one 10 ms tick
+    assert rig.node.position_m[0] - 1.0 == pytest.approx(0.5 * 0.15, abs=1e-9)
+    assert rig.node.counts["deadline"] == 1
+    assert rig.node.counts["watchdog"] == 0
+
+
+def test_a_paused_world_catches_up_with_u_until_the_deadline_and_zero_after_it() -> None:
+    scn = room(plant={"model": "first_order_lag", "tau_s": 0.3, "accel_max_mps2": 0.5})
+    paused, steady = Rig(scn), Rig(scn)
+    for rig in (paused, steady):
+        rig.start()
+        now = rig.clock.now()
+        _certified(rig, 0.5, stamp_s=now, start_by_s=now + 0.05, deadline_s=now + 0.15)
+        rig.clock.advance(0.0)  # delivered
+    # The paused world's process does not run for 2 s (SIGSTOP: no tick), then one tick
+    # integrates the plant to now at once.
+    for timer in paused.node._timers:
+        timer.cancel()
+    paused.clock.advance(2.0)
+    paused.node.tick()
+    steady.clock.advance(2.0)
+    # the same motion as the world that ticked all along: u for 0.15 s, then braking
+    assert paused.node.position_m[0] == pytest.approx(steady.node.position_m[0], abs=1e-3)
+    assert paused.node.position_m[0] - 1.0 < 0.5 * 0.5  # not the 0.5 s of the watchdog
+    v_paused, v_steady = paused.node.plant.velocity_mps[0], steady.node.plant.velocity_mps[0]
+    assert v_paused == pytest.approx(v_steady, abs=1e-4)
+    assert abs(v_paused) < 1e-3  # braked (the lag's tail decays towards 0)
+    assert paused.node.counts["deadline"] == 1
+
+
+def test_a_command_that_arrives_after_its_start_by_is_dropped() -> None:
+    rig = Rig(room())
+    rig.start()
+    now = rig.clock.now()
+    _certified(rig, 0.5, stamp_s=now, start_by_s=now + 0.05, deadline_s=now + 0.15)
+    rig.clock.advance(0.01)
+    # delivered 0.2 s after its stamp (a starved filter published it late): too late
+    late = rig.clock.now() - 0.2
+    _certified(rig, -0.5, stamp_s=late, start_by_s=late + 0.05, deadline_s=late + 0.15)
+    rig.clock.advance(1.0)
+    assert rig.node.counts["late"] == 1
+    assert rig.node.position_m[0] - 1.0 == pytest.approx(0.5 * 0.15, abs=1e-9)  # the first ran out
+
+
+def test_a_senders_clock_ahead_cannot_stretch_the_window() -> None:
+    rig = Rig(room())
+    rig.start()
+    ahead = rig.clock.now() + 100.0  # the sender's clock is 100 s ahead of the base's
+    _certified(rig, 0.5, stamp_s=ahead, start_by_s=ahead + 0.05, deadline_s=ahead + 0.15)
+    rig.clock.advance(2.0)
+    assert rig.node.position_m[0] - 1.0 == pytest.approx(0.5 * 0.15, abs=1e-9)
+
+
+def test_the_robot_waits_at_its_start_until_the_run_starts() -> None:
+    scn = room()
+    net = MemoryNetwork()
+    node = WorldNode.from_scenario(net.bus("sim"), scn, robot="r1", t0_s=math.inf)
+    probe = net.bus("launcher")
+    node.start()
+    cmd = VelocityCommand(vx_mps=0.5, vy_mps=0.0, seq=1)
+    for _ in range(40):  # 2 s of commands before the run starts: the robot is held
+        probe.publish(T.cmd_safe, encode(cmd.model_copy(update={"seq": cmd.seq + _})))
+        net.clock.advance(0.05)
+    assert node.position_m == (1.0, 2.0)
+    assert node.t_s == -math.inf
+    assert node.status().t_s == 0.0
+    t0 = net.clock.now() + 0.5
+    probe.publish_latched(T.run_start, encode(RunStart(t0_s=t0)))
+    for k in range(40):
+        probe.publish(T.cmd_safe, encode(cmd.model_copy(update={"seq": 100 + k})))
+        net.clock.advance(0.05)
+    assert node.t0_s == t0
+    assert node.t_s == pytest.approx(net.clock.now() - t0)
+    assert node.position_m[0] == pytest.approx(1.0 + 0.5 * (net.clock.now() - t0), abs=0.03)
 
 
 def test_reaching_the_goal_is_done_with_a_record(tmp_path: FsPath) -> None:

@@ -157,6 +157,22 @@ def test_commands_are_filtered_never_forwarded(field_payload: bytes) -> None:
     assert lhs >= -CONFIG.alpha_per_s * (h - CONFIG.epsilon_m) - 1e-6
 
 
+def test_every_command_carries_the_window_it_was_certified_for(field_payload: bytes) -> None:
+    config = CONFIG.replace(command_jitter_s=0.03)
+    rig = Rig(config)
+    rig.start()
+    rig.field(field_payload)
+    rig.run(0.5, x=1.2, y=0.0, u_ref=(0.3, 0.0))
+    assert config.horizon_s == pytest.approx(1.0 / 100.0 + 0.03)
+    assert rig.cmds
+    for c in rig.cmds:  # stops and filtered commands alike
+        assert c.start_by_s == pytest.approx(c.stamp_s + 0.03)
+        assert c.deadline_s == pytest.approx(c.stamp_s + config.horizon_s)
+    assert rig.node.running_config["command_jitter_s"] == 0.03
+    with pytest.raises(ConfigError, match="command_jitter_s"):
+        CONFIG.replace(command_jitter_s=-0.01)
+
+
 def test_stale_pose_stops_within_the_timeout(field_payload: bytes) -> None:
     rig = Rig()
     rig.start()
@@ -430,7 +446,9 @@ def test_options_need_the_measured_velocity_and_stop_without_it(field_payload: b
     opts = rig.node.core.options
     assert opts is not None
     assert (opts.constraint, opts.braking, opts.latency_aware) == ("ball", True, True)
-    assert (opts.dt_s, opts.lag_tau_s, opts.accel_max_mps2) == (0.1, 0.6, 0.3)
+    # the hold certified is the command's horizon: the 10 Hz period plus the 50 ms jitter
+    assert opts.dt_s == pytest.approx(0.15) == rig.node.config.horizon_s
+    assert (opts.lag_tau_s, opts.accel_max_mps2) == (0.6, 0.3)
     rig.start()
     rig.field(field_payload)
     rig.pose(0.0, 0.0)

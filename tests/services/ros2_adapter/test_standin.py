@@ -20,7 +20,7 @@ import pytest
 
 from safenav.bus.zenoh_bus import ZenohBus, ZenohBusConfig
 from safenav.messages import MeasuredVelocity, Pose2D, decode
-from safenav.procs import ProcessGroup, free_port
+from safenav.procs import ProcessGroup, free_port, wait_port
 from safenav.ros2 import convert, record, wire
 from safenav.ros2.graph import RosGraph, open_session
 from safenav.topics import Topics
@@ -78,7 +78,7 @@ def test_standin_ros_node_drives_the_stack_through_the_adapter(tmp_path: Path) -
     bus = ["--mode", "client", "--connect", ep, "--log-level", "WARNING"]
     with ProcessGroup(tmp_path / "logs") as group:
         group.start("router", "safenav.router", ["--listen", ep, "--log-level", "WARNING"])
-        time.sleep(1.0)
+        wait_port(port, 30.0)  # not a fixed sleep: a loaded machine starts it later
         group.start(
             "safety_filter", "robot.safety_filter", [*bus, "--rate", "20", "--pose-timeout", "1.0"]
         )
