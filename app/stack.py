@@ -30,7 +30,7 @@ origin. The scenario section maps a service name to a list of rule maps
 :func:`safenav.security.certs.init_certs` if it has no CA): the router
 listens on ``tls/127.0.0.1:PORT`` with mutual TLS and the access-control
 policy, every service and the monitor (identity ``launcher``) use their own
-certificate. ``record`` (an MCAP path): ``python -m safenav.ros2.record``
+certificate. ``record`` (an MCAP path): ``python -m services.recorder``
 runs as a client of the router from before the services start, and finishes
 the file when the stack stops.
 """
@@ -247,7 +247,7 @@ class Stack:
             ]
         if name == RECORDER:
             assert self.record_path is not None
-            return "safenav.ros2.record", [
+            return "services.recorder", [
                 "--robot",
                 self.robot,
                 "--mode",

@@ -1,4 +1,4 @@
-"""ROS 2 on the wire without ROS: rmw_zenoh's format, Nav2 adapter, bag replay, MCAP recording.
+"""ROS 2 on the wire without ROS: rmw_zenoh's format, conversions, bags, recorded channels.
 
 - :mod:`safenav.ros2.wire` — key expressions, liveliness tokens, attachments,
   type names and hashes, CDR (via the rosbags typestore).
@@ -6,5 +6,6 @@
 - :mod:`safenav.ros2.graph` — a raw Zenoh session that speaks rmw_zenoh.
 - :mod:`safenav.ros2.adapter` — the adapter node between an rmw_zenoh graph and the stack.
 - ``safenav replay BAG`` (:mod:`sim.replay`) runs the filter offline on a recording.
-- :mod:`safenav.ros2.record` — record every ``safenav/**`` message to MCAP with ROS 2 schemas.
+- :mod:`safenav.ros2.record` — what a bus sample becomes in a recording: its ROS 2 message,
+  channel and schema (the recorder process is :mod:`services.recorder`).
 """

@@ -1,16 +1,18 @@
-"""Record every ``safenav/**`` message of a run to MCAP with ROS 2 schemas (Foxglove-ready).
+"""What a bus sample becomes in a recording: its ROS 2 message, channel and schema.
 
-``python -m safenav.ros2.record --out FILE.mcap --connect tcp/127.0.0.1:7447
-[--robot r1] [--mode client] [--tls-dir DIR [--identity recorder]]``
-subscribes to ``safenav/<robot>/**`` and writes each
-sample, converted to a standard ROS 2 message, as CDR with a ``ros2msg``
-schema (the full ``.msg`` text with its dependencies, as rosbag2 writes it),
-on the topic ``/<key>`` (e.g. ``/safenav/r1/pose/estimate``), log time = the
-receive time (ns since the epoch). Foxglove Studio and ``ros2 bag`` open the
-file without plug-ins.
+The one mapping from safenav's bus to ROS 2 tooling, shared by the MCAP
+recorder (:mod:`services.recorder`) and any live view: a sample on the bus key
+``K`` becomes, per :func:`samples`, one or more messages on the channel
+``/K`` (:func:`channel_topic`, e.g. ``/safenav/r1/pose/estimate``), each a
+standard ROS 2 message (:data:`TO_ROS`) encoded as CDR
+(:data:`MESSAGE_ENCODING`) with a ``ros2msg`` schema (:data:`SCHEMA_ENCODING`:
+the full ``.msg`` text with its dependencies, as rosbag2 writes it;
+:func:`schema`), stamped and framed as the safenav message is (header stamp =
+``stamp_s``, ``frame_id`` = its ``frame``). Foxglove Studio and ``ros2 bag``
+read it without plug-ins.
 
 ===============  =============================================
-safenav          ROS 2 type written
+safenav          ROS 2 type
 ===============  =============================================
 Pose2D           geometry_msgs/PoseWithCovarianceStamped
 TruePose, Goal   geometry_msgs/PoseStamped
@@ -23,29 +25,20 @@ ZoneList         geometry_msgs/PolygonStamped, one per zone
 MapMsg           nav_msgs/OccupancyGrid
 ===============  =============================================
 
-Distance fields (``FieldMsg``, ``FieldDeltaMsg``) and undecodable samples are not written; they
-are counted in :attr:`McapRecorder.counts`. The file is finished (summary and
-index written) on close — on SIGINT/SIGTERM for the process.
+Distance fields (``FieldMsg``, ``FieldDeltaMsg``) have no ROS form: they give
+no samples (:func:`recorded` is False).
 """
 
 from __future__ import annotations
 
-import argparse
-import logging
+import functools
 import math
-import sys
-import threading
-import time
-from collections import Counter
-from collections.abc import Callable, Sequence
-from pathlib import Path
-from typing import IO, Any, Final
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any, Final
 
 import numpy as np
-from mcap.writer import CompressionType, Writer
 
-from safenav.bus import Bus
-from safenav.errors import MessageError
 from safenav.messages import (
     FieldDeltaMsg,
     FieldMsg,
@@ -59,16 +52,14 @@ from safenav.messages import (
     VelocityCommand,
     WorldStatus,
     ZoneList,
-    decode,
 )
 from safenav.messages import Path as PathMsg
 from safenav.ros2 import convert, wire
-from safenav.runtime.node import NodeBase
-from safenav.topics import ALL, DEFAULT_ROBOT
 
-log = logging.getLogger(__name__)
-
-SERVICE = "recorder"
+#: How a sample's payload is encoded (MCAP ``message_encoding``).
+MESSAGE_ENCODING: Final = "cdr"
+#: How a channel's schema is written (MCAP ``schema.encoding``).
+SCHEMA_ENCODING: Final = "ros2msg"
 
 
 def _quat(yaw: float, distro: str) -> Any:
@@ -177,6 +168,7 @@ def _map(msg: MapMsg, ts: int, distro: str) -> RosOut:
 
 
 #: The ROS 2 form of each safenav message (None: not recorded): the one lookup table.
+#: Every registered message has an entry (a test checks it).
 TO_ROS: Final[dict[type[Message], Callable[[Any, int, str], RosOut] | None]] = {
     Pose2D: _pose2d,
     TruePose: _pose_stamped,
@@ -199,124 +191,39 @@ def to_ros(msg: Message, distro: str = "jazzy") -> RosOut:
     return [] if conv is None else conv(msg, _ns(msg.stamp_s), distro)
 
 
-class McapRecorder:
-    """Writes converted samples to one MCAP file; :meth:`close` finishes it."""
-
-    def __init__(self, path: str | Path, *, distro: str = "jazzy") -> None:
-        self.path = Path(path)
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        self.distro = wire.check_distro(distro)
-        self._fh: IO[bytes] = self.path.open("wb")
-        self._w = Writer(self._fh, compression=CompressionType.NONE)
-        self._w.start(profile="ros2", library="safenav")
-        self._schemas: dict[str, int] = {}
-        self._channels: dict[tuple[str, str], int] = {}
-        self._seq: Counter[int] = Counter()
-        self.counts: Counter[str] = Counter()
-        self._lock = threading.Lock()
-        self._closed = False
-
-    def _channel(self, topic: str, ros_type: str) -> int:
-        ch = self._channels.get((topic, ros_type))
-        if ch is not None:
-            return ch
-        sid = self._schemas.get(ros_type)
-        if sid is None:
-            text, _ = wire.typestore(self.distro).generate_msgdef(ros_type, ros_version=2)
-            sid = self._w.register_schema(name=ros_type, encoding="ros2msg", data=text.encode())
-            self._schemas[ros_type] = sid
-        ch = self._w.register_channel(topic=topic, message_encoding="cdr", schema_id=sid)
-        self._channels[(topic, ros_type)] = ch
-        return ch
-
-    def write(self, key: str, payload: bytes, log_time_ns: int | None = None) -> int:
-        """Convert and write one sample on ``key``; returns the number of messages written."""
-        try:
-            msg = decode(payload)
-        except MessageError:
-            self.counts["undecodable"] += 1
-            return 0
-        if isinstance(msg, FieldMsg | FieldDeltaMsg):
-            self.counts["skipped:field"] += 1
-            return 0
-        now = time.time_ns() if log_time_ns is None else log_time_ns
-        out = to_ros(msg, self.distro)
-        with self._lock:
-            if self._closed:
-                return 0
-            for ros_type, obj in out:
-                ch = self._channel("/" + key, ros_type)
-                data = wire.serialize(obj, ros_type, self.distro)
-                self._seq[ch] += 1
-                pub = _ns(msg.stamp_s) or now
-                self._w.add_message(
-                    channel_id=ch, log_time=now, publish_time=pub, data=data, sequence=self._seq[ch]
-                )
-                self.counts["written"] += 1
-        return len(out)
-
-    def close(self) -> None:
-        """Write the summary and close the file; idempotent."""
-        with self._lock:
-            if self._closed:
-                return
-            self._closed = True
-            self._w.finish()  # type: ignore[no-untyped-call]
-            self._fh.close()
-        log.info("recorded %d messages to %s", self.counts["written"], self.path)
+def recorded(message: type[Message]) -> bool:
+    """Whether messages of this class have a ROS form (give samples)."""
+    return TO_ROS.get(message) is not None
 
 
-class RecorderNode(NodeBase):
-    """Subscribes ``safenav/**`` on ``bus`` and writes every sample to ``recorder``."""
-
-    SERVICE = SERVICE
-
-    def __init__(self, bus: Bus, recorder: McapRecorder, *, robot: str | None = None) -> None:
-        super().__init__(bus, robot=robot or DEFAULT_ROBOT)
-        self.recorder = recorder
-        self.robot = robot
-
-    def on_start(self) -> None:
-        # one robot's namespace when it is given (all an access-controlled
-        # router lets the recorder identity see), else every robot
-        if self.robot is None:
-            self.subscribe(ALL, self._on_sample)
-        else:  # the robot's namespace and its site's
-            self.subscribe(self.topics.all, self._on_sample)
-            self.subscribe(self.topics.site_all, self._on_sample)
-        if self.robot is not None:
-            self.declare_alive()
-
-    def _on_sample(self, key: str, payload: bytes) -> None:
-        self.recorder.write(key, payload)
-
-    def on_close(self) -> None:
-        self.recorder.close()
+def channel_topic(key: str) -> str:
+    """The channel (ROS topic) a bus key is recorded on: ``/`` + the key."""
+    return "/" + key
 
 
-PROG = "python -m safenav.ros2.record"
+@functools.cache
+def schema(ros_type: str, distro: str = "jazzy") -> bytes:
+    """The ``ros2msg`` schema of ``ros_type``: its ``.msg`` text with every dependency."""
+    text, _ = wire.typestore(wire.check_distro(distro)).generate_msgdef(ros_type, ros_version=2)
+    return text.encode()
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    """Record until SIGINT/SIGTERM; 0 on success, 2 on a bad option."""
-    from safenav.runtime.main import cli_main, run_node  # noqa: PLC0415 (light start)
-    from safenav.runtime.options import CommonOptions, add_common_args  # noqa: PLC0415
+@dataclass(frozen=True)
+class Sample:
+    """One recorded message: its channel ``topic``, its schema's name ``ros_type``, the CDR
+    ``data`` and ``publish_time_ns`` (the message's stamp, ns; 0 when it has none)."""
 
-    ap = argparse.ArgumentParser(prog=PROG, description=__doc__)
-    ap.add_argument("--out", required=True, help="MCAP file to write")
-    ap.add_argument("--distro", default="jazzy")
-    add_common_args(ap)  # --robot, --mode, --connect, --tls-dir/--identity, …
-    ap.set_defaults(mode="client")
-
-    def run(args: argparse.Namespace, opts: CommonOptions) -> int:
-        def make(bus: Bus) -> RecorderNode:
-            return RecorderNode(bus, McapRecorder(args.out, distro=args.distro), robot=opts.robot)
-
-        return run_node(SERVICE, opts, make)
-
-    # only --fault rules given here: $SAFENAV_FAULTS is meant for the services
-    return cli_main(PROG, argv, ap, run, environ={})
+    topic: str
+    ros_type: str
+    data: bytes
+    publish_time_ns: int
 
 
-if __name__ == "__main__":
-    sys.exit(main())
+def samples(key: str, msg: Message, distro: str = "jazzy") -> list[Sample]:
+    """What ``msg`` received on the bus key ``key`` becomes: one sample per ROS message of
+    :func:`to_ros`, on :func:`channel_topic` of ``key`` (none if not :func:`recorded`)."""
+    topic, ts = channel_topic(key), _ns(msg.stamp_s)
+    return [
+        Sample(topic, ros_type, wire.serialize(obj, ros_type, distro), ts)
+        for ros_type, obj in to_ros(msg, distro)
+    ]

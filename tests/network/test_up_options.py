@@ -83,7 +83,7 @@ def test_record_starts_the_mcap_recorder_as_a_client_of_the_router(tmp_path: Pat
     st = Stack(CORRIDOR, tmp_path, record=tmp_path / "run.mcap")
     st.endpoint = "tcp/127.0.0.1:7447"
     module, args = st.command(RECORDER)
-    assert module == "safenav.ros2.record"
+    assert module == "services.recorder"
     assert args == [
         "--robot",
         "r1",
@@ -110,7 +110,7 @@ def test_a_secure_recording_uses_the_recorder_identity(tmp_path: Path) -> None:
     st = Stack(CORRIDOR, tmp_path, secure=tmp_path / "certs", record=tmp_path / "run.mcap")
     st.endpoint = "tls/127.0.0.1:7447"
     module, args = st.command(RECORDER)
-    assert module == "safenav.ros2.record"
+    assert module == "services.recorder"
     assert args[args.index("--connect") + 1] == "tls/127.0.0.1:7447"
     assert args[args.index("--tls-dir") + 1] == str(tmp_path / "certs")
     assert "--identity" not in args  # its default is "recorder"

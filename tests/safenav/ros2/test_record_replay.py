@@ -1,4 +1,4 @@
-"""Recording to MCAP and replaying a ROS 2 bag through the filter."""
+"""Replaying a ROS 2 bag through the filter."""
 
 from __future__ import annotations
 
@@ -7,69 +7,15 @@ import math
 from pathlib import Path
 
 import numpy as np
-from mcap.reader import make_reader
 from rosbags.rosbag2 import StoragePlugin, Writer
 
 from robot.safety_filter.config import FilterConfig
-from safenav.bus.memory import MemoryNetwork
 from safenav.maps import load_map_yaml
-from safenav.messages import FilterMode, FilterStatus, Pose2D, VelocityCommand, encode
+from safenav.messages import Pose2D
 from safenav.ros2 import convert, record, wire
-from safenav.topics import Topics
 from sim import replay
 
 MAP = Path(__file__).parents[2] / "data" / "turtlebot3_map" / "map.yaml"
-
-
-def test_recorded_run_reads_back_with_ros2_schemas(tmp_path: Path) -> None:
-    out = tmp_path / "run.mcap"
-    rec = record.McapRecorder(out)
-    t = Topics("r1")
-    for i in range(5):
-        rec.write(
-            t.pose_estimate,
-            encode(Pose2D(x_m=1.0 + i, y_m=2.0, yaw_rad=0.5, seq=i + 1, stamp_s=10.0 + i)),
-        )
-    for i in range(3):
-        rec.write(
-            t.cmd_safe,
-            encode(VelocityCommand(vx_mps=0.2, vy_mps=-0.1, seq=i + 1, stamp_s=10.0 + i)),
-        )
-    rec.write(t.filter_status, encode(FilterStatus(mode=FilterMode.FILTERING, h_m=0.4)))
-    rec.write(t.pose_estimate, b"not msgpack")
-    rec.close()
-    counts: dict[str, int] = {}
-    schemas: dict[str, str] = {}
-    first_pose: bytes | None = None
-    with out.open("rb") as fh:
-        reader = make_reader(fh)
-        for schema, channel, message in reader.iter_messages():
-            assert schema is not None
-            counts[channel.topic] = counts.get(channel.topic, 0) + 1
-            schemas[channel.topic] = schema.name
-            assert schema.encoding == "ros2msg"
-            assert channel.message_encoding == "cdr"
-            if channel.topic == "/" + t.pose_estimate and first_pose is None:
-                first_pose = message.data
-    assert counts == {"/" + t.pose_estimate: 5, "/" + t.cmd_safe: 3, "/" + t.filter_status: 1}
-    assert schemas["/" + t.pose_estimate] == "geometry_msgs/msg/PoseWithCovarianceStamped"
-    assert rec.counts["undecodable"] == 1
-    assert first_pose is not None
-    msg = wire.deserialize(first_pose, "geometry_msgs/msg/PoseWithCovarianceStamped")
-    assert msg is not None
-    assert (msg.pose.pose.position.x, msg.pose.pose.position.y) == (1.0, 2.0)
-    assert convert.pose_from_ros(msg, seq=0) is not None
-    assert msg.header.stamp.sec == 10
-
-
-def test_recorder_node_records_bus_traffic(tmp_path: Path) -> None:
-    bus = MemoryNetwork().bus("recorder")
-    node = record.RecorderNode(bus, record.McapRecorder(tmp_path / "r.mcap"), robot="r1")
-    node.start()
-    bus.publish(Topics("r1").cmd_ref, encode(VelocityCommand(vx_mps=0.1, vy_mps=0.0)))
-    bus.clock.advance(0.1)
-    node.close()
-    assert node.recorder.counts["written"] == 1
 
 
 def write_bag(path: Path, storage: StoragePlugin) -> None:
