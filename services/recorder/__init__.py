@@ -1,1 +1,1 @@
-"""The MCAP recorder as its own process; what it writes is :mod:`safenav.ros2.record`'s."""
+"""The MCAP recorder as its own process; what it writes is :mod:`safenav.ros2.channels`'s."""

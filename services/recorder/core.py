@@ -1,7 +1,7 @@
 """The MCAP writer: bus samples in, a ROS 2 MCAP file out (no bus, no Zenoh).
 
 :meth:`McapRecorder.write` decodes one bus sample and writes what
-:func:`safenav.ros2.record.samples` makes of it — each ROS 2 message as CDR on
+:func:`safenav.ros2.channels.samples` makes of it — each ROS 2 message as CDR on
 its channel ``/<key>`` with a ``ros2msg`` schema, log time = the receive time
 (ns since the epoch), publish time = the message's stamp. Distance fields and
 undecodable samples are not written; they are counted in
@@ -22,7 +22,7 @@ from mcap.writer import CompressionType, Writer
 
 from safenav.errors import MessageError
 from safenav.messages import decode
-from safenav.ros2 import record, wire
+from safenav.ros2 import channels, wire
 
 log = logging.getLogger(__name__)
 
@@ -52,12 +52,12 @@ class McapRecorder:
         if sid is None:
             sid = self._w.register_schema(
                 name=ros_type,
-                encoding=record.SCHEMA_ENCODING,
-                data=record.schema(ros_type, self.distro),
+                encoding=channels.SCHEMA_ENCODING,
+                data=channels.schema(ros_type, self.distro),
             )
             self._schemas[ros_type] = sid
         ch = self._w.register_channel(
-            topic=topic, message_encoding=record.MESSAGE_ENCODING, schema_id=sid
+            topic=topic, message_encoding=channels.MESSAGE_ENCODING, schema_id=sid
         )
         self._channels[(topic, ros_type)] = ch
         return ch
@@ -69,11 +69,11 @@ class McapRecorder:
         except MessageError:
             self.counts["undecodable"] += 1
             return 0
-        if not record.recorded(type(msg)):
+        if not channels.recorded(type(msg)):
             self.counts[f"skipped:{type(msg).__name__}"] += 1
             return 0
         now = time.time_ns() if log_time_ns is None else log_time_ns
-        out = record.samples(key, msg, self.distro)
+        out = channels.samples(key, msg, self.distro)
         with self._lock:
             if self._closed:
                 return 0
