@@ -1,5 +1,10 @@
 """The ROS 2 adapter node: an rmw_zenoh graph on one side, the safenav bus on the other.
 
+:class:`Ros2AdapterNode` is the adapter on a given graph; :class:`AdapterProcessNode`
+opens the ROS-side Zenoh session (a client of rmw_zenohd by default) for the process,
+hands its callbacks to the bus clock so all node logic runs on one thread, and
+closes the session with the node.
+
 ROS → safenav (every message converted by :mod:`safenav.ros2.convert`):
 
 =====================  ==========================================  =========================
@@ -54,6 +59,7 @@ import logging
 import math
 import time
 from collections import Counter
+from collections.abc import Callable
 from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
@@ -72,7 +78,7 @@ from safenav.messages import (
     encode,
 )
 from safenav.ros2 import convert, wire
-from safenav.ros2.graph import RosGraph
+from safenav.ros2.graph import RosGraph, open_session
 from safenav.ros2.tf import Planar, compose, planar_transforms
 from safenav.runtime.node import NodeBase
 from safenav.topics import DEFAULT_ROBOT
@@ -350,3 +356,27 @@ class Ros2AdapterNode(NodeBase):
         self._diag_pub.publish(
             convert.diagnostics(st, ts_ns=time.time_ns(), name=name, distro=self.config.distro)
         )
+
+
+class AdapterProcessNode:
+    """The adapter plus the ROS-side session it owns."""
+
+    def __init__(self, bus: Bus, config: AdapterConfig, *, robot: str) -> None:
+        clock = bus.clock
+
+        def dispatch(fn: Callable[[], None]) -> None:
+            clock.call_later(0.0, fn)
+
+        session = open_session(config.ros_connect, mode=config.ros_mode)
+        self.graph = RosGraph(
+            session, config.node_name, namespace=config.namespace, domain_id=config.domain_id,
+            distro=config.distro, dispatch=dispatch,
+        )  # fmt: skip
+        self.node = Ros2AdapterNode(bus, self.graph, config, robot=robot)
+
+    def start(self) -> None:
+        self.node.start()
+
+    def close(self) -> None:
+        self.node.close()
+        self.graph.close()
