@@ -1,1 +1,1 @@
-"""The ROS 2 (rmw_zenoh) adapter as its own process; logic in :mod:`safenav.ros2.adapter`."""
+"""The ROS 2 (rmw_zenoh) adapter as its own process: Nav2 on one side, the stack on the other."""

@@ -20,10 +20,10 @@ from collections.abc import Callable, Sequence
 from typing import Any
 
 from safenav.bus import Bus
-from safenav.ros2.adapter import SERVICE, AdapterProcessNode
 from safenav.runtime.main import node_main
 from safenav.runtime.options import CommonOptions, add_common_args
 from services.ros2_adapter.config import load_config
+from services.ros2_adapter.node import SERVICE, AdapterProcessNode
 
 PROG = "python -m services.ros2_adapter"
 

@@ -1,7 +1,7 @@
 """ROS 2 adapter configuration (frozen, validated at start).
 
 YAML (``--config FILE``), every key optional (see
-:class:`safenav.ros2.adapter.AdapterConfig`)::
+:class:`services.ros2_adapter.node.AdapterConfig`)::
 
     domain_id: 0                 # ROS_DOMAIN_ID
     distro: jazzy                # humble | iron | jazzy | kilted (type hashes differ)
@@ -33,8 +33,8 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from safenav.ros2.adapter import AdapterConfig
 from safenav.runtime.config import load_yaml_mapping, model_from_dict
+from services.ros2_adapter.node import AdapterConfig
 
 __all__ = ["AdapterConfig", "load_config"]
 

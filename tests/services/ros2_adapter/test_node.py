@@ -1,7 +1,7 @@
 """The adapter's ROS → safenav mapping, on the memory bus with a recording stand-in graph.
 
 Wire-level behaviour (keys, tokens, attachments) is tested with a stand-in ROS node
-in tests/services/ros2_adapter/test_standin.py.
+in test_standin.py.
 """
 
 from __future__ import annotations
@@ -16,8 +16,8 @@ import pytest
 from safenav.bus.memory import MemoryNetwork
 from safenav.messages import MeasuredVelocity, Pose2D, decode
 from safenav.ros2 import channels, convert, wire
-from safenav.ros2.adapter import AdapterConfig, Ros2AdapterNode
 from safenav.topics import Topics
+from services.ros2_adapter.node import AdapterConfig, Ros2AdapterNode
 
 
 class _Pub:
