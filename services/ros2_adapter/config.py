@@ -1,7 +1,6 @@
 """ROS 2 adapter configuration (frozen, validated at start).
 
-YAML (``--config FILE``), every key optional (see
-:class:`services.ros2_adapter.node.AdapterConfig`)::
+YAML (``--config FILE``), every key optional (:class:`AdapterConfig`)::
 
     domain_id: 0                 # ROS_DOMAIN_ID
     distro: jazzy                # humble | iron | jazzy | kilted (type hashes differ)
@@ -31,12 +30,58 @@ YAML (``--config FILE``), every key optional (see
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field
 
 from safenav.runtime.config import load_yaml_mapping, model_from_dict
-from services.ros2_adapter.node import AdapterConfig
 
-__all__ = ["AdapterConfig", "load_config"]
+TopicName = Annotated[str, Field(pattern=r"^/?[A-Za-z_][A-Za-z0-9_/]*$", max_length=200)]
+#: A TF frame id as tf2 writes it (no leading ``/``).
+FrameName = Annotated[str, Field(pattern=r"^[A-Za-z_][A-Za-z0-9_/]*$", max_length=200)]
+
+
+class AdapterConfig(BaseModel):
+    """Validated adapter settings; ``None`` for a topic disables it."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+    domain_id: Annotated[int, Field(ge=0, le=232)] = 0
+    distro: Literal["humble", "iron", "jazzy", "kilted"] = "jazzy"
+    node_name: Annotated[str, Field(pattern=r"^[A-Za-z_][A-Za-z0-9_]*$")] = "safenav_adapter"
+    namespace: Annotated[str, Field(pattern=r"^/([A-Za-z_][A-Za-z0-9_/]*)?$")] = "/"
+    ros_connect: tuple[str, ...] = ("tcp/localhost:7447",)
+    ros_mode: Literal["client", "peer"] = "client"
+    cmd_in: TopicName = "/cmd_vel"
+    cmd_in_stamped: bool = False
+    cmd_out: TopicName = "/cmd_vel_safe"
+    cmd_out_stamped: bool = False
+    cmd_out_frame: str = "base_link"
+    pose_topic: TopicName | None = "/amcl_pose"
+    tf_topic: TopicName | None = "/tf"
+    odom_topic: TopicName | None = "/odom"
+    map_frame: FrameName = "map"
+    odom_frame: FrameName = "odom"
+    base_frame: FrameName = "base_link"
+    localization_timeout_s: Annotated[float, Field(gt=0.0, allow_inf_nan=False)] = 2.0
+    map_topic: TopicName | None = "/map"
+    plan_topic: TopicName | None = "/plan"
+    zones_topic: TopicName | None = "/keepout_zone"
+    diagnostics_topic: TopicName | None = "/diagnostics"
+    holonomic: bool = True
+    field_from_map: bool = True
+    ref_timeout_s: Annotated[float, Field(gt=0.0, allow_inf_nan=False)] = 0.5
+
+    @property
+    def cmd_in_type(self) -> str:
+        return (
+            "geometry_msgs/msg/TwistStamped" if self.cmd_in_stamped else "geometry_msgs/msg/Twist"
+        )
+
+    @property
+    def cmd_out_type(self) -> str:
+        return (
+            "geometry_msgs/msg/TwistStamped" if self.cmd_out_stamped else "geometry_msgs/msg/Twist"
+        )
 
 
 def load_config(

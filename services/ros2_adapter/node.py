@@ -1,9 +1,10 @@
 """The ROS 2 adapter node: an rmw_zenoh graph on one side, the safenav bus on the other.
 
-:class:`Ros2AdapterNode` is the adapter on a given graph; :class:`AdapterProcessNode`
-opens the ROS-side Zenoh session (a client of rmw_zenohd by default) for the process,
-hands its callbacks to the bus clock so all node logic runs on one thread, and
-closes the session with the node.
+:class:`Ros2AdapterNode` is the adapter on a given graph (its rules, on plain values, are
+:class:`services.ros2_adapter.core.AdapterCore`); :class:`AdapterProcessNode` opens the
+ROS-side Zenoh session (a client of rmw_zenohd by default) for the process, hands its
+callbacks to the bus clock so all node logic runs on one thread, and closes the session
+with the node.
 
 ROS → safenav (every message converted by :mod:`safenav.ros2.convert`):
 
@@ -56,82 +57,24 @@ map. Liveliness: ``Topics.alive("ros2_adapter")`` once subscribed.
 from __future__ import annotations
 
 import logging
-import math
 import time
 from collections import Counter
 from collections.abc import Callable
-from typing import Annotated, Any, Literal
-
-from pydantic import BaseModel, ConfigDict, Field
+from typing import Any
 
 from safenav.bus import Bus
 from safenav.errors import MessageError
-from safenav.field import DistanceField
-from safenav.messages import (
-    FieldMsg,
-    FilterMode,
-    FilterStatus,
-    MeasuredVelocity,
-    Pose2D,
-    VelocityCommand,
-    decode,
-    encode,
-)
+from safenav.messages import FilterStatus, VelocityCommand, decode, encode
 from safenav.ros2 import convert, wire
 from safenav.ros2.graph import RosGraph, open_session
-from safenav.ros2.tf import Planar, compose, planar_transforms
 from safenav.runtime.node import NodeBase
 from safenav.topics import DEFAULT_ROBOT
+from services.ros2_adapter.config import AdapterConfig
+from services.ros2_adapter.core import SOURCE, AdapterCore
 
 log = logging.getLogger(__name__)
 
-SERVICE = "ros2_adapter"
-TopicName = Annotated[str, Field(pattern=r"^/?[A-Za-z_][A-Za-z0-9_/]*$", max_length=200)]
-#: A TF frame id as tf2 writes it (no leading ``/``).
-FrameName = Annotated[str, Field(pattern=r"^[A-Za-z_][A-Za-z0-9_/]*$", max_length=200)]
-
-
-class AdapterConfig(BaseModel):
-    """Validated adapter settings; ``None`` for a topic disables it."""
-
-    model_config = ConfigDict(frozen=True, extra="forbid")
-    domain_id: Annotated[int, Field(ge=0, le=232)] = 0
-    distro: Literal["humble", "iron", "jazzy", "kilted"] = "jazzy"
-    node_name: Annotated[str, Field(pattern=r"^[A-Za-z_][A-Za-z0-9_]*$")] = "safenav_adapter"
-    namespace: Annotated[str, Field(pattern=r"^/([A-Za-z_][A-Za-z0-9_/]*)?$")] = "/"
-    ros_connect: tuple[str, ...] = ("tcp/localhost:7447",)
-    ros_mode: Literal["client", "peer"] = "client"
-    cmd_in: TopicName = "/cmd_vel"
-    cmd_in_stamped: bool = False
-    cmd_out: TopicName = "/cmd_vel_safe"
-    cmd_out_stamped: bool = False
-    cmd_out_frame: str = "base_link"
-    pose_topic: TopicName | None = "/amcl_pose"
-    tf_topic: TopicName | None = "/tf"
-    odom_topic: TopicName | None = "/odom"
-    map_frame: FrameName = "map"
-    odom_frame: FrameName = "odom"
-    base_frame: FrameName = "base_link"
-    localization_timeout_s: Annotated[float, Field(gt=0.0, allow_inf_nan=False)] = 2.0
-    map_topic: TopicName | None = "/map"
-    plan_topic: TopicName | None = "/plan"
-    zones_topic: TopicName | None = "/keepout_zone"
-    diagnostics_topic: TopicName | None = "/diagnostics"
-    holonomic: bool = True
-    field_from_map: bool = True
-    ref_timeout_s: Annotated[float, Field(gt=0.0, allow_inf_nan=False)] = 0.5
-
-    @property
-    def cmd_in_type(self) -> str:
-        return (
-            "geometry_msgs/msg/TwistStamped" if self.cmd_in_stamped else "geometry_msgs/msg/Twist"
-        )
-
-    @property
-    def cmd_out_type(self) -> str:
-        return (
-            "geometry_msgs/msg/TwistStamped" if self.cmd_out_stamped else "geometry_msgs/msg/Twist"
-        )
+SERVICE = SOURCE
 
 
 class Ros2AdapterNode(NodeBase):
@@ -145,21 +88,15 @@ class Ros2AdapterNode(NodeBase):
         super().__init__(bus, robot=robot)
         self.graph = graph
         self.config = config
-        self.counts: Counter[str] = Counter()
-        self.pose: Pose2D | None = None
-        self.amcl: Pose2D | None = None  # the last pose from the pose topic
-        self.map_odom: tuple[float, Planar] | None = None  # (receive time s, transform)
-        self.ref_wz = 0.0
-        self.ref_rx_s = -math.inf
+        self.core = AdapterCore(config)
         self.field_payload: bytes | None = None
-        self.filter_mode: FilterMode | None = None
-        self._seq: Counter[str] = Counter()
         self._cmd_pub: Any = None
         self._diag_pub: Any = None
 
-    def _next(self, what: str) -> int:
-        self._seq[what] += 1
-        return self._seq[what]
+    @property
+    def counts(self) -> Counter[str]:
+        """What was dropped or made, by reason (the core's counts)."""
+        return self.core.counts
 
     def on_start(self) -> None:
         """Declare the ROS entities and bus subscriptions, then the liveliness token."""
@@ -195,104 +132,38 @@ class Ros2AdapterNode(NodeBase):
     # --- ROS → safenav ------------------------------------------------------------------
 
     def on_ros_pose(self, msg: Any, _att: wire.Attachment | None) -> None:
-        pose = convert.pose_from_ros(msg, seq=self._next("pose"), stamp=self.clock.now())
-        if pose is None:
-            self.counts["rejected"] += 1
-            return
-        self.pose = pose
-        self.amcl = pose
-        self.bus.publish(self.topics.pose_estimate, encode(pose))
+        pose = self.core.pose_from_ros(msg, self.clock.now())
+        if pose is not None:
+            self.bus.publish(self.topics.pose_estimate, encode(pose))
 
     def on_ros_tf(self, msg: Any, _att: wire.Attachment | None) -> None:
-        c = self.config
-        for parent, child, _t, value in planar_transforms(msg):
-            if (parent, child) == (c.map_frame, c.odom_frame):
-                self.map_odom = (self.clock.now(), value)
-            elif (parent, child) == (c.odom_frame, c.base_frame):
-                self._pose_from_tf(value)
-
-    def _pose_from_tf(self, odom_base: Planar) -> None:
-        """Publish ``map→odom`` ∘ ``odom→base`` while the correction is fresh."""
-        if self.map_odom is None:
-            return
-        rx_s, map_odom = self.map_odom
-        now = self.clock.now()
-        if now - rx_s > self.config.localization_timeout_s:
-            self.counts["tf_stale_localization"] += 1
-            return
-        x, y, yaw = compose(map_odom, odom_base)
-        cov = self.amcl.covariance if self.amcl is not None else None
-        try:
-            pose = Pose2D(
-                x_m=x, y_m=y, yaw_rad=yaw, frame=self.config.map_frame, covariance=cov,
-                seq=self._next("pose"), stamp_s=now,
-            )  # fmt: skip
-        except ValueError:  # pydantic's ValidationError: out of bounds
-            self.counts["rejected"] += 1
-            return
-        self.pose = pose
-        self.counts["pose_from_tf"] += 1
-        self.bus.publish(self.topics.pose_estimate, encode(pose))
+        for pose in self.core.poses_from_tf(msg, self.clock.now()):
+            self.bus.publish(self.topics.pose_estimate, encode(pose))
 
     def on_ros_odom(self, msg: Any, _att: wire.Attachment | None) -> None:
-        parts = convert.twist_parts(msg.twist)
-        if parts is None:
-            self.counts["rejected"] += 1
-            return
-        if self.pose is None:
-            self.counts["odom_without_pose"] += 1
-            return
-        vx, vy = convert.body_to_map(parts[0], parts[1], self.pose.yaw_rad)
-        try:
-            mv = MeasuredVelocity(
-                vx_mps=vx, vy_mps=vy, frame=self.config.map_frame, source=SERVICE,
-                seq=self._next("velocity"), stamp_s=self.clock.now(),
-            )  # fmt: skip
-        except ValueError:  # beyond MAX_SPEED_MPS
-            self.counts["rejected"] += 1
-            return
-        self.bus.publish(self.topics.velocity, encode(mv))
+        mv = self.core.velocity_from_odom(msg, self.clock.now())
+        if mv is not None:
+            self.bus.publish(self.topics.velocity, encode(mv))
 
     def on_ros_cmd(self, msg: Any, _att: wire.Attachment | None) -> None:
-        parts = convert.twist_parts(msg)
-        if parts is None:
-            self.counts["rejected"] += 1
-            return
-        if self.pose is None:
-            self.counts["cmd_without_pose"] += 1
-            return
-        vx, vy, wz = parts
-        ux, uy = convert.body_to_map(vx, vy, self.pose.yaw_rad)
-        self.ref_wz, self.ref_rx_s = wz, self.clock.now()
-        cmd = VelocityCommand(
-            vx_mps=ux, vy_mps=uy, source=SERVICE, seq=self._next("cmd"), stamp_s=self.clock.now()
-        )
-        self.bus.publish(self.topics.cmd_ref, encode(cmd))
+        cmd = self.core.reference_from_ros(msg, self.clock.now())
+        if cmd is not None:
+            self.bus.publish(self.topics.cmd_ref, encode(cmd))
 
     def on_ros_map(self, msg: Any, _att: wire.Attachment | None) -> None:
-        try:
-            m = convert.map_from_ros(msg, seq=self._next("map"))
-        except (MessageError, ValueError) as exc:
-            self.counts["rejected"] += 1
-            log.warning("rejected /map: %s", exc)
+        m = self.core.map_from_ros(msg)
+        if m is None:
             return
         self.bus.publish_latched(self.topics.map, encode(m))
         if not self.config.field_from_map:
             return
-        if m.origin[2] != 0.0:
-            self.counts["rejected"] += 1
-            log.warning("rejected /map: origin yaw %g is not supported (must be 0)", m.origin[2])
+        # versions = epoch ms: a restarted adapter's exceed its predecessor's
+        fmsg = self.core.field_of(m, version=time.time_ns() // 1_000_000, now=self.clock.now())
+        if fmsg is None:
             return
-        field = DistanceField.from_occupancy(
-            convert.occupancy_grid(m), resolution=m.resolution_m, origin=(m.origin[0], m.origin[1])
-        )
-        fmsg = FieldMsg.from_data(
-            time.time_ns() // 1_000_000, field.to_bytes(), stamp_s=self.clock.now()
-        )
         payload = encode(fmsg)
         self.field_payload = payload
         self.bus.publish_latched(self.topics.field, payload)
-        self.counts["fields"] += 1
         log.info(
             "field v%d from /map %dx%d @ %g m", fmsg.version, m.width, m.height, m.resolution_m
         )
@@ -301,17 +172,11 @@ class Ros2AdapterNode(NodeBase):
         return self.field_payload
 
     def on_ros_plan(self, msg: Any, _att: wire.Attachment | None) -> None:
-        n = self._next("plan")
-        self.bus.publish_latched(
-            self.topics.path, encode(convert.path_from_ros(msg, seq=n, plan_id=n))
-        )
+        self.bus.publish_latched(self.topics.path, encode(self.core.path_from_ros(msg)))
 
     def on_ros_zone(self, msg: Any, _att: wire.Attachment | None) -> None:
-        try:
-            zl = convert.zones_from_polygon(msg, zone_id="ros_zone", seq=self._next("zones"))
-        except (MessageError, ValueError) as exc:
-            self.counts["rejected"] += 1
-            log.warning("rejected zone: %s", exc)
+        zl = self.core.zones_from_ros(msg)
+        if zl is None:
             return
         self.bus.publish_latched(self.topics.zones, encode(zl))
 
@@ -323,12 +188,7 @@ class Ros2AdapterNode(NodeBase):
         except MessageError:
             self.counts["rejected"] += 1
             return
-        yaw = self.pose.yaw_rad if self.pose is not None else 0.0
-        vx, vy = convert.map_to_body(cmd.vx_mps, cmd.vy_mps, yaw)
-        if not self.config.holonomic:
-            vy = 0.0
-        fresh = self.clock.now() - self.ref_rx_s <= self.config.ref_timeout_s
-        wz = self.ref_wz if fresh and self.filter_mode is FilterMode.FILTERING else 0.0
+        vx, vy, wz = self.core.command_out(cmd, self.clock.now())
         c = self.config
         self._cmd_pub.publish(
             convert.twist_msg(
@@ -341,7 +201,6 @@ class Ros2AdapterNode(NodeBase):
                 distro=c.distro,
             )
         )
-        self.counts["cmd_out"] += 1
 
     def on_status(self, _key: str, payload: bytes) -> None:
         try:
@@ -349,7 +208,7 @@ class Ros2AdapterNode(NodeBase):
         except MessageError:
             self.counts["rejected"] += 1
             return
-        self.filter_mode = st.mode
+        self.core.filter_mode = st.mode
         if self._diag_pub is None:
             return
         name = f"safenav/{self.topics.robot}/safety_filter"
