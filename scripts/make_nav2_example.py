@@ -103,31 +103,20 @@ def _stamp(ts_ns: int) -> Any:
     return convert.header(ts_ns, "").stamp
 
 
-def _quat(yaw: float) -> Any:
-    q = wire.msg_class("geometry_msgs/msg/Quaternion")
-    return q(x=0.0, y=0.0, z=math.sin(yaw / 2.0), w=math.cos(yaw / 2.0))
-
-
 def _transform(ts_ns: int, parent: str, child: str, p: Planar, z: float = 0.0) -> Any:
     ts = wire.typestore("jazzy").types
     return ts["geometry_msgs/msg/TransformStamped"](
         header=convert.header(ts_ns, parent),
         child_frame_id=child,
         transform=ts["geometry_msgs/msg/Transform"](
-            translation=ts["geometry_msgs/msg/Vector3"](x=p[0], y=p[1], z=z), rotation=_quat(p[2])
+            translation=ts["geometry_msgs/msg/Vector3"](x=p[0], y=p[1], z=z),
+            rotation=convert.quaternion(p[2]),
         ),
     )
 
 
 def _tf(transforms: list[Any]) -> Any:
     return wire.msg_class("tf2_msgs/msg/TFMessage")(transforms=transforms)
-
-
-def _pose(p: Planar) -> Any:
-    return wire.msg_class("geometry_msgs/msg/Pose")(
-        position=wire.msg_class("geometry_msgs/msg/Point")(x=p[0], y=p[1], z=0.0),
-        orientation=_quat(p[2]),
-    )
 
 
 def _odometry(ts_ns: int, p: Planar, v: float, w: float) -> Any:
@@ -137,7 +126,7 @@ def _odometry(ts_ns: int, p: Planar, v: float, w: float) -> Any:
     return ts["nav_msgs/msg/Odometry"](
         header=convert.header(ts_ns, "odom"),
         child_frame_id="base_link",
-        pose=ts["geometry_msgs/msg/PoseWithCovariance"](pose=_pose(p), covariance=cov),
+        pose=ts["geometry_msgs/msg/PoseWithCovariance"](pose=convert.pose_msg(*p), covariance=cov),
         twist=ts["geometry_msgs/msg/TwistWithCovariance"](
             twist=ts["geometry_msgs/msg/Twist"](
                 linear=v3(x=v, y=0.0, z=0.0), angular=v3(x=0.0, y=0.0, z=w)
@@ -154,7 +143,7 @@ def _amcl(ts_ns: int, p: Planar, sigma_m: float) -> Any:
     cov[35] = 0.01
     return ts["geometry_msgs/msg/PoseWithCovarianceStamped"](
         header=convert.header(ts_ns, "map"),
-        pose=ts["geometry_msgs/msg/PoseWithCovariance"](pose=_pose(p), covariance=cov),
+        pose=ts["geometry_msgs/msg/PoseWithCovariance"](pose=convert.pose_msg(*p), covariance=cov),
     )
 
 

@@ -62,18 +62,6 @@ MESSAGE_ENCODING: Final = "cdr"
 SCHEMA_ENCODING: Final = "ros2msg"
 
 
-def _quat(yaw: float, distro: str) -> Any:
-    q = wire.msg_class("geometry_msgs/msg/Quaternion", distro)
-    return q(x=0.0, y=0.0, z=math.sin(yaw / 2.0), w=math.cos(yaw / 2.0))
-
-
-def _pose(x: float, y: float, yaw: float, distro: str) -> Any:
-    p = wire.msg_class("geometry_msgs/msg/Point", distro)
-    return wire.msg_class("geometry_msgs/msg/Pose", distro)(
-        position=p(x=x, y=y, z=0.0), orientation=_quat(yaw, distro)
-    )
-
-
 def _ns(stamp_s: float) -> int:
     return max(0, int(round(stamp_s * 1e9))) if math.isfinite(stamp_s) else 0  # noqa: RUF046
 
@@ -89,7 +77,7 @@ def _pose2d(msg: Pose2D, ts: int, distro: str) -> RosOut:
         idx = [0, 1, 5]
         cov[np.ix_(idx, idx)] = c3
     pwc = cls("geometry_msgs/msg/PoseWithCovariance", distro)(
-        pose=_pose(msg.x_m, msg.y_m, msg.yaw_rad, distro), covariance=cov.ravel()
+        pose=convert.pose_msg(msg.x_m, msg.y_m, msg.yaw_rad, distro), covariance=cov.ravel()
     )
     t = "geometry_msgs/msg/PoseWithCovarianceStamped"
     return [(t, cls(t, distro)(header=convert.header(ts, msg.frame, distro), pose=pwc))]
@@ -97,7 +85,7 @@ def _pose2d(msg: Pose2D, ts: int, distro: str) -> RosOut:
 
 def _pose_stamped(msg: TruePose | Goal, ts: int, distro: str) -> RosOut:
     t = "geometry_msgs/msg/PoseStamped"
-    pose = _pose(msg.x_m, msg.y_m, msg.yaw_rad or 0.0, distro)
+    pose = convert.pose_msg(msg.x_m, msg.y_m, msg.yaw_rad or 0.0, distro)
     return [(t, wire.msg_class(t, distro)(header=convert.header(ts, msg.frame, distro), pose=pose))]
 
 
@@ -135,7 +123,7 @@ def _path(msg: PathMsg, ts: int, distro: str) -> RosOut:
     cls = wire.msg_class
     ps = cls("geometry_msgs/msg/PoseStamped", distro)
     h = convert.header(ts, msg.frame, distro)
-    poses = [ps(header=h, pose=_pose(x, y, 0.0, distro)) for x, y in msg.poses]
+    poses = [ps(header=h, pose=convert.pose_msg(x, y, 0.0, distro)) for x, y in msg.poses]
     t = "nav_msgs/msg/Path"
     return [(t, cls(t, distro)(header=h, poses=poses))]
 
@@ -160,7 +148,7 @@ def _map(msg: MapMsg, ts: int, distro: str) -> RosOut:
         resolution=msg.resolution_m,
         width=msg.width,
         height=msg.height,
-        origin=_pose(msg.origin[0], msg.origin[1], msg.origin[2], distro),
+        origin=convert.pose_msg(msg.origin[0], msg.origin[1], msg.origin[2], distro),
     )
     t = "nav_msgs/msg/OccupancyGrid"
     data = np.frombuffer(msg.data, dtype=np.int8)

@@ -66,6 +66,20 @@ def header(ts_ns: int, frame: str, distro: str = "jazzy") -> Any:
     return h(stamp=_time(ts_ns, distro), frame_id=frame)
 
 
+def quaternion(yaw: float, distro: str = "jazzy") -> Any:
+    """A ``geometry_msgs/Quaternion`` of the planar rotation by ``yaw`` (rad)."""
+    q = wire.msg_class("geometry_msgs/msg/Quaternion", distro)
+    return q(x=0.0, y=0.0, z=math.sin(yaw / 2.0), w=math.cos(yaw / 2.0))
+
+
+def pose_msg(x: float, y: float, yaw: float, distro: str = "jazzy") -> Any:
+    """A ``geometry_msgs/Pose`` at ``(x, y)`` (m, z = 0) heading ``yaw`` (rad)."""
+    p = wire.msg_class("geometry_msgs/msg/Point", distro)
+    return wire.msg_class("geometry_msgs/msg/Pose", distro)(
+        position=p(x=x, y=y, z=0.0), orientation=quaternion(yaw, distro)
+    )
+
+
 def pose_from_ros(msg: Any, *, seq: int, stamp: float | None = None) -> Pose2D | None:
     """A Pose2D from PoseWithCovarianceStamped, PoseStamped or Odometry; None if not finite."""
     cov: tuple[float, ...] | None = None

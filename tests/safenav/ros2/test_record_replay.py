@@ -33,7 +33,7 @@ def write_bag(path: Path, storage: StoragePlugin) -> None:
         info = ts.types["nav_msgs/msg/MapMetaData"](
             map_load_time=convert.header(t0, "").stamp, resolution=occ.resolution_m,
             width=occ.grid.shape[1], height=occ.grid.shape[0],
-            origin=channels._pose(occ.origin_xy_m[0], occ.origin_xy_m[1], 0.0, "jazzy"),
+            origin=convert.pose_msg(occ.origin_xy_m[0], occ.origin_xy_m[1], 0.0, "jazzy"),
         )  # fmt: skip
         grid = ts.types["nav_msgs/msg/OccupancyGrid"](
             header=convert.header(t0, "map"), info=info, data=cells

@@ -56,7 +56,7 @@ def _tf(parent: str, child: str, x: float, y: float, yaw: float) -> Any:
         child_frame_id=child,
         transform=ts["geometry_msgs/msg/Transform"](
             translation=ts["geometry_msgs/msg/Vector3"](x=x, y=y, z=0.0),
-            rotation=channels._quat(yaw, "jazzy"),
+            rotation=convert.quaternion(yaw, "jazzy"),
         ),
     )
     return ts["tf2_msgs/msg/TFMessage"](transforms=[tr])
@@ -69,7 +69,7 @@ def _odom(vx: float, wz: float) -> Any:
         header=convert.header(0, "odom"),
         child_frame_id="base_link",
         pose=ts["geometry_msgs/msg/PoseWithCovariance"](
-            pose=channels._pose(0.0, 0.0, 0.0, "jazzy"), covariance=np.zeros(36)
+            pose=convert.pose_msg(0.0, 0.0, 0.0, "jazzy"), covariance=np.zeros(36)
         ),
         twist=ts["geometry_msgs/msg/TwistWithCovariance"](
             twist=ts["geometry_msgs/msg/Twist"](

@@ -36,7 +36,7 @@ def _grid(ts: Any) -> Any:
     cells[0, :] = cells[-1, :] = cells[:, 0] = 100
     info = ts.types["nav_msgs/msg/MapMetaData"](
         map_load_time=convert.header(0, "").stamp, resolution=0.05, width=n, height=n,
-        origin=channels._pose(0.0, 0.0, 0.0, "jazzy"),
+        origin=convert.pose_msg(0.0, 0.0, 0.0, "jazzy"),
     )  # fmt: skip
     return ts.types["nav_msgs/msg/OccupancyGrid"](
         header=convert.header(0, "map"), info=info, data=cells.ravel()
@@ -49,7 +49,7 @@ def _tf(ts: Any, parent: str, child: str, p: tuple[float, float, float]) -> Any:
         child_frame_id=child,
         transform=ts.types["geometry_msgs/msg/Transform"](
             translation=ts.types["geometry_msgs/msg/Vector3"](x=p[0], y=p[1], z=0.0),
-            rotation=channels._quat(p[2], "jazzy"),
+            rotation=convert.quaternion(p[2], "jazzy"),
         ),
     )
     return ts.types["tf2_msgs/msg/TFMessage"](transforms=[tr])
@@ -61,7 +61,7 @@ def _odom(ts: Any, vx: float) -> Any:
         header=convert.header(time.time_ns(), "odom"),
         child_frame_id="base_link",
         pose=ts.types["geometry_msgs/msg/PoseWithCovariance"](
-            pose=channels._pose(0.0, -0.6, -math.pi / 2, "jazzy"), covariance=np.zeros(36)
+            pose=convert.pose_msg(0.0, -0.6, -math.pi / 2, "jazzy"), covariance=np.zeros(36)
         ),
         twist=ts.types["geometry_msgs/msg/TwistWithCovariance"](
             twist=ts.types["geometry_msgs/msg/Twist"](
