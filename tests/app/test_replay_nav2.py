@@ -16,12 +16,12 @@ import pytest
 from mcap.reader import make_reader
 from rosbags.rosbag2 import Writer
 
+from app.replay import core as replay
 from robot.safety_filter.config import FilterConfig, FirstOrderLagSpec
 from safenav.errors import ConfigError
 from safenav.localization.cli import localization_main
 from safenav.maps import OccupancyMap, load_map_yaml, save_map_yaml
 from safenav.ros2 import wire
-from sim import replay
 from tests.scripts.generator import load_script
 
 ROOT = Path(__file__).resolve().parents[2]

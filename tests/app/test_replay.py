@@ -9,13 +9,13 @@ from pathlib import Path
 import numpy as np
 from rosbags.rosbag2 import StoragePlugin, Writer
 
+from app.replay import core as replay
 from robot.safety_filter.config import FilterConfig
 from safenav.maps import load_map_yaml
 from safenav.messages import Pose2D
 from safenav.ros2 import channels, convert, wire
-from sim import replay
 
-MAP = Path(__file__).parents[2] / "data" / "turtlebot3_map" / "map.yaml"
+MAP = Path(__file__).parents[1] / "data" / "turtlebot3_map" / "map.yaml"
 
 
 def write_bag(path: Path, storage: StoragePlugin) -> None:
