@@ -67,7 +67,7 @@ def _localization(args: argparse.Namespace) -> int:
 
 
 def _replay(args: argparse.Namespace) -> int:
-    from app.replay.core import main as replay_main
+    from app.replay.cli import main as replay_main
 
     return replay_main(args.rest)
 

@@ -4,7 +4,9 @@ Layers, top to bottom (docs/design.md, "Layout"): ``app`` (the ``safenav``
 command and the launcher) may import everything; ``sim`` (the simulator and
 experiments) imports ``robot``, ``services``, ``safenav``; ``services`` (the
 offloaded services) and ``robot`` (the onboard nodes) import only ``safenav``;
-``safenav`` (the core) imports none of them. Every import counts — at module
+``safenav`` (the core) imports none of them; the bag tool's replay and figure
+(``app.replay.core``, ``app.replay.figure``) import only ``robot`` and ``safenav``.
+Every import counts — at module
 level, inside functions, under ``TYPE_CHECKING`` — and no two product modules
 may import each other, directly or around a cycle.
 """
@@ -25,6 +27,13 @@ ALLOWED: dict[str, set[str]] = {
     "services": {"safenav"},
     "sim": {"safenav", "robot", "services"},
     "app": {"safenav", "robot", "services", "sim"},
+}
+#: Modules held to less than their package may import (module prefixes): the bag tool's
+#: replay and figure stand on the filter and the core alone — no simulator, no service,
+#: no launcher (its command line, ``app.replay.cli``, may resolve shipped scenarios).
+NARROWER: dict[str, tuple[str, ...]] = {
+    "app.replay.core": ("safenav", "robot"),
+    "app.replay.figure": ("safenav", "robot", "app.replay.core"),
 }
 
 
@@ -92,6 +101,16 @@ def test_every_import_points_down(pkg: str) -> None:
         if t.split(".")[0] != pkg and t.split(".")[0] not in ALLOWED[pkg]
     )
     assert not wrong, "\n".join(f"{m} imports {t}" for m, t in wrong)
+
+
+@pytest.mark.parametrize("module", sorted(NARROWER))
+def test_a_narrower_module_imports_only_what_it_is_allowed(module: str) -> None:
+    assert module in GRAPH, module  # it exists where the table says
+    allowed = NARROWER[module]
+    wrong = sorted(
+        t for t in GRAPH[module] if not any(t == a or t.startswith(f"{a}.") for a in allowed)
+    )
+    assert not wrong, f"{module} imports {', '.join(wrong)}"
 
 
 def test_no_import_cycle_among_product_modules() -> None:

@@ -1,4 +1,4 @@
-"""``safenav replay BAG``: run the safety filter offline on a ROS 2 recording.
+"""The replay: the safety filter offline on a ROS 2 recording (no files written, no plots).
 
 The bag is a bare ``.mcap`` file or a rosbag2 folder (MCAP or sqlite3), read
 by :mod:`safenav.ros2.bag`. For every command:
@@ -37,21 +37,19 @@ command poses lie within the map's extent or more than ``max_in_obstacles``
 (0.5) of them lie inside obstacles (d ≤ 0); ``check_map=False``
 (``--no-map-check``) replays anyway.
 
-Output (``--out DIR``): ``replay.json`` — the sources (pose, commands), counts,
-the map check, the fraction of commands the filter changed by more than
-``threshold_mps``, max / mean ``‖u_safe − u_ref‖`` and every changed command
-(t, x̂, u_ref, u_safe, h) — and ``replay.png``: the map with the trajectory and
-where (colour: how much) the filter intervened, and ``‖u_ref‖``, ``‖u_safe‖``
-and ``h(x̂)`` over time.
+:func:`replay` returns a :class:`ReplayReport`: the sources (pose, commands),
+counts, the map check, the fraction of commands the filter changed by more
+than ``threshold_mps``, max / mean ``‖u_safe − u_ref‖`` and every changed
+command (t, x̂, u_ref, u_safe, h). :mod:`app.replay.figure` draws it;
+:mod:`app.replay.cli` is the command (``--out DIR``: ``replay.json`` and
+``replay.png``).
 """
 
 from __future__ import annotations
 
-import argparse
 import bisect
 import logging
 import math
-from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -63,13 +61,11 @@ from robot.safety_filter.config import (
     SINGLE_INTEGRATOR,
     FilterConfig,
     FirstOrderLagSpec,
-    SafetyFilterConfig,
     SingleIntegratorSpec,
 )
 from robot.safety_filter.rcbf import SolveStatus
-from safenav.errors import ConfigError, SafenavError, TrajectoryError
+from safenav.errors import ConfigError, TrajectoryError
 from safenav.field import DistanceField
-from safenav.io import atomic_write_json
 from safenav.maps import OccupancyMap, load_map_yaml
 from safenav.messages import Pose2D
 from safenav.ros2 import convert
@@ -444,202 +440,3 @@ def replay(bag: str | Path, opts: ReplayOptions | None = None) -> tuple[ReplayRe
         rep.h_m.append(float(res.h) if res is not None and math.isfinite(res.h) else math.nan)
     rep.counts = counts
     return rep, occ
-
-
-def figure(rep: ReplayReport, occ: OccupancyMap, path: Path) -> None:
-    """Write the replay figure (map + interventions, speeds and h over time) to ``path``."""
-    import matplotlib  # noqa: PLC0415
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt  # noqa: PLC0415
-
-    fig, (ax, ax2) = plt.subplots(1, 2, figsize=(13, 5.5), gridspec_kw={"width_ratios": [1, 1.3]})
-    xmin, ymin, xmax, ymax = occ.bounds
-    ax.imshow(occ.grid, origin="lower", extent=(xmin, xmax, ymin, ymax), cmap="Greys", alpha=0.8)
-    if rep.poses_xy_m:
-        p = np.asarray(rep.poses_xy_m)
-        ax.plot(p[:, 0], p[:, 1], "-", color="tab:blue", lw=1, label="recorded pose x̂")
-    d = rep.delta()
-    ch = d > rep.threshold_mps
-    if ch.any():
-        xy = np.asarray(rep.xy_m)[ch]
-        ur, us = np.asarray(rep.u_ref)[ch], np.asarray(rep.u_safe)[ch]
-        sc = ax.scatter(
-            xy[:, 0], xy[:, 1], c=d[ch], cmap="autumn_r", s=14, zorder=3, label="filter changed u"
-        )
-        fig.colorbar(sc, ax=ax, label="‖u_safe − u_ref‖ (m/s)")
-        k = max(1, int(ch.sum()) // 25)
-        ax.quiver(
-            xy[::k, 0],
-            xy[::k, 1],
-            ur[::k, 0],
-            ur[::k, 1],
-            color="tab:red",
-            width=0.004,
-            label="u_ref",
-        )
-        ax.quiver(
-            xy[::k, 0],
-            xy[::k, 1],
-            us[::k, 0],
-            us[::k, 1],
-            color="tab:green",
-            width=0.004,
-            label="u_safe",
-        )
-    ax.set_aspect("equal")
-    ax.set_xlabel("x (m)")
-    ax.set_ylabel("y (m)")
-    ax.legend(loc="upper right", fontsize=7)
-    ax.set_title(f"where the filter intervened ({int(ch.sum())} of {len(d)} commands)")
-    if rep.t_s:
-        t = np.asarray(rep.t_s) - rep.t_s[0]
-        ax2.plot(
-            t, np.linalg.norm(rep.u_ref, axis=1), color="tab:red", lw=1, label="‖u_ref‖ recorded"
-        )
-        ax2.plot(
-            t, np.linalg.norm(rep.u_safe, axis=1), color="tab:green", lw=1, label="‖u_safe‖ filter"
-        )
-        ax2.set_ylabel("speed (m/s)")
-        ax3 = ax2.twinx()
-        ax3.plot(t, rep.h_m, color="0.4", lw=0.8, ls="--", label="h(x̂) = d − γ")
-        ax3.axhline(0.0, color="0.4", lw=0.5)
-        ax3.set_ylabel("h (m)")
-        ax3.legend(loc="upper right", fontsize=7)
-    ax2.set_xlabel("t (s, bag time)")
-    ax2.legend(loc="upper left", fontsize=7)
-    ax2.set_title("recorded vs filtered command")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-
-
-def run(bag: str | Path, out: str | Path, opts: ReplayOptions | None = None) -> dict[str, Any]:
-    """Replay, write ``out/replay.json`` and ``out/replay.png``; return the JSON document."""
-    rep, occ = replay(bag, opts)
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    doc = rep.to_json()
-    atomic_write_json(out / "replay.json", doc)
-    figure(rep, occ, out / "replay.png")
-    return doc
-
-
-def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
-        prog="safenav replay", description="Run the filter offline on a ROS 2 bag."
-    )
-    p.add_argument("bag", help="a bare .mcap file, or a rosbag2 folder (or its .db3)")
-    p.add_argument("--out", default="out/replay", help="output folder (replay.json, replay.png)")
-    p.add_argument("--map", dest="map_yaml", help="map_server YAML (default: /map in the bag)")
-    p.add_argument(
-        "--pose-topic",
-        help="pose where TF has none (default: /amcl_pose, /pose or /odom, the first present)",
-    )
-    p.add_argument(
-        "--cmd-topic",
-        default="/cmd_vel",
-        help="Twist/TwistStamped commands, or an Odometry topic: its measured velocity",
-    )
-    p.add_argument("--no-tf", action="store_true", help="ignore /tf: poses from --pose-topic only")
-    p.add_argument("--map-frame", default="map")
-    p.add_argument("--odom-frame", default="odom")
-    p.add_argument("--base-frame", default="base_link")
-    p.add_argument(
-        "--pose-timeout",
-        type=float,
-        default=2.0,
-        help="max age of the localization (map→odom or the pose topic) at a command, s (default 2)",
-    )
-    p.add_argument(
-        "--odom-timeout",
-        type=float,
-        default=0.25,
-        help="max gap between odom→base samples interpolated across, s (default 0.25)",
-    )
-    p.add_argument(
-        "--min-map-coverage",
-        type=float,
-        default=0.9,
-        help="refuse a map whose extent holds fewer of the poses than this fraction (0.9)",
-    )
-    p.add_argument(
-        "--max-in-obstacles",
-        type=float,
-        default=0.5,
-        help="refuse a map with more of the poses inside obstacles than this fraction (0.5)",
-    )
-    p.add_argument("--no-map-check", action="store_true", help="replay even on a map that fails")
-    src = p.add_mutually_exclusive_group()
-    src.add_argument(
-        "--config", help="the filter node's config YAML (robot.safety_filter.config): its filter"
-    )
-    src.add_argument("--scenario", help="a scenario (file or shipped name): its filter and plant")
-    p.add_argument(
-        "--odom-topic",
-        help="Odometry topic of the base's velocity, when an option reads it (default: the first)",
-    )
-    for flag, _name, what in _FILTER_FLAGS:
-        p.add_argument(flag, type=float, default=None, help=f"{what} (overrides the config)")
-    return p
-
-
-#: Filter flags of the replay: (flag, FilterConfig field, help).
-_FILTER_FLAGS = (
-    ("--epsilon", "epsilon_m", "ε, m (default 0.25)"),
-    ("--beta", "beta", "β (default 0.95)"),
-    ("--gamma", "gamma_m", "γ, m (default 0.29)"),
-    ("--alpha", "alpha_per_s", "α, 1/s (default 1)"),
-    ("--v-max", "v_max_mps", "speed bound of the filter, m/s"),
-)
-
-
-def filter_from_args(
-    args: argparse.Namespace,
-) -> tuple[FilterConfig, SingleIntegratorSpec | FirstOrderLagSpec]:
-    """The filter and plant the replay runs: ``--config`` or ``--scenario``, then the flags."""
-    from safenav.runtime.config import load_yaml_mapping  # noqa: PLC0415
-    from sim.scenario import load_scenario, scenario_path  # noqa: PLC0415
-
-    flags = {name: getattr(args, flag[2:].replace("-", "_")) for flag, name, _ in _FILTER_FLAGS}
-    flags = {k: v for k, v in flags.items() if v is not None}
-    if args.config:
-        base = SafetyFilterConfig.from_dict(load_yaml_mapping(args.config), source=args.config)
-        data, plant = base.filter.model_dump(), base.plant
-    elif args.scenario:
-        scn = load_scenario(scenario_path(args.scenario))
-        data, plant = scn.filter.model_dump(), scn.plant
-    else:
-        data, plant = DEFAULT_FILTER.model_dump(), SINGLE_INTEGRATOR
-    cfg = FilterConfig.from_dict({**data, **flags}, source="command line" if flags else None)
-    return cfg, plant
-
-
-def main(argv: Sequence[str] | None = None) -> int:
-    """``safenav replay BAG [--out DIR] [...]``; prints a summary, returns 0 (2 on error)."""
-    args = build_parser().parse_args(list(argv) if argv is not None else None)
-    try:
-        cfg, plant = filter_from_args(args)
-        opts = ReplayOptions(
-            pose_topic=args.pose_topic, cmd_topic=args.cmd_topic,
-            map_yaml=Path(args.map_yaml) if args.map_yaml else None,
-            filter=cfg, plant=plant, odom_topic=args.odom_topic, pose_timeout_s=args.pose_timeout,
-            odom_timeout_s=args.odom_timeout, use_tf=not args.no_tf, map_frame=args.map_frame,
-            odom_frame=args.odom_frame, base_frame=args.base_frame,
-            check_map=not args.no_map_check, min_map_coverage=args.min_map_coverage,
-            max_in_obstacles=args.max_in_obstacles,
-        )  # fmt: skip
-        doc = run(args.bag, args.out, opts)
-    except SafenavError as exc:
-        print(f"safenav replay: error: {' '.join(str(exc).split())}")
-        return 2
-    c = doc["counts"]
-    print(f"poses: {doc['pose_source']}; replayed: {doc['cmd_topic']} ({doc['cmd_source']})")
-    print(
-        f"{c['commands']} messages, {c['filtered']} filtered, {c['stale_pose']} with a stale pose,"
-        f" {c['no_pose']} without a pose; {c['changed']} changed"
-        f" ({100 * doc['changed_fraction']:.1f} %), max change {doc['max_change_mps']:.3f} m/s,"
-        f" min h(x̂) {doc['min_h_m'] if doc['min_h_m'] is None else round(doc['min_h_m'], 3)} m"
-        f" -> {Path(args.out) / 'replay.json'}"
-    )
-    return 0

@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 from rosbags.rosbag2 import StoragePlugin, Writer
 
+from app.replay import cli
 from app.replay import core as replay
 from robot.safety_filter.config import FilterConfig
 from safenav.maps import load_map_yaml
@@ -57,9 +58,7 @@ def write_bag(path: Path, storage: StoragePlugin) -> None:
 def test_replay_reports_where_and_how_much_the_filter_changed_commands(tmp_path: Path) -> None:
     bag = tmp_path / "bag"
     write_bag(bag, StoragePlugin.MCAP)
-    doc = replay.run(
-        bag, tmp_path / "out", replay.ReplayOptions(filter=FilterConfig(v_max_mps=0.5))
-    )
+    doc = cli.run(bag, tmp_path / "out", replay.ReplayOptions(filter=FilterConfig(v_max_mps=0.5)))
     assert doc["counts"]["commands"] == 60
     assert doc["counts"]["filtered"] == 60
     assert doc["map"].startswith("/map")
@@ -77,3 +76,11 @@ def test_replay_reads_sqlite3_bags_and_a_given_map(tmp_path: Path) -> None:
     rep, _occ = replay.replay(bag, replay.ReplayOptions(map_yaml=MAP))
     assert len(rep.t_s) == 60
     assert rep.map_source == str(MAP)
+
+
+def test_a_flag_not_given_leaves_the_replay_options_default() -> None:
+    args = cli.build_parser().parse_args(["bag", "--pose-timeout", "3"])
+    assert args.pose_timeout_s == 3.0
+    for _flag, name, _help in cli._OPTION_FLAGS:
+        if name != "pose_timeout_s":
+            assert getattr(args, name) is None, name  # ReplayOptions holds the one default

@@ -16,6 +16,7 @@ import pytest
 from mcap.reader import make_reader
 from rosbags.rosbag2 import Writer
 
+from app.replay import cli
 from app.replay import core as replay
 from robot.safety_filter.config import FilterConfig, FirstOrderLagSpec
 from safenav.errors import ConfigError
@@ -60,7 +61,7 @@ def test_localization_analyze_reads_a_bare_mcap_file(capsys: pytest.CaptureFixtu
 
 
 def test_without_commands_the_error_lists_the_topics() -> None:
-    assert replay.main([str(BAG), "--map", str(MAP)]) == 2
+    assert cli.main([str(BAG), "--map", str(MAP)]) == 2
     with pytest.raises(Exception, match=r"topics in the bag: /amcl_pose \(geometry_msgs/msg/Pose"):
         replay.replay(BAG, replay.ReplayOptions(map_yaml=MAP))
     with pytest.raises(Exception, match=r"--cmd-topic /odom"):
@@ -68,7 +69,7 @@ def test_without_commands_the_error_lists_the_topics() -> None:
 
 
 def test_odometry_twist_replays_with_poses_from_tf(tmp_path: Path) -> None:
-    doc = replay.run(BAG, tmp_path, ODOM)
+    doc = cli.run(BAG, tmp_path, ODOM)
     assert doc["cmd_source"].startswith("measured velocity")
     assert doc["pose_source"].startswith("tf map→odom→base_link")
     c = doc["counts"]
@@ -120,11 +121,11 @@ def test_a_map_of_another_world_is_refused(
     with pytest.raises(ConfigError, match=r"only 0\.0 % of the 2637 poses lie within its extent"):
         replay.replay(BAG, replay.ReplayOptions(**{**ODOM.__dict__, "map_yaml": TB3_MAP}))
     argv = [str(BAG), "--cmd-topic", "/odom", "--map", str(TB3_MAP), "--out", str(tmp_path)]
-    assert replay.main(argv) == 2
+    assert cli.main(argv) == 2
     out = capsys.readouterr().out
     assert "is not the map of this recording" in out
     assert "--no-map-check" in out
-    assert replay.main([*argv, "--no-map-check"]) == 0
+    assert cli.main([*argv, "--no-map-check"]) == 0
 
 
 def test_a_map_with_the_robot_inside_obstacles_is_refused(tmp_path: Path) -> None:
@@ -173,7 +174,7 @@ def test_replay_runs_the_filter_the_node_would_run_with_its_options(tmp_path: Pa
         "v_max_mps: 0.3\nplant: {model: first_order_lag, tau_s: 0.3, accel_max_mps2: 0.5}\n"
     )
     out = tmp_path / "out"
-    code = replay.main(
+    code = cli.main(
         [
             str(BAG),
             "--cmd-topic",
@@ -196,7 +197,7 @@ def test_an_option_without_the_data_it_needs_fails_naming_it(
 ) -> None:
     bad = tmp_path / "bad.yaml"
     bad.write_text("braking: true\n")  # no speed bound
-    assert replay.main([str(BAG), "--cmd-topic", "/odom", "--config", str(bad)]) == 2
+    assert cli.main([str(BAG), "--cmd-topic", "/odom", "--config", str(bad)]) == 2
     assert "v_max_mps: must be set" in capsys.readouterr().out
     cert = V03.replace(braking=True)
     opts = replay.ReplayOptions(**{**ODOM.__dict__, "filter": cert, "odom_topic": "/amcl_pose"})

@@ -1,0 +1,164 @@
+"""``safenav replay BAG [--out DIR] [...]``: the command line of the replay.
+
+:func:`run` replays (:func:`app.replay.core.replay`) and writes ``DIR/replay.json``
+(:meth:`~app.replay.core.ReplayReport.to_json`) and ``DIR/replay.png``
+(:func:`app.replay.figure.figure`). Every default of a flag is the one of
+:class:`~app.replay.core.ReplayOptions` or :class:`FilterConfig`, read from there.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from app.replay.core import DEFAULT_FILTER, DEFAULT_POSE_TOPICS, ReplayOptions, replay
+from app.replay.figure import figure
+from robot.safety_filter.config import (
+    SINGLE_INTEGRATOR,
+    FilterConfig,
+    FirstOrderLagSpec,
+    SafetyFilterConfig,
+    SingleIntegratorSpec,
+)
+from safenav.errors import SafenavError
+from safenav.io import atomic_write_json
+
+
+def run(bag: str | Path, out: str | Path, opts: ReplayOptions | None = None) -> dict[str, Any]:
+    """Replay, write ``out/replay.json`` and ``out/replay.png``; return the JSON document."""
+    rep, occ = replay(bag, opts)
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    doc = rep.to_json()
+    atomic_write_json(out / "replay.json", doc)
+    figure(rep, occ, out / "replay.png")
+    return doc
+
+
+#: The default of every replay option: :class:`ReplayOptions`' own.
+_DEFAULT = {f.name: f.default for f in dataclasses.fields(ReplayOptions)}
+#: Filter flags of the replay: (flag, FilterConfig field, what it is).
+_FILTER_FLAGS = (
+    ("--epsilon", "epsilon_m", "ε, m"),
+    ("--beta", "beta", "β"),
+    ("--gamma", "gamma_m", "γ, m"),
+    ("--alpha", "alpha_per_s", "α, 1/s"),
+    ("--v-max", "v_max_mps", "speed bound of the filter, m/s"),
+)
+#: Option flags: (flag, ReplayOptions field, help; ``{}`` is the field's default).
+_OPTION_FLAGS = (
+    ("--cmd-topic", "cmd_topic", "Twist/TwistStamped commands, or an Odometry topic: its "
+     "measured velocity (default {})"),
+    ("--map-frame", "map_frame", "default {}"),
+    ("--odom-frame", "odom_frame", "default {}"),
+    ("--base-frame", "base_frame", "default {}"),
+    ("--pose-timeout", "pose_timeout_s", "max age of the localization (map→odom or the pose "
+     "topic) at a command, s (default {})"),
+    ("--odom-timeout", "odom_timeout_s", "max gap between odom→base samples interpolated "
+     "across, s (default {})"),
+    ("--min-map-coverage", "min_map_coverage", "refuse a map whose extent holds fewer of the "
+     "poses than this fraction (default {})"),
+    ("--max-in-obstacles", "max_in_obstacles", "refuse a map with more of the poses inside "
+     "obstacles than this fraction (default {})"),
+)  # fmt: skip
+
+
+def _filter_default(name: str) -> str:
+    v = DEFAULT_FILTER.model_dump()[name]
+    return "none" if v is None else f"{v:g}"
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser; a flag not given leaves :class:`ReplayOptions`' default."""
+    p = argparse.ArgumentParser(
+        prog="safenav replay", description="Run the filter offline on a ROS 2 bag."
+    )
+    p.add_argument("bag", help="a bare .mcap file, or a rosbag2 folder (or its .db3)")
+    p.add_argument("--out", default="out/replay", help="output folder (replay.json, replay.png)")
+    p.add_argument("--map", dest="map_yaml", help="map_server YAML (default: /map in the bag)")
+    p.add_argument(
+        "--pose-topic",
+        help="pose where TF has none (default: the first present of "
+        f"{', '.join(DEFAULT_POSE_TOPICS)})",
+    )
+    p.add_argument("--no-tf", action="store_true", help="ignore /tf: poses from --pose-topic only")
+    for flag, name, what in _OPTION_FLAGS:
+        kind = type(_DEFAULT[name])
+        metavar = flag[2:].upper().replace("-", "_")
+        p.add_argument(
+            flag, dest=name, type=kind, metavar=metavar, help=what.format(_DEFAULT[name])
+        )
+    p.add_argument("--no-map-check", action="store_true", help="replay even on a map that fails")
+    src = p.add_mutually_exclusive_group()
+    src.add_argument(
+        "--config", help="the filter node's config YAML (robot.safety_filter.config): its filter"
+    )
+    src.add_argument("--scenario", help="a scenario (file or shipped name): its filter and plant")
+    p.add_argument(
+        "--odom-topic",
+        help="Odometry topic of the base's velocity, when an option reads it (default: the first)",
+    )
+    for flag, name, what in _FILTER_FLAGS:
+        p.add_argument(
+            flag,
+            type=float,
+            default=None,
+            help=f"{what} (default {_filter_default(name)}; overrides the config)",
+        )
+    return p
+
+
+def filter_from_args(
+    args: argparse.Namespace,
+) -> tuple[FilterConfig, SingleIntegratorSpec | FirstOrderLagSpec]:
+    """The filter and plant the replay runs: ``--config`` or ``--scenario``, then the flags."""
+    from safenav.runtime.config import load_yaml_mapping  # noqa: PLC0415
+    from sim.scenario import load_scenario, scenario_path  # noqa: PLC0415
+
+    flags = {name: getattr(args, flag[2:].replace("-", "_")) for flag, name, _ in _FILTER_FLAGS}
+    flags = {k: v for k, v in flags.items() if v is not None}
+    if args.config:
+        base = SafetyFilterConfig.from_dict(load_yaml_mapping(args.config), source=args.config)
+        data, plant = base.filter.model_dump(), base.plant
+    elif args.scenario:
+        scn = load_scenario(scenario_path(args.scenario))
+        data, plant = scn.filter.model_dump(), scn.plant
+    else:
+        data, plant = DEFAULT_FILTER.model_dump(), SINGLE_INTEGRATOR
+    cfg = FilterConfig.from_dict({**data, **flags}, source="command line" if flags else None)
+    return cfg, plant
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``safenav replay BAG [--out DIR] [...]``; prints a summary, returns 0 (2 on error)."""
+    args = build_parser().parse_args(list(argv) if argv is not None else None)
+    given: dict[str, Any] = {name: getattr(args, name) for _f, name, _h in _OPTION_FLAGS}
+    given |= {
+        "pose_topic": args.pose_topic,
+        "odom_topic": args.odom_topic,
+        "map_yaml": Path(args.map_yaml) if args.map_yaml else None,
+        "use_tf": False if args.no_tf else None,
+        "check_map": False if args.no_map_check else None,
+    }
+    try:
+        cfg, plant = filter_from_args(args)
+        opts = ReplayOptions(
+            filter=cfg, plant=plant, **{k: v for k, v in given.items() if v is not None}
+        )
+        doc = run(args.bag, args.out, opts)
+    except SafenavError as exc:
+        print(f"safenav replay: error: {' '.join(str(exc).split())}")
+        return 2
+    c = doc["counts"]
+    print(f"poses: {doc['pose_source']}; replayed: {doc['cmd_topic']} ({doc['cmd_source']})")
+    print(
+        f"{c['commands']} messages, {c['filtered']} filtered, {c['stale_pose']} with a stale pose,"
+        f" {c['no_pose']} without a pose; {c['changed']} changed"
+        f" ({100 * doc['changed_fraction']:.1f} %), max change {doc['max_change_mps']:.3f} m/s,"
+        f" min h(x̂) {doc['min_h_m'] if doc['min_h_m'] is None else round(doc['min_h_m'], 3)} m"
+        f" -> {Path(args.out) / 'replay.json'}"
+    )
+    return 0
