@@ -57,8 +57,7 @@ services:
   planner:
     <<: *edge
     command: ["python", "-m", "services.planner", "--mode", "client",
-              "--connect", "tcp/edge-router:7447", "--scenario", "/app/sim/scenarios/fleet_corridor.yaml",
-              "--inflation", "0.6"]
+              "--connect", "tcp/edge-router:7447", "--scenario", "/app/sim/scenarios/fleet_corridor.yaml"]
 
   external_sensor:
     <<: *edge

@@ -40,8 +40,7 @@ services:
     volumes:
       - certs:/certs:ro
     command: ["python", "-m", "services.planner", "--mode", "client", "--connect", "tls/router:7447",
-              "--tls-dir", "/certs", "--scenario", "/app/sim/scenarios/${SCENARIO:-fig1_room}.yaml",
-              "--inflation", "0.6"]
+              "--tls-dir", "/certs", "--scenario", "/app/sim/scenarios/${SCENARIO:-fig1_room}.yaml"]
 
   external_sensor:
     volumes:

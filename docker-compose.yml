@@ -39,7 +39,7 @@ services:
   planner:
     <<: *service
     command: ["python", "-m", "services.planner", "--mode", "client", "--connect", "tcp/router:7447",
-              "--scenario", "/app/sim/scenarios/${SCENARIO:-fig1_room}.yaml", "--inflation", "0.6"]
+              "--scenario", "/app/sim/scenarios/${SCENARIO:-fig1_room}.yaml"]
 
   external_sensor:
     <<: *service

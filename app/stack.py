@@ -96,16 +96,12 @@ class Proc:
     robot: str | None = None
 
 
-def service_args(
-    proc: Proc, scn_path: Path, scn: Scenario, *, record: Path, t0: float
-) -> list[str]:
+def service_args(proc: Proc, scn_path: Path, *, record: Path, t0: float) -> list[str]:
     """The service-specific part of one process's command line (after the bus options)."""
     s = str(scn_path)
     name = proc.service
-    if name in ("edf_server", "safety_filter", "path_follower"):
+    if name in ("edf_server", "planner", "safety_filter", "path_follower"):
         return ["--scenario", s]
-    if name == "planner":
-        return ["--scenario", s, "--inflation", str(scn.stack.planner_inflation_m)]
     if name == "external_sensor":
         return ["--scenario", s, "--t0", repr(t0)]
     if name == "sim":  # a fleet's world finds its start and goal in the robots: list
@@ -266,7 +262,7 @@ class Stack:
         if tls and ident != proc.service:
             common += ["--identity", ident]
         rec = self.record_path_of(robot)
-        args = service_args(proc, self.run_path, self.scn, record=rec, t0=self.t0)
+        args = service_args(proc, self.run_path, record=rec, t0=self.t0)
         extra = [*self.extra_args.get(proc.service, []), *self.extra_args.get(name, [])]
         if name == proc.service:
             extra = self.extra_args.get(name, [])

@@ -243,7 +243,9 @@ def plan_path(
 ) -> FloatArray:
     """A path from ``start`` to ``goal`` on the map and ``zones`` with the planner core."""
     if prep.planner is None:
-        planner = PlannerCore(PlannerParams(inflation_m=prep.scenario.stack.planner_inflation_m))
+        inflation = prep.scenario.stack.planner_inflation_m
+        params = PlannerParams() if inflation is None else PlannerParams(inflation_m=inflation)
+        planner = PlannerCore(params)
         planner.set_map(prep.field)
         prep.planner = planner
     prep.planner.set_zones([z.zone for z in zones])

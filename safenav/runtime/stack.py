@@ -2,7 +2,9 @@
 
 Each node reads the keys it uses (the filter its pose, reference and velocity
 timeouts, the follower its pose timeout, the world its drive watchdog, the
-planner its inflation); the defaults are here once.
+planner its inflation); the defaults are here once, but the planner's
+inflation, which is the planner's own (``services.planner.core.PlannerParams``)
+where a scenario does not set it.
 """
 
 from __future__ import annotations
@@ -26,7 +28,8 @@ class StackSpec(BaseModel):
     watchdog_s: PosFloat = 0.5
     #: The filter stops when the measured velocity it needs is older than this (s).
     velocity_timeout_s: PosFloat = 0.5
-    planner_inflation_m: PosFloat = 0.35
+    #: The planner's clearance from obstacles (m); None: the planner's own default.
+    planner_inflation_m: PosFloat | None = None
 
     @classmethod
     def of(cls, scenario: Mapping[str, Any], source: str | None = None) -> StackSpec:

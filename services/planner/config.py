@@ -17,8 +17,9 @@ YAML (``--config FILE``)::
     republish_period_s: 1.0  # re-send the current path every N s (repairs a lost sample;
                            # the follower ignores an identical re-send); null: only on change
 
-``--scenario FILE`` reads a scenario's ``map`` and its robots' goals: the
-``robots:`` list of a fleet, else ``start`` and ``goal``.
+``--scenario FILE`` reads a scenario's ``map``, its robots' goals (the
+``robots:`` list of a fleet, else ``start`` and ``goal``) and
+``stack.planner_inflation_m`` (the inflation, when it sets one).
 """
 
 from __future__ import annotations
@@ -32,6 +33,7 @@ from safenav.errors import ConfigError
 from safenav.mapspec import MapSpec
 from safenav.messages import Name
 from safenav.runtime.config import load_yaml_mapping, model_from_dict
+from safenav.runtime.stack import StackSpec
 from services.edf_server.config import resolve_map_file
 from services.planner.core import PlannerParams
 
@@ -51,12 +53,13 @@ class PlannerConfig(BaseModel):
     #: the node's own robot's (``--robot``).
     goals: dict[Name, tuple[Finite, Finite]] = {}
     use_pose: bool = True
-    resolution_m: PosFloat = 0.05
-    inflation_m: NonNegFloat = 0.35
-    soft_m: PosFloat = 0.5
-    soft_weight: NonNegFloat = 4.0
-    simplify_tol_m: NonNegFloat = 0.03
-    start_escape_m: NonNegFloat = 1.0
+    # the planner's parameters: their defaults are the core's (PlannerParams)
+    resolution_m: PosFloat = PlannerParams.resolution_m
+    inflation_m: NonNegFloat = PlannerParams.inflation_m
+    soft_m: PosFloat = PlannerParams.soft_m
+    soft_weight: NonNegFloat = PlannerParams.soft_weight
+    simplify_tol_m: NonNegFloat = PlannerParams.simplify_tol_m
+    start_escape_m: NonNegFloat = PlannerParams.start_escape_m
     republish_period_s: PosFloat | None = 1.0
 
     @property
@@ -114,6 +117,9 @@ def load_config(
         else:
             data = {k: scn[k] for k in ("start", "goal") if k in scn}
         data["map"] = scn["map"]
+        inflation = StackSpec.of(scn, scenario).planner_inflation_m
+        if inflation is not None:
+            data["inflation_m"] = inflation
         source = scenario
     elif map_yaml is not None:
         data = {"map": {"file": str(Path(map_yaml).resolve()), "walls": False}}
