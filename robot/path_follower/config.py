@@ -37,13 +37,14 @@ class FollowerConfig(NodeConfig):
     """The look-ahead follower (see the module docstring for units): a ``follower:`` section."""
 
     rate_hz: PosFloat = 100.0
-    lookahead_m: PosFloat = 0.5
-    speed_mps: PosFloat = 0.5
-    goal_tolerance_m: PosFloat = 0.1
-    slowdown_gain_per_s: PosFloat = 1.0
-    search_window_m: PosFloat = 2.0
-    blocked_time_s: PosFloat | None = None
-    blocked_distance_m: PosFloat = 0.05
+    # the follower's parameters: their defaults are the core's (FollowerParams)
+    lookahead_m: PosFloat = FollowerParams.lookahead_m
+    speed_mps: PosFloat = FollowerParams.speed_mps
+    goal_tolerance_m: PosFloat = FollowerParams.goal_tolerance_m
+    slowdown_gain_per_s: PosFloat = FollowerParams.slowdown_gain_per_s
+    search_window_m: PosFloat = FollowerParams.search_window_m
+    blocked_time_s: PosFloat | None = FollowerParams.blocked_time_s
+    blocked_distance_m: PosFloat = FollowerParams.blocked_distance_m
 
     @staticmethod
     def scenario_values(data: Mapping[str, Any], source: str | None = None) -> dict[str, Any]:

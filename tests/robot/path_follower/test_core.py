@@ -107,3 +107,9 @@ def test_progress_check_is_off_by_default_and_without_time() -> None:
 def test_progress_check_settings_are_validated(name: str, value: float) -> None:
     with pytest.raises(ConfigError, match=name):
         FollowerParams(**{name: value})
+
+
+def test_the_node_configs_defaults_are_the_followers() -> None:
+    from robot.path_follower.config import FollowerConfig
+
+    assert FollowerConfig().params == FollowerParams()
