@@ -57,6 +57,7 @@ from safenav.bus.faults import ENV_VAR as FAULTS_ENV
 from safenav.errors import ConfigError, SafenavError
 from safenav.io import atomic_write_json, atomic_write_text
 from safenav.procs import Child, ProcessGroup, free_port, wait_port
+from safenav.roster import Roster, launched
 from safenav.topics import ALIVE_ALL, DEFAULT_ROBOT, Topics, identity
 from sim.fleet import fleet
 from sim.scenario import RobotSpec, Scenario, absolute_paths, load_scenario, scenario_path
@@ -65,24 +66,16 @@ log = logging.getLogger(__name__)
 
 DEFAULT_SCENARIO = "fig1_room"
 #: The router's name in the process group (it is not a liveliness-declaring service).
-ROUTER = "router"
+ROUTER = Roster.router.name
 #: The MCAP recorder's name in the process group (started with ``record=``).
-RECORDER = "recorder"
+RECORDER = Roster.recorder.name
 #: Default certificate directory of ``safenav up --secure``.
 DEFAULT_CERT_DIR = Path("out/certs")
 
-#: The edge services (one each for the site) and the onboard nodes (one each per robot),
-#: name → python module, in start order.
-EDGE = {
-    "edf_server": "services.edf_server",
-    "planner": "services.planner",
-    "external_sensor": "services.external_sensor",
-}
-ONBOARD = {
-    "safety_filter": "robot.safety_filter",
-    "path_follower": "robot.path_follower",
-    "sim": "sim",
-}
+#: The edge services (one each for the site) and the onboard nodes (one each per robot)
+#: that every run starts, name → declaration, in start order (from :class:`Roster`).
+EDGE = launched("edge")
+ONBOARD = launched("onboard")
 SERVICES = {**EDGE, **ONBOARD}
 
 
@@ -96,21 +89,9 @@ class Proc:
     robot: str | None = None
 
 
-def service_args(proc: Proc, scn_path: Path, *, record: Path, t0: float) -> list[str]:
-    """The service-specific part of one process's command line (after the bus options)."""
-    s = str(scn_path)
-    name = proc.service
-    if name in ("edf_server", "planner", "safety_filter", "path_follower"):
-        return ["--scenario", s]
-    if name == "external_sensor":
-        return ["--scenario", s, "--t0", repr(t0)]
-    if name == "sim":  # a fleet's world finds its start and goal in the robots: list
-        return ["--scenario", s, "--record", str(record), "--t0", repr(t0), "--exit-on-done"]
-    raise KeyError(name)
-
-
 class Stack:
-    """The networked stack as owned processes: router + :data:`SERVICES`, over loopback Zenoh.
+    """The networked stack as owned processes: router + :data:`SERVICES`, over loopback Zenoh
+    (command lines from :class:`safenav.roster.Roster`).
 
     ``extra_args`` (per service name) are appended to that service's command
     line, e.g. ``{"planner": ["--fault", "safenav/**:delay=0.2,drop=0.2"]}``;
@@ -235,7 +216,7 @@ class Stack:
         if name == ROUTER:
             robots = [a for t in self.tasks for a in ("--robot", t.name)]
             acl = [*tls, "--acl", *robots] if tls else []
-            return "safenav.router", [
+            return Roster.router.module, [
                 "--listen",
                 self.endpoint,
                 *acl,
@@ -243,15 +224,14 @@ class Stack:
             ]
         if name == RECORDER:
             assert self.record_path is not None
-            return "services.recorder", [
+            return Roster.recorder.module, [
                 "--robot",
                 self.robot,
                 "--mode",
                 "client",
                 "--connect",
                 self.endpoint,
-                "--out",
-                str(self.record_path),
+                *Roster.recorder.command({"mcap": str(self.record_path)}),
                 *tls,
             ]
         proc = self.procs[name]
@@ -261,12 +241,18 @@ class Stack:
         ident = identity(proc.service, robot)
         if tls and ident != proc.service:
             common += ["--identity", ident]
-        rec = self.record_path_of(robot)
-        args = service_args(proc, self.run_path, record=rec, t0=self.t0)
+        service = SERVICES[proc.service]
+        args = service.command(
+            {
+                "scenario": str(self.run_path),
+                "t0": repr(self.t0),
+                "record": str(self.record_path_of(robot)),
+            }
+        )
         extra = [*self.extra_args.get(proc.service, []), *self.extra_args.get(name, [])]
         if name == proc.service:
             extra = self.extra_args.get(name, [])
-        return SERVICES[proc.service], [*common, *args, *extra]
+        return service.module, [*common, *args, *extra]
 
     def process_env(self, name: str) -> dict[str, str]:
         """The environment of one process: ``env``, then ``service_env`` of its service and

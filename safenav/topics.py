@@ -9,7 +9,8 @@ is **one declaration** in :class:`Topics`: its scope (robot or site), its key
 suffix,
 its message class, whether it is latched (advanced publisher with a cache,
 subscribers fetch history) or a queryable, which identities publish it (or
-answer the query) and which subscribe to it (or query it). From that one
+answer the query) and which subscribe to it (or query it) — the processes'
+names of :class:`safenav.roster.Roster`, where each process is declared once. From that one
 table come the per-robot keys (``Topics("r1").cmd_safe`` →
 ``"safenav/r1/cmd_vel/safe"``, a :class:`Key` that also knows its message
 class), the access policy of :mod:`safenav.security.zenoh_config`
@@ -70,17 +71,13 @@ from safenav.messages import (
     ZoneList,
     encode,
 )
+from safenav.roster import ONBOARD_SERVICES, SITE_SERVICES
 
 PREFIX: Final = "safenav"
 #: Robot namespace used when none is given (``--robot``).
 DEFAULT_ROBOT: Final = "r1"
 #: The site's namespace: what every robot of the site shares (map, zones, field).
 DEFAULT_SITE: Final = "site"
-#: The edge services: one per site, serving every robot; their liveliness tokens live in
-#: the site's namespace (``Topics.site_alive``), the onboard nodes' in their robot's.
-SITE_SERVICES: Final = ("edf_server", "planner", "external_sensor")
-#: The onboard nodes: one of each per robot, each with an identity of its robot's.
-ONBOARD_SERVICES: Final = ("safety_filter", "path_follower", "sim")
 
 
 def identity(service: str, robot: str = DEFAULT_ROBOT) -> str:

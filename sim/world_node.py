@@ -60,6 +60,7 @@ from safenav.messages import (
     decode,
     encode,
 )
+from safenav.roster import Roster
 from safenav.runtime.node import NodeBase
 from safenav.topics import DEFAULT_ROBOT
 from sim.localization import ErrorModel
@@ -71,7 +72,7 @@ from sim.world_config import WorldConfig
 
 log = logging.getLogger(__name__)
 
-SERVICE = "sim"
+SERVICE = Roster.sim.name
 
 
 class WorldNode(NodeBase):

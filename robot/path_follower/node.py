@@ -27,13 +27,14 @@ from robot.path_follower.core import PathFollower
 from safenav.bus import Bus
 from safenav.errors import ConfigError, MessageError
 from safenav.messages import Path, Pose2D, VelocityCommand, decode, encode
+from safenav.roster import Roster
 from safenav.runtime.intake import Inbox, Intake
 from safenav.runtime.node import NodeBase
 from safenav.topics import DEFAULT_ROBOT
 
 log = logging.getLogger(__name__)
 
-SERVICE = "path_follower"
+SERVICE = Roster.path_follower.name
 
 
 class PathFollowerNode(NodeBase):

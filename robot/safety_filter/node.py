@@ -72,13 +72,14 @@ from safenav.messages import (
     encode,
 )
 from safenav.ratelog import RateLimitedLog
+from safenav.roster import Roster
 from safenav.runtime.intake import Inbox, Intake, Offloader
 from safenav.runtime.node import NodeBase
 from safenav.topics import DEFAULT_ROBOT
 
 log = logging.getLogger(__name__)
 
-SERVICE = "safety_filter"
+SERVICE = Roster.safety_filter.name
 _BAD = (SolveStatus.INVALID_INPUT, SolveStatus.SOLVER_ERROR, SolveStatus.INFEASIBLE)
 #: Counter names reported in FilterStatus.counts.
 COUNT_NAMES = (

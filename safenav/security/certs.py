@@ -3,7 +3,8 @@
 Layout written by :func:`init_certs`::
 
     DIR/ca.pem  DIR/ca.key                 the CA (self-signed, EC P-256)
-    DIR/<identity>.pem  DIR/<identity>.key one leaf per identity in IDENTITIES
+    DIR/<identity>.pem  DIR/<identity>.key one leaf per identity of the stack
+                                           (safenav.roster.IDENTITIES)
 
 Every leaf has ``CN = <identity>`` (the router's access control matches it,
 see :mod:`safenav.security.zenoh_config`), both the serverAuth and the
@@ -32,25 +33,13 @@ from cryptography.hazmat.primitives.asymmetric import ec
 from cryptography.x509.oid import ExtendedKeyUsageOID, NameOID
 
 from safenav.errors import ConfigError
-from safenav.topics import DEFAULT_ROBOT, ONBOARD_SERVICES, identity, validate_name
-
-#: Every identity of the stack: the router, each service, and the launcher/monitor.
-IDENTITIES: Final = (
-    "router",
-    "edf_server",
-    "planner",
-    "external_sensor",
-    "safety_filter",
-    "path_follower",
-    "sim",
-    "launcher",
-    "recorder",
-)
+from safenav.roster import IDENTITIES, ONBOARD_SERVICES
+from safenav.topics import DEFAULT_ROBOT, identity, validate_name
 
 
 def fleet_identities(robots: Sequence[str] = (DEFAULT_ROBOT,)) -> tuple[str, ...]:
-    """:data:`IDENTITIES` plus the onboard nodes of every other robot of the fleet
-    (``safety_filter.r2``, …: :func:`safenav.topics.identity`)."""
+    """:data:`~safenav.roster.IDENTITIES` plus the onboard nodes of every other robot
+    of the fleet (``safety_filter.r2``, …: :func:`safenav.topics.identity`)."""
     extra = [identity(s, r) for r in robots for s in ONBOARD_SERVICES]
     return tuple(dict.fromkeys([*IDENTITIES, *extra]))
 

@@ -50,16 +50,9 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Final
 
+from safenav.roster import ONBOARD_SERVICES, SITE_SERVICES
 from safenav.security.certs import Identity
-from safenav.topics import (
-    ALIVE_ALL,
-    ONBOARD_SERVICES,
-    SITE_SERVICES,
-    Topic,
-    Topics,
-    grants,
-    identity,
-)
+from safenav.topics import ALIVE_ALL, Topic, Topics, grants, identity
 
 #: Suffix under which zenoh-ext advanced publishers keep their cache and tokens.
 ADV_SUFFIX: Final = "@adv/**"

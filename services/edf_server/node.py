@@ -36,6 +36,7 @@ import logging
 from safenav.bus import Bus
 from safenav.errors import MessageError
 from safenav.messages import Zone, ZoneList, decode, encode
+from safenav.roster import Roster
 from safenav.runtime.node import NodeBase
 from safenav.topics import DEFAULT_ROBOT
 from services.edf_server.config import EdfServerConfig
@@ -44,7 +45,7 @@ from services.mapspec import StaticMap, load_static_map
 
 log = logging.getLogger(__name__)
 
-SERVICE = "edf_server"
+SERVICE = Roster.edf_server.name
 
 
 class EdfServerNode(NodeBase):

@@ -12,6 +12,7 @@ import logging
 
 from safenav.bus import Bus
 from safenav.messages import encode
+from safenav.roster import Roster
 from safenav.runtime.node import NodeBase
 from safenav.topics import DEFAULT_ROBOT
 from services.external_sensor.config import ExternalSensorConfig
@@ -19,7 +20,7 @@ from services.external_sensor.core import SensorCore, zone_list
 
 log = logging.getLogger(__name__)
 
-SERVICE = "external_sensor"
+SERVICE = Roster.external_sensor.name
 #: Timers fire this much after a change time so that ``t ≥ appear_s`` holds despite rounding.
 _EPS_S = 1e-6
 

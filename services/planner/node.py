@@ -27,6 +27,7 @@ from safenav.errors import MessageError
 from safenav.field import DistanceField
 from safenav.maps import OccupancyMap
 from safenav.messages import Goal, MapMsg, Path, Pose2D, ZoneList, decode, encode
+from safenav.roster import Roster
 from safenav.runtime.node import NodeBase
 from safenav.topics import DEFAULT_ROBOT, Topics
 from services.mapspec import StaticMap, load_static_map
@@ -35,7 +36,7 @@ from services.planner.core import XY, PlannerCore, PlanResult
 
 log = logging.getLogger(__name__)
 
-SERVICE = "planner"
+SERVICE = Roster.planner.name
 #: MapMsg cells at or above this occupancy (%) are obstacles (ROS occupied_thresh 0.65).
 OCCUPIED_PERCENT = 65
 

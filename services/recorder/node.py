@@ -10,11 +10,12 @@ finished when the node closes (SIGINT/SIGTERM for the process).
 from __future__ import annotations
 
 from safenav.bus import Bus
+from safenav.roster import Roster
 from safenav.runtime.node import NodeBase
 from safenav.topics import ALL, DEFAULT_ROBOT
 from services.recorder.core import McapRecorder
 
-SERVICE = "recorder"
+SERVICE = Roster.recorder.name
 
 
 class RecorderNode(NodeBase):

@@ -29,12 +29,13 @@ from safenav.messages import (
 )
 from safenav.ros2 import convert
 from safenav.ros2.tf import Planar, compose, planar_transforms
+from safenav.roster import Roster
 from services.ros2_adapter.config import AdapterConfig
 
 log = logging.getLogger(__name__)
 
-#: The ``source`` of what the adapter publishes.
-SOURCE = "ros2_adapter"
+#: The ``source`` of what the adapter publishes: its service name.
+SOURCE = Roster.ros2_adapter.name
 
 
 class AdapterCore:
