@@ -48,8 +48,16 @@ from safenav.field import DistanceField
 from safenav.localization.analysis import analyze
 from safenav.localization.readers import read_trajectory
 from services.planner.core import PlannerCore, PlannerParams
-from sim.error_models import ClippedOU, OuFit, fit_ou, load_error_series
-from sim.localization import BoundedRandomWalk, ConstantBias, ErrorModel, ReplayError
+from sim.error_models import (
+    BoundedRandomWalk,
+    ClippedOU,
+    ConstantBias,
+    ErrorModel,
+    OuFit,
+    ReplayError,
+    fit_ou,
+    load_error_series,
+)
 from sim.plant import make_plant
 from sim.scenario import (
     ConstantBiasSpec,

@@ -63,7 +63,7 @@ from safenav.messages import (
 from safenav.roster import Roster
 from safenav.runtime.node import NodeBase
 from safenav.topics import DEFAULT_ROBOT
-from sim.localization import ErrorModel
+from sim.error_models import ErrorModel
 from sim.plant import advance, make_plant
 from sim.run import make_error_model
 from sim.scenario import Scenario
