@@ -23,6 +23,9 @@ constant :math:`\tau` (s). :func:`fit_ou` estimates them from a series
 :math:`\mu`, :math:`s` are the sample mean and standard deviation and
 :math:`\tau = -\Delta t / \ln \rho_1` from the lag-1 autocorrelation
 :math:`\rho_1`.
+
+:func:`make_error_model` is a scenario's model (its ``localization:`` section), for the
+in-process loop (:mod:`sim.run`) and the world node (:mod:`sim.world_node`) alike.
 """
 
 from __future__ import annotations
@@ -36,6 +39,16 @@ import numpy as np
 from numpy.typing import NDArray
 
 from safenav.errors import ConfigError
+from safenav.localization.analysis import analyze
+from safenav.localization.readers import read_trajectory
+from sim.scenario import (
+    ConstantBiasSpec,
+    FittedOuSpec,
+    NoErrorSpec,
+    RandomWalkSpec,
+    ReplaySpec,
+    Scenario,
+)
 
 FloatArray = NDArray[np.float64]
 
@@ -265,3 +278,41 @@ def fitted_ou_from_file(path: str | Path, epsilon_m: float, seed: int = 0) -> Cl
     """The clipped OU model fitted to the error series in ``path`` (CSV ``t_s, ex_m, ey_m``)."""
     t, e = load_error_series(path)
     return ClippedOU.from_fit(fit_ou(t, e, source=path), epsilon_m, seed)
+
+
+# --- a scenario's error model ------------------------------------------------------------
+
+
+def fit_error_model(scn: Scenario) -> OuFit | None:
+    """The OU fit of a ``fitted_ou`` scenario (from an error series or a trajectory pair)."""
+    spec = scn.localization
+    if not isinstance(spec, FittedOuSpec):
+        return None
+    src = scn.resolve(spec.file)
+    if spec.reference is None:
+        t, e = load_error_series(src)
+        return fit_ou(t, e, source=src)
+    ref = scn.resolve(spec.reference)
+    a = analyze(read_trajectory(ref), read_trajectory(src))
+    return fit_ou(a.t_s, a.error_m[:, :2], source=src)
+
+
+def make_error_model(
+    scn: Scenario, fit: OuFit | None = None, bias_m: tuple[float, float] | None = None
+) -> ErrorModel:
+    """The scenario's error model (``fit``: a precomputed OU fit; ``bias_m``: overrides a
+    constant bias)."""
+    spec = scn.localization
+    if isinstance(spec, ConstantBiasSpec):
+        return ConstantBias(spec.bias_m if bias_m is None else bias_m)
+    if isinstance(spec, RandomWalkSpec):
+        return BoundedRandomWalk(spec.epsilon_m, spec.sigma_m_per_sqrt_s, seed=scn.run.seed)
+    if isinstance(spec, ReplaySpec):
+        t, e = load_error_series(scn.resolve(spec.file))
+        return ReplayError(t, e, clip_m=spec.clip_m)
+    if isinstance(spec, FittedOuSpec):
+        fit = fit or fit_error_model(scn)
+        assert fit is not None
+        return ClippedOU.from_fit(fit, spec.epsilon_m, seed=scn.run.seed)
+    assert isinstance(spec, NoErrorSpec)
+    return ConstantBias((0.0, 0.0))

@@ -45,26 +45,10 @@ from robot.safety_filter.core import SafetyFilterCore
 from robot.safety_filter.rcbf import FilterResult
 from safenav.errors import ConfigError, SafenavError
 from safenav.field import DistanceField
-from safenav.localization.analysis import analyze
-from safenav.localization.readers import read_trajectory
 from services.planner.core import PlannerCore, PlannerParams
-from sim.error_models import (
-    BoundedRandomWalk,
-    ClippedOU,
-    ConstantBias,
-    ErrorModel,
-    OuFit,
-    ReplayError,
-    fit_ou,
-    load_error_series,
-)
+from sim.error_models import OuFit, fit_error_model, make_error_model
 from sim.plant import make_plant
 from sim.scenario import (
-    ConstantBiasSpec,
-    FittedOuSpec,
-    NoErrorSpec,
-    RandomWalkSpec,
-    ReplaySpec,
     Scenario,
 )
 from sim.world import TimedZone, World, build_world, true_distance_at, zones_of
@@ -136,49 +120,6 @@ class RunResult:
             ),
             "end_xy_m": [round(self.end[0], 4), round(self.end[1], 4)],
         }
-
-
-def fit_error_model(scn: Scenario) -> OuFit | None:
-    """The OU fit of a ``fitted_ou`` scenario (from an error series or a trajectory pair)."""
-    spec = scn.localization
-    if not isinstance(spec, FittedOuSpec):
-        return None
-    src = scn.resolve(spec.file)
-    if spec.reference is None:
-        t, e = load_error_series(src)
-        return fit_ou(t, e, source=src)
-    ref = scn.resolve(spec.reference)
-    a = analyze(read_trajectory(ref), read_trajectory(src))
-    return fit_ou(a.t_s, a.error_m[:, :2], source=src)
-
-
-def make_error_model(
-    scn: Scenario, fit: OuFit | None = None, bias_m: tuple[float, float] | None = None
-) -> ErrorModel:
-    """The scenario's error model (``fit``: a precomputed OU fit; ``bias_m``: overrides a
-    constant bias)."""
-    spec = scn.localization
-    if isinstance(spec, ConstantBiasSpec):
-        return ConstantBias(spec.bias_m if bias_m is None else bias_m)
-    if isinstance(spec, RandomWalkSpec):
-        return BoundedRandomWalk(spec.epsilon_m, spec.sigma_m_per_sqrt_s, seed=scn.run.seed)
-    if isinstance(spec, ReplaySpec):
-        path = scn.resolve(spec.file)
-        try:
-            data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
-        except (OSError, ValueError) as exc:
-            raise ConfigError(f"cannot read error series: {exc}", source=path) from None
-        if data.shape[1] < 3:
-            raise ConfigError(
-                "needs columns t_s, ex_m, ey_m", source=path, field="localization.file"
-            )
-        return ReplayError(data[:, 0], data[:, 1:3], clip_m=spec.clip_m)
-    if isinstance(spec, FittedOuSpec):
-        fit = fit or fit_error_model(scn)
-        assert fit is not None
-        return ClippedOU.from_fit(fit, spec.epsilon_m, seed=scn.run.seed)
-    assert isinstance(spec, NoErrorSpec)
-    return ConstantBias((0.0, 0.0))
 
 
 StepFn = Callable[[float, float, tuple[float, float], float, tuple[float, float]], FilterResult]

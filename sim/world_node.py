@@ -63,9 +63,8 @@ from safenav.messages import (
 from safenav.roster import Roster
 from safenav.runtime.node import NodeBase
 from safenav.topics import DEFAULT_ROBOT
-from sim.error_models import ErrorModel
+from sim.error_models import ErrorModel, make_error_model
 from sim.plant import advance, make_plant
-from sim.run import make_error_model
 from sim.scenario import Scenario
 from sim.world import TimedZone, World, build_world, true_distance_at, zones_of
 from sim.world_config import WorldConfig

@@ -98,3 +98,18 @@ def test_replay_rejects_unsorted_or_nan() -> None:
         ReplayError(np.array([0.0, 0.0]), np.zeros((2, 2)))
     with pytest.raises(ConfigError, match="NaN"):
         ReplayError(np.array([0.0, 1.0]), np.array([[0.0, np.nan], [0.0, 0.0]]))
+
+
+def test_a_replay_scenario_reads_its_series_with_the_one_reader(tmp_path: Path) -> None:
+    from sim.error_models import make_error_model
+    from sim.scenario import ReplaySpec, builtin_scenario, load_scenario
+
+    series = tmp_path / "e.csv"
+    series.write_text("t_s,ex_m,ey_m\n0,0.0,0.1\n1,0.2,0.1\n")
+    scn = load_scenario(builtin_scenario("fig1_room"))
+    spec = ReplaySpec(model="replay", file=str(series), clip_m=0.12)
+    m = make_error_model(scn.model_copy(update={"localization": spec}))
+    assert m.sample(0.5, 0.01) == pytest.approx((0.12 / math.sqrt(2.0),) * 2)  # (0.1, 0.1), clipped
+    series.write_text("t_s,ex_m\n0,0.0\n")  # a column short
+    with pytest.raises(ConfigError, match=r"e\.csv"):
+        make_error_model(scn.model_copy(update={"localization": spec}))
