@@ -42,9 +42,8 @@ import numpy as np
 from scipy import ndimage
 from scipy.interpolate import RegularGridInterpolator
 
-from safenav import _vertex_ft
 from safenav import field as field_mod
-from safenav.field import DistanceField
+from safenav.field import DistanceField, _vertex_ft
 from safenav.field import occupancy as field_occupancy
 from safenav.io import atomic_write_json
 

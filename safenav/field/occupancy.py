@@ -104,7 +104,7 @@ class _OccupancyField(DistanceField, kind="occupancy"):
         feature of the side it reads. Returns −1 everywhere when ``∂`` is
         empty (every cell occupied).
 
-        The transform is :mod:`safenav._vertex_ft` (numba), bit-identical to
+        The transform is :mod:`safenav.field._vertex_ft` (numba), bit-identical to
         :func:`_vertex_codes_scipy` (scipy's ``distance_transform_edt``, the
         reference and the fallback where numba cannot be loaded): the same
         feature at every vertex, ties included, hence the same tables and
@@ -382,7 +382,7 @@ class _OccupancyField(DistanceField, kind="occupancy"):
 def _fast_vertex_codes() -> (
     Callable[[npt.NDArray[np.bool_], npt.NDArray[np.int64] | None], npt.NDArray[np.int64]] | None
 ):
-    """:func:`safenav._vertex_ft.vertex_codes`, or None where numba cannot load it.
+    """:func:`safenav.field._vertex_ft.vertex_codes`, or None where numba cannot load it.
 
     Imported on the first occupancy build only (decoding and queries never
     import numba). Where it fails (numba missing, or no writable cache
@@ -390,17 +390,18 @@ def _fast_vertex_codes() -> (
     reference, which gives the same codes, and says so once in the log.
     """
     try:
-        from safenav import _vertex_ft  # noqa: PLC0415 (lazy: numba only where fields are built)
+        # lazy: numba only where fields are built
+        from safenav.field._vertex_ft import vertex_codes  # noqa: PLC0415
     except (ImportError, RuntimeError) as exc:
         _LOG.warning("occupancy fields: numba feature transform unavailable (%s); using scipy", exc)
         return None
-    return _vertex_ft.vertex_codes
+    return vertex_codes
 
 
 def _vertex_codes_scipy(grid: npt.NDArray[np.bool_], nxv: int) -> npt.NDArray[np.int64]:
     """``_OccupancyField._vertex_codes`` with scipy's feature transform: the reference.
 
-    :mod:`safenav._vertex_ft` computes the same codes bit for bit (the tests
+    :mod:`safenav.field._vertex_ft` computes the same codes bit for bit (the tests
     compare both); this one runs where numba cannot be loaded.
     """
     ny, nx = grid.shape

@@ -223,7 +223,7 @@ def test_occupancy_wall_distance_is_exact_in_front_of_a_flat_wall() -> None:
 
 def test_feature_transform_matches_the_scipy_reference_bit_for_bit() -> None:
     """The numba transform picks scipy's nearest vertex everywhere, ties included."""
-    from safenav import _vertex_ft
+    from safenav.field import _vertex_ft
 
     rng = np.random.default_rng(15)
     grids = [np.zeros((1, 1), bool), np.ones((1, 1), bool), np.ones((4, 3), bool)]
@@ -243,12 +243,12 @@ def test_feature_transform_matches_the_scipy_reference_bit_for_bit() -> None:
 def test_occupancy_build_falls_back_to_scipy_with_the_same_field(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:
-    import safenav
+    import safenav.field
 
     grid = np.random.default_rng(4).random((40, 50)) < 0.1
     fast = DistanceField.from_occupancy(grid, resolution=R, origin=(1.0, -2.0))
-    monkeypatch.delattr(safenav, "_vertex_ft")
-    monkeypatch.setitem(sys.modules, "safenav._vertex_ft", None)
+    monkeypatch.delattr(safenav.field, "_vertex_ft")
+    monkeypatch.setitem(sys.modules, "safenav.field._vertex_ft", None)
     assert field_occupancy._fast_vertex_codes.__wrapped__() is None  # numba cannot be loaded
     monkeypatch.setattr(field_occupancy, "_fast_vertex_codes", lambda: None)
     slow = DistanceField.from_occupancy(grid, resolution=R, origin=(1.0, -2.0))
