@@ -43,7 +43,7 @@ limits, table codecs), :mod:`~safenav.field.base` (:class:`DistanceField`: the g
 the generic query rules, the zone-part API, serialization, the kernel tables, and the
 registry of kinds), and one module per kind, each registering itself with the base:
 :mod:`~safenav.field.occupancy`, :mod:`~safenav.field.polygons`,
-:mod:`~safenav.field.zones` (zone parts, :func:`zone_part_key`),
+:mod:`~safenav.field.zone_parts` (zone parts, :func:`zone_part_key`),
 :mod:`~safenav.field.union`. Importing this package imports every kind.
 """
 
@@ -53,13 +53,13 @@ from __future__ import annotations
 from safenav.field import occupancy as occupancy
 from safenav.field import polygons as polygons
 from safenav.field import union as union
-from safenav.field import zones as zones
+from safenav.field import zone_parts as zone_parts
 from safenav.field.base import DistanceField as DistanceField
 from safenav.field.base import KernelTables as KernelTables
 from safenav.field.base import to_bytes_v1 as to_bytes_v1
 from safenav.field.codec import _HEADER as _HEADER
 from safenav.field.codec import FORMAT_VERSION as FORMAT_VERSION
 from safenav.field.codec import MAGIC as MAGIC
-from safenav.field.zones import zone_part_key as zone_part_key
+from safenav.field.zone_parts import zone_part_key as zone_part_key
 
 __all__ = ["FORMAT_VERSION", "MAGIC", "DistanceField", "KernelTables"]

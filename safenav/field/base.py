@@ -2,7 +2,7 @@
 the serialization entry points and the kernel tables, and the registry of field kinds.
 
 Each kind (:mod:`~safenav.field.occupancy`, :mod:`~safenav.field.polygons`,
-:mod:`~safenav.field.zones`, :mod:`~safenav.field.union`) subclasses
+:mod:`~safenav.field.zone_parts`, :mod:`~safenav.field.union`) subclasses
 :class:`DistanceField` with its wire kind (``class _OccupancyField(DistanceField,
 kind="occupancy")``), which registers it in ``_KINDS``. This module imports none of
 them: it builds and decodes a kind through the hooks the kind implements
@@ -655,7 +655,7 @@ class DistanceField:
         return [self]
 
     def _part_key(self) -> str | None:
-        """The key of a zone part (:func:`~safenav.field.zones.zone_part_key`), else None."""
+        """The key of a zone part (:func:`~safenav.field.zone_parts.zone_part_key`), else None."""
         return None
 
     def _kernel_part(self) -> tuple[float, dict[str, npt.NDArray[Any]]]:

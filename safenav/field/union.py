@@ -17,7 +17,7 @@ from safenav.field.base import (
     _same_grid,
 )
 from safenav.field.codec import FloatArray, _check_union_depth, _get
-from safenav.field.zones import _ZoneField
+from safenav.field.zone_parts import _ZoneField
 
 
 class _UnionField(DistanceField, kind="union"):
