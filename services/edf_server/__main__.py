@@ -28,7 +28,7 @@ from safenav.runtime.main import node_main
 from safenav.runtime.options import CommonOptions, add_common_args
 from services.edf_server.config import load_config
 from services.edf_server.node import SERVICE, EdfServerNode
-from services.mapspec import load_static_map
+from services.static_map import load_static_map
 
 PROG = "python -m services.edf_server"
 

@@ -2,7 +2,7 @@
 
 YAML (``--config FILE``)::
 
-    map:                       # see services.mapspec (file and/or polygons)
+    map:                       # see safenav.mapspec (file and/or polygons)
       file: maps/lab.yaml
     republish_period_s: 1.0    # also re-send the current field every N s (repairs a lost
                                # update; the filter ignores the same version); null: only on change

@@ -1,6 +1,6 @@
 """The EDF server node: binds :class:`EdfCore` to a Bus and a Clock.
 
-- Loads the static map once (:func:`services.mapspec.load_static_map`).
+- Loads the static map once (:func:`services.static_map.load_static_map`).
 - Subscribes to ``Topics.zones`` (``ZoneList``, with history) and rebuilds
   only the zone part of the field when the active set changes.
 - **Start-up waits for the zones.** The first field is published only once
@@ -41,7 +41,7 @@ from safenav.runtime.node import NodeBase
 from safenav.topics import DEFAULT_ROBOT
 from services.edf_server.config import EdfServerConfig
 from services.edf_server.core import EdfCore, FieldUpdate, next_zone_change_s
-from services.mapspec import StaticMap, load_static_map
+from services.static_map import StaticMap, load_static_map
 
 log = logging.getLogger(__name__)
 

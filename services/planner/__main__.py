@@ -23,9 +23,9 @@ from safenav.bus import Bus
 from safenav.runtime.config import parse_float, parse_point
 from safenav.runtime.main import node_main
 from safenav.runtime.options import CommonOptions, add_common_args
-from services.mapspec import load_static_map
 from services.planner.config import load_config
 from services.planner.node import SERVICE, PlannerNode
+from services.static_map import load_static_map
 
 PROG = "python -m services.planner"
 

@@ -2,7 +2,7 @@
 
 YAML (``--config FILE``)::
 
-    map:                   # see services.mapspec; omit (or null) to use MapMsg on Topics.map
+    map:                   # see safenav.mapspec; omit (or null) to use MapMsg on Topics.map
       file: maps/lab.yaml
     start: [0.5, 0.5]      # fixed start (m), used while no pose estimate arrived (or always
                            # with use_pose: false); null: wait for Topics.pose_estimate

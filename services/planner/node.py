@@ -30,9 +30,9 @@ from safenav.messages import Goal, MapMsg, Path, Pose2D, ZoneList, decode, encod
 from safenav.roster import Roster
 from safenav.runtime.node import NodeBase
 from safenav.topics import DEFAULT_ROBOT, Topics
-from services.mapspec import StaticMap, load_static_map
 from services.planner.config import PlannerConfig
 from services.planner.core import XY, PlannerCore, PlanResult
+from services.static_map import StaticMap, load_static_map
 
 log = logging.getLogger(__name__)
 

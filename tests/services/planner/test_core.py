@@ -10,8 +10,8 @@ from shapely.geometry.base import BaseGeometry
 
 from safenav.mapspec import MapSpec
 from safenav.messages import Zone
-from services.mapspec import load_static_map, spec_polygons
 from services.planner.core import PlannerCore, PlannerParams, PlanResult, PlanStatus
+from services.static_map import load_static_map, spec_polygons
 
 START, GOAL = (1.0, 1.0), (5.0, 1.0)
 PARAMS = PlannerParams(resolution_m=0.05, inflation_m=0.3)
