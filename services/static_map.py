@@ -9,8 +9,6 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from shapely.geometry.base import BaseGeometry
-
 from safenav.field import DistanceField
 from safenav.maps import OccupancyMap, load_map_yaml
 from safenav.mapspec import MapSpec, spec_shapes
@@ -24,12 +22,6 @@ class StaticMap:
     bounds: tuple[float, float, float, float]
     resolution_m: float
     occupancy: OccupancyMap | None
-
-
-def spec_polygons(spec: MapSpec, bounds: tuple[float, float, float, float]) -> list[BaseGeometry]:
-    """The spec's polygons, circles and walls as shapely geometry (one definition:
-    :func:`safenav.mapspec.spec_shapes`)."""
-    return spec_shapes(spec, bounds)
 
 
 def load_static_map(spec: MapSpec, *, base_dir: Path | None = None) -> StaticMap:
@@ -46,13 +38,13 @@ def load_static_map(spec: MapSpec, *, base_dir: Path | None = None) -> StaticMap
         occ = load_map_yaml(path)
         bounds, res = occ.bounds, occ.resolution_m
         field = DistanceField.from_map(occ)
-        polys = spec_polygons(spec, bounds)
+        polys = spec_shapes(spec, bounds)
         if polys:
             field = field.union(DistanceField.from_polygons(polys, bounds=bounds, resolution=res))
         return StaticMap(field, bounds, res, occ)
     assert spec.bounds is not None  # validated
     bounds = spec.bounds
-    polys = spec_polygons(spec, bounds)
+    polys = spec_shapes(spec, bounds)
     field = DistanceField.from_polygons(polys, bounds=bounds, resolution=spec.resolution_m)
     return StaticMap(field, field.bounds, spec.resolution_m, None)
 

@@ -8,10 +8,10 @@ import shapely
 from shapely.geometry import LineString, Polygon
 from shapely.geometry.base import BaseGeometry
 
-from safenav.mapspec import MapSpec
+from safenav.mapspec import MapSpec, spec_shapes
 from safenav.messages import Zone
 from services.planner.core import PlannerCore, PlannerParams, PlanResult, PlanStatus
-from services.static_map import load_static_map, spec_polygons
+from services.static_map import load_static_map
 
 START, GOAL = (1.0, 1.0), (5.0, 1.0)
 PARAMS = PlannerParams(resolution_m=0.05, inflation_m=0.3)
@@ -36,7 +36,7 @@ def core(spec: MapSpec) -> PlannerCore:
 def _obstacles(spec: MapSpec, zones: list[Zone] = []) -> BaseGeometry:  # noqa: B006
     assert spec.bounds is not None
     return shapely.union_all(
-        [*spec_polygons(spec, spec.bounds), *(Polygon(z.polygon) for z in zones)]
+        [*spec_shapes(spec, spec.bounds), *(Polygon(z.polygon) for z in zones)]
     )
 
 
