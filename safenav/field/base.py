@@ -327,6 +327,17 @@ class DistanceField:
 
         Agrees with :meth:`query` to rounding (same formulas, same tie-breaking).
         """
+        return self._many_in_box(xs, ys, self.bounds)
+
+    def _many_in_box(
+        self, xs: npt.ArrayLike, ys: npt.ArrayLike, box: tuple[float, float, float, float]
+    ) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """The one vectorised outside-box rule (:meth:`_outside`), for the box ``box``: a
+        finite point outside it is answered at the nearest point of the box, less the
+        distance to it, with the unit gradient towards the box; a non-finite point gives
+        ``(nan, 0, 0)``. An infinite answer at the box point (a zone part's cell it does
+        not keep, when ``box`` is its union's) stays as it is. :meth:`query_many` is this
+        rule on the field's own box."""
         x, y = np.broadcast_arrays(
             np.asarray(xs, dtype=np.float64), np.asarray(ys, dtype=np.float64)
         )
@@ -334,7 +345,7 @@ class DistanceField:
         xf = x.ravel()
         yf = y.ravel()
         finite = np.isfinite(xf) & np.isfinite(yf)
-        xmin, ymin, xmax, ymax = self.bounds
+        xmin, ymin, xmax, ymax = box
         xs0 = np.where(finite, xf, xmin)
         ys0 = np.where(finite, yf, ymin)
         xc = np.minimum(np.maximum(xs0, xmin), xmax)
@@ -342,7 +353,7 @@ class DistanceField:
         d, gx, gy = self._inside_many(xc, yc)
         ox = xc - xs0
         oy = yc - ys0
-        out = (ox != 0.0) | (oy != 0.0)
+        out = ((ox != 0.0) | (oy != 0.0)) & np.isfinite(d)
         if out.any():
             dist = np.sqrt(ox[out] * ox[out] + oy[out] * oy[out])
             d[out] = d[out] - dist

@@ -125,34 +125,6 @@ class _ZoneField(_PolygonField, kind="zone"):
         gx[~finite] = 0.0
         return d.reshape(x.shape), gx.reshape(x.shape), gy.reshape(x.shape)
 
-    def _many_in_box(
-        self, xs: npt.ArrayLike, ys: npt.ArrayLike, box: tuple[float, float, float, float]
-    ) -> tuple[FloatArray, FloatArray, FloatArray]:
-        """Vectorised :meth:`_in_box` (the same formulas as :meth:`DistanceField.query_many`)."""
-        x, y = np.broadcast_arrays(
-            np.asarray(xs, dtype=np.float64), np.asarray(ys, dtype=np.float64)
-        )
-        shp = x.shape
-        xf, yf = x.ravel(), y.ravel()
-        finite = np.isfinite(xf) & np.isfinite(yf)
-        xs0 = np.where(finite, xf, box[0])
-        ys0 = np.where(finite, yf, box[1])
-        xc = np.minimum(np.maximum(xs0, box[0]), box[2])
-        yc = np.minimum(np.maximum(ys0, box[1]), box[3])
-        d, gx, gy = self._inside_many(xc, yc)
-        ox = xc - xs0
-        oy = yc - ys0
-        out = ((ox != 0.0) | (oy != 0.0)) & np.isfinite(d)
-        if out.any():
-            dist = np.sqrt(ox[out] * ox[out] + oy[out] * oy[out])
-            d[out] = d[out] - dist
-            gx[out] = ox[out] / dist
-            gy[out] = oy[out] / dist
-        d[~finite] = np.nan
-        gx[~finite] = 0.0
-        gy[~finite] = 0.0
-        return d.reshape(shp), gx.reshape(shp), gy.reshape(shp)
-
     def cell_upper_bounds(self) -> FloatArray:
         raise TypeError("a zone part bounds nothing: ask the field it is a part of")
 

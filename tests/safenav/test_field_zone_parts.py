@@ -150,3 +150,23 @@ def test_a_bad_delta_is_a_field_format_error() -> None:
     whole = base.to_bytes()
     with pytest.raises(FieldFormatError):  # a whole field is not a delta
         base.with_zone_delta(whole)
+
+
+@pytest.mark.parametrize("kind", ["occupancy", "polygons"])
+def test_outside_the_box_the_vectorised_answer_is_the_scalar_one(kind: str) -> None:
+    """One outside-box rule for the field and its zone parts: query_many agrees with query
+    at points outside the box too (a zone across the map's edge, points all around)."""
+    rng = np.random.default_rng(23)
+    base = _map(kind, rng, 4.0, 3.0, 0.1)
+    xmin, ymin, xmax, ymax = base.bounds
+    zone = box(xmax - 0.4, ymin + 1.0, xmax + 0.6, ymin + 1.8)  # across the right edge
+    part = base.zone_part(zone_part_key("z", list(zone.exterior.coords)), zone)
+    assert part is not None
+    field = base.with_zone_parts([part])
+    xs = rng.uniform(xmin - 1.5, xmax + 1.5, 400)
+    ys = rng.uniform(ymin - 1.5, ymax + 1.5, 400)
+    assert np.count_nonzero((xs < xmin) | (xs > xmax) | (ys < ymin) | (ys > ymax)) > 100
+    d, gx, gy = field.query_many(xs, ys)
+    for k in range(xs.size):
+        dk, (gxk, gyk) = field.query(float(xs[k]), float(ys[k]))
+        assert (d[k], gx[k], gy[k]) == pytest.approx((dk, gxk, gyk), abs=1e-9), (xs[k], ys[k])
