@@ -6,12 +6,14 @@ waits until each has declared its liveliness token, listens to the stack
 (:class:`Monitor`: latest WorldStatus, FilterStatus, u_safe, true pose and
 path, with arrival times), can kill and restart single services with the
 same command line, and stops every process on exit, also when the body
-raised. :func:`up` runs it to the end of the scenario, shows progress and
-the filter's live status, stops on Ctrl-C or when the world reports the
-scenario done, and writes the run's results (``results.json``: outcome,
-minimum true h against map ∪ forbidden zones, filter status counts;
-``trajectory.json``: t, x, x̂, u) and a figure (``run.png``) to the output
-folder. The network tests (``tests/network/``) drive the same class.
+raised; :meth:`Stack.results` (or :func:`write_results`) writes the run's
+results to the output folder (``results.json``: outcome, minimum true h
+against map ∪ forbidden zones, filter status counts; the figure ``run.png``:
+:mod:`app.results`), beside each world's ``trajectory.json`` (t, x, x̂, u).
+``safenav up`` (:func:`app.up.up`) drives it to the end of the scenario with
+progress and the filter's live status; the network tests
+(``tests/network/``) drive the same class. Which processes there are, and
+their command lines, is :class:`safenav.roster.Roster`'s.
 
 Times in the monitor are ``time.monotonic()`` seconds, which on Linux is the
 same clock the services' WallClock uses (so message stamps compare).

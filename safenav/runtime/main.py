@@ -12,7 +12,8 @@ the bus, return 0. The router and the MCAP recorder use the same loop
 
 Nodes implement :class:`Node` (see :class:`safenav.runtime.node.NodeBase`):
 ``start()`` subscribes, publishes and declares the liveliness token
-``Topics(robot).alive(<service>)`` once ready; ``close()`` undeclares
+``Topics(robot).token(<service>)`` once ready (the site's for an edge service,
+else the robot's); ``close()`` undeclares
 everything (idempotent).
 """
 

@@ -25,8 +25,8 @@
   immutable bytes, encoded on the clock thread after the delta went out).
 - Re-evaluates zone times (``appear_s`` / ``expire_s``, s since ``t0_s`` on
   the bus clock) at the next boundary.
-- Declares the liveliness token ``Topics.alive("edf_server")`` once the
-  first field is published.
+- Declares its liveliness token, the site's ``Topics.site_alive("edf_server")``
+  (an edge service serves every robot), once the first field is published.
 """
 
 from __future__ import annotations

@@ -3,7 +3,8 @@
 On start, at every appear/expire time (a one-shot timer to the next change)
 and every ``republish_period_s``, it publishes the active set as an encoded
 ``ZoneList`` on ``Topics.zones`` (latched, reliable); ``seq`` counts
-publications. Declares ``Topics.alive("external_sensor")`` after the first.
+publications. Declares its liveliness token, the site's
+``Topics.site_alive("external_sensor")``, after the first.
 """
 
 from __future__ import annotations
