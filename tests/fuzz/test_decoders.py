@@ -16,7 +16,7 @@ import msgpack
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from mutate import N, payloads
+from mutate import N, payloads, seeds
 
 from safenav.errors import MessageError
 from safenav.messages import (
@@ -177,3 +177,9 @@ def test_a_caller_can_tighten_the_speed_limit() -> None:
     assert decode(data, VelocityCommand).vx_mps == 0.8
     with pytest.raises(MessageError, match=r"exceeds the limit of 0\.5"):
         decode(data, VelocityCommand, max_speed_mps=0.5)
+
+
+def test_every_registered_message_has_a_valid_seed() -> None:
+    """A new message comes with a valid example (docs/design.md §4): the fuzzers mutate the
+    seeds, so a message without one would never be fuzzed structurally."""
+    assert {type(m) for m in seeds()} == set(REGISTRY.values())
