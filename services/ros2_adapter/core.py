@@ -104,14 +104,10 @@ class AdapterCore:
 
     def velocity_from_odom(self, msg: Any, now: float) -> MeasuredVelocity | None:
         """Odometry's body-frame twist rotated into the map frame with the latest yaw."""
-        parts = convert.twist_parts(msg.twist)
-        if parts is None:
-            self.counts["rejected"] += 1
+        twist = self._in_map_frame(msg.twist, "odom_without_pose")
+        if twist is None:
             return None
-        if self.pose is None:
-            self.counts["odom_without_pose"] += 1
-            return None
-        vx, vy = convert.body_to_map(parts[0], parts[1], self.pose.yaw_rad)
+        vx, vy, _wz = twist
         try:
             return MeasuredVelocity(
                 vx_mps=vx, vy_mps=vy, frame=self.config.map_frame, source=SOURCE,
@@ -121,17 +117,25 @@ class AdapterCore:
             self.counts["rejected"] += 1
             return None
 
-    def reference_from_ros(self, msg: Any, now: float) -> VelocityCommand | None:
-        """Nav2's body-frame command as the map-frame reference (its turn rate kept)."""
-        parts = convert.twist_parts(msg)
+    def _in_map_frame(self, twist: Any, without_pose: str) -> tuple[float, float, float] | None:
+        """``(ux, uy, wz)``: a Twist's linear part rotated into the map frame with the latest
+        yaw; None, counted, if it is not finite or no pose is known yet."""
+        parts = convert.twist_parts(twist)
         if parts is None:
             self.counts["rejected"] += 1
             return None
         if self.pose is None:
-            self.counts["cmd_without_pose"] += 1
+            self.counts[without_pose] += 1
             return None
-        vx, vy, wz = parts
-        ux, uy = convert.body_to_map(vx, vy, self.pose.yaw_rad)
+        ux, uy = convert.body_to_map(parts[0], parts[1], self.pose.yaw_rad)
+        return ux, uy, parts[2]
+
+    def reference_from_ros(self, msg: Any, now: float) -> VelocityCommand | None:
+        """Nav2's body-frame command as the map-frame reference (its turn rate kept)."""
+        twist = self._in_map_frame(msg, "cmd_without_pose")
+        if twist is None:
+            return None
+        ux, uy, wz = twist
         self.ref_wz, self.ref_rx_s = wz, now
         return VelocityCommand(
             vx_mps=ux, vy_mps=uy, source=SOURCE, seq=self._next("cmd"), stamp_s=now
