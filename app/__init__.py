@@ -11,4 +11,6 @@ It may import every other package (``safenav``, ``robot``, ``services``,
 - :mod:`app.results` — ``results.json`` and ``run.png`` of a run.
 - :mod:`app.up` — ``safenav up``: one run to the end.
 - :mod:`app.networked` — the Monte Carlo campaign over the network.
+- :mod:`app.replay` — ``safenav replay BAG``: the filter offline on a ROS 2 recording
+  (its core and figure import only ``robot`` and ``safenav``).
 """
