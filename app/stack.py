@@ -62,11 +62,17 @@ from safenav.procs import Child, ProcessGroup, free_port, wait_port
 from safenav.roster import Roster, launched
 from safenav.topics import ALIVE_ALL, DEFAULT_ROBOT, Topics, identity
 from sim.fleet import fleet
-from sim.scenario import RobotSpec, Scenario, absolute_paths, load_scenario, scenario_path
+from sim.scenario import (
+    DEFAULT_SCENARIO,
+    RobotSpec,
+    Scenario,
+    absolute_paths,
+    load_scenario,
+    scenario_path,
+)
 
 log = logging.getLogger(__name__)
 
-DEFAULT_SCENARIO = "fig1_room"
 #: The router's name in the process group (it is not a liveliness-declaring service).
 ROUTER = Roster.router.name
 #: The MCAP recorder's name in the process group (started with ``record=``).

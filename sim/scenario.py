@@ -251,7 +251,12 @@ def absolute_paths(scn: Scenario, data: dict[str, Any]) -> None:
         mp["file"] = str(scn.resolve(mp["file"]).resolve())
 
 
-def scenario_path(text: str | Path | None, default: str = "fig1_room") -> Path:
+#: The scenario of ``safenav up``, ``python -m sim`` and the compose files (there as
+#: ``${SCENARIO:-fig1_room}``) when none is named.
+DEFAULT_SCENARIO = "fig1_room"
+
+
+def scenario_path(text: str | Path | None, default: str = DEFAULT_SCENARIO) -> Path:
     """The one resolver of a scenario argument: a YAML path, or a shipped scenario's name
     (``beta_sweep`` → sim/scenarios/beta_sweep.yaml); ``default`` when empty."""
     if text and (Path(text).suffix in (".yaml", ".yml") or Path(text).exists() or "/" in str(text)):

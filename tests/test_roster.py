@@ -22,6 +22,7 @@ import yaml
 from safenav.roster import IDENTITIES, ONBOARD_SERVICES, PLACEHOLDERS, SITE_SERVICES, Roster
 from safenav.security.zenoh_config import POLICY
 from safenav.topics import Topics
+from sim.scenario import DEFAULT_SCENARIO
 
 ROOT = Path(__file__).resolve().parents[1]
 SERVICES = [s for s in Roster.declared() if s.kind != "router" and s.module]
@@ -109,6 +110,8 @@ def test_the_compose_files_run_what_the_table_says(file: str) -> None:
         assert _module(c) == service.module, (file, name)
         for flag in _flags(service):
             assert _passes(c, flag), (file, name, flag)
+        for default in re.findall(r"\$\{SCENARIO:-([\w.-]+)\}", _command(c)):
+            assert default == DEFAULT_SCENARIO, (file, name)  # the launcher's default
 
 
 def test_under_secure_every_container_uses_its_own_certificate() -> None:
