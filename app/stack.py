@@ -298,7 +298,7 @@ class Stack:
             if not (self.cert_dir / "ca.pem").is_file():
                 init_certs(self.cert_dir, hosts=("router",))
                 self.say(f"created development certificates in {self.cert_dir}")
-            monitor_extra = tls_entries(load_identity(self.cert_dir, "launcher"))
+            monitor_extra = tls_entries(load_identity(self.cert_dir, Roster.launcher.name))
             self.endpoint = f"tls/127.0.0.1:{self.port}"
         else:
             self.endpoint = f"tcp/127.0.0.1:{self.port}"

@@ -25,6 +25,7 @@ from typing import Any
 
 from safenav.bus import run_router
 from safenav.errors import ConfigError, SafenavError
+from safenav.roster import Roster
 from safenav.topics import validate_name
 
 log = logging.getLogger(__name__)
@@ -69,7 +70,7 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--log-level", default="INFO")
     ap.add_argument("--zenoh-config", metavar="FILE", help="JSON/YAML extra Zenoh config entries")
     ap.add_argument("--tls-dir", metavar="DIR", help="mutual TLS with 'safenav certs init' files")
-    ap.add_argument("--identity", default="router", help="the router's certificate name")
+    ap.add_argument("--identity", default=Roster.router.name, help="the router's certificate name")
     ap.add_argument("--acl", action="store_true", help="enforce the per-service access policy")
     ap.add_argument(
         "--robot", action="append", metavar="NAME", help="robot namespace of the ACL (repeatable)"

@@ -50,7 +50,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Final
 
-from safenav.roster import ONBOARD_SERVICES, SITE_SERVICES
+from safenav.roster import ONBOARD_SERVICES, SITE_SERVICES, Roster
 from safenav.security.certs import Identity
 from safenav.topics import ALIVE_ALL, Topic, Topics, grants, identity
 
@@ -86,7 +86,7 @@ POLICY: Final[Mapping[str, Grant]] = {
         )
         for name, g in grants().items()
     },
-    "recorder": Grant(subscribes=("all", "site_all")),
+    Roster.recorder.name: Grant(subscribes=("all", "site_all")),
 }
 
 _ING: Final = ["ingress"]
