@@ -7,7 +7,8 @@ Usage::
         [common bus options]
 
 ``--connect``/``--listen`` are the safenav bus; ``--ros-connect`` is rmw_zenohd
-(default ``tcp/localhost:7447``). Exit 0 on SIGINT/SIGTERM, 2 on a
+(default: :class:`~services.ros2_adapter.config.AdapterConfig`'s ``ros_connect``, as
+every default here). Exit 0 on SIGINT/SIGTERM, 2 on a
 configuration error (one line on stderr).
 """
 
@@ -22,7 +23,7 @@ from typing import Any
 from safenav.bus import Bus
 from safenav.runtime.main import node_main
 from safenav.runtime.options import CommonOptions, add_common_args
-from services.ros2_adapter.config import load_config
+from services.ros2_adapter.config import AdapterConfig, load_config
 from services.ros2_adapter.node import SERVICE, AdapterProcessNode
 
 PROG = "python -m services.ros2_adapter"
@@ -35,8 +36,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--ros-connect", action="append", metavar="ENDPOINT", help="rmw_zenohd endpoint")
     p.add_argument("--domain-id", help="ROS_DOMAIN_ID")
     p.add_argument("--distro", help="humble, iron, jazzy or kilted")
-    p.add_argument("--cmd-in", help="reference Twist topic (default /cmd_vel)")
-    p.add_argument("--cmd-out", help="safe Twist topic (default /cmd_vel_safe)")
+    default = AdapterConfig()  # the one set of defaults
+    p.add_argument("--cmd-in", help=f"reference Twist topic (default {default.cmd_in})")
+    p.add_argument("--cmd-out", help=f"safe Twist topic (default {default.cmd_out})")
     add_common_args(p)
     return p
 
