@@ -7,7 +7,7 @@ Usage::
         [common bus options]
 
 The first field is published once the external sensor's zone list arrived,
-or ``--zone-wait`` seconds after start (default 5) without one.
+or ``--zone-wait`` seconds after start (default: the config's ``zone_wait_s``) without one.
 
 Common options: see :mod:`safenav.runtime.options`. Exit 0 on SIGINT/SIGTERM,
 2 on a configuration error (one line on stderr).
@@ -26,11 +26,16 @@ from safenav.bus import Bus
 from safenav.runtime.config import parse_float
 from safenav.runtime.main import node_main
 from safenav.runtime.options import CommonOptions, add_common_args
-from services.edf_server.config import load_config
+from services.edf_server.config import EdfServerConfig, load_config
 from services.edf_server.node import SERVICE, EdfServerNode
 from services.static_map import load_static_map
 
 PROG = "python -m services.edf_server"
+
+
+def _default(name: str) -> str:
+    """A config default, as the help names it (declared once, in EdfServerConfig)."""
+    return f"{EdfServerConfig.model_fields[name].default:g}"
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -43,11 +48,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--resolution", help="field cell edge for polygon maps, m (overrides config)")
     p.add_argument(
         "--republish-period",
-        help="re-send the current field every S seconds (default 1; 0: only on change)",
+        help=f"re-send the current field every S seconds (default {_default('republish_period_s')};"
+        " 0: only on change)",
     )
     p.add_argument(
         "--zone-wait",
-        help="wait up to S seconds for the zone list before the first field (default 5; 0: none)",
+        help=f"wait up to S seconds for the zone list before the first field (default "
+        f"{_default('zone_wait_s')}; 0: none)",
     )
     p.add_argument("--t0", help="zone time origin on the monotonic clock, s (default: start)")
     add_common_args(p)

@@ -23,7 +23,7 @@ from safenav.bus import Bus
 from safenav.runtime.config import parse_float, parse_point
 from safenav.runtime.main import node_main
 from safenav.runtime.options import CommonOptions, add_common_args
-from services.planner.config import load_config
+from services.planner.config import PlannerConfig, load_config
 from services.planner.node import SERVICE, PlannerNode
 from services.static_map import load_static_map
 
@@ -44,7 +44,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-pose", action="store_true", help="ignore the pose estimate (use --start)")
     p.add_argument(
         "--republish-period",
-        help="re-send the current path every S seconds (default 1; 0: only on change)",
+        help="re-send the current path every S seconds (default "
+        f"{PlannerConfig.model_fields['republish_period_s'].default:g}; 0: only on change)",
     )
     add_common_args(p)
     return p
