@@ -21,9 +21,9 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from safenav.errors import SafenavError
-from services.mapspec import StaticMap, load_static_map
 from services.planner.config import PlannerConfig
 from services.planner.core import PlannerCore, PlanStatus
+from services.static_map import StaticMap, load_static_map
 from sim.scenario import RobotSpec, Scenario
 
 #: What a planner status means, said to a user.
@@ -69,7 +69,8 @@ def check(scn: Scenario, tasks: Sequence[RobotSpec]) -> StaticMap:
                 )
     if scn.path is not None:  # the follower drives the scenario's path: no planner
         return static
-    config = PlannerConfig(inflation_m=scn.stack.planner_inflation_m)
+    inflation = scn.stack.planner_inflation_m  # as the planner reads it (None: its default)
+    config = PlannerConfig() if inflation is None else PlannerConfig(inflation_m=inflation)
     core = PlannerCore(config.params)
     core.set_map(static.field)
     for task in tasks:

@@ -6,12 +6,14 @@ waits until each has declared its liveliness token, listens to the stack
 (:class:`Monitor`: latest WorldStatus, FilterStatus, u_safe, true pose and
 path, with arrival times), can kill and restart single services with the
 same command line, and stops every process on exit, also when the body
-raised. :func:`up` runs it to the end of the scenario, shows progress and
-the filter's live status, stops on Ctrl-C or when the world reports the
-scenario done, and writes the run's results (``results.json``: outcome,
-minimum true h against map ∪ forbidden zones, filter status counts;
-``trajectory.json``: t, x, x̂, u) and a figure (``run.png``) to the output
-folder. The network tests (``tests/network/``) drive the same class.
+raised; :meth:`Stack.results` (or :func:`write_results`) writes the run's
+results to the output folder (``results.json``: outcome, minimum true h
+against map ∪ forbidden zones, filter status counts; the figure ``run.png``:
+:mod:`app.results`), beside each world's ``trajectory.json`` (t, x, x̂, u).
+``safenav up`` (:func:`app.up.up`) drives it to the end of the scenario with
+progress and the filter's live status; the network tests
+(``tests/network/``) drive the same class. Which processes there are, and
+their command lines, is :class:`safenav.roster.Roster`'s.
 
 Times in the monitor are ``time.monotonic()`` seconds, which on Linux is the
 same clock the services' WallClock uses (so message stamps compare).
@@ -34,7 +36,7 @@ e.g.::
 :func:`safenav.security.certs.init_certs` if it has no CA): the router
 listens on ``tls/127.0.0.1:PORT`` with mutual TLS and the access-control
 policy, every service and the monitor (identity ``launcher``) use their own
-certificate. ``record`` (an MCAP path): ``python -m safenav.ros2.record``
+certificate. ``record`` (an MCAP path): ``python -m services.recorder``
 runs as a client of the router from before the services start, and finishes
 the file when the stack stops.
 """
@@ -63,18 +65,25 @@ from safenav.errors import ConfigError, SafenavError
 from safenav.io import atomic_write_json, atomic_write_text
 from safenav.messages import RunStart, encode
 from safenav.procs import Child, ProcessGroup, free_port, wait_port
+from safenav.roster import Roster, launched
 from safenav.runtime.config import T0_RUN
 from safenav.topics import ALIVE_ALL, DEFAULT_ROBOT, Topics, identity
 from sim.fleet import fleet
-from sim.scenario import RobotSpec, Scenario, absolute_paths, load_scenario, scenario_path
+from sim.scenario import (
+    DEFAULT_SCENARIO,
+    RobotSpec,
+    Scenario,
+    absolute_paths,
+    load_scenario,
+    scenario_path,
+)
 
 log = logging.getLogger(__name__)
 
-DEFAULT_SCENARIO = "fig1_room"
 #: The router's name in the process group (it is not a liveliness-declaring service).
-ROUTER = "router"
+ROUTER = Roster.router.name
 #: The MCAP recorder's name in the process group (started with ``record=``).
-RECORDER = "recorder"
+RECORDER = Roster.recorder.name
 #: What a process's log says while it compiles its kernels (robot.safety_filter.warmup).
 START_NOTICE = "compiling the filter"
 #: How long after every service is alive the run starts (s): time for RunStart to reach
@@ -83,18 +92,10 @@ RUN_START_MARGIN_S = 0.5
 #: Default certificate directory of ``safenav up --secure``.
 DEFAULT_CERT_DIR = Path("out/certs")
 
-#: The edge services (one each for the site) and the onboard nodes (one each per robot),
-#: name → python module, in start order.
-EDGE = {
-    "edf_server": "services.edf_server",
-    "planner": "services.planner",
-    "external_sensor": "services.external_sensor",
-}
-ONBOARD = {
-    "safety_filter": "robot.safety_filter",
-    "path_follower": "robot.path_follower",
-    "sim": "sim",
-}
+#: The edge services (one each for the site) and the onboard nodes (one each per robot)
+#: that every run starts, name → declaration, in start order (from :class:`Roster`).
+EDGE = launched("edge")
+ONBOARD = launched("onboard")
 SERVICES = {**EDGE, **ONBOARD}
 
 
@@ -108,23 +109,9 @@ class Proc:
     robot: str | None = None
 
 
-def service_args(proc: Proc, scn_path: Path, scn: Scenario, *, record: Path) -> list[str]:
-    """The service-specific part of one process's command line (after the bus options)."""
-    s = str(scn_path)
-    name = proc.service
-    if name in ("edf_server", "safety_filter", "path_follower"):
-        return ["--scenario", s]
-    if name == "planner":
-        return ["--scenario", s, "--inflation", str(scn.stack.planner_inflation_m)]
-    if name == "external_sensor":
-        return ["--scenario", s, "--t0", T0_RUN]
-    if name == "sim":  # a fleet's world finds its start and goal in the robots: list
-        return ["--scenario", s, "--record", str(record), "--t0", T0_RUN, "--exit-on-done"]
-    raise KeyError(name)
-
-
 class Stack:
-    """The networked stack as owned processes: router + :data:`SERVICES`, over loopback Zenoh.
+    """The networked stack as owned processes: router + :data:`SERVICES`, over loopback Zenoh
+    (command lines from :class:`safenav.roster.Roster`).
 
     ``extra_args`` (per service name) are appended to that service's command
     line, e.g. ``{"planner": ["--fault", "safenav/**:delay=0.2,drop=0.2"]}``;
@@ -143,7 +130,7 @@ class Stack:
     ``started_at[name]`` (last spawn of each process). ``restarts`` counts
     :meth:`restart` calls per service; ``codes`` holds exit codes of stopped
     processes. Fault windows (``--fault ...partition=t0-t1``, the scenario's
-    ``faults:``) are seconds since ``t0``: every service gets ``--fault-t0``.
+    ``faults:``) are seconds since ``t0``: every service gets ``--fault-t0 run``.
     """
 
     def __init__(
@@ -251,7 +238,7 @@ class Stack:
         if name == ROUTER:
             robots = [a for t in self.tasks for a in ("--robot", t.name)]
             acl = [*tls, "--acl", *robots] if tls else []
-            return "safenav.router", [
+            return Roster.router.module, [
                 "--listen",
                 self.endpoint,
                 *acl,
@@ -259,15 +246,14 @@ class Stack:
             ]
         if name == RECORDER:
             assert self.record_path is not None
-            return "safenav.ros2.record", [
+            return Roster.recorder.module, [
                 "--robot",
                 self.robot,
                 "--mode",
                 "client",
                 "--connect",
                 self.endpoint,
-                "--out",
-                str(self.record_path),
+                *Roster.recorder.command({"mcap": str(self.record_path)}),
                 *tls,
             ]
         proc = self.procs[name]
@@ -277,12 +263,18 @@ class Stack:
         ident = identity(proc.service, robot)
         if tls and ident != proc.service:
             common += ["--identity", ident]
-        rec = self.record_path_of(robot)
-        args = service_args(proc, self.run_path, self.scn, record=rec)
+        service = SERVICES[proc.service]
+        args = service.command(
+            {
+                "scenario": str(self.run_path),
+                "t0": T0_RUN,  # the run's start: RunStart, once every node is alive
+                "record": str(self.record_path_of(robot)),
+            }
+        )
         extra = [*self.extra_args.get(proc.service, []), *self.extra_args.get(name, [])]
         if name == proc.service:
             extra = self.extra_args.get(name, [])
-        return SERVICES[proc.service], [*common, *args, *extra]
+        return service.module, [*common, *args, *extra]
 
     def process_env(self, name: str) -> dict[str, str]:
         """The environment of one process: ``env``, then ``service_env`` of its service and
@@ -320,7 +312,7 @@ class Stack:
             if not (self.cert_dir / "ca.pem").is_file():
                 init_certs(self.cert_dir, hosts=("router",))
                 self.say(f"created development certificates in {self.cert_dir}")
-            monitor_extra = tls_entries(load_identity(self.cert_dir, "launcher"))
+            monitor_extra = tls_entries(load_identity(self.cert_dir, Roster.launcher.name))
             self.endpoint = f"tls/127.0.0.1:{self.port}"
         else:
             self.endpoint = f"tcp/127.0.0.1:{self.port}"

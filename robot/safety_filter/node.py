@@ -81,6 +81,7 @@ from safenav.messages import (
     encode,
 )
 from safenav.ratelog import RateLimitedLog
+from safenav.roster import Roster
 from safenav.runtime.intake import Inbox, Intake, Offloader
 from safenav.runtime.node import NodeBase
 from safenav.topics import DEFAULT_ROBOT
@@ -88,7 +89,7 @@ from safenav.versions import VersionGate
 
 log = logging.getLogger(__name__)
 
-SERVICE = "safety_filter"
+SERVICE = Roster.safety_filter.name
 _BAD = (SolveStatus.INVALID_INPUT, SolveStatus.SOLVER_ERROR, SolveStatus.INFEASIBLE)
 #: Counter names reported in FilterStatus.counts.
 COUNT_NAMES = (
@@ -403,14 +404,15 @@ class SafetyFilterNode(NodeBase):
         if self._closed:
             return
         kind = "delta" if delta else "field"
+        now = self.clock.now()
+        gate, current = self.versions, self.versions.version
+        if dec.msg is not None:  # it decoded (its checksum holds): its producer is alive
+            gate.heard(dec.msg.origin, now)
         if dec.error is not None:
             self._reject(kind, dec.error)
             return
         msg = dec.msg
         assert msg is not None
-        now = self.clock.now()
-        gate, current = self.versions, self.versions.version
-        gate.heard(msg.origin, now)
         if not gate.accepts(msg.origin, msg.version, now):
             if current is not None and msg.version < current:
                 self.counts["old"] += 1
@@ -506,9 +508,9 @@ def _decode_field(payload: bytes, wanted: Callable[[str, int], bool]) -> _Decode
         field = DistanceField.from_bytes(msg.data)
         base_checksum = field.base_field.checksum
     except FieldFormatError as exc:
-        return _Decoded(None, None, str(exc))
+        return _Decoded(msg, None, str(exc))
     except Exception as exc:  # malformed inner structure
-        return _Decoded(None, None, f"undecodable field: {type(exc).__name__}: {exc}")
+        return _Decoded(msg, None, f"undecodable field: {type(exc).__name__}: {exc}")
     return _Decoded(msg, field, None, base_checksum)
 
 
@@ -532,7 +534,7 @@ def _decode_delta(
     try:
         new = field.with_zone_delta(msg.data)
     except FieldFormatError as exc:
-        return _Decoded(None, None, str(exc))
+        return _Decoded(msg, None, str(exc))
     except Exception as exc:  # malformed inner structure
-        return _Decoded(None, None, f"undecodable zone delta: {type(exc).__name__}: {exc}")
+        return _Decoded(msg, None, f"undecodable zone delta: {type(exc).__name__}: {exc}")
     return _Decoded(msg, new, None, base_checksum)

@@ -1,6 +1,6 @@
 """The EDF server node: binds :class:`EdfCore` to a Bus and a Clock.
 
-- Loads the static map once (:func:`services.mapspec.load_static_map`).
+- Loads the static map once (:func:`services.static_map.load_static_map`).
 - Subscribes to ``Topics.zones`` (``ZoneList``, with history) and rebuilds
   only the zone part of the field when the active set changes.
 - **Start-up waits for the zones.** The first field is published only once
@@ -25,8 +25,8 @@
   immutable bytes, encoded on the clock thread after the delta went out).
 - Re-evaluates zone times (``appear_s`` / ``expire_s``, s since ``t0_s`` on
   the bus clock) at the next boundary.
-- Declares the liveliness token ``Topics.alive("edf_server")`` once the
-  first field is published.
+- Declares its liveliness token, the site's ``Topics.site_alive("edf_server")``
+  (an edge service serves every robot), once the first field is published.
 """
 
 from __future__ import annotations
@@ -37,15 +37,16 @@ from safenav import versions
 from safenav.bus import Bus
 from safenav.errors import MessageError
 from safenav.messages import Zone, ZoneList, decode, encode
+from safenav.roster import Roster
 from safenav.runtime.node import NodeBase
 from safenav.topics import DEFAULT_ROBOT
 from services.edf_server.config import EdfServerConfig
 from services.edf_server.core import EdfCore, FieldUpdate, next_zone_change_s
-from services.mapspec import StaticMap, load_static_map
+from services.static_map import StaticMap, load_static_map
 
 log = logging.getLogger(__name__)
 
-SERVICE = "edf_server"
+SERVICE = Roster.edf_server.name
 
 
 class EdfServerNode(NodeBase):

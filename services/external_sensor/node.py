@@ -3,7 +3,8 @@
 On start, at every appear/expire time (a one-shot timer to the next change)
 and every ``republish_period_s``, it publishes the active set as an encoded
 ``ZoneList`` on ``Topics.zones`` (latched, reliable); ``seq`` counts
-publications. Declares ``Topics.alive("external_sensor")`` after the first.
+publications. Declares its liveliness token, the site's
+``Topics.site_alive("external_sensor")``, after the first.
 """
 
 from __future__ import annotations
@@ -13,6 +14,7 @@ import math
 
 from safenav.bus import Bus
 from safenav.messages import encode
+from safenav.roster import Roster
 from safenav.runtime.node import NodeBase
 from safenav.topics import DEFAULT_ROBOT
 from services.external_sensor.config import ExternalSensorConfig
@@ -20,7 +22,7 @@ from services.external_sensor.core import SensorCore, zone_list
 
 log = logging.getLogger(__name__)
 
-SERVICE = "external_sensor"
+SERVICE = Roster.external_sensor.name
 #: Timers fire this much after a change time so that ``t ≥ appear_s`` holds despite rounding.
 _EPS_S = 1e-6
 

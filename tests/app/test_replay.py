@@ -1,4 +1,4 @@
-"""Recording to MCAP and replaying a ROS 2 bag through the filter."""
+"""Replaying a ROS 2 bag through the filter."""
 
 from __future__ import annotations
 
@@ -7,69 +7,16 @@ import math
 from pathlib import Path
 
 import numpy as np
-from mcap.reader import make_reader
 from rosbags.rosbag2 import StoragePlugin, Writer
 
+from app.replay import cli
+from app.replay import core as replay
 from robot.safety_filter.config import FilterConfig
-from safenav.bus.memory import MemoryNetwork
 from safenav.maps import load_map_yaml
-from safenav.messages import FilterMode, FilterStatus, Pose2D, VelocityCommand, encode
-from safenav.ros2 import convert, record, wire
-from safenav.topics import Topics
-from sim import replay
+from safenav.messages import Pose2D
+from safenav.ros2 import channels, convert, wire
 
-MAP = Path(__file__).parents[2] / "data" / "turtlebot3_map" / "map.yaml"
-
-
-def test_recorded_run_reads_back_with_ros2_schemas(tmp_path: Path) -> None:
-    out = tmp_path / "run.mcap"
-    rec = record.McapRecorder(out)
-    t = Topics("r1")
-    for i in range(5):
-        rec.write(
-            t.pose_estimate,
-            encode(Pose2D(x_m=1.0 + i, y_m=2.0, yaw_rad=0.5, seq=i + 1, stamp_s=10.0 + i)),
-        )
-    for i in range(3):
-        rec.write(
-            t.cmd_safe,
-            encode(VelocityCommand(vx_mps=0.2, vy_mps=-0.1, seq=i + 1, stamp_s=10.0 + i)),
-        )
-    rec.write(t.filter_status, encode(FilterStatus(mode=FilterMode.FILTERING, h_m=0.4)))
-    rec.write(t.pose_estimate, b"not msgpack")
-    rec.close()
-    counts: dict[str, int] = {}
-    schemas: dict[str, str] = {}
-    first_pose: bytes | None = None
-    with out.open("rb") as fh:
-        reader = make_reader(fh)
-        for schema, channel, message in reader.iter_messages():
-            assert schema is not None
-            counts[channel.topic] = counts.get(channel.topic, 0) + 1
-            schemas[channel.topic] = schema.name
-            assert schema.encoding == "ros2msg"
-            assert channel.message_encoding == "cdr"
-            if channel.topic == "/" + t.pose_estimate and first_pose is None:
-                first_pose = message.data
-    assert counts == {"/" + t.pose_estimate: 5, "/" + t.cmd_safe: 3, "/" + t.filter_status: 1}
-    assert schemas["/" + t.pose_estimate] == "geometry_msgs/msg/PoseWithCovarianceStamped"
-    assert rec.counts["undecodable"] == 1
-    assert first_pose is not None
-    msg = wire.deserialize(first_pose, "geometry_msgs/msg/PoseWithCovarianceStamped")
-    assert msg is not None
-    assert (msg.pose.pose.position.x, msg.pose.pose.position.y) == (1.0, 2.0)
-    assert convert.pose_from_ros(msg, seq=0) is not None
-    assert msg.header.stamp.sec == 10
-
-
-def test_recorder_node_records_bus_traffic(tmp_path: Path) -> None:
-    bus = MemoryNetwork().bus("recorder")
-    node = record.RecorderNode(bus, record.McapRecorder(tmp_path / "r.mcap"), robot="r1")
-    node.start()
-    bus.publish(Topics("r1").cmd_ref, encode(VelocityCommand(vx_mps=0.1, vy_mps=0.0)))
-    bus.clock.advance(0.1)
-    node.close()
-    assert node.recorder.counts["written"] == 1
+MAP = Path(__file__).parents[1] / "data" / "turtlebot3_map" / "map.yaml"
 
 
 def write_bag(path: Path, storage: StoragePlugin) -> None:
@@ -87,7 +34,7 @@ def write_bag(path: Path, storage: StoragePlugin) -> None:
         info = ts.types["nav_msgs/msg/MapMetaData"](
             map_load_time=convert.header(t0, "").stamp, resolution=occ.resolution_m,
             width=occ.grid.shape[1], height=occ.grid.shape[0],
-            origin=record._pose(occ.origin_xy_m[0], occ.origin_xy_m[1], 0.0, "jazzy"),
+            origin=convert.pose_msg(occ.origin_xy_m[0], occ.origin_xy_m[1], 0.0, "jazzy"),
         )  # fmt: skip
         grid = ts.types["nav_msgs/msg/OccupancyGrid"](
             header=convert.header(t0, "map"), info=info, data=cells
@@ -96,7 +43,7 @@ def write_bag(path: Path, storage: StoragePlugin) -> None:
         x, y, yaw = 0.6, 0.0, math.pi  # heading -x, towards the pillar near (-0.5, 0)
         for k in range(60):
             t = t0 + k * 100_000_000
-            pose = record.to_ros(Pose2D(x_m=x, y_m=y, yaw_rad=yaw, stamp_s=t * 1e-9))[0][1]
+            pose = channels.to_ros(Pose2D(x_m=x, y_m=y, yaw_rad=yaw, stamp_s=t * 1e-9))[0][1]
             w.write(c_pose, t, wire.serialize(pose, "geometry_msgs/msg/PoseWithCovarianceStamped"))
             w.write(
                 c_cmd,
@@ -111,9 +58,7 @@ def write_bag(path: Path, storage: StoragePlugin) -> None:
 def test_replay_reports_where_and_how_much_the_filter_changed_commands(tmp_path: Path) -> None:
     bag = tmp_path / "bag"
     write_bag(bag, StoragePlugin.MCAP)
-    doc = replay.run(
-        bag, tmp_path / "out", replay.ReplayOptions(filter=FilterConfig(v_max_mps=0.5))
-    )
+    doc = cli.run(bag, tmp_path / "out", replay.ReplayOptions(filter=FilterConfig(v_max_mps=0.5)))
     assert doc["counts"]["commands"] == 60
     assert doc["counts"]["filtered"] == 60
     assert doc["map"].startswith("/map")
@@ -131,3 +76,11 @@ def test_replay_reads_sqlite3_bags_and_a_given_map(tmp_path: Path) -> None:
     rep, _occ = replay.replay(bag, replay.ReplayOptions(map_yaml=MAP))
     assert len(rep.t_s) == 60
     assert rep.map_source == str(MAP)
+
+
+def test_a_flag_not_given_leaves_the_replay_options_default() -> None:
+    args = cli.build_parser().parse_args(["bag", "--pose-timeout", "3"])
+    assert args.pose_timeout_s == 3.0
+    for _flag, name, _help in cli._OPTION_FLAGS:
+        if name != "pose_timeout_s":
+            assert getattr(args, name) is None, name  # ReplayOptions holds the one default
