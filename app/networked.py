@@ -138,7 +138,7 @@ def run_one(
     t_wall = time.monotonic()
     stack = Stack(path, folder, start_delay_s=start_delay_s, say=log.info, extra_args=extra_args)
     with stack as st:
-        startup_s = st.alive_at - (st.t0 - start_delay_s)
+        startup_s = st.alive_at - min(st.started_at[n] for n in st.procs)
         with during(st) if during is not None else contextlib.nullcontext():
             finished = st.wait_done(scn.run.max_time_s + start_delay_s + RUN_SLACK_S)
         statuses = [s for _t, s in st.monitor.since(st.monitor.filter_history)]

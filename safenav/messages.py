@@ -193,10 +193,51 @@ class _PlanarVelocity(Message):
 
 
 class VelocityCommand(_PlanarVelocity):
-    """A planar velocity command (map frame, m/s); ``source`` names the sender."""
+    """A planar velocity command (map frame, m/s); ``source`` names the sender.
+
+    A certified command (the safety filter's ``u_safe``) says for how long it may be
+    applied, in the stack's time base (the host's monotonic clock, what ``stamp_s`` is
+    on): ``start_by_s``, the latest time the base may begin to apply it (a command that
+    arrives later is dropped: the previous one runs out), and ``deadline_s``, when the
+    base must brake (u = 0) unless a newer command came. The filter certified exactly
+    holding it until ``deadline_s`` and braking from there
+    (docs/robust_constraint.md § 5c). An executor also caps both at its own receive time
+    plus the same offsets (a sender whose clock runs ahead cannot stretch them). None:
+    not certified (a reference, u_ref): only the executor's watchdog applies.
+    """
 
     TAG: ClassVar[str] = "velocity_command"
     source: Name = "unknown"
+    start_by_s: Float | None = None
+    deadline_s: Float | None = None
+
+    @model_validator(mode="after")
+    def _check_window(self) -> Self:
+        if (self.start_by_s is None) != (self.deadline_s is None):
+            msg = "start_by_s and deadline_s come together"
+            raise ValueError(msg)
+        if (
+            self.deadline_s is not None
+            and self.start_by_s is not None
+            and not self.stamp_s <= self.start_by_s <= self.deadline_s
+        ):
+            msg = (
+                f"need stamp_s <= start_by_s <= deadline_s (got {self.stamp_s},"
+                f" {self.start_by_s}, {self.deadline_s})"
+            )
+            raise ValueError(msg)
+        return self
+
+    def window(self, rx_s: float) -> tuple[float, float]:
+        """``(start_by, deadline)`` for a command received at ``rx_s`` (receiver clock): the
+        sender's values capped at ``rx_s`` plus their offsets from ``stamp_s``; (+inf, +inf)
+        for a command without a deadline."""
+        if self.start_by_s is None or self.deadline_s is None:
+            return math.inf, math.inf
+        return (
+            min(self.start_by_s, rx_s + (self.start_by_s - self.stamp_s)),
+            min(self.deadline_s, rx_s + (self.deadline_s - self.stamp_s)),
+        )
 
 
 class MeasuredVelocity(_PlanarVelocity):
@@ -334,16 +375,23 @@ def field_checksum(data: bytes) -> str:
     return hashlib.sha256(data).hexdigest()
 
 
+#: Who minted a field: one run of one producer (:func:`safenav.versions.new_origin`).
+Origin = Annotated[str, Strict(), Field(max_length=64, pattern=r"^[A-Za-z0-9_.:/-]*$")]
+
+
 class FieldMsg(Message):
     """A versioned distance field: ``data`` is ``DistanceField.to_bytes()``.
 
-    ``checksum`` must equal :func:`field_checksum` of ``data`` (checked on
-    construction and on decode). Build one with :meth:`from_data`.
+    ``version`` orders the fields of one ``origin`` (the producer's run; the
+    receiver's rule is :class:`safenav.versions.VersionGate`). ``checksum`` must
+    equal :func:`field_checksum` of ``data`` (checked on construction and on
+    decode). Build one with :meth:`from_data`.
     """
 
     TAG: ClassVar[str] = "field"
     MAX_BYTES: ClassVar[int] = MAX_GRID_BYTES + 4096
     version: NonNegInt
+    origin: Origin = ""
     checksum: Annotated[str, Strict(), Field(pattern=r"^[0-9a-f]{64}$")]
     data: Annotated[bytes, Strict(), Field(min_length=1, max_length=MAX_GRID_BYTES)]
 
@@ -355,10 +403,17 @@ class FieldMsg(Message):
         return self
 
     @classmethod
-    def from_data(cls, version: int, data: bytes, *, seq: int = 0, stamp_s: float = 0.0) -> Self:
+    def from_data(
+        cls, version: int, data: bytes, *, origin: str = "", seq: int = 0, stamp_s: float = 0.0
+    ) -> Self:
         """Wrap serialized field bytes, computing the checksum."""
         return cls(
-            version=version, checksum=field_checksum(data), data=data, seq=seq, stamp_s=stamp_s
+            version=version,
+            origin=origin,
+            checksum=field_checksum(data),
+            data=data,
+            seq=seq,
+            stamp_s=stamp_s,
         )
 
 
@@ -382,6 +437,7 @@ class FieldDeltaMsg(Message):
     TAG: ClassVar[str] = "field_delta"
     MAX_BYTES: ClassVar[int] = MAX_DELTA_BYTES + 4096
     version: NonNegInt
+    origin: Origin = ""
     base_version: NonNegInt
     base_checksum: Annotated[str, Strict(), Field(pattern=r"^[0-9a-f]{64}$")]
     checksum: Annotated[str, Strict(), Field(pattern=r"^[0-9a-f]{64}$")]
@@ -405,12 +461,14 @@ class FieldDeltaMsg(Message):
         base_checksum: str,
         data: bytes,
         *,
+        origin: str = "",
         seq: int = 0,
         stamp_s: float = 0.0,
     ) -> Self:
         """Wrap a zone delta on a base, computing the checksum."""
         return cls(
             version=version,
+            origin=origin,
             base_version=base_version,
             base_checksum=base_checksum,
             checksum=delta_checksum(base_checksum, data),
@@ -462,6 +520,18 @@ class WorldStatus(Message):
     done: Annotated[bool, Strict()] = False
     outcome: Name | None = None
     min_distance_m: Float | None = None
+
+
+class RunStart(Message):
+    """When the run begins: ``t0_s`` on the stack's time base (the host's monotonic clock).
+
+    ``safenav up`` publishes it (latched) once every node is alive; the nodes started with
+    ``--t0 run`` (the world, the external sensor) and ``--fault-t0 run`` hold their
+    timelines until it arrives, so a slow start delays the run and never shortens it.
+    """
+
+    TAG: ClassVar[str] = "run_start"
+    t0_s: Float
 
 
 M = TypeVar("M", bound=Message)

@@ -100,15 +100,19 @@ def event_effects(
 
 def run_effects(world: dict[str, Any], statuses: Statuses, watchdog_s: float) -> dict[str, Any]:
     """Run-level figures: command gaps (the longest, and how many exceeded the world's
-    drive watchdog ``watchdog_s``: it held the last command that long, then stopped the
-    plant), watchdog stops, filter mode entries."""
+    drive watchdog ``watchdog_s``), the base's stops by the watchdog and at a command's
+    deadline, commands it dropped as too late, filter mode entries."""
     entries = mode_entries(statuses)
     rx = world.get("cmd_rx_t_s") or []
     gap = float(world.get("max_cmd_gap_s") or 0.0)
+    counts = world.get("counts") or {}
     return {
         "max_cmd_gap_s": round(gap, 4),
         "cmd_gaps_over_watchdog": sum(1 for a, b in pairwise(rx) if b - a > watchdog_s),
-        "watchdog_stops": int((world.get("counts") or {}).get("watchdog", 0)),
+        "watchdog_stops": int(counts.get("watchdog", 0)),
+        # the base braked at a command's deadline / dropped one that came too late to start
+        "deadline_brakes": int(counts.get("deadline", 0)),
+        "late_commands": int(counts.get("late", 0)),
         "filter_mode_entries": entries,
         "stale_entries": sum(entries.get(m.value, 0) for m in STALE_MODES),
     }

@@ -71,7 +71,7 @@ CERTIFIED = "ball+braking"
 DEFAULT_SCENARIOS = (
     "net_corridor_certified",
     "net_zone_on_route_certified",
-    "net_spill_ahead_certified",
+    "net_spill_ahead_weak_brakes",
 )
 #: Seeds per scenario by default (3 scenarios: 102 runs).
 DEFAULT_RUNS = 34

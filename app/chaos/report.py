@@ -61,6 +61,7 @@ def _row(name: str, recs: list[dict[str, Any]], events: list[dict[str, Any]]) ->
         "max_cmd_gap_s": round(max(gaps), 3) if gaps else None,
         "stops": sum(int(e.get("stops") or 0) for e in events),
         "runs_with_stale": sum((r.get("stale_entries") or 0) > 0 for r in recs),
+        "deadline_brakes": sum(int(r.get("deadline_brakes") or 0) for r in recs),
     }
 
 
@@ -112,7 +113,7 @@ def table(rows: Sequence[dict[str, Any]], *, first: str = "fault kind") -> str:
     head = (
         f"{first:28} | {'runs':>4} | {'events':>6} | {'viol.':>5} | {'(Z)-exc.':>8} |"
         f" {'viol. (Z) ok':>12} | {'(Z) late':>8} | {'errors':>6} | {'min h mm':>8} |"
-        f" {'max gap s':>9} | {'stops':>5} | {'stale runs':>10}"
+        f" {'max gap s':>9} | {'stops':>5} | {'stale runs':>10} | {'dl brakes':>9}"
     )
     lines = [head, "-" * len(head)]
     lines += [
@@ -120,7 +121,7 @@ def table(rows: Sequence[dict[str, Any]], *, first: str = "fault kind") -> str:
             f"{r['kind']:28} | {r['runs']:4d} | {r['events']:6d} | {r['violations']:5d} |"
             f" {r['z_excused']:8d} | {r['violations_z_ok']:12d} | {r['z_late']:8d} |"
             f" {r['errors']:6d} | {_mm(r['min_true_h_m']):>8} | {_s(r['max_cmd_gap_s']):>9} |"
-            f" {r['stops']:5d} | {r['runs_with_stale']:10d}"
+            f" {r['stops']:5d} | {r['runs_with_stale']:10d} | {r['deadline_brakes']:9d}"
         )
         for r in rows
     ]
@@ -131,14 +132,16 @@ def markdown(rows: Sequence[dict[str, Any]]) -> str:
     """The rows as a Markdown table (for the README)."""
     lines = [
         "| fault kind | runs | events | violations | (Z)-excused | violations, (Z) ok |"
-        " (Z) late | errors | min true h (mm) | max command gap (s) | stop commands |",
-        "|---|---|---|---|---|---|---|---|---|---|---|",
+        " (Z) late | errors | min true h (mm) | max command gap (s) | stop commands |"
+        " deadline brakes |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     lines += [
         (
             f"| {r['kind']} | {r['runs']} | {r['events']} | {r['violations']} |"
             f" {r['z_excused']} | {r['violations_z_ok']} | {r['z_late']} | {r['errors']} |"
             f" {_mm(r['min_true_h_m'])} | {_s(r['max_cmd_gap_s'])} | {r['stops']} |"
+            f" {r['deadline_brakes']} |"
         )
         for r in rows
     ]

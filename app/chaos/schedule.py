@@ -36,12 +36,13 @@ from pydantic import BaseModel, ConfigDict, Field, field_validator, model_valida
 
 from app.stack import EDGE, SERVICES
 from safenav.bus.base import validate_key_expr
+from safenav.clock import WALL_CLOCK_OFFSET_ENV
 from safenav.errors import ConfigError, RuleError
 from safenav.runtime.config import model_from_dict
 from safenav.topics import DEFAULT_ROBOT, Topics
 
-#: The environment variable a process's wall clock offset comes from (s, added to time.time()).
-OFFSET_ENV = "SAFENAV_WALL_CLOCK_OFFSET_S"
+#: The environment variable a process's wall clock offset comes from (s; safenav.clock).
+OFFSET_ENV = WALL_CLOCK_OFFSET_ENV
 #: Longest pause (s).
 PAUSE_MAX_S = 2.0
 #: How long a restarted service may take to be alive again (s; measured 2–7 s, design § 6):

@@ -33,19 +33,30 @@ CONFIG = SafetyFilterConfig(
 )
 
 
-def _field_rejected(payload: bytes, current: int | None) -> tuple[bool, int | None]:
-    """(rejected?, new current version) as the filter's rules say, computed independently."""
-    try:
-        msg = decode(payload, FieldMsg)
-    except MessageError:
-        return True, current
-    if current is not None and msg.version <= current:
-        return False, current
-    try:
-        DistanceField.from_bytes(msg.data)
-    except (FieldFormatError, Exception):
-        return True, current
-    return False, msg.version
+class _Held:
+    """The field a filter holds, by the documented rule (safenav.versions), kept here on its
+    own: a higher version, or another origin's once the held origin was silent 3 s."""
+
+    def __init__(self, version: int) -> None:
+        self.origin, self.version, self.heard_s = "", version, 0.0
+
+    def rejected(self, payload: bytes, now_s: float) -> bool:
+        """Whether the filter must count ``payload`` rejected; takes it if it must."""
+        try:
+            msg = decode(payload, FieldMsg)
+        except MessageError:
+            return True
+        if msg.origin == self.origin:
+            self.heard_s = now_s
+        silent = now_s - self.heard_s >= CONFIG.field_origin_timeout_s
+        if not (msg.version > self.version or (msg.origin != self.origin and silent)):
+            return False  # older, or a re-send: ignored, not rejected
+        try:
+            DistanceField.from_bytes(msg.data)
+        except (FieldFormatError, Exception):
+            return True
+        self.origin, self.version, self.heard_s = msg.origin, msg.version, now_s
+        return False
 
 
 def test_a_running_filter_survives_hostile_input_and_counts_every_rejection() -> None:
@@ -63,7 +74,7 @@ def test_a_running_filter_survives_hostile_input_and_counts_every_rejection() ->
     rng = random.Random(7)
     corpus = [m for m in seeds() if isinstance(m, Pose2D | VelocityCommand | FieldMsg)]
     expected: Counter[str] = Counter()
-    current: int | None = 1
+    held = _Held(1)
     seq = 10
     for i, payload in enumerate(payloads(N, seed=2, corpus=corpus)):
         r = rng.random()
@@ -85,10 +96,8 @@ def test_a_running_filter_survives_hostile_input_and_counts_every_rejection() ->
             topic = T.field
             if rng.random() < 0.3:  # outer checksum right, inner bytes mutated
                 inner = mutate_bytes(FIELD_BYTES, rng) or b"\x00"
-                version = current + 1 if current else 2
-                payload = encode(FieldMsg.from_data(version, inner))  # noqa: PLW2901
-            bad, current = _field_rejected(payload, current)
-            expected["rejected"] += bad
+                payload = encode(FieldMsg.from_data(held.version + 1, inner))  # noqa: PLW2901
+            expected["rejected"] += held.rejected(payload, clock.now())
         probe.publish(topic, payload)
         if i % 4 == 0:  # keep good inputs flowing: the filter must keep working
             seq += 1
@@ -113,6 +122,6 @@ def test_a_running_filter_survives_hostile_input_and_counts_every_rejection() ->
     assert max(speeds) <= V_MAX + 1e-9
     assert counts["rejected"] == expected["rejected"]
     assert counts["rejected"] > N // 2
-    assert node.field_version == current  # only fields that passed every check were swapped in
+    assert node.field_version == held.version  # only fields that passed every check
     assert node.field is not None
     node.close()

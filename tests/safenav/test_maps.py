@@ -128,7 +128,7 @@ def test_missing_file_and_unreadable_image_raise_map_error(tmp_path: Path) -> No
     with pytest.raises(MapError, match=r"m.yaml: image: unreadable PGM: truncated"):
         load_map_yaml(path)
     (tmp_path / "m.pgm").write_bytes(b"not an image at all")
-    with pytest.raises(MapError, match=r"m.yaml: image: unreadable image"):
+    with pytest.raises(MapError, match=r"m.yaml: image: not a PGM or an image format Pillow reads"):
         load_map_yaml(path)
     (tmp_path / "m.yaml").write_text("- just\n- a list\n")
     with pytest.raises(MapError, match=r"m\.yaml: file: top level must be a mapping"):
