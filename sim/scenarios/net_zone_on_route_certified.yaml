@@ -54,3 +54,6 @@ stack:
   ref_timeout_s: 0.5
   watchdog_s: 0.5
   planner_inflation_m: 0.5
+monte_carlo:             # the campaigns' variation (tests/network do not vary the scenario)
+  zone_time_jitter_s: [-1.0, 0.5]   # reported 0.5-2 s into the run: the default +-3 s put the
+                                    # report on top of the robot (assumption (Z) broken) in 3 of 4 seeds
