@@ -14,8 +14,6 @@ violated in 1 of 2 runs.
 from __future__ import annotations
 
 import contextlib
-import os
-import signal
 import threading
 import time
 from collections.abc import Iterator
@@ -44,27 +42,19 @@ def _schedule(kind: str) -> list[tuple[float, float]]:
 
 @contextlib.contextmanager
 def _pauser(stack: Stack, name: str, schedule: list[tuple[float, float]]) -> Iterator[list[float]]:
-    """Pause ``name`` (SIGSTOP, then SIGCONT) on ``schedule`` in a thread; yields the pause
-    lengths done. Whatever happens, the process is continued before the block exits."""
+    """Pause ``name`` (:meth:`Stack.pause`: SIGSTOP, then SIGCONT) on ``schedule`` in a
+    thread; yields the pause lengths done. The process is continued before the block exits
+    (and the stack continues whatever it paused before it stops)."""
     done: list[float] = []
     stop = threading.Event()
-    pid = stack.group.get(name).proc.pid
 
     def run() -> None:
         for t_s, length_s in schedule:
             if stop.wait(max(0.0, stack.t0 + t_s - time.monotonic())):
                 return
-            try:
-                os.kill(pid, signal.SIGSTOP)
-            except ProcessLookupError:  # it finished its run
+            if not stack.running(name):  # it finished its run
                 return
-            t = time.monotonic()
-            try:
-                stop.wait(length_s)
-            finally:
-                with contextlib.suppress(ProcessLookupError):
-                    os.kill(pid, signal.SIGCONT)
-            done.append(time.monotonic() - t)
+            done.append(stack.pause(name, length_s, cancel=stop))
 
     thread = threading.Thread(target=run, name=f"pause-{name}", daemon=True)
     thread.start()
@@ -73,8 +63,6 @@ def _pauser(stack: Stack, name: str, schedule: list[tuple[float, float]]) -> Ite
     finally:
         stop.set()
         thread.join(timeout=5.0)
-        with contextlib.suppress(ProcessLookupError):
-            os.kill(pid, signal.SIGCONT)
 
 
 @pytest.mark.parametrize("name", ["safety_filter", "path_follower", "sim"])
