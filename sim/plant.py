@@ -33,8 +33,8 @@ from typing import Protocol
 import numpy as np
 from numpy.typing import NDArray
 
-from robot.safety_filter.config import FirstOrderLagSpec, SingleIntegratorSpec
 from safenav.errors import ConfigError
+from safenav.plantspec import FirstOrderLagSpec, SingleIntegratorSpec
 
 FloatArray = NDArray[np.float64]
 

@@ -59,19 +59,14 @@ from typing import Any
 import numpy as np
 
 from robot.safety_filter.build import build_filter
-from robot.safety_filter.config import (
-    SINGLE_INTEGRATOR,
-    FilterConfig,
-    FirstOrderLagSpec,
-    SafetyFilterConfig,
-    SingleIntegratorSpec,
-)
+from robot.safety_filter.config import FilterConfig, SafetyFilterConfig
 from robot.safety_filter.rcbf import SolveStatus
 from safenav.errors import ConfigError, SafenavError, TrajectoryError
 from safenav.field import DistanceField
 from safenav.io import atomic_write_json
 from safenav.maps import OccupancyMap, load_map_yaml
 from safenav.messages import Pose2D
+from safenav.plantspec import SINGLE_INTEGRATOR, FirstOrderLagSpec, SingleIntegratorSpec
 from safenav.ros2 import convert
 from safenav.ros2.bag import Bag, open_bag
 from safenav.ros2.tf import PlanarTf

@@ -2,7 +2,7 @@
 
 A scenario is assembled from the components' own config models: the ``filter``
 section is :class:`robot.safety_filter.config.FilterConfig`, ``plant`` its
-:data:`~robot.safety_filter.config.PlantSpec`, ``follower``
+:data:`~safenav.plantspec.PlantSpec`, ``follower``
 :class:`robot.path_follower.config.FollowerConfig`, ``stack``
 :class:`safenav.runtime.stack.StackSpec`, ``map``
 :class:`safenav.mapspec.MapSpec`; each node reads its own sections of the
@@ -23,10 +23,11 @@ import yaml
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
 from robot.path_follower.config import FollowerConfig
-from robot.safety_filter.config import SINGLE_INTEGRATOR, FilterConfig, PlantSpec
+from robot.safety_filter.config import FilterConfig
 from safenav.errors import ConfigError, RuleError
 from safenav.mapspec import MapSpec
 from safenav.messages import Zone
+from safenav.plantspec import SINGLE_INTEGRATOR, PlantSpec
 from safenav.runtime.config import model_from_dict
 from safenav.runtime.stack import StackSpec
 from safenav.topics import DEFAULT_SITE

@@ -47,7 +47,6 @@ from typing import Any
 
 import numpy as np
 
-from robot.safety_filter.config import SINGLE_INTEGRATOR, FirstOrderLagSpec, SingleIntegratorSpec
 from safenav.bus import Bus
 from safenav.errors import MessageError
 from safenav.io import atomic_write_json
@@ -60,6 +59,7 @@ from safenav.messages import (
     decode,
     encode,
 )
+from safenav.plantspec import SINGLE_INTEGRATOR, FirstOrderLagSpec, SingleIntegratorSpec
 from safenav.runtime.node import NodeBase
 from safenav.topics import DEFAULT_ROBOT
 from sim.localization import ErrorModel

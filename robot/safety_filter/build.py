@@ -23,15 +23,11 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING
 
-from robot.safety_filter.config import (
-    SINGLE_INTEGRATOR,
-    FilterConfig,
-    FirstOrderLagSpec,
-    SingleIntegratorSpec,
-)
+from robot.safety_filter.config import FilterConfig
 from robot.safety_filter.core import SafetyFilterCore
 from robot.safety_filter.variants import FilterOptions
 from safenav.errors import ConfigError
+from safenav.plantspec import SINGLE_INTEGRATOR, FirstOrderLagSpec, SingleIntegratorSpec
 
 if TYPE_CHECKING:
     from safenav.field import DistanceField

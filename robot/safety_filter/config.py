@@ -5,7 +5,7 @@ beyond the paper, with one set of ranges. It is the ``filter:`` section of a
 scenario, the body of the node's config (:class:`SafetyFilterConfig` adds the
 node's rates and timeouts), and what replay and the benchmarks take.
 :func:`robot.safety_filter.build.build_filter` is the one function that turns
-it (with the :data:`PlantSpec` of the base, for the options that model it)
+it (with the :data:`~safenav.plantspec.PlantSpec` of the base, for the options that model it)
 into the running filter. A value that cannot take effect fails here, before
 anything runs, naming the field.
 
@@ -48,10 +48,11 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import Annotated, Any, Literal, Self
 
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import Field, model_validator
 
 from robot.safety_filter.rcbf import RcbfParams
 from safenav.errors import ConfigError, RuleError
+from safenav.plantspec import SINGLE_INTEGRATOR, FirstOrderLagSpec, PlantSpec, SingleIntegratorSpec
 from safenav.runtime.config import NodeConfig, model_from_dict
 from safenav.runtime.stack import StackSpec
 
@@ -60,38 +61,6 @@ NonNegFloat = Annotated[float, Field(ge=0.0, allow_inf_nan=False)]
 
 #: The options that need a speed bound V (``v_max_mps``).
 TIMED_OPTIONS = ("latency_aware", "sampled_data", "braking")
-
-
-class _Frozen(BaseModel):
-    model_config = ConfigDict(frozen=True, extra="forbid")
-
-
-class SingleIntegratorSpec(_Frozen):
-    """The paper's model ``ẋ = u`` (no inertia)."""
-
-    model: Literal["single_integrator"] = "single_integrator"
-
-    @property
-    def has_inertia(self) -> bool:
-        return False
-
-
-class FirstOrderLagSpec(_Frozen):
-    """Inertia: the velocity tracks the command with lag ``tau_s`` (s) and
-    ``‖v̇‖ ≤ accel_max_mps2`` (m/s², null: no limit)."""
-
-    model: Literal["first_order_lag"]
-    tau_s: NonNegFloat
-    accel_max_mps2: PosFloat | None = None
-
-    @property
-    def has_inertia(self) -> bool:
-        return self.tau_s > 0.0 or self.accel_max_mps2 is not None
-
-
-#: The base's dynamics: what the simulator integrates and what the filter's options model.
-PlantSpec = Annotated[SingleIntegratorSpec | FirstOrderLagSpec, Field(discriminator="model")]
-SINGLE_INTEGRATOR = SingleIntegratorSpec()
 
 
 class FilterConfig(NodeConfig):

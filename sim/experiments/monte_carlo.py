@@ -40,9 +40,9 @@ from typing import Any
 import numpy as np
 from shapely.geometry import Point
 
-from robot.safety_filter.config import FirstOrderLagSpec
 from safenav.errors import ConfigError, SafenavError
 from safenav.io import atomic_write_json
+from safenav.plantspec import FirstOrderLagSpec
 from sim.experiments.cluster import dask_executor, scenario_ref
 from sim.experiments.robot import CONFIGS, filter_for
 from sim.run import Prepared, Variation, plan_path, prepare, run

@@ -19,8 +19,8 @@ import pytest
 
 from app.monitor import Monitor
 from app.stack import Stack
-from robot.safety_filter.config import FirstOrderLagSpec
 from safenav.messages import FilterMode, FilterStatus
+from safenav.plantspec import FirstOrderLagSpec
 from sim.scenario import SCENARIO_DIR
 
 #: Short runs made for these tests (sim/scenarios/): the paper's filter on an ideal base, and

@@ -16,10 +16,11 @@ import pytest
 from mcap.reader import make_reader
 from rosbags.rosbag2 import Writer
 
-from robot.safety_filter.config import FilterConfig, FirstOrderLagSpec
+from robot.safety_filter.config import FilterConfig
 from safenav.errors import ConfigError
 from safenav.localization.cli import localization_main
 from safenav.maps import OccupancyMap, load_map_yaml, save_map_yaml
+from safenav.plantspec import FirstOrderLagSpec
 from safenav.ros2 import wire
 from sim import replay
 from tests.scripts.generator import load_script

@@ -12,18 +12,13 @@ import shapely
 from shapely.geometry import Point, Polygon, box
 
 from robot.safety_filter.build import build_filter
-from robot.safety_filter.config import (
-    SINGLE_INTEGRATOR,
-    FilterConfig,
-    FirstOrderLagSpec,
-    SafetyFilterConfig,
-    SingleIntegratorSpec,
-)
+from robot.safety_filter.config import FilterConfig, SafetyFilterConfig
 from robot.safety_filter.core import SafetyFilterCore
 from robot.safety_filter.rcbf import RcbfParams, SolveStatus
 from robot.safety_filter.variants import ball_constraints, inertia_drift_m, local_beta
 from safenav.errors import ConfigError
 from safenav.field import DistanceField
+from safenav.plantspec import SINGLE_INTEGRATOR, FirstOrderLagSpec, SingleIntegratorSpec
 from sim.plant import FirstOrderLag
 
 EPS = 0.25
