@@ -28,7 +28,7 @@ YAML (every key optional)::
 The node's config (``python -m robot.safety_filter --config FILE``) adds::
 
     status_rate_hz: 10        # FilterStatus rate, Hz
-    pose_timeout_s: 0.25      # pose older than this → stop (stale_pose)
+    pose_timeout_s: 0.5       # pose older than this → stop (stale_pose)
     ref_timeout_s: 0.5        # u_ref older than this → filtered stop (stale_ref)
     velocity_timeout_s: 0.5   # measured velocity older than this → stop (stale_velocity),
                               # when an option needs it (sampled_data on a lagging plant, braking)
@@ -114,10 +114,6 @@ class FilterConfig(NodeConfig):
         """The paper's filter: the β constraint and none of the options."""
         return self.constraint == "beta" and not any(getattr(self, n) for n in TIMED_OPTIONS)
 
-    def needs_velocity_on(self, plant: SingleIntegratorSpec | FirstOrderLagSpec) -> bool:
-        """Whether the running filter reads the base's velocity with this plant."""
-        return self.braking or (self.sampled_data and plant.has_inertia)
-
     def plant_problem(
         self, plant: SingleIntegratorSpec | FirstOrderLagSpec
     ) -> tuple[str, str] | None:
@@ -167,14 +163,21 @@ class _PlantSection(NodeConfig):
     plant: PlantSpec = SINGLE_INTEGRATOR
 
 
+#: The stack's timeouts (their one default: :class:`~safenav.runtime.stack.StackSpec`).
+_STACK = StackSpec()
+
+
 class SafetyFilterConfig(FilterConfig):
-    """The filter node's settings: :class:`FilterConfig` plus rates, timeouts and the plant."""
+    """The filter node's settings: :class:`FilterConfig` plus rates, timeouts and the plant.
+
+    The pose, reference and velocity timeouts default to the stack section's
+    (:class:`~safenav.runtime.stack.StackSpec`): one default for each."""
 
     rate_hz: PosFloat = 100.0
     status_rate_hz: PosFloat = 10.0
-    pose_timeout_s: PosFloat = 0.25
-    ref_timeout_s: PosFloat = 0.5
-    velocity_timeout_s: PosFloat = 0.5
+    pose_timeout_s: PosFloat = _STACK.pose_timeout_s
+    ref_timeout_s: PosFloat = _STACK.ref_timeout_s
+    velocity_timeout_s: PosFloat = _STACK.velocity_timeout_s
     refilter_max_hz: PosFloat | None = None
     field_query_period_s: PosFloat = 0.5
     field_query_timeout_s: PosFloat = 0.5
