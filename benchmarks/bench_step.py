@@ -8,7 +8,7 @@ SOCP.
 Options "ball" and "ball+braking" (sim/experiments/robot.py CONFIGS, the
 scenario's filter and plant): ours is the product path (``SafetyFilterCore.step``
 → the compiled kernels of ``robot.safety_filter.fast``), today's implementation is
-``robot.safety_filter.reference`` on the same inputs, and Clarabel solves the
+``oracle.safety_filter`` (the test oracle) on the same inputs, and Clarabel solves the
 same half-plane QP as the step (its final ``A u ≥ b`` set with the shared slack
 and the speed disc; Clarabel's time is that QP alone, without field queries or the
 braking check). States: every filter step of a simulated run of the
@@ -44,7 +44,8 @@ from scipy.interpolate import RegularGridInterpolator
 
 import sim.run
 from benchmarks.bench_filter import _clarabel, _clarabel_settings
-from robot.safety_filter import fast, reference, variants, warmup
+from oracle import safety_filter as reference
+from robot.safety_filter import fast, variants, warmup
 from robot.safety_filter.build import build_filter
 from robot.safety_filter.core import SafetyFilterCore
 from robot.safety_filter.rcbf import FilterResult, RcbfParams

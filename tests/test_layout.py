@@ -51,8 +51,8 @@ def _target(name: str) -> str | None:
     return None
 
 
-def _imports(module: str, path: Path) -> set[str]:
-    """Every product module ``module`` imports, wherever the import statement stands."""
+def _imported_names(module: str, path: Path) -> set[str]:
+    """Every name ``module`` imports (absolute, dotted), wherever the import statement stands."""
     is_pkg = path.name == "__init__.py"
     out: set[str] = set()
     for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
@@ -67,11 +67,14 @@ def _imports(module: str, path: Path) -> set[str]:
             names = [base] + [f"{base}.{a.name}" for a in node.names]
         else:
             continue
-        for n in names:
-            t = _target(n)
-            if t is not None and t != module:
-                out.add(t)
+        out.update(names)
     return out
+
+
+def _imports(module: str, path: Path) -> set[str]:
+    """Every product module ``module`` imports, wherever the import statement stands."""
+    targets = (_target(n) for n in _imported_names(module, path))
+    return {t for t in targets if t is not None and t != module}
 
 
 GRAPH = {m: _imports(m, p) for m, p in MODULES.items()}
@@ -130,3 +133,19 @@ def test_no_import_cycle_among_product_modules() -> None:
         if v not in index:
             visit(v)
     assert not cycles, cycles
+
+
+#: What the product never imports: the test oracles, the benchmarks and the tests (none of
+#: them is in the wheel), and scipy.optimize (only the oracle solves with it).
+OUTSIDE = ("oracle", "benchmarks", "tests", "scipy.optimize")
+
+
+def test_the_product_imports_no_oracle_benchmark_test_or_scipy_optimize() -> None:
+    wrong = sorted(
+        (m, n)
+        for m, p in MODULES.items()
+        for n in _imported_names(m, p)
+        if any(n == o or n.startswith(f"{o}.") for o in OUTSIDE)
+    )
+    assert not wrong, "\n".join(f"{m} imports {n}" for m, n in wrong)
+    assert "oracle.safety_filter" not in MODULES  # the oracle is outside the product

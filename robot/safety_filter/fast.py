@@ -7,9 +7,9 @@ check), each with branches. Vectorised numpy pays ~1 µs per array operation for
 such sizes (the step has hundreds of them) and cannot skip work; compiled scalar
 code pays nanoseconds and can stop a loop as soon as the answer is known.
 
-Every kernel computes what today's implementation
-(:mod:`robot.safety_filter.reference`) computes, operation for operation where
-that decides anything, with three exact shortcuts:
+Every kernel computes what the implementation it replaced (:mod:`oracle.safety_filter`,
+the test oracle outside the wheel) computes, operation for operation where that decides
+anything, with three exact shortcuts:
 
 * **Half-planes** (:func:`_hp_solve`): the enumeration of the reference (every
   candidate point of every active set, the feasible one of least objective) is run

@@ -599,8 +599,8 @@ def solve_halfplanes(
     enumerations instead of O(k⁴). The hard problem (δ = 0) is solved first;
     if it is feasible and its KKT multipliers (non-negative least squares over
     the active rows and the disc) sum to at most ρ, it is the slack problem's
-    optimum too (the penalty is exact). Compiled (robot.safety_filter.fast);
-    the numpy enumeration it replaced is ``robot.safety_filter.reference``.
+    optimum too (the penalty is exact). Compiled (robot.safety_filter.fast); the numpy
+    enumeration it replaced is ``oracle.safety_filter`` (a test oracle, outside the wheel).
     Status: OK (u = u_ref), ACTIVE, RELAXED
     (δ > 1e-9 m/s), INFEASIBLE (slack=False and no feasible u: u = 0),
     INVALID_INPUT. ``h`` is NaN; ``residual = minᵢ(aᵢ·u − bᵢ)``.

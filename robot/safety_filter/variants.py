@@ -381,7 +381,7 @@ def filter_step(
     """One step of a filter with options (called by :meth:`SafetyFilterCore.step`).
 
     Compiled (:func:`robot.safety_filter.fast.step`); the Python step it replaced
-    is :func:`robot.safety_filter.reference.filter_step`, whose decisions it
+    is :func:`oracle.safety_filter.filter_step` (the test oracle), whose decisions it
     reproduces (tests/robot/safety_filter/test_fast.py).
     """
     opts = core.options

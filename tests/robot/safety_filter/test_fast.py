@@ -25,7 +25,8 @@ import shapely
 import shapely.affinity
 from shapely.geometry import Polygon, box
 
-from robot.safety_filter import braking, fast, reference, variants, warmup
+from oracle import safety_filter as reference
+from robot.safety_filter import braking, fast, variants, warmup
 from robot.safety_filter.braking import LagModel
 from robot.safety_filter.core import SafetyFilterCore
 from robot.safety_filter.rcbf import FilterResult, RcbfParams, SolveStatus, solve_halfplanes

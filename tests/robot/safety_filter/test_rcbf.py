@@ -412,7 +412,7 @@ def test_halfplanes_match_clarabel() -> None:
 
 def test_halfplanes_hard_first_pass_equals_the_full_enumeration() -> None:
     """The hard-first shortcut (exact-penalty check by KKT multipliers) changes nothing."""
-    from robot.safety_filter.reference import _halfplanes_enumerate
+    from oracle.safety_filter import _halfplanes_enumerate
 
     rng = np.random.default_rng(7)
     shortcut = 0

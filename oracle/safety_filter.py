@@ -1,4 +1,4 @@
-r"""Today's implementation of the filter options' step, kept as the reference.
+r"""The filter options' step as it was before it was compiled: the test oracle (outside the wheel).
 
 The onboard step runs compiled kernels (:mod:`robot.safety_filter.fast`); this
 module is the pure-Python/numpy code they replaced, unchanged in behaviour, used
