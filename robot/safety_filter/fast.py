@@ -42,14 +42,19 @@ start, before the first step; otherwise the first step compiles).
 
 from __future__ import annotations
 
+import collections
+import hashlib
 import logging
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from typing import Any, Literal, TypeVar, cast
 
 import numba
 import numpy as np
 import numpy.typing as npt
+from numba.core.caching import FunctionCache
+
+from robot.safety_filter.result import SolveStatus
 
 _log = logging.getLogger(__name__)
 
@@ -74,21 +79,48 @@ _NO_CACHE: list[str] = []  # kernels compiled without the on-disk cache
 
 def _compile(fn: _F, inline: Literal["never", "always"]) -> _F:
     try:
-        return cast(_F, numba.njit(cache=True, error_model="numpy", inline=inline)(fn))
+        kernel: Any = numba.njit(cache=True, error_model="numpy", inline=inline)(fn)
+        kernel._cache = _LayoutCache(fn)  # type: ignore[no-untyped-call]
     except Exception as exc:  # no cache locator (read-only tree, no writable cache dir)
         if not _NO_CACHE:
             _log.warning("numba cache unavailable (%s): kernels compile in memory", exc)
         _NO_CACHE.append(fn.__name__)
         return cast(_F, numba.njit(cache=False, error_model="numpy", inline=inline)(fn))
+    return cast(_F, kernel)
 
 
-# Status codes shared with the Python side (robot.safety_filter.variants / rcbf).
-ST_OK = 0
-ST_ACTIVE = 1
-ST_RELAXED = 2
-ST_INFEASIBLE = 3
-ST_INVALID = 4
-ST_ERROR = 5
+class _LayoutCache(FunctionCache):
+    """numba's on-disk cache of one kernel, its entries keyed also by :data:`LAYOUT_DIGEST`.
+
+    numba's own key is the kernel's bytecode and signature, and the cache is dropped
+    when this file changes; the layouts below are made from declarations in other
+    files, so a kernel compiled for another layout (another set of options) must not
+    be loaded: the digest of the layouts is part of every key.
+    """
+
+    def _index_key(self, sig: Any, codegen: Any) -> Any:
+        key: tuple[Any, ...] = super()._index_key(sig, codegen)  # type: ignore[no-untyped-call]
+        return (*key, LAYOUT_DIGEST)
+
+
+def _layout(name: str, entries: Iterable[tuple[str, int]]) -> tuple[Any, int]:
+    """Offsets of named entries of a vector, each ``width`` long, in order: (a namedtuple
+    of the offsets by name, the length). The kernels index with it (``cfg[C.alpha]``):
+    numba freezes a global namedtuple, so every offset is a compile-time constant."""
+    names: list[str] = []
+    offsets: list[int] = []
+    at = 0
+    for entry, width in entries:
+        names.append(entry)
+        offsets.append(at)
+        at += width
+    make: Any = collections.namedtuple
+    return make(name, names)(*offsets), at
+
+
+#: Status codes: a status's position in :class:`~robot.safety_filter.result.SolveStatus`
+#: (``ST.OK``, ``ST.ACTIVE``, …), as the Python side reads them (``STATUS_BY_CODE``).
+ST, _ = _layout("Status", ((s.name, 1) for s in SolveStatus))
 
 # Layout of the step kernel's configuration (cfg), input (inp) and output (out) vectors.
 C_CONSTRAINT = 0  # 0 "beta", 1 "ball", 2 "local_beta"
@@ -150,6 +182,9 @@ O_RES = 6
 O_CERT = 7  # -1: None, 0: False, 1: True
 O_BRAKE = 8  # new core.brake_certified: -1 unchanged, 0, 1
 OUT_LEN = 9
+
+#: What the kernels freeze from other files (the layouts), for :class:`_LayoutCache`.
+LAYOUT_DIGEST = hashlib.sha256(repr(ST).encode()).hexdigest()[:16]
 
 _INF = math.inf
 _NAN = math.nan
@@ -753,7 +788,7 @@ def _local_beta(F: FloatArray, FI: IntArray, V: FloatArray, m: int, nv: int, eps
 
 
 # ---------------------------------------------------------------------------
-# The paper's constraint, closed form (rcbf._solve_exact)
+# The paper's constraint, closed form (rcbf.solve, whose docstring derives it)
 
 
 @_jit
@@ -789,7 +824,7 @@ def _phi(
 
 
 @_jit
-def _solve_exact(
+def solve_exact(
     r1: float,
     r2: float,
     d: float,
@@ -803,7 +838,8 @@ def _solve_exact(
     vmax: float,
     rho: float,
 ) -> tuple[int, float, float, float, float, float, float]:
-    """(status, u1, u2, slack, h, multiplier, residual) of ``rcbf.solve`` (exact backend)."""
+    """The paper's closed form (derived in :mod:`robot.safety_filter.rcbf`): (status, u1, u2,
+    slack, h, multiplier, residual). ``rcbf.solve`` (exact backend) and the step both call it."""
     h = d - fm - gamma
     c = alpha * (eps - h)
     gg = g1 * g1 + g2 * g2
@@ -821,14 +857,14 @@ def _solve_exact(
     f0 = (s0 * (rg / n0 - beta) - c) if n0 > 0.0 else -c
     if f0 >= 0.0:
         if not (math.isfinite(u1) and math.isfinite(u2) and math.isfinite(f0)):
-            return ST_ERROR, 0.0, 0.0, 0.0, h, 0.0, _NAN
-        return ST_OK, u1, u2, 0.0, h, 0.0, f0
+            return ST.SOLVER_ERROR, 0.0, 0.0, 0.0, h, 0.0, _NAN
+        return ST.OK, u1, u2, 0.0, h, 0.0, f0
     fr, u1, u2, _ = _phi(rho, r1, r2, g1, g2, c, beta, vmax, gg, rg)
     if fr < 0.0:
         slack = -fr
         if not (math.isfinite(u1) and math.isfinite(u2) and math.isfinite(slack)):
-            return ST_ERROR, 0.0, 0.0, 0.0, h, 0.0, _NAN
-        return ST_RELAXED, u1, u2, slack, h, rho, fr
+            return ST.SOLVER_ERROR, 0.0, 0.0, 0.0, h, 0.0, _NAN
+        return ST.RELAXED, u1, u2, slack, h, rho, fr
     tol = 1e-13 * (1.0 + abs(c))
     lo = 0.0
     hi = rho
@@ -865,8 +901,8 @@ def _solve_exact(
             f = hi_f
             break
     if not (math.isfinite(u1) and math.isfinite(u2) and math.isfinite(f)):
-        return ST_ERROR, 0.0, 0.0, 0.0, h, 0.0, _NAN
-    return ST_ACTIVE, u1, u2, 0.0, h, lam, f
+        return ST.SOLVER_ERROR, 0.0, 0.0, 0.0, h, 0.0, _NAN
+    return ST.ACTIVE, u1, u2, 0.0, h, lam, f
 
 
 # ---------------------------------------------------------------------------
@@ -1283,27 +1319,27 @@ def hp_solve(
             u1 = best[2]
             pe = _penalty_exact(r0, r1, u0, u1, A, b, k, rho, vmax, has_vmax, NN)
             if pe < 0:
-                return ST_ERROR, 0.0, 0.0, 0.0, _NAN
+                return ST.SOLVER_ERROR, 0.0, 0.0, 0.0, _NAN
             if pe == 1:
-                st = ST_OK if (u0 == r0 and u1 == r1) else ST_ACTIVE
+                st = ST.OK if (u0 == r0 and u1 == r1) else ST.ACTIVE
                 return st, u0, u1, 0.0, -vfull
     found, nw, vfull = _hp_cut(
         r0, r1, A, b, k, rho, vmax, has_vmax, use_slack, tol, W, inw, nw, best
     )
     if not found:
         if use_slack:
-            return ST_ERROR, 0.0, 0.0, 0.0, _NAN
-        return ST_INFEASIBLE, 0.0, 0.0, 0.0, _NAN
+            return ST.SOLVER_ERROR, 0.0, 0.0, 0.0, _NAN
+        return ST.INFEASIBLE, 0.0, 0.0, 0.0, _NAN
     u0 = best[1]
     u1 = best[2]
     dl = (vfull if vfull > 0.0 else 0.0) if use_slack else 0.0
     res = -vfull if k > 0 else _INF
     if dl > 1e-9:
-        st = ST_RELAXED
+        st = ST.RELAXED
     elif u0 == r0 and u1 == r1:
-        st = ST_OK
+        st = ST.OK
     else:
-        st = ST_ACTIVE
+        st = ST.ACTIVE
     return st, u0, u1, dl, res
 
 
@@ -1594,7 +1630,7 @@ def _solve_rows(
     k = _prune(RA, RB, nrows, vmax, has_vmax, cfg[C_SAME_NORMAL], PA, PB)
     for i in range(k):
         if not (math.isfinite(PA[i, 0]) and math.isfinite(PA[i, 1]) and math.isfinite(PB[i])):
-            return ST_INVALID, 0.0, 0.0, 0.0, _NAN
+            return ST.INVALID_INPUT, 0.0, 0.0, 0.0, _NAN
     return hp_solve(r0, r1, PA, PB, k, cfg[C_RHO], vmax, has_vmax, True, WI, NN, best)
 
 
@@ -1770,7 +1806,7 @@ def step(
     g0x = F[3, last]
     g0y = F[4, last]
     if not math.isfinite(d0):
-        out[O_STATUS] = ST_INVALID
+        out[O_STATUS] = ST.INVALID_INPUT
         out[O_U0] = 0.0
         out[O_U1] = 0.0
         out[O_SLACK] = 0.0
@@ -1802,7 +1838,7 @@ def step(
         h = h0
         mult = 0.0
     else:
-        st, u0, u1, slack, h, mult, res = _solve_exact(
+        st, u0, u1, slack, h, mult, res = solve_exact(
             r0,
             r1,
             d0,
@@ -1816,7 +1852,7 @@ def step(
             _INF if math.isnan(vmax) else vmax,
             cfg[C_RHO],
         )
-    if cfg[C_INERTIA] != 0.0 and st != ST_INVALID and st != ST_ERROR:
+    if cfg[C_INERTIA] != 0.0 and st != ST.INVALID_INPUT and st != ST.SOLVER_ERROR:
         # second pass: the inertia margins for a trust region around the plant velocity
         vmax_b = vb if has_vb else 0.0
         trust_sides = int(cfg[C_TRUST_SIDES])
@@ -1844,7 +1880,7 @@ def step(
         st, u0, u1, slack, res = _solve_rows(nrows, r0, r1, cfg, RA, RB, PA, PB, WI, NN, best)
         h = h0
         mult = 0.0
-    if cfg[C_BRAKING] != 0.0 and has_vn and st != ST_INVALID and st != ST_ERROR:
+    if cfg[C_BRAKING] != 0.0 and has_vn and st != ST.INVALID_INPUT and st != ST.SOLVER_ERROR:
         vbg = vb if has_vb else 0.0
         eps_g = cfg[C_EPS0] + vbg * _pmax(0.0, age)
         ns = int(cfg[C_NSCALES])
@@ -1872,15 +1908,15 @@ def step(
             d0,
         )
         if gs < 0.0:
-            st = ST_ERROR
+            st = ST.SOLVER_ERROR
         else:
             out[O_CERT] = 1.0 if gc else 0.0
             out[O_BRAKE] = out[O_CERT]
         if 0.0 <= gs != 1.0:
             u0 = gu0
             u1 = gu1
-            st = ST_ACTIVE
-    if st == ST_INVALID or st == ST_ERROR:
+            st = ST.ACTIVE
+    if st == ST.INVALID_INPUT or st == ST.SOLVER_ERROR:
         u0 = 0.0
         u1 = 0.0
         slack = 0.0

@@ -164,10 +164,9 @@ class SafetyFilterNode(NodeBase):
     # --- lifecycle ------------------------------------------------------------------
 
     def on_start(self) -> None:
-        """Compile the options' step (if any), subscribe, ask for the field, start the timers,
+        """Compile (or load) the step's kernels, subscribe, ask for the field, start the timers,
         declare liveliness."""
-        if self.core.options is not None:
-            log.info("filter step compiled in %.2f s", warm_up())
+        log.info("filter step compiled in %.2f s", warm_up())
         t = self.topics
         self.subscribe(t.field, self._on_field, history=True)
         self.subscribe(t.field_delta, self._on_delta, history=True)

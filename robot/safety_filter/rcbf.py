@@ -83,8 +83,10 @@ Special cases
 
 Backends
 --------
-``backend="exact"`` (default) is the closed form above in pure Python floats
-(no numpy until the final ``u`` array). ``backend="osqp"`` routes ``solve``
+``backend="exact"`` (default) is the closed form above, compiled once
+(:func:`robot.safety_filter.fast.solve_exact`: the paper's filter and the options'
+step run the same code; at most 100 Newton/bisection steps, bisection halves
+[0, ρ] at worst ~60 times). ``backend="osqp"`` routes ``solve``
 through :func:`solve_multi`, a QP with a conservative polygonal bound on ‖u‖
 (see :mod:`robot.safety_filter.osqp_backend`). It solves the ρ → ∞ limit of
 the penalty in two phases (least total slack exactly, then the QP with the
@@ -101,20 +103,23 @@ No function here raises on numeric input: NaN/inf in the inputs gives
 
 from __future__ import annotations
 
-import enum
+import functools
 import logging
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Literal, NamedTuple
+from types import ModuleType
+from typing import Literal
 
 import numpy as np
 import numpy.typing as npt
 
 from robot.safety_filter.osqp_backend import PolygonQp
+from robot.safety_filter.result import STATUS_BY_CODE, FilterResult, SolveStatus, stop_result
 from safenav.errors import ConfigError
 
 __all__ = [
+    "STATUS_BY_CODE",
     "FilterResult",
     "RcbfParams",
     "SolveStatus",
@@ -131,44 +136,8 @@ FloatArray = npt.NDArray[np.float64]
 _INF = math.inf
 _ISFINITE = math.isfinite
 _HYPOT = math.hypot
-#: Newton iteration cap (bisection fallback halves [0, ρ] at worst ~60 times).
-_MAX_ITER = 100
 #: Slack below this (m/s) is reported as zero by the OSQP and half-plane paths.
 SLACK_TOL_MPS = 1e-9
-
-
-class SolveStatus(enum.Enum):
-    """What the filter did with a reference."""
-
-    OK = "ok"  #: constraint inactive: u = u_ref (clipped to v_max if set)
-    ACTIVE = "active"  #: constraint binding, satisfied without slack
-    RELAXED = "relaxed"  #: constraint satisfied only with slack > 0
-    INFEASIBLE = "infeasible"  #: hard constraints (slack=False) cannot hold: u = 0
-    INVALID_INPUT = "invalid_input"  #: NaN/inf or malformed input: u = 0
-    SOLVER_ERROR = "solver_error"  #: solver failed or not optimal: u = 0
-
-
-class FilterResult(NamedTuple):
-    """Result of one filter step.
-
-    ``u`` — the safe velocity (m/s, shape (2,)); ``slack`` — δ ≥ 0 used (m/s,
-    the largest one for several barriers); ``status``; ``h`` — barrier value
-    ``d − m_f − γ`` (m, the smallest for several barriers, NaN if not
-    defined); ``multiplier`` — λ of the robust constraint (the largest for
-    several barriers; 0 when inactive); ``residual`` — ``∇h·u − β‖u‖ −
-    εL_α + α(h)`` without the slack (m/s, the smallest for several
-    barriers): the robust constraint holds iff ``residual + slack ≥ 0``;
-    ``certified`` — with the braking check (robot/safety_filter/braking.py):
-    whether the applied u is covered by its theorem (None without the check).
-    """
-
-    u: FloatArray
-    slack: float
-    status: SolveStatus
-    h: float
-    multiplier: float
-    residual: float
-    certified: bool | None = None
 
 
 _BACKENDS = ("exact", "osqp")
@@ -243,11 +212,6 @@ class RcbfParams:
         return self.alpha
 
 
-def stop_result(status: SolveStatus, h: float = math.nan, slack: float = 0.0) -> FilterResult:
-    """A stop (u = 0) with ``status``, the barrier value ``h`` if known, and ``slack``."""
-    return FilterResult(np.zeros(2), slack, status, h, 0.0, math.nan)
-
-
 def _invalid() -> FilterResult:
     return stop_result(SolveStatus.INVALID_INPUT)
 
@@ -298,86 +262,34 @@ def solve(
 def _solve_exact(
     r: tuple[float, float], d: float, g: tuple[float, float], p: RcbfParams
 ) -> FilterResult:
-    r1, r2 = r
-    g1, g2 = g
-    a = p.alpha
-    h = d - p.field_margin_m - p.gamma
-    c = a * (p.epsilon - h)
-    beta = p.beta
-    vmax = _INF if p.v_max_mps is None else p.v_max_mps
-    rho = p.slack_weight
-    gg = g1 * g1 + g2 * g2
-    rg = r1 * g1 + r2 * g2
+    """The closed form (module docstring), compiled: :func:`robot.safety_filter.fast.solve_exact`,
+    the one implementation, which the options' step calls too."""
+    st, u1, u2, slack, h, lam, f = _kernels().solve_exact(
+        r[0],
+        r[1],
+        d,
+        g[0],
+        g[1],
+        float(p.alpha),
+        float(p.field_margin_m),
+        float(p.gamma),
+        float(p.epsilon),
+        float(p.beta),
+        _INF if p.v_max_mps is None else float(p.v_max_mps),
+        float(p.slack_weight),
+    )
+    status = STATUS_BY_CODE[st]
+    if status is SolveStatus.SOLVER_ERROR:
+        return stop_result(status, h)
+    return FilterResult(np.array((u1, u2)), slack, status, h, lam, f)
 
-    # λ = 0: u = r clipped to V.
-    n0 = _HYPOT(r1, r2)
-    if n0 > vmax:
-        k = vmax / n0
-        u1, u2, s0 = r1 * k, r2 * k, vmax
-    else:
-        u1, u2, s0 = r1, r2, n0
-    f0 = (s0 * (rg / n0 - beta) - c) if n0 > 0.0 else -c
-    if f0 >= 0.0:
-        if not (_ISFINITE(u1) and _ISFINITE(u2) and _ISFINITE(f0)):
-            return stop_result(SolveStatus.SOLVER_ERROR, h)
-        return FilterResult(np.array((u1, u2)), 0.0, SolveStatus.OK, h, 0.0, f0)
 
-    def phi(lam: float) -> tuple[float, float, float, float]:
-        """(φ(λ), u₁, u₂, φ'(λ)) of the shrinkage u(λ)."""
-        w1 = r1 + lam * g1
-        w2 = r2 + lam * g2
-        n = _HYPOT(w1, w2)
-        if n <= 0.0:
-            return -c, 0.0, 0.0, 0.0
-        sig = n - lam * beta
-        pw = rg + lam * gg
-        ratio = pw / n
-        q = gg * n * n - pw * pw
-        q = max(q, 0.0)
-        if sig <= 0.0:
-            return -c, 0.0, 0.0, 0.0
-        if sig >= vmax:
-            k = vmax / n
-            return vmax * (ratio - beta) - c, w1 * k, w2 * k, vmax * q / (n * n * n)
-        k = sig / n
-        dev = ratio - beta
-        return sig * dev - c, w1 * k, w2 * k, dev * dev + sig * q / (n * n * n)
+@functools.cache
+def _kernels() -> ModuleType:
+    """:mod:`robot.safety_filter.fast` (numba: imported on first use)."""
+    from robot.safety_filter import fast  # noqa: PLC0415
 
-    fr, u1, u2, _ = phi(rho)
-    if fr < 0.0:
-        slack = -fr
-        if not (_ISFINITE(u1) and _ISFINITE(u2) and _ISFINITE(slack)):
-            return stop_result(SolveStatus.SOLVER_ERROR, h)
-        return FilterResult(np.array((u1, u2)), slack, SolveStatus.RELAXED, h, rho, fr)
-
-    tol = 1e-13 * (1.0 + abs(c))
-    lo, hi = 0.0, rho
-    lam, f = 0.0, f0
-    fp = phi(0.0)[3]
-    hi_u1, hi_u2, hi_f = u1, u2, fr
-    for _ in range(_MAX_ITER):
-        if fp > 0.0:
-            nxt = lam - f / fp
-            if not lo < nxt < hi:
-                nxt = 0.5 * (lo + hi)
-        else:
-            nxt = 0.5 * (lo + hi)
-        lam = nxt
-        f, u1, u2, fp = phi(lam)
-        if f >= 0.0:
-            hi, hi_u1, hi_u2, hi_f = lam, u1, u2, f
-            if f <= tol:
-                break
-        else:
-            lo = lam
-            if -f <= tol:
-                break
-        if hi - lo <= 4e-16 * hi:
-            lam, u1, u2, f = hi, hi_u1, hi_u2, hi_f
-            break
-    if not (_ISFINITE(u1) and _ISFINITE(u2) and _ISFINITE(f)):
-        return stop_result(SolveStatus.SOLVER_ERROR, h)
-    return FilterResult(np.array((u1, u2)), 0.0, SolveStatus.ACTIVE, h, lam, f)
+    return fast
 
 
 # ---------------------------------------------------------------------------
@@ -534,16 +446,6 @@ def _refine_vertex(
 # ---------------------------------------------------------------------------
 # Half-plane sets: exact active-set enumeration (compiled, robot.safety_filter.fast).
 
-#: SolveStatus of each status code of the compiled kernels (robot.safety_filter.fast).
-STATUS_BY_CODE = (
-    SolveStatus.OK,
-    SolveStatus.ACTIVE,
-    SolveStatus.RELAXED,
-    SolveStatus.INFEASIBLE,
-    SolveStatus.INVALID_INPUT,
-    SolveStatus.SOLVER_ERROR,
-)
-
 
 def halfplane_inputs(
     u_ref: Sequence[float] | FloatArray,
@@ -631,8 +533,7 @@ def _halfplanes_fast(
     v_max: float | None,
     slack: bool,
 ) -> tuple[int, float, float, float, float]:
-    from robot.safety_filter import fast  # noqa: PLC0415 (numba: loaded on first use)
-
+    fast = _kernels()
     k = A.shape[0]
     wi = np.zeros((2, max(k, 1)), dtype=np.int64)
     nn = np.zeros((5, k + 1))

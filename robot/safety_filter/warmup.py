@@ -3,8 +3,9 @@
 :func:`warm_up` runs every kernel of :mod:`robot.safety_filter.fast` once, with
 the argument types of the onboard step, on a small union of an occupancy and a
 polygon field, so that no step compiles. The filter node calls it before it
-declares itself alive: ~1 s with the cache, about a minute without (the first
-run after an install or a change of fast.py). If loading or saving the cache
+declares itself alive, whatever its options (the paper's closed form is compiled
+too): ~1 s with the cache, about a minute without (the first run after an install
+or a change of fast.py). If loading or saving the cache
 fails, the kernels are compiled again without it. Where the package's folder
 is read-only, point ``NUMBA_CACHE_DIR`` at a writable one (the container
 image does).
@@ -21,7 +22,7 @@ from shapely.geometry import box
 
 from robot.safety_filter import braking, fast, variants
 from robot.safety_filter.core import SafetyFilterCore
-from robot.safety_filter.rcbf import RcbfParams, solve_halfplanes
+from robot.safety_filter.rcbf import RcbfParams, solve, solve_halfplanes
 from robot.safety_filter.variants import FilterOptions
 from safenav.field import DistanceField
 
@@ -64,6 +65,7 @@ def _exercise() -> None:
         core = SafetyFilterCore(params, field, options=opts)
         for xy in ((1.0, 0.25), (0.2, 0.2), (1.5, 1.5)):
             core.step(xy[0], xy[1], (0.4, -0.1), pose_age_s=0.05, v_now=(0.1, 0.0))
+    solve((0.4, -0.1), 0.3, (1.0, 0.0), params)  # the paper's filter
     variants.ball_constraints(field, 1.0, 0.25, 0.1, params)
     variants.local_beta(field, 1.0, 0.25, 0.1)
     solve_halfplanes((0.1, 0.2), [[1.0, 0.0], [0.0, 1.0], [1.0, 1.0]], [0.2, 0.3, 0.1], params)
