@@ -194,13 +194,12 @@ def _qp(
 ) -> tuple[tuple[float, float], np.ndarray, np.ndarray, RcbfParams]:
     """The half-plane QP the step solves for ``state`` (the ball constraint's first pass)."""
     field, x, y, u, age, _ = state
-    opts = core.options
-    assert opts is not None
-    plan = variants._KernelPlan(core.params, opts)
-    params = dataclasses.replace(core.params, gamma=float(plan.cfg[fast.C_GAMMA_IN]))
-    vb = variants._speed_bound(core.params, opts)
-    eps = params.epsilon + (vb * max(0.0, age) if opts.latency_aware and vb is not None else 0.0)
-    bc = variants.ball_constraints(field, x, y, eps, params, n=opts.ball_samples)
+    config = core.config
+    plan = variants._KernelPlan(config, core.plant, core.params)
+    params = dataclasses.replace(core.params, gamma=float(plan.cfg[fast.C.gamma_in]))
+    vb = core.params.v_max_mps
+    eps = params.epsilon + (vb * max(0.0, age) if config.latency_aware and vb is not None else 0.0)
+    bc = variants.ball_constraints(field, x, y, eps, params, n=config.ball_samples)
     return u, bc.A, bc.b, params
 
 

@@ -30,6 +30,8 @@ import scipy.optimize
 
 from robot.safety_filter import braking
 from robot.safety_filter.braking import SCALES, Gate, LagModel, clearance_m, inertia_drift_m
+from robot.safety_filter.options import CONSTANTS as K
+from robot.safety_filter.options import PackContext
 from robot.safety_filter.rcbf import (
     SLACK_TOL_MPS,
     FilterResult,
@@ -39,23 +41,7 @@ from robot.safety_filter.rcbf import (
     solve,
     stop_result,
 )
-from robot.safety_filter.variants import (
-    _ARCS,
-    _ARCS_MANY,
-    _DRIFT_ABS_M,
-    _DRIFT_REL,
-    _NORM_SIDES,
-    _SAME_NORMAL,
-    _TOL_G,
-    _TOL_P_M,
-    _TRUST_SIDES,
-    BallConstraints,
-    FilterOptions,
-    StepState,
-    _finite2,
-    _ring,
-    _speed_bound,
-)
+from robot.safety_filter.variants import BallConstraints, StepState, _finite2, _ring
 
 if TYPE_CHECKING:
     from safenav.field import DistanceField
@@ -113,10 +99,10 @@ class _Features:
             self.vertices = np.zeros((0, 2))
             return
         dp = p[:, None, :] - p[None, :, :]
-        same_p = np.hypot(dp[..., 0], dp[..., 1]) <= _TOL_P_M * (1.0 + abs(x) + abs(y))
+        same_p = np.hypot(dp[..., 0], dp[..., 1]) <= K.tol_p_m * (1.0 + abs(x) + abs(y))
         dg = g[:, None, :] - g[None, :, :]
-        same_g = np.hypot(dg[..., 0], dg[..., 1]) <= _TOL_G
-        on_line = np.abs(np.einsum("ijk,ik->ij", dp, g)) <= _TOL_P_M * (1.0 + abs(x) + abs(y))
+        same_g = np.hypot(dg[..., 0], dg[..., 1]) <= K.tol_g
+        on_line = np.abs(np.einsum("ijk,ik->ij", dp, g)) <= K.tol_p_m * (1.0 + abs(x) + abs(y))
         confirmed = np.any(same_g & on_line & ~same_p, axis=1)
         corner = np.any(same_p & ~same_g, axis=1)
         self.corner = corner
@@ -124,7 +110,7 @@ class _Features:
         # one representative per distinct point
         keep: list[FloatArray] = []
         for q in vert:
-            if not any(abs(q[0] - r[0]) + abs(q[1] - r[1]) <= 2 * _TOL_P_M for r in keep):
+            if not any(abs(q[0] - r[0]) + abs(q[1] - r[1]) <= 2 * K.tol_p_m for r in keep):
                 keep.append(q)
         self.vertices = np.array(keep).reshape(-1, 2)
 
@@ -195,7 +181,7 @@ def _features_rows(
     bs = [float(v) for v in (-a * (off - eps_m - gam) + margin_mps)]
     n_edges = len(rows)
     verts = feats.vertices
-    arcs = _ARCS if len(verts) <= 4 else _ARCS_MANY
+    arcs = K.arcs if len(verts) <= 4 else K.arcs_many
     for q in verts:
         r2, b2, _ = _cone_rows(q, x, y, eps_m, a=a, gam=gam, mu=margin_mps, arcs=arcs)
         rows += r2
@@ -208,8 +194,8 @@ def _prune(
 ) -> tuple[FloatArray, FloatArray]:
     """Drop duplicate normals (keep the largest b) and rows implied by ‖u‖ ≤ v_max.
 
-    Normals within :data:`~robot.safety_filter.variants._SAME_NORMAL` of a kept one
-    (each component) are duplicates of it: the first one stays, with the largest b.
+    Normals within ``same_normal`` (:class:`~robot.safety_filter.options.KernelConstants`)
+    of a kept one (each component) are duplicates of it: the first one stays, with the largest b.
     (This was a dict keyed by the normals rounded to 12 decimals, which kept as two
     rows normals 1e-12 apart on either side of a rounding boundary; their candidate
     points were then ranked by the rounding of the objective — a floating-point tie
@@ -222,7 +208,7 @@ def _prune(
         if v_max is not None and bv <= -v_max * nrm:
             continue  # g·u ≥ −‖g‖V holds for every ‖u‖ ≤ V
         for j, (k1, k2) in enumerate(keep_a):
-            if abs(r1 - k1) <= _SAME_NORMAL and abs(r2 - k2) <= _SAME_NORMAL:
+            if abs(r1 - k1) <= K.same_normal and abs(r2 - k2) <= K.same_normal:
                 keep_b[j] = max(keep_b[j], bv)
                 break
         else:
@@ -292,7 +278,7 @@ def _beta_rows(
 
     Conservative since ``max_i e_i·u ≥ ‖u‖ cos(π/m)``.
     """
-    m = _NORM_SIDES
+    m = K.norm_sides
     k = beta / math.cos(math.pi / m)
     rows: list[tuple[float, float]] = []
     for i in range(m):
@@ -305,7 +291,7 @@ def _trust_rows(
     v_now: tuple[float, float], w_mps: float
 ) -> tuple[list[tuple[float, float]], list[float]]:
     """Inscribed octagon of ``‖u − v_now‖ ≤ w``: ``−e_i·u ≥ −e_i·v_now − w cos(π/8)``."""
-    m = _TRUST_SIDES
+    m = K.trust_sides
     ap = w_mps * math.cos(math.pi / m)
     rows: list[tuple[float, float]] = []
     bs: list[float] = []
@@ -327,41 +313,41 @@ def filter_step(
     v_now: tuple[float, float] | None,
 ) -> FilterResult:
     """One step of a filter with options (called by :meth:`SafetyFilterCore.step`)."""
-    opts = core.options
+    config = core.config
     params = core.params
     field = core.field
-    assert opts is not None
     assert field is not None
     r = _finite2(u_ref)
     if r is None or not math.isfinite(pose_age_s):
         return stop_result(SolveStatus.INVALID_INPUT)
-    vb = _speed_bound(params, opts)
-    if opts.braking and vb is not None:
+    vb = params.v_max_mps
+    lag = _lag_model(core)
+    if config.braking and vb is not None:
         # the inner filter keeps the estimate where the braking check can pass
-        extra = braking.inner_gamma_extra_m(vb, _lag_model(opts))
+        extra = braking.inner_gamma_extra_m(vb, lag)
         params = dataclasses.replace(params, gamma=params.gamma + extra)
     eps = params.epsilon
-    if opts.latency_aware and vb is not None:
+    if config.latency_aware and vb is not None:
         eps += vb * max(0.0, pose_age_s)
-    if opts.sampled_data and vb is not None:
-        eps += vb * opts.dt_s
-    inertia = opts.sampled_data and (opts.lag_tau_s > 0.0 or opts.accel_max_mps2 is not None)
+    if config.sampled_data and vb is not None:
+        eps += vb * lag.dt_s
+    inertia = config.sampled_data and core.plant.has_inertia
     vn = _finite2(v_now) if v_now is not None else None
 
     feats: _Features | None = None
-    if opts.constraint != "beta":
-        feats = _Features(field, x_m, y_m, eps, opts.ball_samples)
+    if config.constraint != "beta":
+        feats = _Features(field, x_m, y_m, eps, config.ball_samples)
     d0, grad0 = field.query(x_m, y_m)
     if not math.isfinite(d0):
         return stop_result(SolveStatus.INVALID_INPUT)
     h0 = d0 - params.field_margin_m - core.params.gamma
     beta = params.beta
-    if opts.constraint == "local_beta":
+    if config.constraint == "local_beta":
         assert feats is not None
         beta = _local_beta_eps(feats, eps)
 
     def first_pass() -> FilterResult:
-        if opts.constraint == "ball":
+        if config.constraint == "ball":
             assert feats is not None
             rows, bs, _, _ = _features_rows(
                 feats, x_m, y_m, eps, params, gamma_extra_m=0.0, margin_mps=0.0
@@ -383,14 +369,14 @@ def filter_step(
     else:
         cap = math.hypot(*vn) + vmax_b
         w = math.hypot(u1[0] - vn[0], u1[1] - vn[1]) + 0.05 * vmax_b + 1e-3
-        w /= math.cos(math.pi / _TRUST_SIDES)
+        w /= math.cos(math.pi / K.trust_sides)
         trust = w < cap
         w = min(w, cap)
-    e_m = inertia_drift_m(w, opts.dt_s, opts.lag_tau_s, opts.accel_max_mps2)
-    e_m = e_m * (1.0 + _DRIFT_REL) + _DRIFT_ABS_M
+    e_m = inertia_drift_m(w, lag.dt_s, lag.tau_s, lag.accel_max_mps2)
+    e_m = e_m * (1.0 + K.drift_rel) + K.drift_abs_m
     a = params.alpha
-    mu = a * e_m / (-math.expm1(-a * opts.dt_s))
-    if opts.constraint == "ball":
+    mu = a * e_m / (-math.expm1(-a * lag.dt_s))
+    if config.constraint == "ball":
         assert feats is not None
         rows, bs, _, _ = _features_rows(
             feats, x_m, y_m, eps, params, gamma_extra_m=e_m, margin_mps=mu
@@ -407,8 +393,8 @@ def filter_step(
     return _braked(core, (x_m, y_m), res2, pose_age_s=pose_age_s, v_now=vn)
 
 
-def _lag_model(opts: FilterOptions) -> LagModel:
-    return LagModel(opts.dt_s, opts.lag_tau_s, opts.accel_max_mps2)
+def _lag_model(core: StepState) -> LagModel:
+    return PackContext(core.config, core.plant, core.params.field_margin_m).lag_model()
 
 
 def _braked(
@@ -424,13 +410,11 @@ def _braked(
     The check's radius is ε + V·age whatever ``latency_aware`` says (the check
     is about the true position now). Without ``v_now`` it cannot run: ``res``.
     """
-    opts = core.options
-    assert opts is not None
-    if not opts.braking or v_now is None or core.field is None:
+    if not core.config.braking or v_now is None or core.field is None:
         return res
     if res.status in (SolveStatus.INVALID_INPUT, SolveStatus.SOLVER_ERROR):
         return res
-    vb = _speed_bound(core.params, opts) or 0.0
+    vb = core.params.v_max_mps or 0.0
     eps = core.params.epsilon + vb * max(0.0, pose_age_s)
     u = (float(res.u[0]), float(res.u[1]))
     g = gate(
@@ -440,7 +424,7 @@ def _braked(
         eps_m=eps,
         gamma_m=core.params.gamma,
         v_now=v_now,
-        model=_lag_model(opts),
+        model=_lag_model(core),
         certified_before=core.brake_certified,
     )
     core.brake_certified = g.certified
@@ -619,7 +603,7 @@ def gate(
     model: LagModel,
     certified_before: bool,
 ) -> Gate:
-    """Today's :func:`robot.safety_filter.braking.gate` (the same decisions, documented
+    """The compiled :func:`robot.safety_filter.variants.gate` (the same decisions, documented
     there): every path sample of every candidate queried with ``field.query_many``."""
     best: tuple[float, tuple[float, float], float] | None = None
     for s in (*SCALES, 0.0):

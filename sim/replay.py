@@ -70,6 +70,7 @@ from safenav.plantspec import SINGLE_INTEGRATOR, FirstOrderLagSpec, SingleIntegr
 from safenav.ros2 import convert
 from safenav.ros2.bag import Bag, open_bag
 from safenav.ros2.tf import PlanarTf
+from safenav.runtime.config import add_flags, flag_values, load_yaml_mapping, model_flags
 
 log = logging.getLogger(__name__)
 
@@ -574,30 +575,21 @@ def build_parser() -> argparse.ArgumentParser:
         "--odom-topic",
         help="Odometry topic of the base's velocity, when an option reads it (default: the first)",
     )
-    for flag, _name, what in _FILTER_FLAGS:
-        p.add_argument(flag, type=float, default=None, help=f"{what} (overrides the config)")
+    add_flags(p.add_argument_group("filter (override the config)"), _FILTER_FLAGS)
     return p
 
 
-#: Filter flags of the replay: (flag, FilterConfig field, help).
-_FILTER_FLAGS = (
-    ("--epsilon", "epsilon_m", "ε, m (default 0.25)"),
-    ("--beta", "beta", "β (default 0.95)"),
-    ("--gamma", "gamma_m", "γ, m (default 0.29)"),
-    ("--alpha", "alpha_per_s", "α, 1/s (default 1)"),
-    ("--v-max", "v_max_mps", "speed bound of the filter, m/s"),
-)
+#: Filter flags of the replay: one per filter option (derived from its declaration).
+_FILTER_FLAGS = model_flags(FilterConfig)
 
 
 def filter_from_args(
     args: argparse.Namespace,
 ) -> tuple[FilterConfig, SingleIntegratorSpec | FirstOrderLagSpec]:
     """The filter and plant the replay runs: ``--config`` or ``--scenario``, then the flags."""
-    from safenav.runtime.config import load_yaml_mapping  # noqa: PLC0415
     from sim.scenario import load_scenario, scenario_path  # noqa: PLC0415
 
-    flags = {name: getattr(args, flag[2:].replace("-", "_")) for flag, name, _ in _FILTER_FLAGS}
-    flags = {k: v for k, v in flags.items() if v is not None}
+    flags = flag_values(args, _FILTER_FLAGS)
     if args.config:
         base = SafetyFilterConfig.from_dict(load_yaml_mapping(args.config), source=args.config)
         data, plant = base.filter.model_dump(), base.plant

@@ -12,10 +12,10 @@ from the obstacles (σ the spacing of the samples, A the integration
 allowance): d is 1-Lipschitz, so the true path — the same displacements from
 a true start within ε' of x̂ — keeps ``h ≥ 0``.
 
-:func:`gate` tries the filter's command, then shorter ones along it and u = 0,
-and falls back to u = 0 (braking), which the previous accepted check already
-covered: by induction the robot never leaves ``{h ≥ 0}`` (Theorem 3 of the
-document) while the field keeps its obstacles.
+The gate (:func:`robot.safety_filter.variants.gate`, compiled) tries the filter's
+command, then shorter ones along it and u = 0, and falls back to u = 0 (braking),
+which the previous accepted check already covered: by induction the robot never
+leaves ``{h ≥ 0}`` (Theorem 3 of the document) while the field keeps its obstacles.
 Nothing here needs assumption (R): only the field's distance bound.
 """
 
@@ -36,7 +36,6 @@ __all__ = [
     "Gate",
     "LagModel",
     "clearance_m",
-    "gate",
     "inertia_drift_m",
     "inner_gamma_extra_m",
     "motion_path",
@@ -204,69 +203,10 @@ def inner_gamma_extra_m(v_max_mps: float, model: LagModel) -> float:
 
 
 class Gate(NamedTuple):
-    """What :func:`gate` chose: the command (m/s), its scale of the filter's
-    command (0: braking), and whether the braking theorem covers it."""
+    """What the gate (:func:`robot.safety_filter.variants.gate`) chose: the command (m/s),
+    its scale of the filter's command (0: braking), and whether the braking theorem covers
+    it."""
 
     u: tuple[float, float]
     scale: float
     certified: bool
-
-
-def gate(
-    field: DistanceField,
-    xy_m: tuple[float, float],
-    u: tuple[float, float],
-    *,
-    eps_m: float,
-    gamma_m: float,
-    v_now: tuple[float, float],
-    model: LagModel,
-    certified_before: bool,
-) -> Gate:
-    """Choose the command to apply (Theorem 3 of docs/robust_constraint.md).
-
-    Candidates ``s·u`` for s in :data:`SCALES`, then 0. The first that passes
-    :func:`clearance_m` is applied, certified. If none passes and the previous
-    command was certified on this field, braking (u = 0) is applied: it
-    continues the path the previous check accepted, so it is certified too.
-    Otherwise (a new field, e.g. a zone just reported, or no certificate
-    yet) nothing is known: the candidate whose path keeps the largest field
-    distance (the longest of equals) is applied, not certified — the
-    filter's command when it leads away, braking when it heads in.
-
-    Compiled (:func:`robot.safety_filter.fast.gate`: the same samples, the same
-    decisions; samples the field's Lipschitz bound proves clear are not queried).
-    """
-    from robot.safety_filter import fast  # noqa: PLC0415 (numba: loaded on first use)
-
-    tables = field.kernel_tables()
-    amax = model.accel_max_mps2
-    u0, u1, s, cert = fast.gate(
-        tables.arrays,
-        tables.lipschitz_defect_m,
-        float(field.margin),
-        float(xy_m[0]),
-        float(xy_m[1]),
-        float(u[0]),
-        float(u[1]),
-        float(eps_m),
-        float(gamma_m),
-        float(v_now[0]),
-        float(v_now[1]),
-        float(model.dt_s),
-        float(model.tau_s),
-        math.nan if amax is None else float(amax),
-        amax is not None,
-        bool(certified_before),
-        _SCALES_ARRAY,
-        SPACING_M,
-        ALLOW_REL,
-        ALLOW_ABS_M,
-        field.query(float(xy_m[0]), float(xy_m[1]))[0],
-    )
-    if s < 0.0:
-        raise FloatingPointError("braking check: path too long to sample")
-    return Gate((u0, u1), s, bool(cert))
-
-
-_SCALES_ARRAY = np.array(SCALES, dtype=np.float64)

@@ -25,34 +25,13 @@ from typing import TYPE_CHECKING
 
 from robot.safety_filter.config import FilterConfig
 from robot.safety_filter.core import SafetyFilterCore
-from robot.safety_filter.variants import FilterOptions
 from safenav.errors import ConfigError
 from safenav.plantspec import SINGLE_INTEGRATOR, FirstOrderLagSpec, SingleIntegratorSpec
 
 if TYPE_CHECKING:
     from safenav.field import DistanceField
 
-__all__ = ["build_filter", "filter_options"]
-
-
-def filter_options(
-    config: FilterConfig, plant: SingleIntegratorSpec | FirstOrderLagSpec = SINGLE_INTEGRATOR
-) -> FilterOptions | None:
-    """The resolved options of the step (None: the paper's filter)."""
-    if config.is_paper:
-        return None
-    lag = plant if isinstance(plant, FirstOrderLagSpec) else None
-    return FilterOptions(
-        constraint=config.constraint,
-        ball_samples=config.ball_samples,
-        latency_aware=config.latency_aware,
-        v_max_mps=config.v_max_mps,
-        sampled_data=config.sampled_data,
-        braking=config.braking,
-        dt_s=1.0 / config.rate_hz,
-        lag_tau_s=lag.tau_s if lag is not None else 0.0,
-        accel_max_mps2=lag.accel_max_mps2 if lag is not None else None,
-    )
+__all__ = ["build_filter"]
 
 
 def build_filter(
@@ -70,5 +49,4 @@ def build_filter(
     if problem is not None:
         name, text = problem
         raise ConfigError(text, field=f"filter.{name}", value=getattr(config, name))
-    params = config.rcbf_params(0.0 if field is None else field.margin)
-    return SafetyFilterCore(params, field, options=filter_options(config, plant))
+    return SafetyFilterCore(config, plant, field)

@@ -1,46 +1,21 @@
 """The safety filter's configuration: one validated model, from the scenario to the node.
 
 :class:`FilterConfig` is the filter — the paper's parameters and every option
-beyond the paper, with one set of ranges. It is the ``filter:`` section of a
-scenario, the body of the node's config (:class:`SafetyFilterConfig` adds the
-node's rates and timeouts), and what replay and the benchmarks take.
-:func:`robot.safety_filter.build.build_filter` is the one function that turns
-it (with the :data:`~safenav.plantspec.PlantSpec` of the base, for the options that model it)
-into the running filter. A value that cannot take effect fails here, before
-anything runs, naming the field.
+beyond the paper, each declared once: its field here (name, type, range, default)
+with an :class:`~robot.safety_filter.options.Option` (what it means, what it needs,
+its kernel slots and inputs). It is the ``filter:`` section of a scenario, the body
+of the node's config (:class:`SafetyFilterConfig` adds the node's rates, timeouts
+and the plant), and what replay and the benchmarks take; the flags of the node and
+of replay, the kernels' layouts and their packing are derived from the declarations
+(:mod:`robot.safety_filter.options`). :func:`robot.safety_filter.build.build_filter`
+is the one function that turns it (with the :data:`~safenav.plantspec.PlantSpec` of
+the base, for the options that model it) into the running filter. A value that
+cannot take effect fails here, before anything runs, naming the field.
 
-YAML (every key optional)::
-
-    rate_hz: 100              # filter period dt = 1 / rate_hz (sampled_data, braking), Hz
-    epsilon_m: 0.25           # localization error bound ε, m
-    beta: 0.95                # robustness gain β, dimensionless, [0, 2]
-    gamma_m: 0.29             # safety distance γ, m
-    alpha_per_s: 1.0          # linear class-K gain a, 1/s
-    v_max_mps: null           # speed bound ‖u‖ ≤ V, m/s (needed by the timed options)
-    backend: exact            # exact | osqp (osqp: the β constraints only)
-    slack_weight: 10000       # linear slack penalty ρ, m/s
-    constraint: beta          # beta (the paper) | ball | local_beta
-    ball_samples: 16          # field samples on the ε-circle (ball, local_beta), 4..256
-    latency_aware: false      # ε' = ε + V·(age of the pose)
-    sampled_data: false       # ε' += V·dt, and the plant's lag margins
-    braking: false            # apply only commands the base can still stop safely after
-
-The node's config (``python -m robot.safety_filter --config FILE``) adds::
-
-    status_rate_hz: 10        # FilterStatus rate, Hz
-    pose_timeout_s: 0.5       # pose older than this → stop (stale_pose)
-    ref_timeout_s: 0.5        # u_ref older than this → filtered stop (stale_ref)
-    velocity_timeout_s: 0.5   # measured velocity older than this → stop (stale_velocity),
-                              # when an option needs it (sampled_data on a lagging plant, braking)
-    refilter_max_hz: null     # re-filter the held u_ref on a newer pose at most this often,
-                              # Hz (null: rate_hz)
-    field_query_period_s: 0.5 # while no field: ask the EDF queryable this often
-    field_query_timeout_s: 0.5
-    check_stamps: false       # also age inputs by their sender stamp (shared clock only)
-    plant:                    # the base's dynamics, as the scenario's plant section
-      model: first_order_lag
-      tau_s: 0.6
-      accel_max_mps2: 0.3
+YAML: every key optional, as the fields below (``python -m robot.safety_filter --help``
+lists them with their defaults); the node's config
+(``python -m robot.safety_filter --config FILE``) adds the :class:`SafetyFilterConfig`
+settings and its ``plant:`` section (:mod:`safenav.plantspec`).
 """
 
 from __future__ import annotations
@@ -50,46 +25,112 @@ from typing import Annotated, Any, Literal, Self
 
 from pydantic import Field, model_validator
 
-from robot.safety_filter.rcbf import RcbfParams
+from robot.safety_filter import braking
+from robot.safety_filter.options import NOT_AN_OPTION, Declared, Input, Needs, Option, PackContext
 from safenav.errors import ConfigError, RuleError
 from safenav.plantspec import SINGLE_INTEGRATOR, FirstOrderLagSpec, PlantSpec, SingleIntegratorSpec
-from safenav.runtime.config import NodeConfig, model_from_dict
+from safenav.runtime.config import NodeConfig, Setting, model_from_dict
 from safenav.runtime.stack import StackSpec
 
 PosFloat = Annotated[float, Field(gt=0.0, allow_inf_nan=False)]
 NonNegFloat = Annotated[float, Field(ge=0.0, allow_inf_nan=False)]
 
-#: The options that need a speed bound V (``v_max_mps``).
-TIMED_OPTIONS = ("latency_aware", "sampled_data", "braking")
+
+def _dt_s(c: PackContext) -> float:
+    """The filter period (s)."""
+    return 1.0 / float(c.config.rate_hz)
+
+
+def _inertia(c: PackContext) -> float:
+    """1 where sampled_data has a lag to margin for (a plant with inertia)."""
+    return float(bool(c.config.sampled_data and c.plant.has_inertia))
+
+
+def _gamma_in(c: PackContext) -> float:
+    """γ of the inner filter (m): γ, plus what the braking check asks beyond it."""
+    cfg = c.config
+    if cfg.braking and cfg.v_max_mps is not None:
+        return float(cfg.gamma_m + braking.inner_gamma_extra_m(cfg.v_max_mps, c.lag_model()))
+    return float(cfg.gamma_m)
+
+
+#: What a first pass run outside the kernel gives it (``backend: osqp``), one input each.
+_FIRST_PASS = ("given", "status", "u_x", "u_y", "slack", "h", "multiplier", "residual")
 
 
 class FilterConfig(NodeConfig):
-    """The onboard RCBF and its options (module docstring for units and meaning).
+    """The onboard RCBF and its options: each field's Option says what it means.
 
-    Cross-field rules (checked here, so they fail at load):
-    ``latency_aware``, ``sampled_data`` and ``braking`` need ``v_max_mps``;
+    Cross-field rules (checked here, so they fail at load): an option whose
+    :class:`~robot.safety_filter.options.Needs` has ``v_max`` needs ``v_max_mps``;
     ``backend: osqp`` solves the β constraints only, not ``constraint: ball``.
-    Rules that involve the plant are in :meth:`check_plant`.
+    Rules that involve the plant are in :meth:`plant_problem`.
     """
 
     kind: Literal["rcbf"] = "rcbf"
-    rate_hz: PosFloat = 100.0
-    epsilon_m: NonNegFloat = 0.25
-    beta: Annotated[float, Field(ge=0.0, le=2.0, allow_inf_nan=False)] = 0.95
-    gamma_m: NonNegFloat = 0.29
-    alpha_per_s: PosFloat = 1.0
-    v_max_mps: PosFloat | None = None
-    backend: Literal["exact", "osqp"] = "exact"
-    slack_weight: PosFloat = 1e4
-    constraint: Literal["beta", "ball", "local_beta"] = "beta"
-    ball_samples: Annotated[int, Field(ge=4, le=256)] = 16
-    latency_aware: bool = False
-    sampled_data: bool = False
-    braking: bool = False
+    rate_hz: Annotated[
+        PosFloat,
+        Option(
+            "filter rate, Hz; its period dt = 1/rate_hz (sampled_data, braking)",
+            slots={"dt_s": _dt_s},
+        ),
+    ] = 100.0
+    epsilon_m: Annotated[NonNegFloat, Option("localization error bound ε, m")] = 0.25
+    beta: Annotated[
+        float,
+        Field(ge=0.0, le=2.0, allow_inf_nan=False),
+        Option("robustness gain β, dimensionless, [0, 2]"),
+    ] = 0.95
+    gamma_m: Annotated[NonNegFloat, Option("safety distance γ, m")] = 0.29
+    alpha_per_s: Annotated[PosFloat, Option("linear class-K gain a, 1/s")] = 1.0
+    v_max_mps: Annotated[
+        PosFloat | None, Option("speed bound ‖u‖ ≤ V, m/s (the timed options need it)")
+    ] = None
+    backend: Annotated[
+        Literal["exact", "osqp"],
+        Option(
+            "solver of the first pass: exact (closed form) | osqp (the beta constraints only;"
+            " it runs in Python and gives its result to the kernel)",
+            slots={},
+            inputs=tuple(Input(f"first_pass_{x}") for x in _FIRST_PASS),
+        ),
+    ] = "exact"
+    slack_weight: Annotated[PosFloat, Option("linear slack penalty ρ, m/s")] = 1e4
+    constraint: Annotated[
+        Literal["beta", "ball", "local_beta"],
+        Option("the robust constraint: beta (the paper) | ball | local_beta", off="beta"),
+    ] = "beta"
+    ball_samples: Annotated[
+        int,
+        Field(ge=4, le=256),
+        Option("field samples on the ε-circle (ball, local_beta), 4..256"),
+    ] = 16
+    latency_aware: Annotated[
+        bool, Option("ε' = ε + V·(age of the pose)", off=False, needs=Needs(v_max=True))
+    ] = False
+    sampled_data: Annotated[
+        bool,
+        Option(
+            "ε' += V·dt, and the margins of the plant's lag",
+            off=False,
+            needs=Needs(v_max=True, plant=True, velocity="with_inertia"),
+            slots={"sampled_data": lambda c: float(c.config.sampled_data), "inertia": _inertia},
+        ),
+    ] = False
+    braking: Annotated[
+        bool,
+        Option(
+            "apply only commands the base can still stop safely after",
+            off=False,
+            needs=Needs(v_max=True, plant=True, velocity="always"),
+            slots={"braking": lambda c: float(c.config.braking), "gamma_in": _gamma_in},
+            inputs=(Input("brake_certified"),),
+        ),
+    ] = False
 
     @model_validator(mode="after")
     def _rules(self) -> Self:
-        timed = [name for name in TIMED_OPTIONS if getattr(self, name)]
+        timed = [name for name in V_MAX_OPTIONS if self.is_on(name)]
         if timed and self.v_max_mps is None:
             msg = f"must be set (the speed bound V) when {' / '.join(timed)} is on"
             raise RuleError("v_max_mps", msg, None)
@@ -109,10 +150,21 @@ class FilterConfig(NodeConfig):
         """A validated copy with ``changes`` (ConfigError names the field)."""
         return model_from_dict(type(self), {**self.model_dump(), **changes}, source=None)
 
+    def is_on(self, name: str) -> bool:
+        """Whether the option ``name`` changes the paper's filter (its value is not its off)."""
+        off = DECLARED.options[name].off
+        return off is not NOT_AN_OPTION and getattr(self, name) != off
+
     @property
     def is_paper(self) -> bool:
-        """The paper's filter: the β constraint and none of the options."""
-        return self.constraint == "beta" and not any(getattr(self, n) for n in TIMED_OPTIONS)
+        """The paper's filter: every option off."""
+        return not any(self.is_on(n) for n in DECLARED.options)
+
+    def needs_velocity(self, plant: SingleIntegratorSpec | FirstOrderLagSpec) -> bool:
+        """Whether the running filter reads the base's measured velocity with ``plant``."""
+        return any(
+            self.is_on(n) and o.needs.velocity_on(plant) for n, o in DECLARED.options.items()
+        )
 
     def plant_problem(
         self, plant: SingleIntegratorSpec | FirstOrderLagSpec
@@ -131,29 +183,31 @@ class FilterConfig(NodeConfig):
         return FilterConfig.model_validate(self.model_dump(include=_FILTER_KEYS)).model_dump()
 
     def option_names(self) -> list[str]:
-        """The options set, in words (``ball``, ``latency_aware``, ``braking``, …)."""
-        names = [] if self.constraint == "beta" else [self.constraint]
-        return names + [n for n in TIMED_OPTIONS if getattr(self, n)]
+        """The options on, in words (``ball``, ``latency_aware``, ``braking``, …): a switch by
+        its name, a choice by its value."""
+        return [
+            n if isinstance(getattr(self, n), bool) else str(getattr(self, n))
+            for n in DECLARED.options
+            if self.is_on(n)
+        ]
 
     def label(self) -> str:
         """A short description for status lines: ``ball+latency_aware+braking ε 0.25 …``."""
         opts = "+".join(self.option_names()) or "paper beta"
         return f"{opts} (eps {self.epsilon_m:g} m, beta {self.beta:g}, gamma {self.gamma_m:g} m)"
 
-    def rcbf_params(self, field_margin_m: float = 0.0) -> RcbfParams:
-        """Solver parameters for a field whose distances overestimate by ≤ ``field_margin_m``."""
-        return RcbfParams(
-            epsilon=self.epsilon_m,
-            beta=self.beta,
-            gamma=self.gamma_m,
-            alpha=self.alpha_per_s,
-            field_margin_m=field_margin_m,
-            slack_weight=self.slack_weight,
-            v_max_mps=self.v_max_mps,
-            backend=self.backend,
-        )
+    def kernel_values(
+        self, plant: SingleIntegratorSpec | FirstOrderLagSpec, field_margin_m: float
+    ) -> list[tuple[str, float | tuple[float, ...]]]:
+        """Every slot of the kernels' ``cfg`` by name, for ``plant`` and a field whose
+        distances overestimate by ≤ ``field_margin_m``."""
+        return list(DECLARED.cfg_values(PackContext(self, plant, field_margin_m)))
 
 
+#: The options of :class:`FilterConfig`, read once from its fields.
+DECLARED = Declared.of(FilterConfig)
+#: The options that need the speed bound V (``v_max_mps``).
+V_MAX_OPTIONS = tuple(n for n, o in DECLARED.options.items() if o.needs.v_max)
 _FILTER_KEYS: set[str] = set(FilterConfig.model_fields)
 
 
@@ -173,15 +227,27 @@ class SafetyFilterConfig(FilterConfig):
     The pose, reference and velocity timeouts default to the stack section's
     (:class:`~safenav.runtime.stack.StackSpec`): one default for each."""
 
-    rate_hz: PosFloat = 100.0
-    status_rate_hz: PosFloat = 10.0
-    pose_timeout_s: PosFloat = _STACK.pose_timeout_s
-    ref_timeout_s: PosFloat = _STACK.ref_timeout_s
-    velocity_timeout_s: PosFloat = _STACK.velocity_timeout_s
-    refilter_max_hz: PosFloat | None = None
-    field_query_period_s: PosFloat = 0.5
-    field_query_timeout_s: PosFloat = 0.5
-    check_stamps: bool = False
+    status_rate_hz: Annotated[PosFloat, Setting("FilterStatus rate, Hz")] = 10.0
+    pose_timeout_s: Annotated[PosFloat, Setting("stop when the pose is older, s")] = (
+        _STACK.pose_timeout_s
+    )
+    ref_timeout_s: Annotated[PosFloat, Setting("filtered stop when u_ref is older, s")] = (
+        _STACK.ref_timeout_s
+    )
+    velocity_timeout_s: Annotated[
+        PosFloat, Setting("stop when the measured velocity an option needs is older, s")
+    ] = _STACK.velocity_timeout_s
+    refilter_max_hz: Annotated[
+        PosFloat | None,
+        Setting("re-filter the held u_ref on a newer pose at most this often, Hz (None: rate)"),
+    ] = None
+    field_query_period_s: Annotated[
+        PosFloat, Setting("while no field: ask the EDF queryable this often, s")
+    ] = 0.5
+    field_query_timeout_s: Annotated[PosFloat, Setting("the field query's timeout, s")] = 0.5
+    check_stamps: Annotated[
+        bool, Setting("also age inputs by their sender stamps (same host / shared clock only)")
+    ] = False
     plant: PlantSpec = SINGLE_INTEGRATOR
 
     @model_validator(mode="after")

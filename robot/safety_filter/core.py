@@ -1,15 +1,14 @@
 """The onboard filter step: field query at ``x̂`` plus the RCBF solve.
 
-Pure and allocation-light: it holds the last valid distance field and the
-filter parameters; ``step`` never raises. No field means stop (u = 0) with the
-status ``NO_FIELD``; the node adds the staleness rules around it.
+Pure and allocation-light: it holds the last valid distance field, the filter's
+configuration and the base's plant; ``step`` never raises. No field means stop
+(u = 0) with the status ``NO_FIELD``; the node adds the staleness rules around it.
 
-Without options (or with the default :class:`~robot.safety_filter.variants.FilterOptions`)
-the step is the paper's filter exactly: one field query at x̂ and
-:func:`~robot.safety_filter.rcbf.solve`. Other options (the "ball" and
-"local_beta" constraints, latency-aware ε, sampled-data and inertia margins,
-the braking gate) are computed by :mod:`robot.safety_filter.variants`. Build
-the core from a :class:`~robot.safety_filter.config.FilterConfig` with
+With every option off (:attr:`FilterConfig.is_paper`) the step is the paper's filter
+exactly: one field query at x̂ and :func:`~robot.safety_filter.rcbf.solve`. Other
+options (the "ball" and "local_beta" constraints, latency-aware ε, sampled-data and
+inertia margins, the braking gate) run in the compiled step of
+:mod:`robot.safety_filter.variants`. Build the core with
 :func:`robot.safety_filter.build.build_filter`.
 """
 
@@ -20,30 +19,40 @@ import logging
 import math
 from typing import TYPE_CHECKING
 
-from robot.safety_filter.rcbf import FilterResult, RcbfParams, SolveStatus, solve, stop_result
-from robot.safety_filter.variants import FilterOptions, filter_step
+from robot.safety_filter.rcbf import FilterResult, SolveStatus, solve, stop_result
+from robot.safety_filter.variants import filter_step, rcbf_params
+from safenav.plantspec import SINGLE_INTEGRATOR
 
 if TYPE_CHECKING:
+    from robot.safety_filter.config import FilterConfig
     from safenav.field import DistanceField
+    from safenav.plantspec import FirstOrderLagSpec, SingleIntegratorSpec
 
 _log = logging.getLogger(__name__)
 
 
 class SafetyFilterCore:
-    """``step(x̂, u_ref) → u_safe`` against the last swapped-in field.
+    """``step(x̂, u_ref) → u_safe`` of ``config`` on a base with dynamics ``plant``, against
+    the last swapped-in field.
 
-    The solver's ``field_margin_m`` always is the field's ``margin`` (set with the field).
+    ``params`` are the solver's parameters of ``config``; their ``field_margin_m`` always is
+    the field's ``margin`` (set with the field).
     """
 
     def __init__(
         self,
-        params: RcbfParams,
+        config: FilterConfig,
+        plant: SingleIntegratorSpec | FirstOrderLagSpec = SINGLE_INTEGRATOR,
         field: DistanceField | None = None,
-        options: FilterOptions | None = None,
     ) -> None:
-        self.params = params
+        self.config = config
+        self.plant = plant
+        self.params = rcbf_params(config, 0.0)
+        #: Every option off: the paper's filter (one query, the closed form).
+        self.is_paper = config.is_paper
+        #: Whether a step reads the base's measured velocity (braking, inertia margins).
+        self.needs_velocity = config.needs_velocity(plant)
         self.field: DistanceField | None = None
-        self.options = None if options is None or options.is_paper else options
         #: Braking check: the last applied command was certified on this field.
         self.brake_certified = False
         #: The compiled step's buffers (robot.safety_filter.variants), made on first use.
@@ -60,15 +69,6 @@ class SafetyFilterCore:
             self.params = dataclasses.replace(self.params, field_margin_m=field.margin)
         self.field = field
         self.brake_certified = False
-
-    @property
-    def needs_velocity(self) -> bool:
-        """Whether a step reads the base's measured velocity (braking, inertia margins)."""
-        o = self.options
-        if o is None:
-            return False
-        lag = o.lag_tau_s > 0.0 or o.accel_max_mps2 is not None
-        return o.braking or (o.sampled_data and lag)
 
     def step(
         self,
@@ -87,7 +87,7 @@ class SafetyFilterCore:
         field = self.field
         if field is None or not (math.isfinite(x_m) and math.isfinite(y_m)):
             return stop_result(SolveStatus.INVALID_INPUT)
-        if self.options is None:
+        if self.is_paper:
             d, grad = field.query(x_m, y_m)
             return solve(u_ref, d, grad, self.params)
         try:

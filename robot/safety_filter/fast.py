@@ -38,6 +38,17 @@ Compilation: ``cache=True`` (the compiled code is stored next to this file, or
 where NUMBA_CACHE_DIR says); a missing or unwritable cache falls back to
 compiling in memory. :func:`warm_up` compiles or loads every kernel (call it at
 start, before the first step; otherwise the first step compiles).
+
+Why this is one file: numba freezes every global a kernel reads into its compiled
+code (the vector layouts ``C``, ``IN``, ``OUT``, the status codes ``ST``, the helpers it
+calls or inlines), and it drops a kernel's on-disk cache only when the file the kernel
+stands in changes. Kernels that inline each other must be compiled against the same
+constants, and no cached kernel may outlive a change of them, so every kernel and what
+it freezes is here. The one thing frozen from other files is generated from the
+declarations — the layouts, by name, from the options of
+:class:`robot.safety_filter.config.FilterConfig` (:mod:`robot.safety_filter.options`),
+the status codes from :class:`~robot.safety_filter.result.SolveStatus` — and its digest
+is part of every cache key (:class:`_LayoutCache`): declaring an option recompiles.
 """
 
 from __future__ import annotations
@@ -54,6 +65,7 @@ import numpy as np
 import numpy.typing as npt
 from numba.core.caching import FunctionCache
 
+from robot.safety_filter.config import DECLARED
 from robot.safety_filter.result import SolveStatus
 
 _log = logging.getLogger(__name__)
@@ -122,69 +134,25 @@ def _layout(name: str, entries: Iterable[tuple[str, int]]) -> tuple[Any, int]:
 #: (``ST.OK``, ``ST.ACTIVE``, …), as the Python side reads them (``STATUS_BY_CODE``).
 ST, _ = _layout("Status", ((s.name, 1) for s in SolveStatus))
 
-# Layout of the step kernel's configuration (cfg), input (inp) and output (out) vectors.
-C_CONSTRAINT = 0  # 0 "beta", 1 "ball", 2 "local_beta"
-C_N = 1
-C_ALPHA = 2
-C_GAMMA_IN = 3  # γ of the inner filter (γ + the braking check's allowance)
-C_GAMMA0 = 4  # γ of the parameters
-C_FM = 5  # field_margin_m of the parameters
-C_EPS0 = 6
-C_BETA = 7
-C_RHO = 8
-C_VMAX = 9  # params.v_max_mps, NaN for None
-C_VB = 10  # the speed bound V, NaN for None
-C_LATENCY = 11
-C_SAMPLED = 12
-C_DT = 13
-C_TAU = 14
-C_AMAX = 15  # NaN for None
-C_BRAKING = 16
-C_INERTIA = 17
-C_SPACING = 18
-C_ALLOW_REL = 19
-C_ALLOW_ABS = 20
-C_DRIFT_REL = 21
-C_DRIFT_ABS = 22
-C_TOL_G = 23
-C_TOL_P = 24
-C_ARCS = 25
-C_ARCS_MANY = 26
-C_NORM_SIDES = 27
-C_TRUST_SIDES = 28
-C_NSCALES = 29
-C_SAME_NORMAL = 30
-C_SCALES = 31  # C_NSCALES values from here
-CFG_LEN = C_SCALES + 8
-
-I_X = 0
-I_Y = 1
-I_R0 = 2
-I_R1 = 3
-I_AGE = 4
-I_VN0 = 5
-I_VN1 = 6
-I_HAS_VN = 7
-I_CERT = 8  # core.brake_certified before the step
-I_FMARGIN = 9  # field.margin (the braking check's m_f)
-I_LIP = 10  # KernelTables.lipschitz_defect_m
-I_GIVEN = 11  # first pass given (non-exact backend): status, u, slack, h, multiplier, residual
-I_G = 12
-INP_LEN = I_G + 7
-
-O_STATUS = 0
-O_U0 = 1
-O_U1 = 2
-O_SLACK = 3
-O_H = 4
-O_MULT = 5
-O_RES = 6
-O_CERT = 7  # -1: None, 0: False, 1: True
-O_BRAKE = 8  # new core.brake_certified: -1 unchanged, 0, 1
-OUT_LEN = 9
+# The kernels' vectors, generated from the option declarations (robot.safety_filter.options):
+# the configuration cfg (the options' slots, the plant's and the field's, the constants), the
+# per-step input inp (every step's inputs, then the options'), and the output out.
+#: Offsets in ``cfg`` by slot name (``cfg[C.alpha_per_s]``).
+C, CFG_LEN = _layout("Cfg", DECLARED.cfg_entries())
+#: Offsets in ``inp`` by input name (``inp[IN.x_m]``); variable-length inputs follow INP_LEN.
+IN, INP_LEN = _layout("Inp", DECLARED.input_entries())
+#: Offsets in ``out`` by name; ``certified``: −1 None, 0 False, 1 True; ``brake_certified``:
+#: the core's new certificate, −1 unchanged.
+OUT, OUT_LEN = _layout(
+    "Out",
+    ((n, 1) for n in (
+        "status", "u_x", "u_y", "slack", "h", "multiplier", "residual", "certified",
+        "brake_certified",
+    )),
+)  # fmt: skip
 
 #: What the kernels freeze from other files (the layouts), for :class:`_LayoutCache`.
-LAYOUT_DIGEST = hashlib.sha256(repr(ST).encode()).hexdigest()[:16]
+LAYOUT_DIGEST = hashlib.sha256(repr((ST, C, IN, OUT)).encode()).hexdigest()[:16]
 
 _INF = math.inf
 _NAN = math.nan
@@ -1344,7 +1312,7 @@ def hp_solve(
 
 
 # ---------------------------------------------------------------------------
-# The braking check (braking.gate, clearance_m, motion_path)
+# The braking check (variants.gate; braking.clearance_m, braking.motion_path)
 
 
 @_jit
@@ -1519,7 +1487,7 @@ def gate(
     allow_abs: float,
     d_start: float,
 ) -> tuple[float, float, float, bool]:
-    """``braking.gate``: (u0, u1, scale, certified); scale −1 if a path is too long to sample.
+    """``variants.gate``: (u0, u1, scale, certified); scale −1 if a path is too long to sample.
 
     ``d_start``: the field at x̂ (the first sample of every path).
     """
@@ -1625,13 +1593,13 @@ def _solve_rows(
     best: FloatArray,
 ) -> tuple[int, float, float, float, float]:
     """``_prune`` then ``solve_halfplanes``: (status, u0, u1, slack, residual)."""
-    vmax = cfg[C_VMAX]
+    vmax = cfg[C.v_max_mps]
     has_vmax = not math.isnan(vmax)
-    k = _prune(RA, RB, nrows, vmax, has_vmax, cfg[C_SAME_NORMAL], PA, PB)
+    k = _prune(RA, RB, nrows, vmax, has_vmax, cfg[C.same_normal], PA, PB)
     for i in range(k):
         if not (math.isfinite(PA[i, 0]) and math.isfinite(PA[i, 1]) and math.isfinite(PB[i])):
             return ST.INVALID_INPUT, 0.0, 0.0, 0.0, _NAN
-    return hp_solve(r0, r1, PA, PB, k, cfg[C_RHO], vmax, has_vmax, True, WI, NN, best)
+    return hp_solve(r0, r1, PA, PB, k, cfg[C.slack_weight], vmax, has_vmax, True, WI, NN, best)
 
 
 def workspace(n: int) -> tuple[FloatArray, IntArray]:
@@ -1709,10 +1677,10 @@ def ball_rows(
     wi: IntArray,
 ) -> tuple[int, int, int]:
     """``ball_constraints``: the pruned rows into the workspace's PA/PB; (k, edges, vertices)."""
-    n = int(cfg[C_N])
+    n = int(cfg[C.ball_samples])
     F, FI, V, RA, RB, PA, PB, _, _, _ = _views(wf, wi, n)
-    m, nv = _features(tb, x, y, eps, n, ring, cfg[C_TOL_G], cfg[C_TOL_P], F, FI, V)
-    gam = cfg[C_GAMMA_IN] + cfg[C_FM] + gamma_extra
+    m, nv = _features(tb, x, y, eps, n, ring, cfg[C.tol_g], cfg[C.tol_p_m], F, FI, V)
+    gam = cfg[C.gamma_in] + cfg[C.field_margin_m] + gamma_extra
     nrows, ne = _feature_rows(
         F,
         FI,
@@ -1722,16 +1690,16 @@ def ball_rows(
         x,
         y,
         eps,
-        cfg[C_ALPHA],
+        cfg[C.alpha_per_s],
         gam,
         margin,
-        int(cfg[C_ARCS]),
-        int(cfg[C_ARCS_MANY]),
+        int(cfg[C.arcs]),
+        int(cfg[C.arcs_many]),
         RA,
         RB,
     )
-    vmax = cfg[C_VMAX]
-    k = _prune(RA, RB, nrows, vmax, not math.isnan(vmax), cfg[C_SAME_NORMAL], PA, PB)
+    vmax = cfg[C.v_max_mps]
+    k = _prune(RA, RB, nrows, vmax, not math.isnan(vmax), cfg[C.same_normal], PA, PB)
     return k, ne, nv
 
 
@@ -1747,12 +1715,12 @@ def local_beta(
     wi: IntArray,
 ) -> float:
     """``variants.local_beta``."""
-    n = int(cfg[C_N])
+    n = int(cfg[C.ball_samples])
     views = _views(wf, wi, n)
     F = views[0]
     FI = views[1]
     V = views[2]
-    m, nv = _features(tb, x, y, eps, n, ring, cfg[C_TOL_G], cfg[C_TOL_P], F, FI, V)
+    m, nv = _features(tb, x, y, eps, n, ring, cfg[C.tol_g], cfg[C.tol_p_m], F, FI, V)
     return _local_beta(F, FI, V, m, nv, eps)
 
 
@@ -1767,37 +1735,37 @@ def step(
     out: FloatArray,
 ) -> None:
     """One step of a filter with options (``variants.filter_step``) into ``out``."""
-    n = int(cfg[C_N])
+    n = int(cfg[C.ball_samples])
     F, FI, V, RA, RB, PA, PB, WI, NN, best = _views(wf, wi, n)
-    constraint = int(cfg[C_CONSTRAINT])
-    x = inp[I_X]
-    y = inp[I_Y]
-    r0 = inp[I_R0]
-    r1 = inp[I_R1]
-    age = inp[I_AGE]
-    vn0 = inp[I_VN0]
-    vn1 = inp[I_VN1]
-    has_vn = inp[I_HAS_VN] != 0.0
-    vb = cfg[C_VB]
+    constraint = int(cfg[C.constraint])
+    x = inp[IN.x_m]
+    y = inp[IN.y_m]
+    r0 = inp[IN.u_ref_x]
+    r1 = inp[IN.u_ref_y]
+    age = inp[IN.pose_age_s]
+    vn0 = inp[IN.v_now_x]
+    vn1 = inp[IN.v_now_y]
+    has_vn = inp[IN.has_v_now] != 0.0
+    vb = cfg[C.v_max_mps]
     has_vb = not math.isnan(vb)
-    alpha = cfg[C_ALPHA]
-    fm = cfg[C_FM]
-    dt = cfg[C_DT]
-    tau = cfg[C_TAU]
-    amax = cfg[C_AMAX]
+    alpha = cfg[C.alpha_per_s]
+    fm = cfg[C.field_margin_m]
+    dt = cfg[C.dt_s]
+    tau = cfg[C.lag_tau_s]
+    amax = cfg[C.accel_max_mps2]
     has_amax = not math.isnan(amax)
-    vmax = cfg[C_VMAX]
-    out[O_CERT] = -1.0
-    out[O_BRAKE] = -1.0
-    eps = cfg[C_EPS0]
-    if cfg[C_LATENCY] != 0.0 and has_vb:
+    vmax = cfg[C.v_max_mps]
+    out[OUT.certified] = -1.0
+    out[OUT.brake_certified] = -1.0
+    eps = cfg[C.epsilon_m]
+    if cfg[C.latency_aware] != 0.0 and has_vb:
         eps += vb * _pmax(0.0, age)
-    if cfg[C_SAMPLED] != 0.0 and has_vb:
+    if cfg[C.sampled_data] != 0.0 and has_vb:
         eps += vb * dt
     m = 0
     nv = 0
     if constraint != 0:
-        m, nv = _features(tb, x, y, eps, n, ring, cfg[C_TOL_G], cfg[C_TOL_P], F, FI, V)
+        m, nv = _features(tb, x, y, eps, n, ring, cfg[C.tol_g], cfg[C.tol_p_m], F, FI, V)
     last = F.shape[1] - 1  # the scratch column
     F[0, last] = x
     F[1, last] = y
@@ -1806,30 +1774,30 @@ def step(
     g0x = F[3, last]
     g0y = F[4, last]
     if not math.isfinite(d0):
-        out[O_STATUS] = ST.INVALID_INPUT
-        out[O_U0] = 0.0
-        out[O_U1] = 0.0
-        out[O_SLACK] = 0.0
-        out[O_H] = _NAN
-        out[O_MULT] = 0.0
-        out[O_RES] = _NAN
+        out[OUT.status] = ST.INVALID_INPUT
+        out[OUT.u_x] = 0.0
+        out[OUT.u_y] = 0.0
+        out[OUT.slack] = 0.0
+        out[OUT.h] = _NAN
+        out[OUT.multiplier] = 0.0
+        out[OUT.residual] = _NAN
         return
-    h0 = d0 - fm - cfg[C_GAMMA0]
-    beta = cfg[C_BETA]
+    h0 = d0 - fm - cfg[C.gamma_m]
+    beta = cfg[C.beta]
     if constraint == 2:
         beta = _local_beta(F, FI, V, m, nv, eps)
-    arcs = int(cfg[C_ARCS])
-    arcs_many = int(cfg[C_ARCS_MANY])
-    gam = cfg[C_GAMMA_IN] + fm
+    arcs = int(cfg[C.arcs])
+    arcs_many = int(cfg[C.arcs_many])
+    gam = cfg[C.gamma_in] + fm
     # first pass
-    if inp[I_GIVEN] != 0.0:
-        st = int(inp[I_G])
-        u0 = inp[I_G + 1]
-        u1 = inp[I_G + 2]
-        slack = inp[I_G + 3]
-        h = inp[I_G + 4]
-        mult = inp[I_G + 5]
-        res = inp[I_G + 6]
+    if inp[IN.first_pass_given] != 0.0:
+        st = int(inp[IN.first_pass_status])
+        u0 = inp[IN.first_pass_u_x]
+        u1 = inp[IN.first_pass_u_y]
+        slack = inp[IN.first_pass_slack]
+        h = inp[IN.first_pass_h]
+        mult = inp[IN.first_pass_multiplier]
+        res = inp[IN.first_pass_residual]
     elif constraint == 1:
         nrows, _ = _feature_rows(
             F, FI, V, m, nv, x, y, eps, alpha, gam + 0.0, 0.0, arcs, arcs_many, RA, RB
@@ -1846,16 +1814,16 @@ def step(
             g0y,
             alpha,
             fm,
-            cfg[C_GAMMA_IN],
+            cfg[C.gamma_in],
             eps,
             beta,
             _INF if math.isnan(vmax) else vmax,
-            cfg[C_RHO],
+            cfg[C.slack_weight],
         )
-    if cfg[C_INERTIA] != 0.0 and st != ST.INVALID_INPUT and st != ST.SOLVER_ERROR:
+    if cfg[C.inertia] != 0.0 and st != ST.INVALID_INPUT and st != ST.SOLVER_ERROR:
         # second pass: the inertia margins for a trust region around the plant velocity
         vmax_b = vb if has_vb else 0.0
-        trust_sides = int(cfg[C_TRUST_SIDES])
+        trust_sides = int(cfg[C.trust_sides])
         if not has_vn:
             w = 2.0 * vmax_b
             trust = False
@@ -1866,7 +1834,7 @@ def step(
             trust = w < cap
             w = _pmin(w, cap)
         e_m = _drift(w, dt, tau, amax, has_amax)
-        e_m = e_m * (1.0 + cfg[C_DRIFT_REL]) + cfg[C_DRIFT_ABS]
+        e_m = e_m * (1.0 + cfg[C.drift_rel]) + cfg[C.drift_abs_m]
         mu = alpha * e_m / (-math.expm1(-alpha * dt))
         if constraint == 1:
             nrows, _ = _feature_rows(
@@ -1874,44 +1842,44 @@ def step(
             )
         else:
             c = alpha * (eps - (h0 - e_m)) + mu
-            nrows = _beta_rows(g0x, g0y, beta, c, int(cfg[C_NORM_SIDES]), RA, RB, 0)
+            nrows = _beta_rows(g0x, g0y, beta, c, int(cfg[C.norm_sides]), RA, RB, 0)
         if trust:
             nrows = _trust_rows(vn0, vn1, w, trust_sides, RA, RB, nrows)
         st, u0, u1, slack, res = _solve_rows(nrows, r0, r1, cfg, RA, RB, PA, PB, WI, NN, best)
         h = h0
         mult = 0.0
-    if cfg[C_BRAKING] != 0.0 and has_vn and st != ST.INVALID_INPUT and st != ST.SOLVER_ERROR:
+    if cfg[C.braking] != 0.0 and has_vn and st != ST.INVALID_INPUT and st != ST.SOLVER_ERROR:
         vbg = vb if has_vb else 0.0
-        eps_g = cfg[C_EPS0] + vbg * _pmax(0.0, age)
-        ns = int(cfg[C_NSCALES])
+        eps_g = cfg[C.epsilon_m] + vbg * _pmax(0.0, age)
+        ns = int(cfg[C.nscales])
         gu0, gu1, gs, gc = gate(
             tb,
-            inp[I_LIP],
-            inp[I_FMARGIN],
+            inp[IN.lipschitz_defect_m],
+            cfg[C.field_margin_m],
             x,
             y,
             u0,
             u1,
             eps_g,
-            cfg[C_GAMMA0],
+            cfg[C.gamma_m],
             vn0,
             vn1,
             dt,
             tau,
             amax,
             has_amax,
-            inp[I_CERT] != 0.0,
-            cfg[C_SCALES : C_SCALES + ns],
-            cfg[C_SPACING],
-            cfg[C_ALLOW_REL],
-            cfg[C_ALLOW_ABS],
+            inp[IN.brake_certified] != 0.0,
+            cfg[C.scales : C.scales + ns],
+            cfg[C.spacing_m],
+            cfg[C.allow_rel],
+            cfg[C.allow_abs_m],
             d0,
         )
         if gs < 0.0:
             st = ST.SOLVER_ERROR
         else:
-            out[O_CERT] = 1.0 if gc else 0.0
-            out[O_BRAKE] = out[O_CERT]
+            out[OUT.certified] = 1.0 if gc else 0.0
+            out[OUT.brake_certified] = out[OUT.certified]
         if 0.0 <= gs != 1.0:
             u0 = gu0
             u1 = gu1
@@ -1922,13 +1890,13 @@ def step(
         slack = 0.0
         mult = 0.0
         res = _NAN
-    out[O_STATUS] = st
-    out[O_U0] = u0
-    out[O_U1] = u1
-    out[O_SLACK] = slack
-    out[O_H] = h
-    out[O_MULT] = mult
-    out[O_RES] = res
+    out[OUT.status] = st
+    out[OUT.u_x] = u0
+    out[OUT.u_y] = u1
+    out[OUT.slack] = slack
+    out[OUT.h] = h
+    out[OUT.multiplier] = mult
+    out[OUT.residual] = res
 
 
 # ---------------------------------------------------------------------------

@@ -5,8 +5,8 @@ the docstrings here state the formulas. Notation: x̂ the estimate (map frame, m
 B = {x : ‖x − x̂‖ ≤ ε'} the ball of true positions, h = d − m_f − γ (m),
 α(h) = a·h (a in 1/s), V the speed bound (m/s).
 
-Constraints (``FilterOptions.constraint``)
-------------------------------------------
+Constraints (``FilterConfig.constraint``)
+-----------------------------------------
 * ``"beta"`` — the paper's ``∇h(x̂)·u − β‖u‖ ≥ −a(h(x̂) − ε')`` (:func:`rcbf.solve`).
 * ``"ball"`` — *features* from n + 1 field samples: x̂ and n points on the circle of
   radius ρ = ε'/cos(π/n). Sample k gives ``d_k, g_k`` and the obstacle point
@@ -52,13 +52,15 @@ import functools
 import logging
 import math
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Literal, Protocol
+from typing import TYPE_CHECKING, Protocol, cast
 
 import numpy as np
 import numpy.typing as npt
 
-from robot.safety_filter import braking, fast
-from robot.safety_filter.braking import inertia_drift_m
+from robot.safety_filter import fast
+from robot.safety_filter.braking import Gate, LagModel, inertia_drift_m
+from robot.safety_filter.config import DECLARED, FilterConfig
+from robot.safety_filter.options import CONSTANTS
 from robot.safety_filter.rcbf import (
     STATUS_BY_CODE,
     FilterResult,
@@ -67,121 +69,62 @@ from robot.safety_filter.rcbf import (
     solve,
     stop_result,
 )
-from safenav.errors import ConfigError
 
 if TYPE_CHECKING:
+    from typing_extensions import Buffer
+
     from safenav.field import DistanceField
+    from safenav.plantspec import FirstOrderLagSpec, SingleIntegratorSpec
 
 __all__ = [
     "BallConstraints",
-    "FilterOptions",
     "ball_constraints",
+    "gate",
     "inertia_drift_m",
     "local_beta",
+    "rcbf_params",
 ]
 
 _log = logging.getLogger(__name__)
 
 FloatArray = npt.NDArray[np.float64]
 
-_CONSTRAINTS = ("beta", "ball", "local_beta")
-#: Same-normal / same-point tolerances for feature classification (dimensionless / m).
-_TOL_G = 1e-6
-_TOL_P_M = 1e-6
-#: Half-plane normals this close (each component) are one normal (the largest b kept):
-#: the optima of two nearly parallel rows differ by less than the rounding of the
-#: objective (ρ·ulp(ρ) ≈ 2e-8 at ρ = 1e4), so keeping both leaves the choice between
-#: them to rounding. Dropping the second moves its constraint by ≤ 1e-10·|u| m/s.
-_SAME_NORMAL = 1e-10
-#: Sub-arcs per vertex cone (M), fewer when many vertices are found.
-_ARCS = 4
-_ARCS_MANY = 2
-#: Sides of the polygonal bound of ‖u‖ in the inertia pass of "beta"/"local_beta".
-_NORM_SIDES = 16
-_TRUST_SIDES = 8
-#: Allowance on E for a plant simulated with a step h ≤ dt/10 (trapezoid, per-step clip):
-#: the discretisation error is ≤ h²/(12τ²)·E + a_max·h²/8 (docs/robust_constraint.md).
-_DRIFT_REL = 0.05
-_DRIFT_ABS_M = 1e-5
+#: The kernels' vectors, by name (robot.safety_filter.fast generates the offsets).
+_C = fast.C
+_IN = fast.IN
+_OUT = fast.OUT
 
 
-def _num(name: str, value: object, *, low: float, strict: bool) -> float:
-    if isinstance(value, bool) or not isinstance(value, int | float):
-        raise ConfigError("must be a number", source="FilterOptions", field=name, value=value)
-    v = float(value)
-    if not math.isfinite(v) or v < low or (strict and v == low):
-        rel = ">" if strict else ">="
-        raise ConfigError(
-            f"must be finite and {rel} {low:g}", source="FilterOptions", field=name, value=value
-        )
-    return v
+def rcbf_params(config: FilterConfig, field_margin_m: float = 0.0) -> RcbfParams:
+    """The solver's parameters of ``config``, for a field whose distances overestimate by at
+    most ``field_margin_m`` (m); :func:`_params_config` is the way back."""
+    return RcbfParams(
+        epsilon=config.epsilon_m,
+        beta=config.beta,
+        gamma=config.gamma_m,
+        alpha=config.alpha_per_s,
+        field_margin_m=field_margin_m,
+        slack_weight=config.slack_weight,
+        v_max_mps=config.v_max_mps,
+        backend=config.backend,
+    )
 
 
-@dataclass(frozen=True)
-class FilterOptions:
-    """Options of the onboard filter beyond the paper (validated; see the module docstring).
-
-    constraint: "beta" (the paper), "ball" (certified half-plane set) or
-    "local_beta". ball_samples: n ≥ 4 points on the inflated ε-circle.
-    latency_aware: ε' = ε + V·pose_age_s. v_max_mps: the bound V on the
-    robot's speed (m/s; default params.v_max_mps). sampled_data: margins for
-    holding u over one period dt_s (s, > 0). lag_tau_s: first-order velocity
-    lag τ of the plant (s, ≥ 0). accel_max_mps2: the plant's acceleration
-    limit (m/s², > 0) or None.
-    """
-
-    constraint: Literal["beta", "ball", "local_beta"] = "beta"
-    ball_samples: int = 16
-    latency_aware: bool = False
-    v_max_mps: float | None = None
-    sampled_data: bool = False
-    dt_s: float = 0.0
-    lag_tau_s: float = 0.0
-    accel_max_mps2: float | None = None
-    braking: bool = False
-
-    def __post_init__(self) -> None:
-        if self.constraint not in _CONSTRAINTS:
-            raise ConfigError(
-                f"must be one of {_CONSTRAINTS}",
-                source="FilterOptions",
-                field="constraint",
-                value=self.constraint,
-            )
-        n = self.ball_samples
-        if isinstance(n, bool) or not isinstance(n, int) or not 4 <= n <= 256:
-            raise ConfigError(
-                "must be an integer in [4, 256]",
-                source="FilterOptions",
-                field="ball_samples",
-                value=n,
-            )
-        for name in ("latency_aware", "sampled_data", "braking"):
-            if not isinstance(getattr(self, name), bool):
-                raise ConfigError(
-                    "must be true or false",
-                    source="FilterOptions",
-                    field=name,
-                    value=getattr(self, name),
-                )
-        if self.v_max_mps is not None:
-            _num("v_max_mps", self.v_max_mps, low=0.0, strict=True)
-        _num("dt_s", self.dt_s, low=0.0, strict=False)
-        _num("lag_tau_s", self.lag_tau_s, low=0.0, strict=False)
-        if self.accel_max_mps2 is not None:
-            _num("accel_max_mps2", self.accel_max_mps2, low=0.0, strict=True)
-        if (self.sampled_data or self.braking) and self.dt_s <= 0.0:
-            raise ConfigError(
-                "must be > 0 when sampled_data or braking is on",
-                source="FilterOptions",
-                field="dt_s",
-                value=self.dt_s,
-            )
-
-    @property
-    def is_paper(self) -> bool:
-        """True for the defaults: the paper's filter, bit for bit."""
-        return self == FilterOptions()
+def _params_config(params: RcbfParams, **options: object) -> FilterConfig:
+    """A config with the solver's parameters ``params`` and ``options`` (for the functions
+    that take parameters, not a config: :func:`ball_constraints`, :func:`local_beta`)."""
+    return FilterConfig.from_dict(
+        {
+            "epsilon_m": params.epsilon,
+            "beta": params.beta,
+            "gamma_m": params.gamma,
+            "alpha_per_s": params.alpha,
+            "slack_weight": params.slack_weight,
+            "v_max_mps": params.v_max_mps,
+            **options,
+        },
+        source="RcbfParams",
+    )
 
 
 class StepState(Protocol):
@@ -189,18 +132,11 @@ class StepState(Protocol):
 
     params: RcbfParams
     field: DistanceField | None
-    options: FilterOptions | None
+    config: FilterConfig
+    plant: SingleIntegratorSpec | FirstOrderLagSpec
     brake_certified: bool
-    #: The compiled step's buffers for these params and options (built on first use).
+    #: The compiled step's buffers for this config, plant and field margin (built on first use).
     kernel_plan: object | None
-
-
-def _speed_bound(params: RcbfParams, options: FilterOptions) -> float | None:
-    return options.v_max_mps if options.v_max_mps is not None else params.v_max_mps
-
-
-# ---------------------------------------------------------------------------
-# Inertia
 
 
 # ---------------------------------------------------------------------------
@@ -239,7 +175,7 @@ def ball_constraints(
     ``gamma_extra_m`` (m) is added to γ and ``margin_mps`` (m/s) to every
     right-hand side (the inertia margins E and μ).
     """
-    plan = _shared_plan(params, FilterOptions(constraint="ball", ball_samples=n))
+    plan = _shared_plan(params, "ball", n)
     t = field.kernel_tables()
     k, ne, nv = fast.ball_rows(
         t.arrays,
@@ -263,7 +199,7 @@ def local_beta(field: DistanceField, x_m: float, y_m: float, eps_m: float, n: in
     Max over the sample gradients and the cone end directions of the vertices
     found (module docstring); 2 if the centre sample is not in free space.
     """
-    plan = _shared_plan(_LB_PARAMS, FilterOptions(constraint="local_beta", ball_samples=n))
+    plan = _shared_plan(_LB_PARAMS, "local_beta", n)
     t = field.kernel_tables()
     beta: float = fast.local_beta(
         t.arrays, float(x_m), float(y_m), float(eps_m), plan.cfg, plan.ring, plan.wf, plan.wi
@@ -273,6 +209,68 @@ def local_beta(field: DistanceField, x_m: float, y_m: float, eps_m: float, n: in
 
 #: Parameters for :func:`local_beta` (which reads none of them).
 _LB_PARAMS = RcbfParams(epsilon=0.0, beta=0.0, gamma=0.0, alpha=1.0)
+
+
+# ---------------------------------------------------------------------------
+# The braking gate
+
+
+def gate(
+    field: DistanceField,
+    xy_m: tuple[float, float],
+    u: tuple[float, float],
+    *,
+    eps_m: float,
+    gamma_m: float,
+    v_now: tuple[float, float],
+    model: LagModel,
+    certified_before: bool,
+) -> Gate:
+    """Choose the command to apply (Theorem 3 of docs/robust_constraint.md).
+
+    Candidates ``s·u`` for s in :data:`robot.safety_filter.braking.SCALES`, then 0. The
+    first that passes :func:`robot.safety_filter.braking.clearance_m` is applied,
+    certified. If none passes and the previous command was certified on this field,
+    braking (u = 0) is applied: it continues the path the previous check accepted, so
+    it is certified too. Otherwise (a new field, e.g. a zone just reported, or no
+    certificate yet) nothing is known: the candidate whose path keeps the largest field
+    distance (the longest of equals) is applied, not certified — the filter's command
+    when it leads away, braking when it heads in.
+
+    Compiled (:func:`robot.safety_filter.fast.gate`: the same samples, the same
+    decisions; samples the field's Lipschitz bound proves clear are not queried).
+    """
+    tables = field.kernel_tables()
+    amax = model.accel_max_mps2
+    u0, u1, s, cert = fast.gate(
+        tables.arrays,
+        tables.lipschitz_defect_m,
+        float(field.margin),
+        float(xy_m[0]),
+        float(xy_m[1]),
+        float(u[0]),
+        float(u[1]),
+        float(eps_m),
+        float(gamma_m),
+        float(v_now[0]),
+        float(v_now[1]),
+        float(model.dt_s),
+        float(model.tau_s),
+        math.nan if amax is None else float(amax),
+        amax is not None,
+        bool(certified_before),
+        _SCALES,
+        CONSTANTS.spacing_m,
+        CONSTANTS.allow_rel,
+        CONSTANTS.allow_abs_m,
+        field.query(float(xy_m[0]), float(xy_m[1]))[0],
+    )
+    if s < 0.0:
+        raise FloatingPointError("braking check: path too long to sample")
+    return Gate((u0, u1), s, bool(cert))
+
+
+_SCALES = np.array(CONSTANTS.scales, dtype=np.float64)
 
 
 # ---------------------------------------------------------------------------
@@ -289,71 +287,75 @@ def _finite2(v: object) -> tuple[float, float] | None:
 
 
 class _KernelPlan:
-    """What the compiled step needs for one (params, options): constants and buffers.
+    """What the compiled step needs for one (config, plant, params): its vectors, by name.
 
-    Built once per filter core (and again if its params or options are replaced);
-    the buffers make the step allocation-free, and the core not thread-safe.
+    ``cfg`` holds every slot :meth:`FilterConfig.kernel_values` names, each at the
+    offset :data:`robot.safety_filter.fast.C` gives it; ``inp`` is filled at every step
+    by name (:data:`robot.safety_filter.fast.IN`), its variable-length inputs after the
+    fixed part; ``out`` is read by name. Built once per filter core (and again if its
+    field margin changes); the buffers make the step allocation-free, and the core not
+    thread-safe.
     """
 
-    __slots__ = ("cfg", "inp", "options", "out", "params", "ring", "wf", "wi")
+    __slots__ = (
+        "cfg",
+        "config",
+        "inp",
+        "inputs",
+        "out",
+        "outputs",
+        "params",
+        "plant",
+        "python_first_pass",
+        "ring",
+        "wf",
+        "wi",
+    )
 
-    def __init__(self, params: RcbfParams, options: FilterOptions) -> None:
+    def __init__(
+        self,
+        config: FilterConfig,
+        plant: SingleIntegratorSpec | FirstOrderLagSpec,
+        params: RcbfParams,
+    ) -> None:
+        self.config = config
+        self.plant = plant
         self.params = params
-        self.options = options
-        vb = _speed_bound(params, options)
-        gamma_in = params.gamma
-        if options.braking and vb is not None:
-            gamma_in = params.gamma + braking.inner_gamma_extra_m(vb, _lag_model(options))
-        amax = options.accel_max_mps2
         cfg = np.zeros(fast.CFG_LEN)
-        cfg[fast.C_CONSTRAINT] = ("beta", "ball", "local_beta").index(options.constraint)
-        cfg[fast.C_N] = options.ball_samples
-        cfg[fast.C_ALPHA] = params.alpha
-        cfg[fast.C_GAMMA_IN] = gamma_in
-        cfg[fast.C_GAMMA0] = params.gamma
-        cfg[fast.C_FM] = params.field_margin_m
-        cfg[fast.C_EPS0] = params.epsilon
-        cfg[fast.C_BETA] = params.beta
-        cfg[fast.C_RHO] = params.slack_weight
-        cfg[fast.C_VMAX] = math.nan if params.v_max_mps is None else params.v_max_mps
-        cfg[fast.C_VB] = math.nan if vb is None else vb
-        cfg[fast.C_LATENCY] = options.latency_aware
-        cfg[fast.C_SAMPLED] = options.sampled_data
-        cfg[fast.C_DT] = options.dt_s
-        cfg[fast.C_TAU] = options.lag_tau_s
-        cfg[fast.C_AMAX] = math.nan if amax is None else amax
-        cfg[fast.C_BRAKING] = options.braking
-        cfg[fast.C_INERTIA] = options.sampled_data and (options.lag_tau_s > 0.0 or amax is not None)
-        cfg[fast.C_SPACING] = braking.SPACING_M
-        cfg[fast.C_ALLOW_REL] = braking.ALLOW_REL
-        cfg[fast.C_ALLOW_ABS] = braking.ALLOW_ABS_M
-        cfg[fast.C_DRIFT_REL] = _DRIFT_REL
-        cfg[fast.C_DRIFT_ABS] = _DRIFT_ABS_M
-        cfg[fast.C_TOL_G] = _TOL_G
-        cfg[fast.C_TOL_P] = _TOL_P_M
-        cfg[fast.C_SAME_NORMAL] = _SAME_NORMAL
-        cfg[fast.C_ARCS] = _ARCS
-        cfg[fast.C_ARCS_MANY] = _ARCS_MANY
-        cfg[fast.C_NORM_SIDES] = _NORM_SIDES
-        cfg[fast.C_TRUST_SIDES] = _TRUST_SIDES
-        cfg[fast.C_NSCALES] = len(braking.SCALES)
-        cfg[fast.C_SCALES : fast.C_SCALES + len(braking.SCALES)] = braking.SCALES
+        for slot, value in config.kernel_values(plant, params.field_margin_m):
+            at = getattr(_C, slot)
+            if isinstance(value, tuple):
+                cfg[at : at + len(value)] = value
+            else:
+                cfg[at] = value
         self.cfg = cfg
-        self.ring = np.ascontiguousarray(np.stack(_ring(options.ball_samples)))
-        self.wf, self.wi = fast.workspace(options.ball_samples)
-        self.inp = np.zeros(fast.INP_LEN)
+        n = config.ball_samples
+        self.ring = np.ascontiguousarray(np.stack(_ring(n)))
+        self.wf, self.wi = fast.workspace(n)
+        length, rows_at = DECLARED.rows_layout(config, fast.INP_LEN)
+        self.inp = np.zeros(length)
+        for name, at in rows_at.items():
+            self.inp[getattr(_IN, name)] = at
         self.out = np.zeros(fast.OUT_LEN)
+        #: ``inp`` and ``out`` as flat views of floats (a set or get by index is ~30 ns).
+        self.inputs = cast("memoryview[float]", memoryview(cast("Buffer", self.inp)))
+        self.outputs = cast("memoryview[float]", memoryview(cast("Buffer", self.out)))
+        #: The first pass runs in Python (a backend other than the closed form).
+        self.python_first_pass = config.backend != "exact" and config.constraint != "ball"
 
     def pruned(self, k: int) -> tuple[FloatArray, FloatArray]:
         """Copies of the first k pruned half-planes ``(A, b)`` of the last kernel call."""
-        A, b = fast.pruned_rows(self.wf, self.wi, self.options.ball_samples, k)
+        A, b = fast.pruned_rows(self.wf, self.wi, self.config.ball_samples, k)
         return A, b
 
 
 @functools.lru_cache(maxsize=16)
-def _shared_plan(params: RcbfParams, options: FilterOptions) -> _KernelPlan:
+def _shared_plan(params: RcbfParams, constraint: str, n: int) -> _KernelPlan:
     """A plan for the functions without a core (:func:`ball_constraints`, :func:`local_beta`)."""
-    return _KernelPlan(params, options)
+    from safenav.plantspec import SINGLE_INTEGRATOR  # noqa: PLC0415
+
+    config = _params_config(params, constraint=constraint, ball_samples=n)
+    return _KernelPlan(config, SINGLE_INTEGRATOR, params)
 
 
 def _kernel_plan(core: StepState) -> _KernelPlan:
@@ -361,10 +363,10 @@ def _kernel_plan(core: StepState) -> _KernelPlan:
     if (
         not isinstance(plan, _KernelPlan)
         or plan.params is not core.params
-        or plan.options is not core.options
+        or plan.config is not core.config
+        or plan.plant is not core.plant
     ):
-        assert core.options is not None
-        plan = _KernelPlan(core.params, core.options)
+        plan = _KernelPlan(core.config, core.plant, core.params)
         core.kernel_plan = plan
     return plan
 
@@ -384,9 +386,7 @@ def filter_step(
     is :func:`oracle.safety_filter.filter_step` (the test oracle), whose decisions it
     reproduces (tests/robot/safety_filter/test_fast.py).
     """
-    opts = core.options
     field = core.field
-    assert opts is not None
     assert field is not None
     r = _finite2(u_ref)
     if r is None or not math.isfinite(pose_age_s):
@@ -394,36 +394,35 @@ def filter_step(
     vn = _finite2(v_now) if v_now is not None else None
     plan = _kernel_plan(core)
     tables = field.kernel_tables()
-    inp = plan.inp
-    inp[: fast.I_GIVEN + 1] = (
-        x_m,
-        y_m,
-        r[0],
-        r[1],
-        pose_age_s,
-        vn[0] if vn is not None else 0.0,
-        vn[1] if vn is not None else 0.0,
-        vn is not None,
-        core.brake_certified,
-        field.margin,
-        tables.lipschitz_defect_m,
-        0.0,
-    )
-    if core.params.backend != "exact" and opts.constraint != "ball":
+    m = plan.inputs
+    m[_IN.x_m] = x_m
+    m[_IN.y_m] = y_m
+    m[_IN.u_ref_x] = r[0]
+    m[_IN.u_ref_y] = r[1]
+    m[_IN.pose_age_s] = pose_age_s
+    m[_IN.v_now_x] = vn[0] if vn is not None else 0.0
+    m[_IN.v_now_y] = vn[1] if vn is not None else 0.0
+    m[_IN.has_v_now] = vn is not None
+    m[_IN.lipschitz_defect_m] = tables.lipschitz_defect_m
+    m[_IN.brake_certified] = core.brake_certified
+    m[_IN.first_pass_given] = 0.0
+    if plan.python_first_pass:
         first = _first_pass_python(core, plan, (x_m, y_m), r, pose_age_s=pose_age_s)
         if first is not None:
             return first
-    fast.step(tables.arrays, plan.cfg, inp, plan.ring, plan.wf, plan.wi, plan.out)
-    st, u0, u1, slack, h, mult, res, cert, brake = plan.out.tolist()
+    fast.step(tables.arrays, plan.cfg, plan.inp, plan.ring, plan.wf, plan.wi, plan.out)
+    o = plan.outputs
+    brake = o[_OUT.brake_certified]
     if brake >= 0.0:
         core.brake_certified = brake == 1.0
+    cert = o[_OUT.certified]
     return FilterResult(
-        np.array((u0, u1)),
-        slack,
-        STATUS_BY_CODE[int(st)],
-        h,
-        mult,
-        res,
+        np.array((o[_OUT.u_x], o[_OUT.u_y])),
+        o[_OUT.slack],
+        STATUS_BY_CODE[int(o[_OUT.status])],
+        o[_OUT.h],
+        o[_OUT.multiplier],
+        o[_OUT.residual],
         None if cert < 0.0 else cert == 1.0,
     )
 
@@ -438,36 +437,32 @@ def _first_pass_python(
 ) -> FilterResult | None:
     """The paper's constraint through a non-exact backend (``rcbf.solve``), given to the
     kernel as its first pass (``plan.inp``); a result if the step ends here."""
-    opts = plan.options
+    config = plan.config
     params = plan.params
     field = core.field
     assert field is not None
-    vb = _speed_bound(params, opts)
+    vb = params.v_max_mps
     eps = params.epsilon
-    if opts.latency_aware and vb is not None:
+    if config.latency_aware and vb is not None:
         eps += vb * max(0.0, pose_age_s)
-    if opts.sampled_data and vb is not None:
-        eps += vb * opts.dt_s
+    if config.sampled_data and vb is not None:
+        eps += vb * plan.cfg[_C.dt_s]
     d0, grad0 = field.query(xy_m[0], xy_m[1])
     if not math.isfinite(d0):
         return stop_result(SolveStatus.INVALID_INPUT)
     beta = params.beta
-    if opts.constraint == "local_beta":
-        beta = local_beta(field, xy_m[0], xy_m[1], eps, opts.ball_samples)
-    p1 = dataclasses.replace(params, gamma=float(plan.cfg[fast.C_GAMMA_IN]), epsilon=eps, beta=beta)
+    if config.constraint == "local_beta":
+        beta = local_beta(field, xy_m[0], xy_m[1], eps, config.ball_samples)
+    gamma_in = float(plan.cfg[_C.gamma_in])
+    p1 = dataclasses.replace(params, gamma=gamma_in, epsilon=float(eps), beta=beta)
     res1 = solve(r, d0, grad0, p1)
-    plan.inp[fast.I_GIVEN :] = (
-        1.0,
-        STATUS_BY_CODE.index(res1.status),
-        float(res1.u[0]),
-        float(res1.u[1]),
-        res1.slack,
-        res1.h,
-        res1.multiplier,
-        res1.residual,
-    )
+    m = plan.inputs
+    m[_IN.first_pass_given] = 1.0
+    m[_IN.first_pass_status] = STATUS_BY_CODE.index(res1.status)
+    m[_IN.first_pass_u_x] = float(res1.u[0])
+    m[_IN.first_pass_u_y] = float(res1.u[1])
+    m[_IN.first_pass_slack] = res1.slack
+    m[_IN.first_pass_h] = res1.h
+    m[_IN.first_pass_multiplier] = res1.multiplier
+    m[_IN.first_pass_residual] = res1.residual
     return None
-
-
-def _lag_model(opts: FilterOptions) -> braking.LagModel:
-    return braking.LagModel(opts.dt_s, opts.lag_tau_s, opts.accel_max_mps2)

@@ -15,16 +15,16 @@ from __future__ import annotations
 
 import logging
 import time
-from typing import Literal
 
 import numpy as np
 from shapely.geometry import box
 
 from robot.safety_filter import braking, fast, variants
-from robot.safety_filter.core import SafetyFilterCore
+from robot.safety_filter.build import build_filter
+from robot.safety_filter.config import FilterConfig
 from robot.safety_filter.rcbf import RcbfParams, solve, solve_halfplanes
-from robot.safety_filter.variants import FilterOptions
 from safenav.field import DistanceField
+from safenav.plantspec import FirstOrderLagSpec
 
 log = logging.getLogger(__name__)
 
@@ -51,25 +51,27 @@ def _exercise() -> None:
     )
     field = occ.union(poly)
     params = RcbfParams(epsilon=0.1, beta=0.5, gamma=0.1, alpha=1.0, v_max_mps=0.5)
-    constraints: tuple[Literal["ball", "local_beta", "beta"], ...] = ("ball", "local_beta", "beta")
-    for constraint in constraints:
-        opts = FilterOptions(
-            constraint=constraint,
-            latency_aware=True,
-            sampled_data=True,
-            braking=True,
-            dt_s=0.1,
-            lag_tau_s=0.3,
-            accel_max_mps2=1.0,
-        )
-        core = SafetyFilterCore(params, field, options=opts)
+    config = FilterConfig(
+        epsilon_m=0.1,
+        beta=0.5,
+        gamma_m=0.1,
+        alpha_per_s=1.0,
+        v_max_mps=0.5,
+        rate_hz=10.0,
+        latency_aware=True,
+        sampled_data=True,
+        braking=True,
+    )
+    lag = FirstOrderLagSpec(model="first_order_lag", tau_s=0.3, accel_max_mps2=1.0)
+    for constraint in ("ball", "local_beta", "beta"):
+        core = build_filter(config.replace(constraint=constraint), lag, field)
         for xy in ((1.0, 0.25), (0.2, 0.2), (1.5, 1.5)):
             core.step(xy[0], xy[1], (0.4, -0.1), pose_age_s=0.05, v_now=(0.1, 0.0))
     solve((0.4, -0.1), 0.3, (1.0, 0.0), params)  # the paper's filter
     variants.ball_constraints(field, 1.0, 0.25, 0.1, params)
     variants.local_beta(field, 1.0, 0.25, 0.1)
     solve_halfplanes((0.1, 0.2), [[1.0, 0.0], [0.0, 1.0], [1.0, 1.0]], [0.2, 0.3, 0.1], params)
-    braking.gate(
+    variants.gate(
         field,
         (1.0, 0.25),
         (0.3, 0.0),

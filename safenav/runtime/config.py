@@ -11,17 +11,23 @@ line``), the dotted field and the value, before anything runs:
 - :func:`read_scenario` — a scenario file as a mapping: each node reads its
   own sections of it (its config class's ``scenario_values(data)``).
 - :func:`layered_config` / :func:`config_from_args` — scenario sections →
-  ``--config`` file → numeric flags, each layer validated in turn.
-- :func:`parse_float` / :func:`parse_point` — command-line numbers.
+  ``--config`` file → flags, each layer validated in turn.
+- :class:`Setting` / :func:`model_flags` — a field documented once (its ``Annotated``
+  metadata) has a flag derived from it: name, kind (number, whole number, switch,
+  choice) and help.
+- :func:`parse_float` / :func:`parse_int` / :func:`parse_point` — command-line numbers.
 """
 
 from __future__ import annotations
 
 import argparse
 import math
+import types
+import typing
 from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Protocol, Self, TypeVar, cast
+from typing import Any, Literal, NamedTuple, Protocol, Self, TypeVar, cast
 
 import yaml
 from pydantic import BaseModel, ConfigDict, ValidationError
@@ -188,8 +194,69 @@ def layered_config(
     return result if result is not None else model_from_dict(cls, data, source=None)
 
 
-#: A numeric command-line flag: (flag, argparse dest, config field, help text).
-Flag = tuple[str, str, str, str]
+@dataclass(frozen=True)
+class Setting:
+    """A config field's documentation, given as its ``Annotated`` metadata: what it means,
+    with its unit. Every field that carries one has a command-line flag (:func:`model_flags`).
+    """
+
+    doc: str
+
+
+#: How a flag's text is read.
+FlagKind = Literal["float", "int", "bool", "choice"]
+
+
+class Flag(NamedTuple):
+    """A command-line flag of a config field: the flag, its argparse dest, the field, the help
+    text, and how its text is read (``float``, ``int``, ``bool``: ``--x`` / ``--no-x``, or
+    ``choice`` among ``choices``)."""
+
+    flag: str
+    dest: str
+    field: str
+    help: str
+    kind: FlagKind = "float"
+    choices: tuple[str, ...] = ()
+
+
+#: Unit suffixes a field name loses in its flag (``alpha_per_s`` → ``--alpha``).
+_UNITS = ("_per_s", "_mps2", "_mps", "_hz", "_m", "_s")
+
+
+def model_flags(cls: type[BaseModel]) -> tuple[Flag, ...]:
+    """The flags of every field of ``cls`` documented with a :class:`Setting`, in field order:
+    ``--`` and the name without its unit suffix, ``_`` as ``-`` (``v_max_mps`` → ``--v-max``);
+    booleans as ``--x`` / ``--no-x``, a Literal as a choice, the help from the Setting and the
+    default."""
+    out: list[Flag] = []
+    for name, info in cls.model_fields.items():
+        setting = next((m for m in info.metadata if isinstance(m, Setting)), None)
+        if setting is None:
+            continue
+        stem = next((name[: -len(u)] for u in _UNITS if name.endswith(u)), name)
+        flag = "--" + stem.replace("_", "-")
+        kind, choices = _flag_kind(info.annotation)
+        text = f"{setting.doc} (default {info.default})"
+        out.append(Flag(flag, stem, name, text, kind, choices))
+    return tuple(out)
+
+
+def _flag_kind(annotation: Any) -> tuple[FlagKind, tuple[str, ...]]:
+    args = [a for a in typing.get_args(annotation) if a is not type(None)]
+    base = args[0] if typing.get_origin(annotation) in (typing.Union, types.UnionType) else None
+    t = annotation if base is None else base
+    if typing.get_origin(t) is Literal:
+        return "choice", tuple(str(a) for a in typing.get_args(t))
+    if t is bool:
+        return "bool", ()
+    if t is int:
+        return "int", ()
+    return "float", ()
+
+
+def _as_flag(f: Flag | tuple[str, str, str, str]) -> Flag:
+    return f if isinstance(f, Flag) else Flag(*f)
 
 
 class FromScenario(Protocol):
@@ -199,37 +266,65 @@ class FromScenario(Protocol):
 
 def add_layer_args(
     parser: argparse.ArgumentParser,
-    flags: Sequence[Flag],
+    flags: Sequence[Flag | tuple[str, str, str, str]],
     *,
     section: str,
     config_help: str,
     scenario_required: bool = False,
 ) -> None:
-    """``--scenario``, ``--config`` and the numeric ``flags`` of one node's CLI."""
+    """``--scenario``, ``--config`` and the ``flags`` of one node's CLI."""
     parser.add_argument(
         "--scenario",
         required=scenario_required,
         help=f"scenario YAML file; its {section} section is used",
     )
     parser.add_argument("--config", help=config_help)
-    for flag, dest, _field, text in flags:
-        parser.add_argument(flag, dest=dest, help=text)
+    add_flags(parser, flags)
 
 
-def flag_values(args: argparse.Namespace, flags: Sequence[Flag]) -> dict[str, Any]:
-    """The config values given as numeric flags (ConfigError names a bad flag)."""
+def add_flags(
+    parser: argparse.ArgumentParser | argparse._ArgumentGroup,
+    flags: Sequence[Flag | tuple[str, str, str, str]],
+) -> None:
+    """The ``flags``' arguments (read by :func:`flag_values`)."""
+    for f in map(_as_flag, flags):
+        if f.kind == "bool":
+            parser.add_argument(
+                f.flag, dest=f.dest, action=argparse.BooleanOptionalAction, help=f.help
+            )
+        elif f.kind == "choice":
+            parser.add_argument(f.flag, dest=f.dest, metavar="|".join(f.choices), help=f.help)
+        else:
+            parser.add_argument(f.flag, dest=f.dest, help=f.help)
+
+
+def flag_values(
+    args: argparse.Namespace, flags: Sequence[Flag | tuple[str, str, str, str]]
+) -> dict[str, Any]:
+    """The config values given as flags (ConfigError names a bad flag)."""
     out: dict[str, Any] = {}
-    for flag, dest, field, _text in flags:
-        value = parse_float(getattr(args, dest), flag)
-        if value is not None:
-            out[field] = value
+    for f in map(_as_flag, flags):
+        text = getattr(args, f.dest, None)
+        if text is None:
+            continue
+        if f.kind == "bool":
+            out[f.field] = bool(text)
+        elif f.kind == "choice":
+            if text not in f.choices:
+                known = ", ".join(f.choices)
+                raise ConfigError(f"must be one of {known}", field=f.flag, value=text)
+            out[f.field] = text
+        elif f.kind == "int":
+            out[f.field] = parse_int(text, f.flag)
+        else:
+            out[f.field] = parse_float(text, f.flag)
     return out
 
 
 def config_from_args(
     cls: type[ModelT],
     args: argparse.Namespace,
-    flags: Sequence[Flag],
+    flags: Sequence[Flag | tuple[str, str, str, str]],
     *,
     extra: Mapping[str, Any] | None = None,
 ) -> ModelT:
@@ -256,6 +351,14 @@ def parse_float(text: str | None, name: str) -> float | None:
     if not math.isfinite(value):
         raise ConfigError("must be finite", field=name, value=text)
     return value
+
+
+def parse_int(text: str, name: str) -> int:
+    """A CLI whole number; ConfigError names the option."""
+    try:
+        return int(text)
+    except ValueError:
+        raise ConfigError("must be a whole number", field=name, value=text) from None
 
 
 def parse_point(text: str | None, name: str) -> tuple[float, float] | None:

@@ -21,7 +21,7 @@ from typing import Any
 import matplotlib.pyplot as plt
 import numpy as np
 
-from robot.safety_filter.config import TIMED_OPTIONS, FilterConfig
+from robot.safety_filter.config import V_MAX_OPTIONS, FilterConfig
 from safenav.errors import ConfigError
 from safenav.io import atomic_write_json
 from sim import plots
@@ -81,7 +81,7 @@ def filter_for(scn: Scenario, name: str) -> FilterConfig:
     if name not in CONFIGS:
         raise ConfigError(f"unknown configuration; known: {', '.join(CONFIGS)}", value=name)
     changes = dict(CONFIGS[name])
-    timed = any(changes.get(k) for k in TIMED_OPTIONS)
+    timed = any(changes.get(k) for k in V_MAX_OPTIONS)
     if timed and scn.filter.v_max_mps is None:
         changes["v_max_mps"] = SPEED_BOUND_FACTOR * scn.follower.speed_mps
     return scn.filter.replace(**changes)

@@ -10,9 +10,10 @@ import shapely
 from shapely.geometry import Point, box
 
 from robot.safety_filter import braking
-from robot.safety_filter.braking import LagModel, clearance_m, gate, motion_path, stopping_m
+from robot.safety_filter.braking import LagModel, clearance_m, motion_path, stopping_m
 from robot.safety_filter.build import build_filter
 from robot.safety_filter.config import FilterConfig
+from robot.safety_filter.variants import gate
 from safenav.errors import ConfigError
 from safenav.field import DistanceField
 from safenav.plantspec import FirstOrderLagSpec

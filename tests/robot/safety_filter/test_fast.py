@@ -1,5 +1,5 @@
 """The compiled step (robot.safety_filter.fast) decides as today's implementation
-(robot.safety_filter.reference) does.
+(oracle.safety_filter, the test oracle) does.
 
 Sequences of steps (the braking certificate carried from step to step as the
 node does, the field swapped part-way through some) from random states near
@@ -26,12 +26,14 @@ import shapely.affinity
 from shapely.geometry import Polygon, box
 
 from oracle import safety_filter as reference
-from robot.safety_filter import braking, fast, variants, warmup
+from robot.safety_filter import fast, variants, warmup
 from robot.safety_filter.braking import LagModel
+from robot.safety_filter.build import build_filter
+from robot.safety_filter.config import FilterConfig
 from robot.safety_filter.core import SafetyFilterCore
 from robot.safety_filter.rcbf import FilterResult, RcbfParams, SolveStatus, solve_halfplanes
-from robot.safety_filter.variants import FilterOptions
 from safenav.field import DistanceField
+from safenav.plantspec import FirstOrderLagSpec
 from sim.scenario import builtin_scenario, load_scenario
 from sim.world import build_world, zones_of
 
@@ -118,35 +120,29 @@ def _random_fields(seed: int) -> list[tuple[str, list[DistanceField], float, flo
 
 # ------------------------------------------------------------------- configs
 
-LAG = {"dt_s": 0.1, "lag_tau_s": 0.6, "accel_max_mps2": 0.3}
+#: The robot_fig7 base at 10 Hz.
+LAG = {
+    "rate_hz": 10.0,
+    "plant": FirstOrderLagSpec(model="first_order_lag", tau_s=0.6, accel_max_mps2=0.3),
+}
 CONFIGS: dict[str, tuple[dict[str, Any], float]] = {
-    # name: (FilterOptions fields, β)
+    # name: (FilterConfig fields and the plant, β)
     "ball": ({"constraint": "ball"}, 0.0),
-    "ball+braking": (
-        {"constraint": "ball", "latency_aware": True, "braking": True, "v_max_mps": V_MAX, **LAG},
-        0.0,
-    ),
+    "ball+braking": ({"constraint": "ball", "latency_aware": True, "braking": True, **LAG}, 0.0),
     "local_beta": ({"constraint": "local_beta"}, 0.95),
-    "sampled_data": ({"sampled_data": True, "v_max_mps": V_MAX, **LAG}, 0.95),
+    "sampled_data": ({"sampled_data": True, **LAG}, 0.95),
     "ball+latency+sampled": (
-        {
-            "constraint": "ball",
-            "latency_aware": True,
-            "sampled_data": True,
-            "v_max_mps": V_MAX,
-            **LAG,
-        },
+        {"constraint": "ball", "latency_aware": True, "sampled_data": True, **LAG},
         0.0,
     ),
-    "beta+braking": ({"latency_aware": True, "braking": True, "v_max_mps": V_MAX, **LAG}, 0.95),
+    "beta+braking": ({"latency_aware": True, "braking": True, **LAG}, 0.95),
     "local_beta+all": (
         {
             "constraint": "local_beta",
             "latency_aware": True,
             "sampled_data": True,
             "braking": True,
-            "v_max_mps": V_MAX,
-            "dt_s": 0.01,
+            "rate_hz": 100.0,
         },
         0.95,
     ),
@@ -156,19 +152,15 @@ CONFIGS: dict[str, tuple[dict[str, Any], float]] = {
 def _cores(
     field: DistanceField, gamma: float, alpha: float, config: str, v_max: float | None
 ) -> tuple[SafetyFilterCore, SafetyFilterCore]:
-    opts_kw, beta = CONFIGS[config]
-    params = RcbfParams(
-        epsilon=0.25,
-        beta=beta,
-        gamma=gamma,
-        alpha=alpha,
-        field_margin_m=field.margin,
-        v_max_mps=v_max,
+    changes, beta = CONFIGS[config]
+    changes = dict(changes)
+    plant = changes.pop("plant", None)
+    cfg = FilterConfig(
+        epsilon_m=0.25, beta=beta, gamma_m=gamma, alpha_per_s=alpha, v_max_mps=v_max, **changes
     )
-    opts = FilterOptions(**opts_kw)
-    return SafetyFilterCore(params, field, options=opts), SafetyFilterCore(
-        params, field, options=opts
-    )
+    if plant is None:
+        return build_filter(cfg, field=field), build_filter(cfg, field=field)
+    return build_filter(cfg, plant, field), build_filter(cfg, plant, field)
 
 
 # -------------------------------------------------------------------- states
@@ -291,7 +283,7 @@ def _run(
     rng = np.random.default_rng(seed)
     tally = Tally()
     per_set = n_steps // len(field_sets)
-    dt = CONFIGS[config][0].get("dt_s", 0.1)
+    dt = 1.0 / CONFIGS[config][0].get("rate_hz", 10.0)
     for si, (name, fields, gamma, alpha) in enumerate(field_sets):
         v_max = None if (config == "ball" and si % 2 == 1) else V_MAX
         fcore, rcore = _cores(fields[0], gamma, alpha, config, v_max)
@@ -414,7 +406,7 @@ def test_features_gate_and_queries_match_todays_code(
                         "model": model,
                         "certified_before": cert,
                     }
-                    ga = braking.gate(field, (x, y), u, **kw)
+                    ga = variants.gate(field, (x, y), u, **kw)
                     ge = reference.gate(field, (x, y), u, **kw)
                     assert ga.scale == ge.scale
                     assert ga.certified == ge.certified
@@ -484,18 +476,27 @@ def test_compiled_step_never_raises_and_stops_like_the_reference() -> None:
         assert float(np.hypot(*a.u)) <= V_MAX * (1 + 1e-12)
 
 
-def test_a_core_whose_params_change_gets_a_new_plan() -> None:
-    field = DistanceField.from_polygons(
+def test_a_core_whose_field_margin_changes_gets_a_new_plan() -> None:
+    exact = DistanceField.from_polygons(
         [box(2.0, 0.0, 3.0, 1.0)], bounds=(0.0, 0.0, 5.0, 3.0), resolution=0.1
     )
-    params = RcbfParams(epsilon=0.25, beta=0.0, gamma=0.29, alpha=1.0, v_max_mps=V_MAX)
-    core = SafetyFilterCore(params, field, options=FilterOptions(constraint="ball"))
+    grid = np.zeros((30, 50), dtype=bool)
+    grid[0:10, 20:30] = True
+    occupancy = DistanceField.from_occupancy(grid, resolution=0.1, origin=(0.0, 0.0))
+    assert occupancy.margin > exact.margin
+    cfg = FilterConfig(beta=0.0, v_max_mps=V_MAX, constraint="ball")
+    core = build_filter(cfg, field=exact)
     first = core.step(1.2, 0.5, (0.5, 0.0))
-    core.params = dataclasses.replace(params, gamma=0.6)
+    plan = core.kernel_plan
+    core.set_field(occupancy)
     second = core.step(1.2, 0.5, (0.5, 0.0))
-    ref = SafetyFilterCore(core.params, field, options=FilterOptions(constraint="ball"))
-    assert second.u.tolist() == pytest.approx(reference.step(ref, 1.2, 0.5, (0.5, 0.0)).u.tolist())
-    assert first.u[0] > second.u[0]
+    assert core.kernel_plan is not plan
+    fresh = build_filter(cfg, field=occupancy)
+    assert second.u.tolist() == fresh.step(1.2, 0.5, (0.5, 0.0)).u.tolist()
+    assert second.u.tolist() == pytest.approx(
+        reference.step(fresh, 1.2, 0.5, (0.5, 0.0)).u.tolist()
+    )
+    assert first.u[0] > second.u[0]  # the larger margin holds the robot back more
 
 
 def test_without_a_writable_cache_kernels_compile_in_memory(monkeypatch: Any) -> None:
@@ -540,8 +541,9 @@ def test_nearly_parallel_normals_are_one_half_plane() -> None:
     u_ref = (-0.5384764002652492, -0.11552154668099587)
     bc = variants.ball_constraints(field, x, y, 0.25, params)
     assert bc.A.shape == (2, 2)  # the two faces of the board
-    core = SafetyFilterCore(params, field, options=FilterOptions(constraint="ball"))
-    ref = SafetyFilterCore(params, field, options=FilterOptions(constraint="ball"))
+    cfg = FilterConfig(epsilon_m=0.25, beta=0.0, gamma_m=0.29, alpha_per_s=1.0, constraint="ball")
+    core = build_filter(cfg, field=field)
+    ref = build_filter(cfg, field=field)
     a = core.step(x, y, u_ref, pose_age_s=0.12, v_now=(0.02, -0.06))
     e = reference.step(ref, x, y, u_ref, pose_age_s=0.12, v_now=(0.02, -0.06))
     assert a.status is e.status is SolveStatus.RELAXED

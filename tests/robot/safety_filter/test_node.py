@@ -427,10 +427,14 @@ def _braking_config(**changes: object) -> SafetyFilterConfig:
 def test_options_need_the_measured_velocity_and_stop_without_it(field_payload: bytes) -> None:
     rig = Rig(_braking_config())
     assert rig.node.core.needs_velocity
-    opts = rig.node.core.options
-    assert opts is not None
-    assert (opts.constraint, opts.braking, opts.latency_aware) == ("ball", True, True)
-    assert (opts.dt_s, opts.lag_tau_s, opts.accel_max_mps2) == (0.1, 0.6, 0.3)
+    core = rig.node.core
+    assert (core.config.constraint, core.config.braking, core.config.latency_aware) == (
+        "ball",
+        True,
+        True,
+    )
+    kernel = dict(core.config.kernel_values(core.plant, 0.0))  # what the kernel is given
+    assert (kernel["dt_s"], kernel["lag_tau_s"], kernel["accel_max_mps2"]) == (0.1, 0.6, 0.3)
     rig.start()
     rig.field(field_payload)
     rig.pose(0.0, 0.0)
@@ -491,10 +495,14 @@ def test_every_option_of_the_scenarios_filter_section_reaches_the_node(tmp_path:
     assert cfg.filter == scn.filter
     assert cfg.plant == scn.plant
     node = SafetyFilterNode(MemoryNetwork().bus("f"), cfg)
-    opts = node.core.options
-    assert opts is not None
-    assert (opts.constraint, opts.ball_samples, opts.braking) == ("ball", 12, True)
-    assert (opts.lag_tau_s, opts.accel_max_mps2) == (0.6, 0.3)
+    core = node.core
+    assert (core.config.constraint, core.config.ball_samples, core.config.braking) == (
+        "ball",
+        12,
+        True,
+    )
+    kernel = dict(core.config.kernel_values(core.plant, 0.0))  # what the kernel is given
+    assert (kernel["ball_samples"], kernel["lag_tau_s"], kernel["accel_max_mps2"]) == (12, 0.6, 0.3)
     assert node.running_config["ball_samples"] == 12
 
 

@@ -14,7 +14,7 @@ from shapely.geometry import Point, Polygon, box
 from robot.safety_filter.build import build_filter
 from robot.safety_filter.config import FilterConfig, SafetyFilterConfig
 from robot.safety_filter.core import SafetyFilterCore
-from robot.safety_filter.rcbf import RcbfParams, SolveStatus
+from robot.safety_filter.rcbf import RcbfParams, SolveStatus, solve
 from robot.safety_filter.variants import ball_constraints, inertia_drift_m, local_beta
 from safenav.errors import ConfigError
 from safenav.field import DistanceField
@@ -74,9 +74,8 @@ def _corridor() -> tuple[DistanceField, Any]:
 def test_ball_moves_along_a_1_1m_corridor_where_beta_2_is_stuck() -> None:
     field, obst = _corridor()
     rng = np.random.default_rng(0)
-    p2 = dataclasses.replace(PARAMS, beta=2.0)
     ball = make(field, constraint="ball")
-    stuck = SafetyFilterCore(p2, field)
+    stuck = make(field, beta=2.0)
     for x in (2.0, 5.0, 8.0):
         for y in (0.55, 0.545, 0.555):
             res = ball.step(x, y, (0.5, 0.0))
@@ -126,13 +125,15 @@ def test_ball_holds_the_true_cbf_condition_over_the_ball_in_random_worlds() -> N
 
 def test_default_options_reproduce_the_paper_filter_exactly() -> None:
     field, _ = _corridor()
-    old = SafetyFilterCore(PARAMS, field)
+    paper = dataclasses.replace(PARAMS, field_margin_m=field.margin)
     new = make(field)
+    assert new.is_paper
     rng = np.random.default_rng(3)
     for _ in range(200):
         x, y = float(rng.uniform(0, 10)), float(rng.uniform(0.1, 1.0))
         u = (float(rng.normal()), float(rng.normal()))
-        a = old.step(x, y, u)
+        d, grad = field.query(x, y)
+        a = solve(u, d, grad, paper)  # the paper's filter: one query, the closed form
         b = new.step(x, y, u, pose_age_s=0.3, v_now=(0.2, 0.1))
         assert a.u.tolist() == b.u.tolist()
         assert (a.slack, a.status, a.h, a.multiplier, a.residual) == (
@@ -165,7 +166,7 @@ def test_latency_aware_widens_the_ball_by_v_max_times_age() -> None:
     fresh = make(field, constraint="ball").step(5.0, 0.7, (0.0, -0.5))
     assert res.u[1] > fresh.u[1]  # the late pose is treated more cautiously
     beta = make(field, latency_aware=True)
-    ref = SafetyFilterCore(dataclasses.replace(PARAMS, epsilon=EPS + 0.1), field)
+    ref = make(field, epsilon_m=EPS + 0.1)
     a = beta.step(5.0, 0.7, (0.3, -0.4), pose_age_s=0.2)
     b = ref.step(5.0, 0.7, (0.3, -0.4))
     assert a.u == pytest.approx(b.u, abs=1e-12)
