@@ -375,6 +375,19 @@ class DistanceField:
             self._ktables = _kernel_tables(self._parts())
         return self._ktables
 
+    @property
+    def lipschitz_defect_m(self) -> float:
+        """The bound L of :class:`KernelTables` (m): the largest of this field's parts'."""
+        return max(p._defect_m() for p in self._parts())
+
+    @property
+    def reach_m(self) -> float:
+        """The largest distance (m) up to which this field is the exact union of its base and
+        its zones (``math.inf``: everywhere). A field with zone parts built for a reach R
+        (:meth:`zone_part`) answers, bit for bit, as the union with each zone's field on the
+        whole grid wherever that answer is ≤ R, and more than R elsewhere."""
+        return min((p._part_reach_m() for p in self._parts()), default=math.inf)
+
     # ------------------------------------------------------------ zone parts
     def cell_upper_bounds(self) -> FloatArray:
         """``U[i, j] ≥ sup d(p)`` over the points ``p`` of cell ``(i, j)``, shape ``(ny, nx)``
@@ -403,7 +416,7 @@ class DistanceField:
         return self._utiles
 
     def zone_part(
-        self, key: str, geometry: Any, *, everywhere: bool = False
+        self, key: str, geometry: Any, *, reach_m: float = math.inf, everywhere: bool = False
     ) -> DistanceField | None:
         """One forbidden zone (shapely polygon) as a part of this field (the base: the map).
 
@@ -429,13 +442,31 @@ class DistanceField:
         on this field: a field with zone parts is the same, bit for bit,
         whatever order the parts were built and added in (:meth:`with_zone_parts`).
 
+        ``reach_m`` (R, m; default ``math.inf``) keeps, of those cells, only the ones where
+        the zone's distance can be at most R (``s(c) − ρ ≤ R``, and the tiles whose gap to
+        the zone's bounding box, less ρ, is at most R). Beyond R no filter whose reach is
+        below R reads the field (docs/robust_constraint.md §9), and there the union with
+        the part answers the base's distance, which is more than R since it is at least
+        the zone's. So wherever the union with the zone's full field answers d ≤ R, the
+        union with the part answers the same, bit for bit — every dropped cell holds only
+        points whose zone distance exceeds R ≥ d, so the minimum and the first child of a
+        tie are the same — and wherever it answers more than R, so does the union with
+        the part (each child's answer is at least the full field's). A point outside the
+        box is answered at the nearest point of the box, where the base is ≤ 0 ≤ R. The
+        part records R (:attr:`reach_m`, on the wire as the kind ``zone_reach``, which a
+        reader that predates it refuses). In a 100 m empty hall the part of a zone is
+        then its neighbourhood of R, where without a reach it was every cell the zone is
+        the nearest obstacle of.
+
         ``everywhere=True`` keeps every cell of the grid instead: the zone's field on
         the whole grid, as a part (the whole rebuild, the reference of the tests and
         of ``bench_zones``).
         """
         if self.zone_parts:
             raise ValueError("zone_part needs the base field (without zone parts)")
-        return _KINDS["zone"]._new_zone_part(self, key, geometry, everywhere)
+        if not (reach_m > 0.0):  # also NaN
+            raise ValueError(f"zone_part: reach_m must be > 0 m (got {reach_m!r})")
+        return _KINDS["zone"]._new_zone_part(self, key, geometry, everywhere, reach_m)
 
     @property
     def zone_parts(self) -> dict[str, DistanceField]:
@@ -645,10 +676,18 @@ class DistanceField:
 
     @classmethod
     def _new_zone_part(
-        cls, base: DistanceField, key: str, geometry: Any, everywhere: bool
+        cls, base: DistanceField, key: str, geometry: Any, everywhere: bool, reach_m: float
     ) -> DistanceField | None:
         """:meth:`zone_part` of ``base`` (kind "zone")."""
         raise NotImplementedError
+
+    def _defect_m(self) -> float:
+        """This plain field's Lipschitz defect L (:class:`KernelTables`), m."""
+        raise NotImplementedError
+
+    def _part_reach_m(self) -> float:
+        """How far this plain field is exact as a part of a union (:attr:`reach_m`), m."""
+        return math.inf
 
     def _parts(self) -> list[DistanceField]:
         """The plain fields this field is the union of: itself, or a union's children."""
@@ -658,9 +697,8 @@ class DistanceField:
         """The key of a zone part (:func:`~safenav.field.zones.zone_part_key`), else None."""
         return None
 
-    def _kernel_part(self) -> tuple[float, dict[str, npt.NDArray[Any]]]:
-        """This plain field's Lipschitz defect (:class:`KernelTables`) and its own tables
-        among ``_KERNEL_TABLES``, as the kernels read them."""
+    def _kernel_part(self) -> dict[str, npt.NDArray[Any]]:
+        """This plain field's own tables among ``_KERNEL_TABLES``, as the kernels read them."""
         raise NotImplementedError
 
     @classmethod
@@ -725,12 +763,12 @@ def _kernel_tables(children: list[DistanceField]) -> KernelTables:
             f._diag,
         )
         offs[c] = sizes
-        defect, own = f._kernel_part()
+        own = f._kernel_part()
         for k, name in enumerate(_KERNEL_TABLES):
             if name in own:
                 tables[name].append(own[name])
                 sizes[k] += len(own[name])
-        lip = max(lip, defect)
+        lip = max(lip, f._defect_m())
 
     def cat(parts: list[npt.NDArray[Any]], dtype: type, shape: tuple[int, ...]) -> Any:
         if not parts:

@@ -372,10 +372,11 @@ class _OccupancyField(DistanceField, kind="occupancy"):
         bits = np.unpackbits(np.frombuffer(raw, dtype=np.uint8), count=ny * nx)
         return cls(bits.reshape(ny, nx).astype(bool), res, origin)
 
-    def _kernel_part(self) -> tuple[float, dict[str, npt.NDArray[Any]]]:
-        # L = r (see KernelTables).
-        tables = {"cells": _flat(self._cells, np.uint8), "codes": _flat(self._codes, np.int64)}
-        return self.resolution, tables
+    def _kernel_part(self) -> dict[str, npt.NDArray[Any]]:
+        return {"cells": _flat(self._cells, np.uint8), "codes": _flat(self._codes, np.int64)}
+
+    def _defect_m(self) -> float:
+        return self.resolution  # L = r (see KernelTables)
 
 
 @functools.cache

@@ -369,14 +369,15 @@ class _PolygonField(DistanceField, kind="polygons"):
             shape=shape,
         )
 
-    def _kernel_part(self) -> tuple[float, dict[str, npt.NDArray[Any]]]:
-        # L = the margin, a rounding tolerance (see KernelTables).
-        tables = {
+    def _kernel_part(self) -> dict[str, npt.NDArray[Any]]:
+        return {
             "segs": _flat(self._segs, np.float64).reshape(-1, _SEG_COLS),
             "ptr": _flat(self._ptr, np.int64),
             "idx": _flat(self._idx, np.int32),
         }
-        return self.margin, tables
+
+    def _defect_m(self) -> float:
+        return self.margin  # L = the margin, a rounding tolerance (see KernelTables)
 
 
 def _seg_dist(px: FloatArray, py: FloatArray, seg: FloatArray) -> FloatArray:

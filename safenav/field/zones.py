@@ -62,9 +62,9 @@ class _ZoneField(_PolygonField, kind="zone"):
 
     @classmethod
     def _new_zone_part(
-        cls, base: DistanceField, key: str, geometry: Any, everywhere: bool
+        cls, base: DistanceField, key: str, geometry: Any, everywhere: bool, reach_m: float
     ) -> DistanceField | None:
-        return _build_zone_part(base, key, geometry, everywhere)
+        return _build_zone_part(base, key, geometry, everywhere, reach_m)
 
     def _part_key(self) -> str | None:
         return self.key
@@ -163,13 +163,55 @@ class _ZoneField(_PolygonField, kind="zone"):
     def _from_tables(
         cls, obj: dict[str, Any], shape: tuple[int, int], res: float, origin: tuple[float, float]
     ) -> DistanceField:
-        key = _get(obj, "key", str)
-        if not 0 < len(key) <= 256:
-            raise FieldFormatError(f"distance field: zone part key of {len(key)} characters")
-        return _ZoneField(key, res, origin, shape, _polygon_tables(obj, shape, empty_cells=True))
+        tables = _polygon_tables(obj, shape, empty_cells=True)
+        return _ZoneField(_read_key(obj), res, origin, shape, tables)
 
     def _to_obj_v1(self) -> dict[str, Any]:
         raise ValueError("format 1 has no zone parts")
+
+
+class _ReachZoneField(_ZoneField, kind="zone_reach"):
+    """A zone part built for a reach R (:meth:`DistanceField.zone_part`): it keeps, of the
+    cells where the zone can be nearer than the base, those where the zone's distance can
+    be at most R, and records R (``reach_m`` in its body). Its own wire kind, so that a
+    reader that does not know the reach refuses it instead of taking it for exact."""
+
+    def __init__(
+        self,
+        key: str,
+        resolution: float,
+        origin: tuple[float, float],
+        shape: tuple[int, int],
+        arrays: tuple[FloatArray, npt.NDArray[np.int64], npt.NDArray[np.int32]],
+        *,
+        reach_m: float,
+    ) -> None:
+        super().__init__(key, resolution, origin, shape, arrays)
+        self.reach_m_built = reach_m
+
+    def _part_reach_m(self) -> float:
+        return self.reach_m_built
+
+    def _to_obj(self) -> dict[str, Any]:
+        return {**super()._to_obj(), "reach_m": self.reach_m_built}
+
+    @classmethod
+    def _from_tables(
+        cls, obj: dict[str, Any], shape: tuple[int, int], res: float, origin: tuple[float, float]
+    ) -> DistanceField:
+        reach = float(_get(obj, "reach_m", (int, float)))
+        if not (math.isfinite(reach) and reach > 0.0):
+            raise FieldFormatError(f"distance field: zone part reach_m {reach!r} (finite, > 0)")
+        tables = _polygon_tables(obj, shape, empty_cells=True)
+        return _ReachZoneField(_read_key(obj), res, origin, shape, tables, reach_m=reach)
+
+
+def _read_key(obj: dict[str, Any]) -> str:
+    """The key of a zone part's body."""
+    key: str = _get(obj, "key", str)
+    if not 0 < len(key) <= 256:
+        raise FieldFormatError(f"distance field: zone part key of {len(key)} characters")
+    return key
 
 
 def _zone_segments(geometry: Any) -> FloatArray:
@@ -232,7 +274,7 @@ def _rect_gap(
 
 
 def _build_zone_part(
-    base: DistanceField, key: str, geometry: Any, everywhere: bool
+    base: DistanceField, key: str, geometry: Any, everywhere: bool, reach_m: float
 ) -> _ZoneField | None:
     """:meth:`DistanceField.zone_part` (the docstring there has the rule and its proof)."""
     if not geometry.is_valid:
@@ -256,7 +298,8 @@ def _build_zone_part(
     ty0 = (y0 + ti * _TILE * r).astype(np.float64)
     zbox = tuple(float(v) for v in shapely.bounds(geometry))
     gap = _rect_gap(tx0, ty0, tx0 + _TILE * r, ty0 + _TILE * r, zbox)
-    cand = (gap == 0.0) | (gap - rho - tol <= tiles)  # a tile meeting the box may be inside
+    # a tile meeting the box may be inside; beyond the reach no point of a tile is needed
+    cand = (gap == 0.0) | (gap - rho - tol <= np.minimum(tiles, reach_m))
     if not cand.any():
         return None
     rows_t, cols_t = np.nonzero(cand)
@@ -274,8 +317,9 @@ def _build_zone_part(
     shapely.prepare(geometry)
     inside = shapely.contains_xy(geometry, cx, cy)
     sd = np.where(inside, -dist, dist)
-    # 3. Keep the cells where the zone can beat the base: sd(c) − ρ ≤ U(C).
-    keep = (sd - rho - tol <= ub[i0:i1, j0:j1].ravel()).reshape(ii.shape)
+    # 3. Keep the cells where the zone can beat the base, within the reach:
+    #    sd(c) − ρ ≤ min(U(C), R).
+    keep = (sd - rho - tol <= np.minimum(ub[i0:i1, j0:j1].ravel(), reach_m)).reshape(ii.shape)
     if not keep.any():
         return None
     kr, kc = np.nonzero(keep)
@@ -292,4 +336,6 @@ def _build_zone_part(
     ptr = np.zeros(h * w + 1, dtype=np.int64)
     np.cumsum(counts, out=ptr[1:])
     origin = (x0 + (j0 + b0) * r, y0 + (i0 + a0) * r)
-    return _ZoneField(key, r, origin, (h, w), (segs, ptr, sc[mine]))
+    if math.isinf(reach_m):
+        return _ZoneField(key, r, origin, (h, w), (segs, ptr, sc[mine]))
+    return _ReachZoneField(key, r, origin, (h, w), (segs, ptr, sc[mine]), reach_m=reach_m)

@@ -4,6 +4,7 @@ answers, on random maps and random zones; the delta round-trips bit for bit."""
 
 from __future__ import annotations
 
+import msgpack
 import numpy as np
 import pytest
 import shapely
@@ -150,3 +151,84 @@ def test_a_bad_delta_is_a_field_format_error() -> None:
     whole = base.to_bytes()
     with pytest.raises(FieldFormatError):  # a whole field is not a delta
         base.with_zone_delta(whole)
+
+
+@pytest.mark.parametrize("kind", ["occupancy", "polygons"])
+@pytest.mark.parametrize("seed", range(4))
+def test_within_its_reach_base_plus_delta_equals_the_whole_rebuild_bit_for_bit(
+    kind: str, seed: int
+) -> None:
+    rng = np.random.default_rng(200 + seed)
+    w, h, r = rng.uniform(6.0, 14.0), rng.uniform(5.0, 10.0), float(rng.choice([0.05, 0.1]))
+    base = _map(kind, rng, w, h, r)
+    zones = {f"z{i}": _random_zone(rng, w, h) for i in range(int(rng.integers(1, 7)))}
+    keys = {z: zone_part_key(z, list(p.exterior.coords)) for z, p in zones.items()}
+    whole = base.with_zone_parts(
+        [p for z, poly in zones.items() if (p := base.zone_part(keys[z], poly, everywhere=True))]
+    )
+    xs, ys = _points(rng, base, 40_000)
+    ox, oy = rng.uniform(-5.0, 20.0, (2, 5000))  # and outside the box
+    xs, ys = np.r_[xs, ox], np.r_[ys, oy]
+    want = whole.query_many(xs, ys)
+    for reach in (0.3, 0.8, 2.0):
+        parts = [base.zone_part(keys[z], p, reach_m=reach) for z, p in zones.items()]
+        server = base.with_zone_parts([p for p in parts if p is not None])
+        applied = DistanceField.from_bytes(base.to_bytes()).with_zone_delta(
+            server.zone_delta_bytes()
+        )
+        assert applied.checksum == server.checksum
+        for f in (server, applied, DistanceField.from_bytes(server.to_bytes())):
+            assert f.reach_m == (reach if server.zone_parts else np.inf)
+            got = f.query_many(xs, ys)
+            inside = want[0] <= reach
+            assert inside.sum() > 1000
+            for a, b in zip(got, want, strict=True):
+                np.testing.assert_array_equal(a[inside], b[inside])
+            assert np.all(got[0][~inside] > reach)
+        for i in rng.choice(len(xs), 300, replace=False):
+            d, g = server.query(xs[i], ys[i])
+            if want[0][i] <= reach:
+                assert (d, *g) == (want[0][i], want[1][i], want[2][i])
+            else:
+                assert d > reach
+
+
+def test_a_part_without_a_reach_is_written_as_before_and_one_with_a_reach_says_so() -> None:
+    rng = np.random.default_rng(5)
+    base = _map("occupancy", rng, 8.0, 6.0, 0.05)
+    z = box(2.0, 2.0, 2.6, 2.4)
+    exact = base.zone_part("z", z)
+    near = base.zone_part("z", z, reach_m=0.5)
+    assert exact is not None
+    assert near is not None
+    assert exact._wire_obj()["kind"] == "zone"  # unchanged: the checksums of old fields hold
+    assert "reach_m" not in exact._wire_obj()
+    assert (near._wire_obj()["kind"], near._wire_obj()["reach_m"]) == ("zone_reach", 0.5)
+    assert near.shape[0] * near.shape[1] < exact.shape[0] * exact.shape[1]
+    assert base.with_zone_parts([exact]).reach_m == np.inf
+    assert base.with_zone_parts([near]).reach_m == 0.5
+    for bad in (0.0, -1.0, float("nan")):
+        with pytest.raises(ValueError, match="reach_m"):
+            base.zone_part("z", z, reach_m=bad)
+    body = dict(near._wire_obj())
+    for bad in (-0.5, float("inf"), "far"):
+        body["reach_m"] = bad
+        delta = msgpack.packb({"zone_parts": [body]}, use_bin_type=True)
+        with pytest.raises(FieldFormatError, match="reach_m"):
+            base.with_zone_delta(delta)
+
+
+def test_in_an_empty_hall_a_zones_part_is_its_neighbourhood_of_the_reach() -> None:
+    n = 2000  # 100 m at 5 cm: only the outer walls
+    grid = np.zeros((n, n), dtype=bool)
+    grid[:2, :] = grid[-2:, :] = grid[:, :2] = grid[:, -2:] = True
+    base = DistanceField.from_occupancy(grid, resolution=0.05, origin=(0.0, 0.0))
+    z = box(40.0, 40.0, 41.5, 41.2)
+    unbounded = base.zone_part("z", z)
+    bounded = base.zone_part("z", z, reach_m=1.8)
+    assert unbounded is not None
+    assert bounded is not None
+    cells = bounded.shape[0] * bounded.shape[1]
+    assert unbounded.shape[0] * unbounded.shape[1] > 0.2 * n * n  # the zone rules the hall
+    # the zone's box and 1.8 m around it, on whole tiles of 16 cells
+    assert cells <= ((1.5 + 3.6) / 0.05 + 32) * ((1.2 + 3.6) / 0.05 + 32)
