@@ -50,6 +50,11 @@ class FieldFormatError(SafenavError):
     """Serialized distance-field bytes are malformed, of a wrong version, or corrupt."""
 
 
+class FieldReachError(SafenavError):
+    """A distance field built for a smaller reach than its receiver reads (a zone part kept
+    only within a distance the filter's constraints can exceed): refused, not used."""
+
+
 class MessageError(SafenavError):
     """A wire message failed validation on decode."""
 

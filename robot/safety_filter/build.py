@@ -21,6 +21,7 @@ Without options the step is the paper's filter exactly (one field query and
 
 from __future__ import annotations
 
+import math
 from typing import TYPE_CHECKING
 
 from robot.safety_filter.config import FilterConfig
@@ -38,15 +39,18 @@ def build_filter(
     config: FilterConfig,
     plant: SingleIntegratorSpec | FirstOrderLagSpec = SINGLE_INTEGRATOR,
     field: DistanceField | None = None,
+    *,
+    max_pose_age_s: float = math.inf,
 ) -> SafetyFilterCore:
     """The running filter for ``config`` on a base with dynamics ``plant``.
 
-    ``field`` may come later (:meth:`SafetyFilterCore.set_field`). Raises
-    ConfigError (naming ``filter.<field>``) when an option cannot take effect
-    with this plant.
+    ``field`` may come later (:meth:`SafetyFilterCore.set_field`); ``max_pose_age_s`` is
+    the oldest pose its steps are given (the node's pose timeout), which its reach
+    depends on (a field built for a smaller reach is refused). Raises ConfigError
+    (naming ``filter.<field>``) when an option cannot take effect with this plant.
     """
     problem = config.plant_problem(plant)
     if problem is not None:
         name, text = problem
         raise ConfigError(text, field=f"filter.{name}", value=getattr(config, name))
-    return SafetyFilterCore(config, plant, field)
+    return SafetyFilterCore(config, plant, field, max_pose_age_s=max_pose_age_s)

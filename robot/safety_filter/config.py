@@ -20,13 +20,26 @@ settings and its ``plant:`` section (:mod:`safenav.plantspec`).
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from typing import Annotated, Any, Literal, Self
 
 from pydantic import Field, model_validator
 
 from robot.safety_filter import braking
-from robot.safety_filter.options import NOT_AN_OPTION, Declared, Input, Needs, Option, PackContext
+from robot.safety_filter.options import (
+    CONSTANTS,
+    NOT_AN_OPTION,
+    Ball,
+    Declared,
+    Input,
+    Needs,
+    Option,
+    PackContext,
+    Reach,
+    ReachContext,
+    Stage,
+)
 from safenav.errors import ConfigError, RuleError
 from safenav.plantspec import SINGLE_INTEGRATOR, FirstOrderLagSpec, PlantSpec, SingleIntegratorSpec
 from safenav.runtime.config import NodeConfig, Setting, model_from_dict
@@ -52,6 +65,84 @@ def _gamma_in(c: PackContext) -> float:
     if cfg.braking and cfg.v_max_mps is not None:
         return float(cfg.gamma_m + braking.inner_gamma_extra_m(cfg.v_max_mps, c.lag_model()))
     return float(cfg.gamma_m)
+
+
+# --- Each option's part in the filter's reach (docs/robust_constraint.md §9, the proof).
+
+
+def _sampling_radius_m(c: ReachContext, ball: Ball) -> float:
+    """ρ = ε'/cos(π/n), the radius of the circle the field is sampled on (m)."""
+    return ball.eps_m / math.cos(math.pi / c.config.ball_samples)
+
+
+def _constraint_stage(
+    c: ReachContext, ball: Ball, *, gamma_m: float, margin_mps: float, polygonal: bool
+) -> Stage:
+    """The constraint's rows with γ = ``gamma_m`` and the margin μ = ``margin_mps`` all implied
+    by ‖u‖ ≤ V: beta ``m_f + γ + ε' + (1 + β)V/a`` (its polygonal form: ``1 + β/cos(π/16)``),
+    local_beta the same with β ≤ 2, ball ``m_f + γ + ε' + 2ρ + L + (√2·V + μ)/a``."""
+    cfg = c.config
+    v, a, m = c.v_mps, c.alpha_per_s, c.field_margin_m
+    if cfg.constraint == "ball":
+        rho = _sampling_radius_m(c, ball)
+        slope = math.sqrt(2.0) * v + margin_mps
+        return Stage(m + gamma_m + ball.eps_m + 2.0 * rho + c.lipschitz_defect_m + slope / a, rho)
+    beta = 2.0 if cfg.constraint == "local_beta" else float(cfg.beta)
+    k = 1.0 + (beta / math.cos(math.pi / CONSTANTS.norm_sides) if polygonal else beta)
+    read = _sampling_radius_m(c, ball) if cfg.constraint == "local_beta" else 0.0
+    return Stage(m + gamma_m + ball.eps_m + (k * v + margin_mps) / a, read)
+
+
+def _first_pass_stage(c: ReachContext, ball: Ball) -> Stage:
+    """The constraint's first pass (the inner γ, no margin)."""
+    return _constraint_stage(c, ball, gamma_m=ball.gamma_in_m, margin_mps=0.0, polygonal=False)
+
+
+def _backend_stage(c: ReachContext, _ball: Ball) -> Stage | None:
+    """OSQP's answer depends on every row, active or not: no finite reach."""
+    return Stage(math.inf, 0.0) if c.config.backend != "exact" else None
+
+
+def _inertia_stage(c: ReachContext, ball: Ball) -> Stage | None:
+    """The inertia pass: the constraint with γ + E and μ, E and μ at their largest (the
+    trust region W ≤ ‖v_now‖ + V ≤ 2V)."""
+    cfg = c.config
+    if not (cfg.sampled_data and c.plant.has_inertia):
+        return None
+    lag, a = c.lag_model(), c.alpha_per_s
+    drift = braking.inertia_drift_m(2.0 * c.v_mps, lag.dt_s, lag.tau_s, lag.accel_max_mps2)
+    e = drift * (1.0 + CONSTANTS.drift_rel) + CONSTANTS.drift_abs_m
+    mu = a * e / (-math.expm1(-a * lag.dt_s))
+    gamma = (ball.gamma_in_m if cfg.constraint == "ball" else float(cfg.gamma_m)) + e
+    return _constraint_stage(c, ball, gamma_m=gamma, margin_mps=mu, polygonal=True)
+
+
+def _gate_stage(c: ReachContext, _ball: Ball) -> Stage | None:
+    """The braking gate: every sample of every path within ℓ = V·dt + s_stop(V) of x̂ passes
+    where the field is at least its largest required distance + ℓ + L."""
+    cfg = c.config
+    if not cfg.braking:
+        return None
+    v, lag = c.v_mps, c.lag_model()
+    path = v * lag.dt_s + braking.stopping_m(v, lag.tau_s, lag.accel_max_mps2)
+    eps = float(cfg.epsilon_m) + v * c.max_pose_age_s
+    need = braking.required_m(eps, float(cfg.gamma_m), c.field_margin_m, CONSTANTS.spacing_m, path)
+    return Stage(need + path + c.lipschitz_defect_m, path)
+
+
+def _latency_eps_m(c: ReachContext) -> float:
+    """ε' += V·age, the oldest pose a step is given."""
+    return c.v_mps * c.max_pose_age_s if c.config.latency_aware else 0.0
+
+
+def _sampled_eps_m(c: ReachContext) -> float:
+    """ε' += V·dt."""
+    return c.v_mps / float(c.config.rate_hz) if c.config.sampled_data else 0.0
+
+
+def _braking_gamma_m(c: ReachContext) -> float:
+    """The inner filter's γ grows by what the braking check asks beyond γ + ε' + m_f."""
+    return braking.inner_gamma_extra_m(c.v_mps, c.lag_model()) if c.config.braking else 0.0
 
 
 #: What a first pass run outside the kernel gives it (``backend: osqp``), one input each.
@@ -93,12 +184,17 @@ class FilterConfig(NodeConfig):
             " it runs in Python and gives its result to the kernel)",
             slots={},
             inputs=tuple(Input(f"first_pass_{x}") for x in _FIRST_PASS),
+            reach=Reach(stage=_backend_stage),
         ),
     ] = "exact"
     slack_weight: Annotated[PosFloat, Option("linear slack penalty ρ, m/s")] = 1e4
     constraint: Annotated[
         Literal["beta", "ball", "local_beta"],
-        Option("the robust constraint: beta (the paper) | ball | local_beta", off="beta"),
+        Option(
+            "the robust constraint: beta (the paper) | ball | local_beta",
+            off="beta",
+            reach=Reach(stage=_first_pass_stage),
+        ),
     ] = "beta"
     ball_samples: Annotated[
         int,
@@ -106,7 +202,13 @@ class FilterConfig(NodeConfig):
         Option("field samples on the ε-circle (ball, local_beta), 4..256"),
     ] = 16
     latency_aware: Annotated[
-        bool, Option("ε' = ε + V·(age of the pose)", off=False, needs=Needs(v_max=True))
+        bool,
+        Option(
+            "ε' = ε + V·(age of the pose)",
+            off=False,
+            needs=Needs(v_max=True),
+            reach=Reach(eps_m=_latency_eps_m),
+        ),
     ] = False
     sampled_data: Annotated[
         bool,
@@ -115,6 +217,7 @@ class FilterConfig(NodeConfig):
             off=False,
             needs=Needs(v_max=True, plant=True, velocity="with_inertia"),
             slots={"sampled_data": lambda c: float(c.config.sampled_data), "inertia": _inertia},
+            reach=Reach(eps_m=_sampled_eps_m, stage=_inertia_stage),
         ),
     ] = False
     braking: Annotated[
@@ -125,6 +228,7 @@ class FilterConfig(NodeConfig):
             needs=Needs(v_max=True, plant=True, velocity="always"),
             slots={"braking": lambda c: float(c.config.braking), "gamma_in": _gamma_in},
             inputs=(Input("brake_certified"),),
+            reach=Reach(gamma_m=_braking_gamma_m, stage=_gate_stage),
         ),
     ] = False
 
@@ -195,6 +299,22 @@ class FilterConfig(NodeConfig):
         """A short description for status lines: ``ball+latency_aware+braking ε 0.25 …``."""
         opts = "+".join(self.option_names()) or "paper beta"
         return f"{opts} (eps {self.epsilon_m:g} m, beta {self.beta:g}, gamma {self.gamma_m:g} m)"
+
+    def reach_m(
+        self,
+        plant: SingleIntegratorSpec | FirstOrderLagSpec,
+        *,
+        max_pose_age_s: float,
+        field_margin_m: float,
+        lipschitz_defect_m: float,
+    ) -> float:
+        """The filter's reach (m; docs/robust_constraint.md §9): on two fields that agree, bit
+        for bit, wherever either is at most this distance (and are both beyond it
+        elsewhere), its command, status, slack and certificate are the same at every
+        estimate, for poses at most ``max_pose_age_s`` old and ‖v_now‖ ≤ V, on a field with
+        this margin and Lipschitz defect. ``math.inf`` without ``v_max_mps``."""
+        ctx = ReachContext(self, plant, max_pose_age_s, field_margin_m, lipschitz_defect_m)
+        return DECLARED.reach_m(ctx)
 
     def kernel_values(
         self, plant: SingleIntegratorSpec | FirstOrderLagSpec, field_margin_m: float

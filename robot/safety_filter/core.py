@@ -21,6 +21,7 @@ from typing import TYPE_CHECKING
 
 from robot.safety_filter.rcbf import FilterResult, SolveStatus, solve, stop_result
 from robot.safety_filter.variants import filter_step, rcbf_params
+from safenav.errors import FieldReachError
 from safenav.plantspec import SINGLE_INTEGRATOR
 
 if TYPE_CHECKING:
@@ -44,9 +45,13 @@ class SafetyFilterCore:
         config: FilterConfig,
         plant: SingleIntegratorSpec | FirstOrderLagSpec = SINGLE_INTEGRATOR,
         field: DistanceField | None = None,
+        *,
+        max_pose_age_s: float = math.inf,
     ) -> None:
         self.config = config
         self.plant = plant
+        #: The oldest pose a step is given (s; the node's pose timeout): the reach's age.
+        self.max_pose_age_s = max_pose_age_s
         self.params = rcbf_params(config, 0.0)
         #: Every option off: the paper's filter (one query, the closed form).
         self.is_paper = config.is_paper
@@ -60,11 +65,30 @@ class SafetyFilterCore:
         if field is not None:
             self.set_field(field)
 
+    def reach_m(self, field: DistanceField) -> float:
+        """This filter's reach on ``field`` (m, :meth:`FilterConfig.reach_m`): it reads no
+        distance beyond it."""
+        return self.config.reach_m(
+            self.plant,
+            max_pose_age_s=self.max_pose_age_s,
+            field_margin_m=field.margin,
+            lipschitz_defect_m=field.lipschitz_defect_m,
+        )
+
     def set_field(self, field: DistanceField) -> None:
         """Swap in a new field whole, with the solver's margin for it (``field.margin``).
 
         A new field may hold new obstacles: the braking check's certificate lapses.
+
+        Raises:
+            FieldReachError: the field was built for a smaller reach than this filter's
+                (:attr:`DistanceField.reach_m`); the field in use is kept.
         """
+        if math.isfinite(field.reach_m) and field.reach_m < self.reach_m(field):
+            raise FieldReachError(
+                f"field built for a reach of {field.reach_m:.3f} m; this filter reads up to"
+                f" {self.reach_m(field):.3f} m ({self.config.label()}): refused"
+            )
         if field.margin != self.params.field_margin_m:
             self.params = dataclasses.replace(self.params, field_margin_m=field.margin)
         self.field = field

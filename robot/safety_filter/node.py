@@ -34,8 +34,9 @@ is replaced by u = 0, mode ``invalid``. Nothing unfiltered is ever sent.
 
 Fields are swapped in whole or not at all: decode (checksum of the message),
 :meth:`DistanceField.from_bytes` (its own checksum), then one swap of the
-field and the solver's margin for it. A field that fails any step is counted
-in ``rejected`` and the old one kept; a version older than the current one
+field and the solver's margin for it. A field that fails any step, or that was
+built for a smaller reach than the filter's (:meth:`SafetyFilterCore.set_field`), is
+counted in ``rejected`` and the old one kept; a version older than the current one
 is counted in ``old`` and ignored; the current version again (a latched
 re-send) is ignored. Messages that fail decode are counted in ``rejected``;
 an older or equal ``seq`` than the last accepted is counted in ``old`` and
@@ -58,7 +59,7 @@ from robot.safety_filter.config import SafetyFilterConfig
 from robot.safety_filter.rcbf import FilterResult, SolveStatus
 from robot.safety_filter.warmup import warm_up
 from safenav.bus import Bus
-from safenav.errors import FieldFormatError, MessageError
+from safenav.errors import FieldFormatError, FieldReachError, MessageError
 from safenav.field import DistanceField
 from safenav.messages import (
     FieldDeltaMsg,
@@ -126,7 +127,7 @@ class SafetyFilterNode(NodeBase):
     ) -> None:
         super().__init__(bus, robot=robot)
         self.config = config
-        self.core = build_filter(config.filter, config.plant)
+        self.core = build_filter(config.filter, config.plant, max_pose_age_s=config.pose_timeout_s)
         self.pose: Inbox[Pose2D] = Inbox(config.pose_timeout_s, check_stamps=config.check_stamps)
         self.ref: Inbox[VelocityCommand] = Inbox(
             config.ref_timeout_s, check_stamps=config.check_stamps
@@ -385,6 +386,9 @@ class SafetyFilterNode(NodeBase):
         try:
             # One swap: the field and the solver's margin for it, on the clock thread.
             self.core.set_field(field)
+        except FieldReachError as exc:  # built for a smaller reach than this filter's
+            self._reject(kind, str(exc))
+            return
         except Exception as exc:  # a field with an unusable margin
             self._reject(kind, f"unusable margin {field.margin!r}: {exc}")
             return

@@ -45,6 +45,7 @@ from safenav.runtime.config import Setting
 
 __all__ = [
     "CONSTANTS",
+    "REACH_ROUNDING_M",
     "STEP_INPUTS",
     "STEP_SLOTS",
     "Input",
@@ -52,7 +53,10 @@ __all__ = [
     "Needs",
     "Option",
     "PackContext",
+    "Reach",
+    "ReachContext",
     "Rows",
+    "Stage",
 ]
 
 
@@ -120,17 +124,75 @@ class Rows:
 NOT_AN_OPTION: Any = object()
 
 
+class ReachContext(NamedTuple):
+    """What a filter's reach is computed for (docs/robust_constraint.md §9): its config (a
+    ``FilterConfig`` with ``v_max_mps`` set), the plant, the oldest pose a step is given
+    (s), and the field's margin m_f and Lipschitz defect L (m)."""
+
+    config: Any
+    plant: SingleIntegratorSpec | FirstOrderLagSpec
+    max_pose_age_s: float
+    field_margin_m: float
+    lipschitz_defect_m: float
+
+    @property
+    def v_mps(self) -> float:
+        """The speed bound V (m/s)."""
+        return float(self.config.v_max_mps)
+
+    @property
+    def alpha_per_s(self) -> float:
+        return float(self.config.alpha_per_s)
+
+    def lag_model(self) -> braking.LagModel:
+        """The plant as the braking check sees it."""
+        return PackContext(self.config, self.plant, self.field_margin_m).lag_model()
+
+
+class Ball(NamedTuple):
+    """The ball every option's ε and γ terms make: its radius ε' and the inner filter's γ (m)."""
+
+    eps_m: float
+    gamma_in_m: float
+
+
+class Stage(NamedTuple):
+    """A stage of the step, for the reach: at an x̂ whose field distance is at least
+    ``threshold_m`` its outcome does not depend on the field (every row it builds is implied
+    by ‖u‖ ≤ V, every path it checks passes), and it reads the field no farther than
+    ``read_m`` from x̂."""
+
+    threshold_m: float
+    read_m: float
+
+
+@dataclass(frozen=True)
+class Reach:
+    """An option's part in the filter's reach: what it adds to the ball radius ε' and to the
+    inner γ (m), and the stage it runs (None where it runs none)."""
+
+    eps_m: Callable[[ReachContext], float] | None = None
+    gamma_m: Callable[[ReachContext], float] | None = None
+    stage: Callable[[ReachContext, Ball], Stage | None] | None = None
+
+
+#: What the reach adds for the rounding of the comparisons it rests on (m).
+REACH_ROUNDING_M = 1e-6
+
+
 @dataclass(frozen=True)
 class Option(Setting):
     """A filter setting's declaration (module docstring): ``doc`` (its meaning and unit, the
     flag's help), ``off`` (the value at which it leaves the paper's filter as it is;
     :data:`NOT_AN_OPTION` for the paper's own parameters), ``needs``, ``slots`` (None: one
-    slot of its name holding its value), ``inputs``."""
+    slot of its name holding its value), ``inputs``, and its part in the filter's ``reach``
+    (:meth:`Declared.reach_m`)."""
 
     off: Any = NOT_AN_OPTION
     needs: Needs = Needs()
     slots: Mapping[str, Pack] | None = None
     inputs: tuple[Input | Rows, ...] = ()
+    reach: Reach | None = None
 
     def slot_values(
         self, name: str, annotation: Any, ctx: PackContext
@@ -272,3 +334,22 @@ class Declared:
         for slot in KernelConstants._fields:
             value: float | tuple[float, ...] = getattr(CONSTANTS, slot)
             yield slot, tuple(map(float, value)) if isinstance(value, tuple) else float(value)
+
+    def reach_m(self, ctx: ReachContext) -> float:
+        """The filter's reach R (m; docs/robust_constraint.md §9): at no estimate does the
+        command depend on the field where the field is more than R, for |u| ≤ V.
+
+        ``ε' = ε + Σ eps_m``, ``γ_in = γ + Σ gamma_m`` over the options' :class:`Reach`;
+        with T the largest threshold and ℓ the largest read distance of their stages,
+        ``R = T + ℓ + L`` (+ :data:`REACH_ROUNDING_M`). Unbounded without V."""
+        if ctx.config.v_max_mps is None:
+            return math.inf
+        reaches = [o.reach for o in self.options.values() if o.reach is not None]
+        ball = Ball(
+            float(ctx.config.epsilon_m) + sum(r.eps_m(ctx) for r in reaches if r.eps_m),
+            float(ctx.config.gamma_m) + sum(r.gamma_m(ctx) for r in reaches if r.gamma_m),
+        )
+        stages = [s for r in reaches if r.stage and (s := r.stage(ctx, ball)) is not None]
+        threshold = max((s.threshold_m for s in stages), default=0.0)
+        read = max((s.read_m for s in stages), default=0.0)
+        return threshold + read + ctx.lipschitz_defect_m + REACH_ROUNDING_M

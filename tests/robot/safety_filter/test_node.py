@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import msgpack
@@ -542,8 +543,10 @@ def test_the_node_reads_its_sections_of_a_scenario_file(tmp_path: Path) -> None:
         load_config(build_parser().parse_args(["--scenario", str(bad)]))
 
 
-def _zone_delta(version: int, base: DistanceField, *zones: tuple[str, object]) -> bytes:
-    parts = [base.zone_part(zone_part_key(k, []), z) for k, z in zones]
+def _zone_delta(
+    version: int, base: DistanceField, *zones: tuple[str, object], reach_m: float = math.inf
+) -> bytes:
+    parts = [base.zone_part(zone_part_key(k, []), z, reach_m=reach_m) for k, z in zones]
     f = base.with_zone_parts([p for p in parts if p is not None])
     return encode(FieldDeltaMsg.from_data(version, 1, base.checksum, f.zone_delta_bytes()))
 
@@ -608,3 +611,28 @@ def test_a_delta_on_a_missing_base_keeps_the_field_and_waits_for_the_base() -> N
     rig.clock.advance(0.0)
     assert rig.node.counts["rejected"] == rejected + 1
     assert rig.node.field_version == 5
+
+
+def test_a_delta_built_for_a_smaller_reach_than_the_filters_is_refused() -> None:
+    cfg = CONFIG.replace(v_max_mps=0.5)  # the paper's filter with a speed bound: finite reach
+    rig = Rig(cfg)
+    rig.start()
+    base = wall_field()
+    rig.field(encode(FieldMsg.from_data(1, base.to_bytes(), seq=1)))
+    rig.clock.advance(0.0)
+    own = rig.node.core.reach_m(base)
+    assert 1.0 < own < 2.0  # ε + m_f + γ + (1 + β)V/a + L
+    crate = ("crate", box(-1.5, -0.5, -1.0, 0.5))
+    rejected = rig.node.counts["rejected"]
+    rig.probe.publish_latched(T.field_delta, _zone_delta(2, base, crate, reach_m=0.5 * own))
+    rig.clock.advance(0.0)
+    assert rig.node.counts["rejected"] == rejected + 1
+    assert rig.node.field_version == 1
+    assert rig.node.field is not None
+    assert rig.node.field.checksum == base.checksum  # the field in use is kept
+    rig.probe.publish_latched(T.field_delta, _zone_delta(3, base, crate, reach_m=own))
+    rig.clock.advance(0.0)
+    assert rig.node.field_version == 3
+    assert rig.node.field is not None
+    assert rig.node.field.reach_m == own
+    assert rig.node.field.query(-0.5, 0.0)[0] == pytest.approx(0.5, abs=1e-9)  # the crate
