@@ -3,7 +3,7 @@
 Usage::
 
     python -m services.edf_server (--config FILE | --scenario FILE | --map MAP.yaml)
-        [--resolution M] [--republish-period S] [--zone-wait S] [--t0 T]
+        [--resolution M] [--republish-period S] [--zone-wait S] [--zone-reach M] [--t0 T]
         [common bus options]
 
 The first field is published once the external sensor's zone list arrived,
@@ -49,6 +49,11 @@ def build_parser() -> argparse.ArgumentParser:
         "--zone-wait",
         help="wait up to S seconds for the zone list before the first field (default 5; 0: none)",
     )
+    p.add_argument(
+        "--zone-reach",
+        help="build zone parts only within M metres: the largest reach of the filters served"
+        " (default: unbounded)",
+    )
     p.add_argument("--t0", help="zone time origin on the monotonic clock, s (default: start)")
     add_common_args(p)
     return p
@@ -63,6 +68,8 @@ def _make(
         overrides["republish_period_s"] = period if period else None
     if args.zone_wait is not None:
         overrides["zone_wait_s"] = parse_float(args.zone_wait, "--zone-wait")
+    if args.zone_reach is not None:
+        overrides["zone_reach_m"] = parse_float(args.zone_reach, "--zone-reach")
     config = load_config(config=args.config, scenario=args.scenario, map_yaml=args.map_yaml)
     if args.resolution is not None:
         res = parse_float(args.resolution, "--resolution")

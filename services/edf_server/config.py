@@ -8,6 +8,9 @@ YAML (``--config FILE``)::
                                # update; the filter ignores the same version); null: only on change
     zone_wait_s: 5.0           # at start, wait up to N s for the external sensor's latched zone
                                # list before publishing the first field (0: publish at once)
+    zone_reach_m: null         # build each zone's part only within this distance, m: the
+                               # largest reach of the filters served (their FilterConfig.reach_m;
+                               # a filter with a larger one refuses the field); null: unbounded
 
 ``--scenario FILE`` reads only the scenario's ``map`` section; ``--map FILE``
 is a ROS map_server YAML. A relative ``map.file`` is resolved against the
@@ -36,6 +39,7 @@ class EdfServerConfig(BaseModel):
     map: MapSpec
     republish_period_s: PosFloat | None = 1.0
     zone_wait_s: NonNegFloat = 5.0
+    zone_reach_m: PosFloat | None = None
 
     @classmethod
     def from_dict(

@@ -23,6 +23,7 @@ only matters for other producers.
 from __future__ import annotations
 
 import logging
+import math
 from collections.abc import Sequence
 
 import shapely
@@ -99,19 +100,29 @@ class EdfCore:
     """Keeps the map field and the current zone set; builds versioned fields.
 
     ``first_version`` is the version of the map-only field made at construction;
-    each later change adds 1. A change builds the part of each new zone
-    (:meth:`DistanceField.zone_part`: only the cells the zone can affect; the
+    each later change adds 1. ``zone_reach_m`` (m, None: unbounded) is the reach the zone
+    parts are built for: the largest distance a filter that uses these fields may read
+    (:meth:`DistanceField.zone_part`; a filter whose reach is larger refuses them). A
+    change builds the part of each new zone (:meth:`DistanceField.zone_part`: only the
+    cells the zone can affect; the
     parts of zones still active are kept) and the field map ∪ parts, with its
     zone delta on the map field (``base_version`` = ``first_version``,
     ``base_checksum`` = the map field's checksum).
     """
 
     def __init__(
-        self, map_field: DistanceField, *, first_version: int = 1, stamp_s: float = 0.0
+        self,
+        map_field: DistanceField,
+        *,
+        first_version: int = 1,
+        stamp_s: float = 0.0,
+        zone_reach_m: float | None = None,
     ) -> None:
         if first_version < 0:
             raise ValueError(f"first_version must be >= 0 (got {first_version})")
         self.map_field = map_field
+        #: The reach the zone parts are built for (m; inf: exact wherever they are nearer).
+        self.zone_reach_m = math.inf if zone_reach_m is None else float(zone_reach_m)
         map_field.prepare_zone_parts()
         self.base_version = first_version
         self.base_checksum = map_field.checksum
@@ -141,7 +152,10 @@ class EdfCore:
                 continue
             geoms = zone_geometry([z])
             geom = geoms[0] if len(geoms) == 1 else shapely.union_all(geoms) if geoms else None
-            parts[key] = None if geom is None else self.map_field.zone_part(key, geom)
+            if geom is not None:
+                parts[key] = self.map_field.zone_part(key, geom, reach_m=self.zone_reach_m)
+            else:
+                parts[key] = None
         self._parts = parts
         return [p for p in parts.values() if p is not None]
 

@@ -72,7 +72,10 @@ class EdfServerNode(NodeBase):
         self.t0_s = self.clock.now() if t0_s is None else float(t0_s)
         self.static_map = static_map if static_map is not None else load_static_map(config.map)
         self.core = EdfCore(
-            self.static_map.field, first_version=first_version, stamp_s=self.clock.now()
+            self.static_map.field,
+            first_version=first_version,
+            stamp_s=self.clock.now(),
+            zone_reach_m=config.zone_reach_m,
         )
         self._zones: tuple[Zone, ...] = ()
         self._payload: bytes = encode(self.core.current.msg)  # the current field, whole

@@ -65,3 +65,15 @@ def test_two_map_sources_are_refused(
     cfg = write_yaml("edf.yaml", {"map": room_map})
     assert main(["--config", str(cfg), "--scenario", str(cfg)]) == 2
     assert "map" in _one_line_error(capsys)
+
+
+def test_a_bad_zone_reach_names_the_field(
+    write_yaml: Callable[[str, object], Path],
+    room_map: dict[str, object],
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    cfg = write_yaml("edf.yaml", {"map": room_map})
+    assert main(["--config", str(cfg), "--zone-reach", "-1"]) == 2
+    assert "zone_reach_m" in _one_line_error(capsys)
+    assert main(["--config", str(cfg), "--zone-reach", "far"]) == 2
+    assert "--zone-reach" in _one_line_error(capsys)

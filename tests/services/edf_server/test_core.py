@@ -88,3 +88,22 @@ def test_the_published_message_decodes_to_the_same_field(core: EdfCore) -> None:
         assert d == pytest.approx(d0, abs=1e-12)
         assert g == pytest.approx(g0, abs=1e-12)
     assert not math.isnan(field.query(1.7, 1.7)[0])
+
+
+def test_zone_parts_built_for_a_reach_say_so_and_are_exact_within_it() -> None:
+    field = DistanceField.from_polygons([OBSTACLE], bounds=BOUNDS, resolution=0.05)
+    bounded = EdfCore(field, first_version=1, zone_reach_m=0.4).set_zones([ZONE], t_s=0.0)
+    whole = EdfCore(field, first_version=1).set_zones([ZONE], t_s=0.0)
+    assert bounded is not None
+    assert whole is not None
+    assert (bounded.field.reach_m, whole.field.reach_m) == (0.4, math.inf)
+    assert bounded.delta is not None
+    applied = field.with_zone_delta(bounded.delta.data)
+    assert applied.reach_m == 0.4
+    rng = np.random.default_rng(4)
+    pts = rng.uniform((0.0, 0.0), (4.0, 3.0), size=(20_000, 2))
+    d_whole = whole.field.query_many(pts[:, 0], pts[:, 1])[0]
+    d_near = applied.query_many(pts[:, 0], pts[:, 1])[0]
+    inside = d_whole <= 0.4
+    assert np.array_equal(d_near[inside], d_whole[inside])
+    assert np.all(d_near[~inside] > 0.4)
