@@ -58,7 +58,7 @@ import sys
 import tempfile
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from types import FrameType
 from typing import Any
@@ -323,9 +323,16 @@ class _Feeder:
 
 
 def _start_filter(
-    group: ProcessGroup, st: _Stack, rate_hz: float, centre_m: float, name: str
+    group: ProcessGroup,
+    st: _Stack,
+    rate_hz: float,
+    centre_m: float,
+    name: str,
+    *,
+    extra: Sequence[str] = (),
 ) -> dict[str, Any]:
-    """Start a filter process, wait for its token and for mode ``filtering``."""
+    """Start a filter process (``extra``: more of its flags), wait for its token and for
+    mode ``filtering``."""
     t = Topics(ROBOT)
     group.start(
         name,
@@ -341,6 +348,7 @@ def _start_filter(
             f"{rate_hz:g}",
             "--log-level",
             "WARNING",
+            *extra,
         ],
     )
     t_start = time.monotonic()

@@ -16,7 +16,13 @@ one clock for every process of the host):
 The sites are 5 cm grids: a 20 m and a 100 m building (rooms with doorways and
 boxes, bench_field's "structured"), the 100 m site with 5 % random occupancy,
 and the worst case for locality, a 100 m empty hall (only the outer walls: a zone
-is the nearest obstacle over a large region, and its part covers it).
+is the nearest obstacle over a large region).
+
+The filter is the paper's with a speed bound (``--v-max``, 0.6 m/s): its reach R
+(``FilterConfig.reach_m``, docs/robust_constraint.md §9) is finite, the EDF server is
+started with ``--zone-reach R`` and keeps each zone's part only within R of the zone
+(``--no-reach``: unbounded parts, as before the reach existed), and the filter
+accepts the field because it was built for its reach.
 
 Reference, in this process on the same map and the same zone changes: the whole
 rebuild the EDF server did before zone parts (the zones' exact field on the whole
@@ -35,6 +41,7 @@ Results are written (atomically) after every site; all processes are owned by on
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import sys
 import tempfile
@@ -55,6 +62,7 @@ from benchmarks.bench_stack import (
     _start_filter,
     _wait_until,
 )
+from robot.safety_filter.config import SafetyFilterConfig
 from safenav.field import DistanceField, zone_part_key
 from safenav.io import atomic_write_json
 from safenav.maps import OccupancyMap, save_map_yaml
@@ -66,6 +74,22 @@ from services.edf_server.core import zone_field
 
 RES_M = 0.05
 GOAL_P99_MS = 10.0
+#: The filter the benchmark runs: the paper's at 10 Hz with a speed bound (a finite reach).
+V_MAX_MPS = 0.6
+FILTER = SafetyFilterConfig(rate_hz=10.0, v_max_mps=V_MAX_MPS)
+
+
+def filter_reach_m(grid: np.ndarray) -> float:
+    """The reach of :data:`FILTER` on the site's field (its margin and Lipschitz defect)."""
+    field = DistanceField.from_occupancy(grid[:4, :4], resolution=RES_M, origin=(0.0, 0.0))
+    return FILTER.reach_m(
+        FILTER.plant,
+        max_pose_age_s=FILTER.pose_timeout_s,
+        field_margin_m=field.margin,
+        lipschitz_defect_m=field.lipschitz_defect_m,
+    )
+
+
 _REPO = Path(__file__).resolve().parents[1]
 
 
@@ -131,14 +155,23 @@ class _Probe:
 
 
 def _networked(
-    group: ProcessGroup, st: _Stack, map_yaml: Path, changes: list[list[Zone]], gap_s: float
+    group: ProcessGroup,
+    st: _Stack,
+    map_yaml: Path,
+    changes: list[list[Zone]],
+    *,
+    gap_s: float,
+    reach_m: float,
 ) -> dict[str, Any]:
-    """Run one site: start the EDF server and a filter, publish the changes, time them."""
+    """Run one site: start the EDF server (its parts built for ``reach_m``) and a filter,
+    publish the changes, time them."""
     t = Topics(ROBOT)
+    reach = [] if math.isinf(reach_m) else ["--zone-reach", repr(reach_m)]
     group.start(
         "edf_server",
         "services.edf_server",
         [
+            *reach,
             "--map",
             str(map_yaml),
             "--zone-wait",
@@ -158,7 +191,7 @@ def _networked(
     if not _wait_until(lambda: bool(st.bus.liveliness_get(t.site_alive("edf_server"))), 60.0, 0.1):
         raise RuntimeError(f"edf_server did not come up; see {group.log_dir}/edf_server.log")
     centre = 1.0  # a free corner of every site (walls are 10 cm)
-    _start_filter(group, st, 10.0, centre, "filter")
+    _start_filter(group, st, FILTER.rate_hz, centre, "filter", extra=["--v-max", repr(V_MAX_MPS)])
     probe = _Probe()
     subs = [
         st.bus.subscribe(t.field_delta, probe.on_delta),
@@ -205,8 +238,11 @@ def _networked(
     return {"changes": rows}
 
 
-def _local(grid: np.ndarray, changes: list[list[Zone]], n_ref: int) -> dict[str, Any]:
-    """In this process: zone part build and delta apply, and the old whole rebuild."""
+def _local(
+    grid: np.ndarray, changes: list[list[Zone]], n_ref: int, reach_m: float
+) -> dict[str, Any]:
+    """In this process: zone part build (for ``reach_m``) and delta apply, and the old whole
+    rebuild."""
     t0 = time.perf_counter()
     base = DistanceField.from_occupancy(grid, resolution=RES_M, origin=(0.0, 0.0))
     build_map_s = time.perf_counter() - t0
@@ -225,7 +261,7 @@ def _local(grid: np.ndarray, changes: list[list[Zone]], n_ref: int) -> dict[str,
             if key not in cache:
                 (geom,) = zone_geometry([z])
                 t0 = time.perf_counter()
-                cache[key] = base.zone_part(key, geom)
+                cache[key] = base.zone_part(key, geom, reach_m=reach_m)
                 part_s.append(time.perf_counter() - t0)
             if cache[key] is not None:
                 parts.append(cache[key])
@@ -324,6 +360,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--quick", action="store_true", help="10 changes per site, 1 whole rebuild")
     ap.add_argument("--changes", type=int, default=40, help="zone changes per site")
     ap.add_argument("--gap", type=float, default=0.3, help="seconds between changes")
+    ap.add_argument(
+        "--no-reach", action="store_true", help="unbounded zone parts (as before the reach)"
+    )
     args = ap.parse_args(argv)
     interrupt_on_sigterm()
     n = 10 if args.quick else args.changes
@@ -347,16 +386,20 @@ def main(argv: list[str] | None = None) -> int:
         st = _Stack(endpoint)
         try:
             for label, size_m, kind in SITES:
-                print(f"zones: {label} ...", flush=True)
                 grid = _site_grid(size_m, kind)
+                reach = math.inf if args.no_reach else filter_reach_m(grid)
+                print(f"zones: {label} (zone parts within {reach:.3f} m) ...", flush=True)
                 yaml_path = tmp / f"site-{size_m:g}-{kind}.yaml"
                 save_map_yaml(yaml_path, OccupancyMap(grid, RES_M, (0.0, 0.0)))
                 changes = zone_changes(size_m, n)
                 site = {
                     "site": label,
                     "shape": list(grid.shape),
-                    "networked": _networked(group, st, yaml_path, changes, args.gap),
-                    "local": _local(grid, changes, n_ref),
+                    "reach_m": None if math.isinf(reach) else reach,
+                    "networked": _networked(
+                        group, st, yaml_path, changes, gap_s=args.gap, reach_m=reach
+                    ),
+                    "local": _local(grid, changes, n_ref, reach),
                 }
                 site["summary"] = _summary(site)
                 out["sites"].append(site)
