@@ -6,21 +6,27 @@ waits until each has declared its liveliness token, listens to the stack
 (:class:`Monitor`: latest WorldStatus, FilterStatus, u_safe, true pose and
 path, with arrival times), can kill and restart single services with the
 same command line, and stops every process on exit, also when the body
-raised. :func:`up` runs it to the end of the scenario, shows progress and
-the filter's live status, stops on Ctrl-C or when the world reports the
-scenario done, and writes the run's results (``results.json``: outcome,
-minimum true h against map ∪ forbidden zones, filter status counts;
-``trajectory.json``: t, x, x̂, u) and a figure (``run.png``) to the output
-folder. The network tests (``tests/network/``) drive the same class.
+raised; :meth:`Stack.results` (or :func:`write_results`) writes the run's
+results to the output folder (``results.json``: outcome, minimum true h
+against map ∪ forbidden zones, filter status counts; the figure ``run.png``:
+:mod:`app.results`), beside each world's ``trajectory.json`` (t, x, x̂, u).
+``safenav up`` (:func:`app.up.up`) drives it to the end of the scenario with
+progress and the filter's live status; the network tests
+(``tests/network/``) drive the same class. Which processes there are, and
+their command lines, is :class:`safenav.roster.Roster`'s.
 
 Times in the monitor are ``time.monotonic()`` seconds, which on Linux is the
 same clock the services' WallClock uses (so message stamps compare).
 
-Fault schedules: every service gets ``--fault-t0 <t0>``, so partition windows
-(from ``--fault`` in ``extra_args``, ``$SAFENAV_FAULTS`` or the scenario's
-``faults:`` section) are seconds since the stack's t0, the zone timeline's
-origin. The scenario section maps a service name to a list of rule maps
-(:meth:`safenav.bus.FaultSpec.from_dict`), e.g.::
+The run's clock: every node is started with ``--t0 run`` / ``--fault-t0 run``
+and the launcher publishes the run's start (RunStart, latched) once every node
+is alive, so a slow start (a cold kernel cache, a loaded machine) delays the
+run and never shortens it: the world holds the robot at its start, the zone
+timeline and the fault windows wait. Partition windows (from ``--fault`` in
+``extra_args``, ``$SAFENAV_FAULTS`` or the scenario's ``faults:`` section) are
+seconds since that t0, the zone timeline's origin. The scenario section maps
+a service name to a list of rule maps (:meth:`safenav.bus.FaultSpec.from_dict`),
+e.g.::
 
     faults:
       planner:
@@ -30,7 +36,7 @@ origin. The scenario section maps a service name to a list of rule maps
 :func:`safenav.security.certs.init_certs` if it has no CA): the router
 listens on ``tls/127.0.0.1:PORT`` with mutual TLS and the access-control
 policy, every service and the monitor (identity ``launcher``) use their own
-certificate. ``record`` (an MCAP path): ``python -m safenav.ros2.record``
+certificate. ``record`` (an MCAP path): ``python -m services.recorder``
 runs as a client of the router from before the services start, and finishes
 the file when the stack stops.
 """
@@ -50,39 +56,46 @@ from typing import Any
 
 import yaml
 
+from app import preflight
 from app.monitor import Monitor
 from app.results import fleet_results, results
 from safenav.bus import Closeable, FaultSpec, ZenohBus, ZenohBusConfig
 from safenav.bus.faults import ENV_VAR as FAULTS_ENV
 from safenav.errors import ConfigError, SafenavError
 from safenav.io import atomic_write_json, atomic_write_text
+from safenav.messages import RunStart, encode
 from safenav.procs import Child, ProcessGroup, free_port, wait_port
+from safenav.roster import Roster, launched
+from safenav.runtime.config import T0_RUN
 from safenav.topics import ALIVE_ALL, DEFAULT_ROBOT, Topics, identity
 from sim.fleet import fleet
-from sim.scenario import RobotSpec, Scenario, absolute_paths, load_scenario, scenario_path
+from sim.scenario import (
+    DEFAULT_SCENARIO,
+    RobotSpec,
+    Scenario,
+    absolute_paths,
+    load_scenario,
+    scenario_path,
+)
 
 log = logging.getLogger(__name__)
 
-DEFAULT_SCENARIO = "fig1_room"
 #: The router's name in the process group (it is not a liveliness-declaring service).
-ROUTER = "router"
+ROUTER = Roster.router.name
 #: The MCAP recorder's name in the process group (started with ``record=``).
-RECORDER = "recorder"
+RECORDER = Roster.recorder.name
+#: What a process's log says while it compiles its kernels (robot.safety_filter.warmup).
+START_NOTICE = "compiling the filter"
+#: How long after every service is alive the run starts (s): time for RunStart to reach
+#: every node before its t0 (a latched sample, a few ms on loopback).
+RUN_START_MARGIN_S = 0.5
 #: Default certificate directory of ``safenav up --secure``.
 DEFAULT_CERT_DIR = Path("out/certs")
 
-#: The edge services (one each for the site) and the onboard nodes (one each per robot),
-#: name → python module, in start order.
-EDGE = {
-    "edf_server": "services.edf_server",
-    "planner": "services.planner",
-    "external_sensor": "services.external_sensor",
-}
-ONBOARD = {
-    "safety_filter": "robot.safety_filter",
-    "path_follower": "robot.path_follower",
-    "sim": "sim",
-}
+#: The edge services (one each for the site) and the onboard nodes (one each per robot)
+#: that every run starts, name → declaration, in start order (from :class:`Roster`).
+EDGE = launched("edge")
+ONBOARD = launched("onboard")
 SERVICES = {**EDGE, **ONBOARD}
 
 
@@ -96,25 +109,9 @@ class Proc:
     robot: str | None = None
 
 
-def service_args(
-    proc: Proc, scn_path: Path, scn: Scenario, *, record: Path, t0: float
-) -> list[str]:
-    """The service-specific part of one process's command line (after the bus options)."""
-    s = str(scn_path)
-    name = proc.service
-    if name in ("edf_server", "safety_filter", "path_follower"):
-        return ["--scenario", s]
-    if name == "planner":
-        return ["--scenario", s, "--inflation", str(scn.stack.planner_inflation_m)]
-    if name == "external_sensor":
-        return ["--scenario", s, "--t0", repr(t0)]
-    if name == "sim":  # a fleet's world finds its start and goal in the robots: list
-        return ["--scenario", s, "--record", str(record), "--t0", repr(t0), "--exit-on-done"]
-    raise KeyError(name)
-
-
 class Stack:
-    """The networked stack as owned processes: router + :data:`SERVICES`, over loopback Zenoh.
+    """The networked stack as owned processes: router + :data:`SERVICES`, over loopback Zenoh
+    (command lines from :class:`safenav.roster.Roster`).
 
     ``extra_args`` (per service name) are appended to that service's command
     line, e.g. ``{"planner": ["--fault", "safenav/**:delay=0.2,drop=0.2"]}``;
@@ -125,14 +122,15 @@ class Stack:
     Logs go to ``out/logs/<name>.log`` (a restarted service's earlier log is
     kept as ``<name>.<n>.log``).
 
-    Times (monotonic s): ``t0`` (the world's and the zone timeline's origin,
-    taken just before the services are spawned, plus ``start_delay_s``: with a
-    delay longer than the start-up the robot is held at its start until every
-    service runs, and the run begins at t = 0 as in :mod:`sim.run`), ``alive_at`` (all alive),
+    Times (monotonic s): ``t0`` (the world's and the zone timeline's origin: once
+    every service is alive, :data:`RUN_START_MARGIN_S` later, and at least
+    ``start_delay_s`` after the spawn; told to every node by RunStart, so the run
+    begins at t = 0 with every service up, as in :mod:`sim.run`; NaN until then),
+    ``alive_at`` (all alive),
     ``started_at[name]`` (last spawn of each process). ``restarts`` counts
     :meth:`restart` calls per service; ``codes`` holds exit codes of stopped
     processes. Fault windows (``--fault ...partition=t0-t1``, the scenario's
-    ``faults:``) are seconds since ``t0``: every service gets ``--fault-t0``.
+    ``faults:``) are seconds since ``t0``: every service gets ``--fault-t0 run``.
     """
 
     def __init__(
@@ -158,6 +156,7 @@ class Stack:
         self.scn = load_scenario(self.path)  # fails before anything runs
         #: The robots the stack drives (one, the scenario's ``robots:`` or ``robots`` placed).
         self.tasks = fleet(self.scn, robots, robot=robot)
+        preflight.check(self.scn, self.tasks)  # files and tasks, before anything runs
         self.is_fleet = robots is not None or bool(self.scn.robots)
         self.procs: dict[str, Proc] = {n: Proc(n, n) for n in EDGE}
         for task in self.tasks:
@@ -239,7 +238,7 @@ class Stack:
         if name == ROUTER:
             robots = [a for t in self.tasks for a in ("--robot", t.name)]
             acl = [*tls, "--acl", *robots] if tls else []
-            return "safenav.router", [
+            return Roster.router.module, [
                 "--listen",
                 self.endpoint,
                 *acl,
@@ -247,30 +246,35 @@ class Stack:
             ]
         if name == RECORDER:
             assert self.record_path is not None
-            return "safenav.ros2.record", [
+            return Roster.recorder.module, [
                 "--robot",
                 self.robot,
                 "--mode",
                 "client",
                 "--connect",
                 self.endpoint,
-                "--out",
-                str(self.record_path),
+                *Roster.recorder.command({"mcap": str(self.record_path)}),
                 *tls,
             ]
         proc = self.procs[name]
         robot = proc.robot or self.robot
         common = ["--robot", robot, "--mode", "client", "--connect", self.endpoint]
-        common += ["--fault-t0", repr(self.t0), *tls]
+        common += ["--fault-t0", T0_RUN, *tls]
         ident = identity(proc.service, robot)
         if tls and ident != proc.service:
             common += ["--identity", ident]
-        rec = self.record_path_of(robot)
-        args = service_args(proc, self.run_path, self.scn, record=rec, t0=self.t0)
+        service = SERVICES[proc.service]
+        args = service.command(
+            {
+                "scenario": str(self.run_path),
+                "t0": T0_RUN,  # the run's start: RunStart, once every node is alive
+                "record": str(self.record_path_of(robot)),
+            }
+        )
         extra = [*self.extra_args.get(proc.service, []), *self.extra_args.get(name, [])]
         if name == proc.service:
             extra = self.extra_args.get(name, [])
-        return SERVICES[proc.service], [*common, *args, *extra]
+        return service.module, [*common, *args, *extra]
 
     def process_env(self, name: str) -> dict[str, str]:
         """The environment of one process: ``env``, then ``service_env`` of its service and
@@ -308,7 +312,7 @@ class Stack:
             if not (self.cert_dir / "ca.pem").is_file():
                 init_certs(self.cert_dir, hosts=("router",))
                 self.say(f"created development certificates in {self.cert_dir}")
-            monitor_extra = tls_entries(load_identity(self.cert_dir, "launcher"))
+            monitor_extra = tls_entries(load_identity(self.cert_dir, Roster.launcher.name))
             self.endpoint = f"tls/127.0.0.1:{self.port}"
         else:
             self.endpoint = f"tcp/127.0.0.1:{self.port}"
@@ -334,13 +338,18 @@ class Stack:
                 bus.subscribe(t.pose_true, m.on_true_pose),
                 bus.subscribe(t.path, m.on_path, history=True),
             ]
-        self.t0 = time.monotonic() + self.start_delay_s
+        spawned = time.monotonic()
         for name in self.procs:
             self._spawn(name)
         self.wait_alive(list(self.procs), self.ready_timeout_s)
         self.alive_at = time.monotonic()
+        self.t0 = max(self.alive_at + RUN_START_MARGIN_S, spawned + self.start_delay_s)
+        bus.publish_latched(self.topics.run_start, encode(RunStart(t0_s=self.t0)))
         n = len(self.procs)
-        self.say(f"all {n} services alive after {time.monotonic() - self.t0:.1f} s")
+        self.say(
+            f"all {n} services alive after {self.alive_at - spawned:.1f} s;"
+            f" the run starts {self.t0 - self.alive_at:.1f} s later"
+        )
 
     def stop(self) -> dict[str, int]:
         """Stop every process (idempotent); returns the exit codes (killed ones included)."""
@@ -396,6 +405,7 @@ class Stack:
         want = set(names)
         deadline = time.monotonic() + timeout_s
         seen: set[str] = set()
+        told: set[str] = set()
         while time.monotonic() < deadline:
             now_seen = self.alive()
             for name in sorted(now_seen - seen):
@@ -403,6 +413,7 @@ class Stack:
             seen = now_seen
             if want <= seen:
                 return
+            self._relay_start_notices(want - seen, told)
             for c in self.group.dead():
                 if c.name in want or c.name == ROUTER:
                     raise SafenavError(
@@ -411,6 +422,22 @@ class Stack:
                     )
             time.sleep(0.2)
         raise SafenavError(f"not alive after {timeout_s:g} s: {', '.join(sorted(want - seen))}")
+
+    def _relay_start_notices(self, waiting: set[str], told: set[str]) -> None:
+        """Say once what a process still starting up says it is doing (the filter compiling
+        its kernels on a first run), so a long start-up is not a silent one."""
+        for c in self.group.children:
+            if c.name not in waiting or c.name in told:
+                continue
+            try:
+                text = c.log_path.read_text(encoding="utf-8", errors="replace")[-20_000:]
+            except OSError:
+                continue
+            for line in text.splitlines():
+                if START_NOTICE in line:
+                    told.add(c.name)
+                    self.say(f"  {c.name}: {line[line.index(START_NOTICE) :]}")
+                    break
 
     # --- faults: kill and restart -------------------------------------------------
 
@@ -558,12 +585,19 @@ def read_record(path: Path, out: Path) -> dict[str, Any]:
     return doc
 
 
-def write_results(stack: Stack, codes: dict[str, int]) -> dict[str, Any]:
-    """The run's results document (one robot, or the fleet's), written to results.json."""
+def write_results(
+    stack: Stack, codes: dict[str, int], *, interrupted: bool = False
+) -> dict[str, Any]:
+    """The run's results document (one robot, or the fleet's), written to results.json;
+    with ``interrupted`` a world that had not finished gives the outcome ``interrupted``."""
+    unfinished = "interrupted" if interrupted else "stuck"
     if stack.is_fleet:
-        doc = fleet_results(stack.scn, stack.out, stack.tasks, stack.monitors, codes)
+        doc = fleet_results(
+            stack.scn, stack.out, stack.tasks, stack.monitors, codes, unfinished=unfinished
+        )
     else:
-        doc = results(stack.scn, stack.path, stack.out, stack.monitor, codes)
+        doc = results(stack.scn, stack.path, stack.out, stack.monitor, codes, unfinished=unfinished)
+    doc["interrupted"] = interrupted
     atomic_write_json(stack.out / "results.json", doc)
     return doc
 

@@ -49,8 +49,8 @@ PosFloat = Annotated[float, Field(gt=0.0, allow_inf_nan=False)]
 NonNegFloat = Annotated[float, Field(ge=0.0, allow_inf_nan=False)]
 
 
-def _dt_s(c: PackContext) -> float:
-    """The filter period (s)."""
+def _period_s(c: PackContext) -> float:
+    """The filter period (s): with ``command_jitter_s`` the kernels' horizon H."""
     return 1.0 / float(c.config.rate_hz)
 
 
@@ -136,8 +136,8 @@ def _latency_eps_m(c: ReachContext) -> float:
 
 
 def _sampled_eps_m(c: ReachContext) -> float:
-    """ε' += V·dt."""
-    return c.v_mps / float(c.config.rate_hz) if c.config.sampled_data else 0.0
+    """ε' += V·H (the horizon)."""
+    return c.v_mps * float(c.config.horizon_s) if c.config.sampled_data else 0.0
 
 
 def _braking_gamma_m(c: ReachContext) -> float:
@@ -162,8 +162,9 @@ class FilterConfig(NodeConfig):
     rate_hz: Annotated[
         PosFloat,
         Option(
-            "filter rate, Hz; its period dt = 1/rate_hz (sampled_data, braking)",
-            slots={"dt_s": _dt_s},
+            "filter rate, Hz; its period 1/rate_hz, plus command_jitter_s, is the horizon H"
+            " a command is certified for (sampled_data, braking)",
+            slots={"period_s": _period_s},
         ),
     ] = 100.0
     epsilon_m: Annotated[NonNegFloat, Option("localization error bound ε, m")] = 0.25
@@ -231,6 +232,20 @@ class FilterConfig(NodeConfig):
             reach=Reach(gamma_m=_braking_gamma_m, stage=_gate_stage),
         ),
     ] = False
+    command_jitter_s: Annotated[
+        NonNegFloat,
+        Option(
+            "how late a command may begin, and the horizon's extra over the period: every"
+            " u_safe is certified for 1/rate_hz + this, s",
+        ),
+    ] = 0.05
+
+    @property
+    def horizon_s(self) -> float:
+        """How long every u_safe may be applied (s): the period plus the jitter. The options
+        that model holding (sampled_data, braking) certify exactly this horizon; the
+        command carries it as its deadline and the base brakes when it passes."""
+        return 1.0 / self.rate_hz + self.command_jitter_s
 
     @model_validator(mode="after")
     def _rules(self) -> Self:
@@ -365,6 +380,13 @@ class SafetyFilterConfig(FilterConfig):
         PosFloat, Setting("while no field: ask the EDF queryable this often, s")
     ] = 0.5
     field_query_timeout_s: Annotated[PosFloat, Setting("the field query's timeout, s")] = 0.5
+    field_origin_timeout_s: Annotated[
+        PosFloat,
+        Setting(
+            "take another producer's field, even of a lower version, once the one held has"
+            " been silent this long, s"
+        ),
+    ] = 3.0
     check_stamps: Annotated[
         bool, Setting("also age inputs by their sender stamps (same host / shared clock only)")
     ] = False

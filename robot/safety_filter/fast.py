@@ -1750,7 +1750,7 @@ def step(
     has_vb = not math.isnan(vb)
     alpha = cfg[C.alpha_per_s]
     fm = cfg[C.field_margin_m]
-    dt = cfg[C.dt_s]
+    dt = cfg[C.period_s] + cfg[C.command_jitter_s]  # the horizon H a command is held for
     tau = cfg[C.lag_tau_s]
     amax = cfg[C.accel_max_mps2]
     has_amax = not math.isnan(amax)

@@ -10,10 +10,13 @@ no field, it also queries ``Topics.field_query``.
 **Filtering on arrival.** A new reference is filtered and published at once;
 a newer pose re-filters the held reference, at most ``refilter_max_hz``
 (default ``rate_hz``) times a second; and when nothing was published for one period
-(1 / ``rate_hz``) the heartbeat publishes, applying the stale-input rules,
-so the base never holds a command longer than one period (what
-``sampled_data`` and ``braking`` assume). Every published command is filtered
-at the newest pose. A FilterStatus goes out at ``status_rate_hz`` on
+(1 / ``rate_hz``) the heartbeat publishes, applying the stale-input rules.
+Every published command is filtered at the newest pose and carries its window
+(:class:`VelocityCommand`): ``start_by_s`` = its stamp + ``command_jitter_s``
+and ``deadline_s`` = its stamp + the horizon H = 1 / ``rate_hz`` +
+``command_jitter_s``, the hold ``sampled_data`` and ``braking`` certify; the
+base brakes at the deadline, so a starved filter (or a lost command) never
+makes it hold a command longer than certified. A FilterStatus goes out at ``status_rate_hz`` on
 ``Topics.filter_status``, with the filter configuration it runs
 (``config``: :meth:`FilterConfig.filter_values` plus the plant). Rules, first
 match wins (ages on the bus clock):
@@ -36,11 +39,16 @@ Fields are swapped in whole or not at all: decode (checksum of the message),
 :meth:`DistanceField.from_bytes` (its own checksum), then one swap of the
 field and the solver's margin for it. A field that fails any step, or that was
 built for a smaller reach than the filter's (:meth:`SafetyFilterCore.set_field`), is
-counted in ``rejected`` and the old one kept; a version older than the current one
-is counted in ``old`` and ignored; the current version again (a latched
-re-send) is ignored. Messages that fail decode are counted in ``rejected``;
-an older or equal ``seq`` than the last accepted is counted in ``old`` and
-ignored (see :class:`safenav.runtime.intake.Inbox`).
+counted in ``rejected`` and the old one kept. Which field is newer is the rule of
+:class:`safenav.versions.VersionGate`: within one producer run (``origin``) a
+higher version; another origin's field when its version is higher, or when
+the held origin has been silent for ``field_origin_timeout_s`` (its server is
+gone: a restart on another host or after a reboot may start lower; counted in
+``origin_changes``). An older version of the held origin is counted in ``old``
+and ignored; the current version again (a latched re-send) is ignored.
+Messages that fail decode are counted in ``rejected``; an older or equal
+``seq`` than the last accepted is counted in ``old`` and ignored (see
+:class:`safenav.runtime.intake.Inbox`).
 
 On a WallClock, field decoding and the blocking field query run on a worker
 thread (:class:`safenav.runtime.intake.Offloader`); on a SimClock everything is inline
@@ -52,6 +60,7 @@ from __future__ import annotations
 import logging
 import math
 from collections import Counter
+from collections.abc import Callable
 from dataclasses import dataclass
 
 from robot.safety_filter.build import build_filter
@@ -73,13 +82,15 @@ from safenav.messages import (
     encode,
 )
 from safenav.ratelog import RateLimitedLog
+from safenav.roster import Roster
 from safenav.runtime.intake import Inbox, Intake, Offloader
 from safenav.runtime.node import NodeBase
 from safenav.topics import DEFAULT_ROBOT
+from safenav.versions import VersionGate
 
 log = logging.getLogger(__name__)
 
-SERVICE = "safety_filter"
+SERVICE = Roster.safety_filter.name
 _BAD = (SolveStatus.INVALID_INPUT, SolveStatus.SOLVER_ERROR, SolveStatus.INFEASIBLE)
 #: Counter names reported in FilterStatus.counts.
 COUNT_NAMES = (
@@ -87,6 +98,7 @@ COUNT_NAMES = (
     "stops",
     "rejected",
     "old",
+    "origin_changes",
     "field_swaps",
     "delta_swaps",
     "delta_no_base",
@@ -106,6 +118,8 @@ class _Decoded:
     error: str | None
     #: Checksum of the field's base (what a zone delta must name to apply on it).
     base_checksum: str | None = None
+    #: Not built: the version gate refused it when the decode was submitted.
+    skipped: bool = False
 
 
 class SafetyFilterNode(NodeBase):
@@ -141,13 +155,19 @@ class SafetyFilterNode(NodeBase):
             **{f"plant_{k}": v for k, v in config.plant.model_dump().items()},
         }
         self._period_s = 1.0 / config.rate_hz
+        #: Every u_safe's window: begun within the jitter, held until the horizon the step
+        #: certified (its period plus the jitter), then the base brakes.
+        self._jitter_s = config.command_jitter_s
+        self._horizon_s = config.horizon_s
         self._refilter_s = 1.0 / (config.refilter_max_hz or config.rate_hz)
         self._published_s = -math.inf
         self._due_s = math.nan  # when the heartbeat is due (bus clock)
         self._ratelog = RateLimitedLog(log)
         #: The last whole field swapped in (deltas since are in :attr:`field_version`).
         self.field_msg: FieldMsg | None = None
-        self.field_version: int | None = None
+        #: Which field is newer: versions within an origin, another origin's field once
+        #: the held one's producer fell silent (safenav.versions).
+        self.versions = VersionGate(config.field_origin_timeout_s)
         self.field_rx_s = -math.inf
         self._base_checksum: str | None = None
         self._pending_delta: bytes | None = None
@@ -201,9 +221,12 @@ class SafetyFilterNode(NodeBase):
 
     # --- filtering ------------------------------------------------------------------
 
-    def compute(self) -> tuple[FilterMode, FilterResult | None, tuple[float, float]]:
-        """Apply the rules (module docstring) now: ``(mode, solver result, u_safe)``."""
-        now = self.clock.now()
+    def compute(
+        self, now: float | None = None
+    ) -> tuple[FilterMode, FilterResult | None, tuple[float, float]]:
+        """Apply the rules (module docstring) at ``now`` (default the clock's):
+        ``(mode, solver result, u_safe)``."""
+        now = self.clock.now() if now is None else now
         if self.core.field is None:
             return FilterMode.NO_FIELD, None, (0.0, 0.0)
         pose = self.pose.msg
@@ -237,7 +260,10 @@ class SafetyFilterNode(NodeBase):
     def _publish(self, *, heartbeat: bool) -> None:
         if self._closed:
             return
-        mode, res, (ux, uy) = self.compute()
+        # One instant for the inputs' ages and the command's window: a pause between the
+        # two (a starved process) shortens the window, it never stretches it.
+        now = self.clock.now()
+        mode, res, (ux, uy) = self.compute(now)
         if mode != self.mode:
             log.info("filter mode %s -> %s", self.mode.value, mode.value)
         if mode is FilterMode.STALE_VELOCITY:
@@ -257,12 +283,19 @@ class SafetyFilterNode(NodeBase):
         if res is not None and res.slack > 0.0:
             self.counts["relaxed"] += 1  # the constraint needed slack: no guarantee claimed
         self._seq += 1
-        now = self.clock.now()
-        cmd = VelocityCommand(vx_mps=ux, vy_mps=uy, source=SERVICE, seq=self._seq, stamp_s=now)
+        cmd = VelocityCommand(
+            vx_mps=ux,
+            vy_mps=uy,
+            source=SERVICE,
+            seq=self._seq,
+            stamp_s=now,
+            start_by_s=now + self._jitter_s,
+            deadline_s=now + self._horizon_s,
+        )
         self.last_command = cmd
         self.counts["commands"] += 1
         self.bus.publish(self.topics.cmd_safe, encode(cmd))
-        self._published_s = now
+        self._published_s = self.clock.now()
         self._arm_heartbeat(heartbeat)
 
     def _arm_heartbeat(self, after_heartbeat: bool = False) -> None:
@@ -335,48 +368,75 @@ class SafetyFilterNode(NodeBase):
             return
         self.intake.offer(self.velocity, msg, self.clock.now())
 
+    @property
+    def field_version(self) -> int | None:
+        """Version of the field in use (None before the first)."""
+        return self.versions.version
+
+    def _wanted(self) -> Callable[[str, int], bool]:
+        """Whether a field ``(origin, version)`` would be taken now (for the decode worker:
+        a re-send or an older field is not built; the swap decides again)."""
+        gate, now = self.versions, self.clock.now()
+        return lambda origin, version: gate.accepts(origin, version, now)
+
     def _on_field(self, _key: str, payload: bytes) -> None:
         if self._closed:
             return
-        current = self.field_version
+        wanted = self._wanted()
 
         def work() -> _Decoded:
-            return _decode_field(payload, current)
+            return _decode_field(payload, wanted)
 
-        self._offload.submit(work, self._swap)
+        self._offload.submit(work, lambda dec: self._swap(dec, payload))
 
     def _on_delta(self, _key: str, payload: bytes) -> None:
         if self._closed:
             return
-        current, base, base_checksum = self.field_version, self.core.field, self._base_checksum
+        wanted, base, base_checksum = self._wanted(), self.core.field, self._base_checksum
 
         def work() -> _Decoded:
-            return _decode_delta(payload, current, base, base_checksum)
+            return _decode_delta(payload, wanted, base, base_checksum)
 
-        self._offload.submit(work, lambda dec: self._swap(dec, payload))
+        self._offload.submit(work, lambda dec: self._swap(dec, payload, delta=True))
 
-    def _swap(self, dec: _Decoded, delta_payload: bytes | None = None) -> None:
+    def _swap(self, dec: _Decoded, payload: bytes, *, delta: bool = False) -> None:
         """Swap in a decoded field or zone delta whole, or reject / ignore it."""
         if self._closed:
             return
-        kind = "field" if delta_payload is None else "delta"
+        kind = "delta" if delta else "field"
+        now = self.clock.now()
+        gate, current = self.versions, self.versions.version
+        if dec.msg is not None:  # it decoded (its checksum holds): its producer is alive
+            gate.heard(dec.msg.origin, now)
         if dec.error is not None:
             self._reject(kind, dec.error)
             return
         msg = dec.msg
         assert msg is not None
-        current = self.field_version
-        if current is not None and msg.version <= current:
-            if msg.version < current:
+        if not gate.accepts(msg.origin, msg.version, now):
+            if current is not None and msg.version < current:
                 self.counts["old"] += 1
                 log.info("ignored %s v%d (have v%d)", kind, msg.version, current)
             return
+        if dec.skipped:  # refused when submitted, taken now (its origin's rival fell silent)
+            (self._on_delta if delta else self._on_field)(self.topics.field, payload)
+            return
+        if current is not None and msg.version <= current:
+            self.counts["origin_changes"] += 1
+            log.warning(
+                "field source changed: origin %s silent for %.1f s; taking %s v%d of origin %s",
+                gate.origin,
+                gate.origin_timeout_s,
+                kind,
+                msg.version,
+                msg.origin,
+            )
         field = dec.field
-        if field is None or (kind == "delta" and dec.base_checksum != self._base_checksum):
+        if field is None or (delta and dec.base_checksum != self._base_checksum):
             # A delta on a base this node does not hold (yet): keep the field in use,
             # apply the delta once its base arrives, ask for the whole field now.
-            assert delta_payload is not None
-            self._pending_delta = delta_payload
+            assert delta
+            self._pending_delta = payload
             self.counts["delta_no_base"] += 1
             self._ratelog.warning(
                 "delta_no_base", "zone delta v%d on a base this node lacks: asking", msg.version
@@ -392,8 +452,8 @@ class SafetyFilterNode(NodeBase):
         except Exception as exc:  # a field with an unusable margin
             self._reject(kind, f"unusable margin {field.margin!r}: {exc}")
             return
-        self.field_version = msg.version
-        self.field_rx_s = self.clock.now()
+        gate.took(msg.origin, msg.version, now)
+        self.field_rx_s = now
         if isinstance(msg, FieldMsg):
             self.field_msg = msg
             self._base_checksum = dec.base_checksum
@@ -439,45 +499,45 @@ class SafetyFilterNode(NodeBase):
             self._on_field(self.topics.field_query, payload)
 
 
-def _decode_field(payload: bytes, current_version: int | None) -> _Decoded:
-    """Decode and verify a FieldMsg and its field; never raises."""
+def _decode_field(payload: bytes, wanted: Callable[[str, int], bool]) -> _Decoded:
+    """Decode and verify a FieldMsg and its field (if ``wanted``); never raises."""
     try:
         msg = decode(payload, FieldMsg)
     except MessageError as exc:
         return _Decoded(None, None, str(exc))
-    if current_version is not None and msg.version <= current_version:
-        return _Decoded(msg, None, None)  # old or a re-send: no need to build it
+    if not wanted(msg.origin, msg.version):
+        return _Decoded(msg, None, None, skipped=True)  # old or a re-send: not built
     try:
         field = DistanceField.from_bytes(msg.data)
         base_checksum = field.base_field.checksum
     except FieldFormatError as exc:
-        return _Decoded(None, None, str(exc))
+        return _Decoded(msg, None, str(exc))
     except Exception as exc:  # malformed inner structure
-        return _Decoded(None, None, f"undecodable field: {type(exc).__name__}: {exc}")
+        return _Decoded(msg, None, f"undecodable field: {type(exc).__name__}: {exc}")
     return _Decoded(msg, field, None, base_checksum)
 
 
 def _decode_delta(
     payload: bytes,
-    current_version: int | None,
+    wanted: Callable[[str, int], bool],
     field: DistanceField | None,
     base_checksum: str | None,
 ) -> _Decoded:
-    """Decode a FieldDeltaMsg and apply it on the base of ``field`` (whose base has
-    ``base_checksum``); ``field`` None in the result when the delta names another
-    base. Never raises."""
+    """Decode a FieldDeltaMsg and apply it (if ``wanted``) on the base of ``field`` (whose
+    base has ``base_checksum``); ``field`` None in the result when the delta names
+    another base. Never raises."""
     try:
         msg = decode(payload, FieldDeltaMsg)
     except MessageError as exc:
         return _Decoded(None, None, str(exc))
-    if current_version is not None and msg.version <= current_version:
-        return _Decoded(msg, None, None)
+    if not wanted(msg.origin, msg.version):
+        return _Decoded(msg, None, None, skipped=True)
     if field is None or msg.base_checksum != base_checksum:
         return _Decoded(msg, None, None, msg.base_checksum)
     try:
         new = field.with_zone_delta(msg.data)
     except FieldFormatError as exc:
-        return _Decoded(None, None, str(exc))
+        return _Decoded(msg, None, str(exc))
     except Exception as exc:  # malformed inner structure
-        return _Decoded(None, None, f"undecodable zone delta: {type(exc).__name__}: {exc}")
+        return _Decoded(msg, None, f"undecodable zone delta: {type(exc).__name__}: {exc}")
     return _Decoded(msg, new, None, base_checksum)

@@ -79,8 +79,9 @@ class PackContext(NamedTuple):
         return self.plant.accel_max_mps2 if isinstance(self.plant, FirstOrderLagSpec) else None
 
     def lag_model(self) -> braking.LagModel:
-        """The plant as the braking check sees it, at the filter period 1 / ``rate_hz``."""
-        return braking.LagModel(1.0 / self.config.rate_hz, self.lag_tau_s, self.accel_max_mps2)
+        """The plant as the braking check sees it, holding a command for the horizon H
+        (``FilterConfig.horizon_s``: the period and the jitter)."""
+        return braking.LagModel(self.config.horizon_s, self.lag_tau_s, self.accel_max_mps2)
 
 
 #: A slot's value from the context.

@@ -446,7 +446,7 @@ def _first_pass_python(
     if config.latency_aware and vb is not None:
         eps += vb * max(0.0, pose_age_s)
     if config.sampled_data and vb is not None:
-        eps += vb * plan.cfg[_C.dt_s]
+        eps += vb * config.horizon_s
     d0, grad0 = field.query(xy_m[0], xy_m[1])
     if not math.isfinite(d0):
         return stop_result(SolveStatus.INVALID_INPUT)

@@ -3,15 +3,18 @@
 On start, at every appear/expire time (a one-shot timer to the next change)
 and every ``republish_period_s``, it publishes the active set as an encoded
 ``ZoneList`` on ``Topics.zones`` (latched, reliable); ``seq`` counts
-publications. Declares ``Topics.alive("external_sensor")`` after the first.
+publications. Declares its liveliness token, the site's
+``Topics.site_alive("external_sensor")``, after the first.
 """
 
 from __future__ import annotations
 
 import logging
+import math
 
 from safenav.bus import Bus
 from safenav.messages import encode
+from safenav.roster import Roster
 from safenav.runtime.node import NodeBase
 from safenav.topics import DEFAULT_ROBOT
 from services.external_sensor.config import ExternalSensorConfig
@@ -19,14 +22,15 @@ from services.external_sensor.core import SensorCore, zone_list
 
 log = logging.getLogger(__name__)
 
-SERVICE = "external_sensor"
+SERVICE = Roster.external_sensor.name
 #: Timers fire this much after a change time so that ``t ≥ appear_s`` holds despite rounding.
 _EPS_S = 1e-6
 
 
 class ExternalSensorNode(NodeBase):
     """External sensor on ``bus`` for ``robot``; ``t0_s`` is time 0 on the bus clock
-    (default: the clock's now at construction)."""
+    (default: the clock's now at construction; +inf: the run's start, from the launcher's
+    RunStart — no zone is active before it)."""
 
     SERVICE = SERVICE
 
@@ -50,14 +54,23 @@ class ExternalSensorNode(NodeBase):
 
     def on_start(self) -> None:
         """Publish the current set, arm the timers, declare liveliness."""
+        if math.isinf(self.t0_s):
+            self.on_run_start(self._started_at)
         self._tick()
         self.every(self.config.republish_period_s, self._publish)
         self.declare_alive()
+
+    def _started_at(self, t0_s: float) -> None:
+        self.t0_s = t0_s
+        self._tick()
 
     def _tick(self) -> None:
         if self._closed:
             return
         t = self.t_s()
+        if not math.isfinite(t):  # the run has not started: nothing is active yet
+            self._publish()
+            return
         if self.core.update(t):
             log.info("t=%.3f s: active zones %s", t, [z.zone_id for z in self.core.active])
             self._publish()

@@ -120,9 +120,10 @@ def _random_fields(seed: int) -> list[tuple[str, list[DistanceField], float, flo
 
 # ------------------------------------------------------------------- configs
 
-#: The robot_fig7 base at 10 Hz.
+#: The robot_fig7 base at 10 Hz, each command held one period (no jitter).
 LAG = {
     "rate_hz": 10.0,
+    "command_jitter_s": 0.0,
     "plant": FirstOrderLagSpec(model="first_order_lag", tau_s=0.6, accel_max_mps2=0.3),
 }
 CONFIGS: dict[str, tuple[dict[str, Any], float]] = {
@@ -143,6 +144,7 @@ CONFIGS: dict[str, tuple[dict[str, Any], float]] = {
             "sampled_data": True,
             "braking": True,
             "rate_hz": 100.0,
+            "command_jitter_s": 0.0,
         },
         0.95,
     ),

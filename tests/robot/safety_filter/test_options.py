@@ -20,13 +20,13 @@ import numpy as np
 import pytest
 from pydantic import BaseModel
 
+from app.replay import cli as replay
 from robot.safety_filter import __main__ as node_cli
 from robot.safety_filter import fast, variants
 from robot.safety_filter.config import DECLARED, FilterConfig
 from robot.safety_filter.options import Declared, Input, Option, Rows
 from safenav.errors import ConfigError
 from safenav.plantspec import FirstOrderLagSpec
-from sim import replay
 
 LAG = FirstOrderLagSpec(model="first_order_lag", tau_s=0.6, accel_max_mps2=0.3)
 #: Every option's effect visible: V set (the timed options need it), a lagging plant.
@@ -122,7 +122,7 @@ def test_the_kernel_vector_is_packed_by_name() -> None:
     c = fast.C
     assert plan.cfg[c.v_max_mps] == 0.6
     assert plan.cfg[c.constraint] == 1.0  # "ball", the second choice
-    assert plan.cfg[c.dt_s] == 0.1
+    assert (plan.cfg[c.period_s], plan.cfg[c.command_jitter_s]) == (0.1, 0.05)
     assert (plan.cfg[c.lag_tau_s], plan.cfg[c.accel_max_mps2]) == (0.6, 0.3)
     assert plan.cfg[c.field_margin_m] == 0.027
     assert plan.cfg[c.gamma_in] > plan.cfg[c.gamma_m] == 0.29  # braking's inner γ
