@@ -277,6 +277,16 @@ def _build_zone_part(
     rows_t, cols_t = np.nonzero(cand)
     i0, i1 = int(rows_t.min()) * _TILE, min(ny, (int(rows_t.max()) + 1) * _TILE)
     j0, j1 = int(cols_t.min()) * _TILE, min(nx, (int(cols_t.max()) + 1) * _TILE)
+    if math.isfinite(reach_m):
+        # No cell whose centre is farther than R + ρ from the zone's box is kept (its zone
+        # distance exceeds R on all of it): the window needs no whole tiles beyond that.
+        pad = reach_m + rho + tol
+        j0 = max(j0, math.floor((zbox[0] - pad - x0) / r) - 1)
+        j1 = min(j1, math.ceil((zbox[2] + pad - x0) / r) + 1)
+        i0 = max(i0, math.floor((zbox[1] - pad - y0) / r) - 1)
+        i1 = min(i1, math.ceil((zbox[3] + pad - y0) / r) + 1)
+        if i0 >= i1 or j0 >= j1:
+            return None
     # 2. Signed distance of the zone at every cell centre of the window.
     ii, jj = np.meshgrid(np.arange(i0, i1), np.arange(j0, j1), indexing="ij")
     cx = (x0 + (jj + 0.5) * r).ravel().astype(np.float64)
