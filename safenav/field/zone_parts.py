@@ -53,12 +53,19 @@ class _ZoneField(_PolygonField, kind="zone"):
         origin: tuple[float, float],
         shape: tuple[int, int],
         arrays: tuple[FloatArray, npt.NDArray[np.int64], npt.NDArray[np.int32]],
+        *,
+        reach_m: float = math.inf,
     ) -> None:
         ny, nx = shape
         bounds = (origin[0], origin[1], origin[0] + nx * resolution, origin[1] + ny * resolution)
         super().__init__(None, bounds, resolution, arrays=arrays, shape=shape)
         self.key = key
         self._empty_result = _FAR
+        #: The reach the part was built for (m; inf: exact wherever the zone is nearer).
+        self.built_reach_m = reach_m
+
+    def _part_reach_m(self) -> float:
+        return self.built_reach_m
 
     @classmethod
     def _new_zone_part(
@@ -148,24 +155,8 @@ class _ReachZoneField(_ZoneField, kind="zone_reach"):
     be at most R, and records R (``reach_m`` in its body). Its own wire kind, so that a
     reader that does not know the reach refuses it instead of taking it for exact."""
 
-    def __init__(
-        self,
-        key: str,
-        resolution: float,
-        origin: tuple[float, float],
-        shape: tuple[int, int],
-        arrays: tuple[FloatArray, npt.NDArray[np.int64], npt.NDArray[np.int32]],
-        *,
-        reach_m: float,
-    ) -> None:
-        super().__init__(key, resolution, origin, shape, arrays)
-        self.reach_m_built = reach_m
-
-    def _part_reach_m(self) -> float:
-        return self.reach_m_built
-
     def _to_obj(self) -> dict[str, Any]:
-        return {**super()._to_obj(), "reach_m": self.reach_m_built}
+        return {**super()._to_obj(), "reach_m": self.built_reach_m}
 
     @classmethod
     def _from_tables(
