@@ -40,14 +40,16 @@ compiling in memory. :func:`warm_up` compiles or loads every kernel (call it at
 start, before the first step; otherwise the first step compiles).
 
 Why this is one file: numba freezes every global a kernel reads into its compiled
-code (the vector layouts ``C``, ``IN``, ``OUT``, the status codes ``ST``, the helpers it
-calls or inlines), and it drops a kernel's on-disk cache only when the file the kernel
-stands in changes. Kernels that inline each other must be compiled against the same
-constants, and no cached kernel may outlive a change of them, so every kernel and what
-it freezes is here. The one thing frozen from other files is generated from the
-declarations — the layouts, by name, from the options of
+code (the vector layouts ``C``, ``IN``, ``OUT``, the status codes ``ST``, the constraint
+codes ``CONSTRAINT``, the field tables' columns ``META``, ``OFFS``, ``SEG``, the helpers
+it calls or inlines), and it drops a kernel's on-disk cache only when the file the
+kernel stands in changes. Kernels that inline each other must be compiled against the
+same constants, and no cached kernel may outlive a change of them, so every kernel and
+what it freezes is here. What is frozen from other files is generated from its one
+declaration — the layouts, by name, from the options of
 :class:`robot.safety_filter.config.FilterConfig` (:mod:`robot.safety_filter.options`),
-the status codes from :class:`~robot.safety_filter.result.SolveStatus` — and its digest
+the status codes from :class:`~robot.safety_filter.result.SolveStatus`, the field
+tables' columns and kinds from :mod:`safenav.field.base` and its codec — and its digest
 is part of every cache key (:class:`_LayoutCache`): declaring an option recompiles.
 """
 
@@ -67,6 +69,8 @@ from numba.core.caching import FunctionCache
 
 from robot.safety_filter.config import DECLARED
 from robot.safety_filter.result import SolveStatus
+from safenav.field.base import KERNEL_TABLES, KIND_OCCUPANCY, KIND_ZONE, META_COLS
+from safenav.field.codec import SEG_COLUMNS
 
 _log = logging.getLogger(__name__)
 
@@ -151,8 +155,21 @@ OUT, OUT_LEN = _layout(
     )),
 )  # fmt: skip
 
-#: What the kernels freeze from other files (the layouts), for :class:`_LayoutCache`.
-LAYOUT_DIGEST = hashlib.sha256(repr((ST, C, IN, OUT)).encode()).hexdigest()[:16]
+#: The value of ``cfg[C.constraint]`` for each constraint: its position among the choices
+#: of ``FilterConfig.constraint`` (``CONSTRAINT.ball``).
+CONSTRAINT, _ = _layout("Constraint", ((c, 1) for c in DECLARED.choices("constraint")))
+#: The field's tables (safenav.field.base.KernelTables), by name: the columns of ``meta``
+#: (``meta[c, META.xmin]``), of ``offs`` (``offs[c, OFFS.segs]``) and of ``segs``
+#: (``segs[s, SEG.nx]``); and the kinds of a child.
+META, _ = _layout("Meta", ((c, 1) for c in META_COLS))
+OFFS, _ = _layout("Offs", ((t, 1) for t in KERNEL_TABLES))
+SEG, _ = _layout("Seg", ((c, 1) for c in SEG_COLUMNS))
+
+#: What the kernels freeze from other files (the layouts, the field kinds), for
+#: :class:`_LayoutCache`.
+LAYOUT_DIGEST = hashlib.sha256(
+    repr((ST, C, IN, OUT, CONSTRAINT, META, OFFS, SEG, KIND_OCCUPANCY, KIND_ZONE)).encode()
+).hexdigest()[:16]
 
 _INF = math.inf
 _NAN = math.nan
@@ -263,26 +280,26 @@ def _cell_query(
     tuple in an inlined function costs reference counting on every array, 4× the
     query itself.
     """
-    x0 = meta[c, 1]
-    y0 = meta[c, 2]
-    inv_r = meta[c, 3]
-    r = meta[c, 4]
-    nx = int(meta[c, 5])
-    ny = int(meta[c, 6])
+    x0 = meta[c, META.x0]
+    y0 = meta[c, META.y0]
+    inv_r = meta[c, META.inv_r]
+    r = meta[c, META.r]
+    nx = int(meta[c, META.nx])
+    ny = int(meta[c, META.ny])
     j = int((x - x0) * inv_r)
     i = int((y - y0) * inv_r)
     if j >= nx:
         j = nx - 1
     if i >= ny:
         i = ny - 1
-    if meta[c, 0] == 0.0:  # occupancy
-        nxv = int(meta[c, 7])
-        inside = cells[offs[c, 0] + i * nx + j] != 0
+    if meta[c, META.kind] == KIND_OCCUPANCY:
+        nxv = int(meta[c, META.nxv])
+        inside = cells[offs[c, OFFS.cells] + i * nx + j] != 0
         sh = 36 if inside else 32
-        k = offs[c, 1] + i * nxv + j
+        k = offs[c, OFFS.codes] + i * nxv + j
         c0 = codes[k]
         if c0 < 0:
-            return -meta[c, 12], 1.0, 0.0
+            return -meta[c, META.diag], 1.0, 0.0
         c1 = codes[k + 1]
         c2 = codes[k + nxv]
         c3 = codes[k + nxv + 1]
@@ -338,15 +355,15 @@ def _cell_query(
             return 0.0, -ux / nn, -uy / nn
         return 0.0, ux / nn, uy / nn
     # polygons, or a zone part (kind 2: no candidate means the zone is farther than the base)
-    k = offs[c, 3] + i * nx + j
+    k = offs[c, OFFS.ptr] + i * nx + j
     a = ptr[k]
     b = ptr[k + 1]
     if a == b:
-        if meta[c, 0] == 2.0:
+        if meta[c, META.kind] == KIND_ZONE:
             return _INF, 1.0, 0.0
-        return -meta[c, 12], 1.0, 0.0
-    so = offs[c, 2]
-    io = offs[c, 4]
+        return -meta[c, META.diag], 1.0, 0.0
+    so = offs[c, OFFS.segs]
+    io = offs[c, OFFS.idx]
     best = _INF
     brow = so
     bt = 0.0
@@ -354,11 +371,11 @@ def _cell_query(
     bqy = 0.0
     for mm in range(a, b):
         s = so + idx[io + mm]
-        ax = segs[s, 0]
-        ay = segs[s, 1]
-        ex = segs[s, 2]
-        ey = segs[s, 3]
-        t = ((x - ax) * ex + (y - ay) * ey) * segs[s, 4]
+        ax = segs[s, SEG.ax]
+        ay = segs[s, SEG.ay]
+        ex = segs[s, SEG.ex]
+        ey = segs[s, SEG.ey]
+        t = ((x - ax) * ex + (y - ay) * ey) * segs[s, SEG.inv_len2]
         if t < 0.0:
             t = 0.0
         elif t > 1.0:
@@ -375,14 +392,14 @@ def _cell_query(
             bqx = qx
             bqy = qy
     if bt == 0.0:
-        nrx = segs[brow, 7]
-        nry = segs[brow, 8]
+        nrx = segs[brow, SEG.nax]
+        nry = segs[brow, SEG.nay]
     elif bt == 1.0:
-        nrx = segs[brow, 9]
-        nry = segs[brow, 10]
+        nrx = segs[brow, SEG.nbx]
+        nry = segs[brow, SEG.nby]
     else:
-        nrx = segs[brow, 5]
-        nry = segs[brow, 6]
+        nrx = segs[brow, SEG.nx]
+        nry = segs[brow, SEG.ny]
     dx = x - bqx
     dy = y - bqy
     dist = math.sqrt(best)
@@ -407,10 +424,10 @@ def _child_query(
     y: float,
 ) -> tuple[float, float, float]:
     """``query`` of child c at a finite point, with the outside-box rule (``_outside``)."""
-    xmin = meta[c, 8]
-    ymin = meta[c, 9]
-    xmax = meta[c, 10]
-    ymax = meta[c, 11]
+    xmin = meta[c, META.xmin]
+    ymin = meta[c, META.ymin]
+    xmax = meta[c, META.xmax]
+    ymax = meta[c, META.ymax]
     inside = xmin <= x <= xmax and ymin <= y <= ymax
     xc = x if inside else _pmin(_pmax(x, xmin), xmax)
     yc = y if inside else _pmin(_pmax(y, ymin), ymax)
@@ -438,9 +455,12 @@ def _zone_query(
 ) -> tuple[float, float, float]:
     """A zone part's answer (``_ZoneField._in_box``): the point clamped to the union's box
     (child 0's), +inf outside the part's window, the outside-box rule of the union."""
-    xc = _pmin(_pmax(x, meta[0, 8]), meta[0, 10])
-    yc = _pmin(_pmax(y, meta[0, 9]), meta[0, 11])
-    if not (meta[c, 8] <= xc <= meta[c, 10] and meta[c, 9] <= yc <= meta[c, 11]):
+    xc = _pmin(_pmax(x, meta[0, META.xmin]), meta[0, META.xmax])
+    yc = _pmin(_pmax(y, meta[0, META.ymin]), meta[0, META.ymax])
+    if not (
+        meta[c, META.xmin] <= xc <= meta[c, META.xmax]
+        and meta[c, META.ymin] <= yc <= meta[c, META.ymax]
+    ):
         return _INF, 1.0, 0.0
     d, gx, gy = _cell_query(meta, offs, cells, codes, segs, ptr, idx, c, xc, yc)
     if xc == x and yc == y:
@@ -471,7 +491,7 @@ def _query(
     gx = 0.0
     gy = 0.0
     for c in range(meta.shape[0]):
-        if meta[c, 0] == 2.0:
+        if meta[c, META.kind] == KIND_ZONE:
             d2, gx2, gy2 = _zone_query(meta, offs, cells, codes, segs, ptr, idx, c, x, y)
         else:
             d2, gx2, gy2 = _child_query(meta, offs, cells, codes, segs, ptr, idx, c, x, y)
@@ -1764,7 +1784,7 @@ def step(
         eps += vb * dt
     m = 0
     nv = 0
-    if constraint != 0:
+    if constraint != CONSTRAINT.beta:
         m, nv = _features(tb, x, y, eps, n, ring, cfg[C.tol_g], cfg[C.tol_p_m], F, FI, V)
     last = F.shape[1] - 1  # the scratch column
     F[0, last] = x
@@ -1784,7 +1804,7 @@ def step(
         return
     h0 = d0 - fm - cfg[C.gamma_m]
     beta = cfg[C.beta]
-    if constraint == 2:
+    if constraint == CONSTRAINT.local_beta:
         beta = _local_beta(F, FI, V, m, nv, eps)
     arcs = int(cfg[C.arcs])
     arcs_many = int(cfg[C.arcs_many])
@@ -1798,7 +1818,7 @@ def step(
         h = inp[IN.first_pass_h]
         mult = inp[IN.first_pass_multiplier]
         res = inp[IN.first_pass_residual]
-    elif constraint == 1:
+    elif constraint == CONSTRAINT.ball:
         nrows, _ = _feature_rows(
             F, FI, V, m, nv, x, y, eps, alpha, gam + 0.0, 0.0, arcs, arcs_many, RA, RB
         )
@@ -1836,7 +1856,7 @@ def step(
         e_m = _drift(w, dt, tau, amax, has_amax)
         e_m = e_m * (1.0 + cfg[C.drift_rel]) + cfg[C.drift_abs_m]
         mu = alpha * e_m / (-math.expm1(-alpha * dt))
-        if constraint == 1:
+        if constraint == CONSTRAINT.ball:
             nrows, _ = _feature_rows(
                 F, FI, V, m, nv, x, y, eps, alpha, gam + e_m, mu, arcs, arcs_many, RA, RB
             )

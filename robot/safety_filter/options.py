@@ -294,6 +294,12 @@ class Declared:
         inputs = STEP_INPUTS + tuple(i for o in options.values() for i in o.inputs)
         return cls(options, annotations, inputs)
 
+    def choices(self, name: str) -> tuple[str, ...]:
+        """The values of the choice option ``name`` (a Literal), in order: its slot holds the
+        position of its value among them."""
+        assert typing.get_origin(self.annotations[name]) is Literal, name
+        return tuple(str(v) for v in typing.get_args(self.annotations[name]))
+
     def cfg_entries(self) -> tuple[tuple[str, int], ...]:
         """``(slot, width)`` of ``cfg``: the options' slots, :data:`STEP_SLOTS`, the constants."""
         slots = [s for n, o in self.options.items() for s in o.slot_names(n)]

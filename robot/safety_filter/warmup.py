@@ -26,7 +26,7 @@ from shapely.geometry import box
 
 from robot.safety_filter import braking, fast, variants
 from robot.safety_filter.build import build_filter
-from robot.safety_filter.config import FilterConfig
+from robot.safety_filter.config import DECLARED, FilterConfig
 from robot.safety_filter.rcbf import RcbfParams, solve, solve_halfplanes
 from safenav.field import DistanceField
 from safenav.plantspec import FirstOrderLagSpec
@@ -98,7 +98,7 @@ def _exercise() -> None:
         braking=True,
     )
     lag = FirstOrderLagSpec(model="first_order_lag", tau_s=0.3, accel_max_mps2=1.0)
-    for constraint in ("ball", "local_beta", "beta"):
+    for constraint in DECLARED.choices("constraint"):
         core = build_filter(config.replace(constraint=constraint), lag, field)
         for xy in ((1.0, 0.25), (0.2, 0.2), (1.5, 1.5)):
             core.step(xy[0], xy[1], (0.4, -0.1), pose_age_s=0.05, v_now=(0.1, 0.0))

@@ -57,7 +57,8 @@ def _same_grid(a: DistanceField, b: DistanceField) -> bool:
     )
 
 
-#: Columns of :attr:`KernelTables.meta` (one row per child field).
+#: Columns of :attr:`KernelTables.meta` (one row per child field), by name: the kernels'
+#: offsets into a row are generated from this tuple (``robot.safety_filter.fast.META``).
 META_COLS = (
     "kind",
     "x0",
@@ -123,7 +124,7 @@ class KernelTables(NamedTuple):
 
 #: The children's tables :attr:`KernelTables.arrays` concatenates, in order (the
 #: columns of ``offs``); a kind supplies its own in :meth:`DistanceField._kernel_part`.
-_KERNEL_TABLES = ("cells", "codes", "segs", "ptr", "idx")
+KERNEL_TABLES = ("cells", "codes", "segs", "ptr", "idx")
 
 
 def _flat(a: npt.ArrayLike, dtype: type) -> npt.NDArray[Any]:
@@ -709,7 +710,7 @@ class DistanceField:
         return None
 
     def _kernel_part(self) -> dict[str, npt.NDArray[Any]]:
-        """This plain field's own tables among ``_KERNEL_TABLES``, as the kernels read them."""
+        """This plain field's own tables among ``KERNEL_TABLES``, as the kernels read them."""
         raise NotImplementedError
 
     @classmethod
@@ -750,32 +751,33 @@ class DistanceField:
 
 def _kernel_tables(children: list[DistanceField]) -> KernelTables:
     meta = np.zeros((len(children), len(META_COLS)))
-    offs = np.zeros((len(children), len(_KERNEL_TABLES)), dtype=np.int64)
-    tables: dict[str, list[npt.NDArray[Any]]] = {name: [] for name in _KERNEL_TABLES}
-    sizes = [0] * len(_KERNEL_TABLES)
+    offs = np.zeros((len(children), len(KERNEL_TABLES)), dtype=np.int64)
+    tables: dict[str, list[npt.NDArray[Any]]] = {name: [] for name in KERNEL_TABLES}
+    sizes = [0] * len(KERNEL_TABLES)
     lip = 0.0
     for c, f in enumerate(children):
         ny, nx = f.shape
         xmin, ymin, xmax, ymax = f.bounds
         r = f.resolution
-        meta[c] = (
-            f.kernel_kind,
-            f.origin[0],
-            f.origin[1],
-            1.0 / r,
-            r,
-            nx,
-            ny,
-            nx + 1,
-            xmin,
-            ymin,
-            xmax,
-            ymax,
-            f._diag,
-        )
+        row = {
+            "kind": f.kernel_kind,
+            "x0": f.origin[0],
+            "y0": f.origin[1],
+            "inv_r": 1.0 / r,
+            "r": r,
+            "nx": nx,
+            "ny": ny,
+            "nxv": nx + 1,
+            "xmin": xmin,
+            "ymin": ymin,
+            "xmax": xmax,
+            "ymax": ymax,
+            "diag": f._diag,
+        }
+        meta[c] = [row[name] for name in META_COLS]
         offs[c] = sizes
         own = f._kernel_part()
-        for k, name in enumerate(_KERNEL_TABLES):
+        for k, name in enumerate(KERNEL_TABLES):
             if name in own:
                 tables[name].append(own[name])
                 sizes[k] += len(own[name])

@@ -36,7 +36,10 @@ _MAX_DECODE_CELLS = 1 << 26
 _MAX_ZONE_PARTS = 4096
 # Format 2: largest |coordinate| (m) or normal component in a segment table.
 _MAX_SEG_ABS = 1.0e9
-_SEG_COLS = 11  # ax, ay, ex, ey, 1/|e|², nx, ny, na_x, na_y, nb_x, nb_y
+#: Columns of a segment table: the start a, the edge e = b − a, 1/|e|², the left normal n
+#: (into free space) and the pseudo-normals at a and at b (what the kernels read, by name).
+SEG_COLUMNS = ("ax", "ay", "ex", "ey", "inv_len2", "nx", "ny", "nax", "nay", "nbx", "nby")
+_SEG_COLS = len(SEG_COLUMNS)
 
 
 def _get(obj: dict[str, Any], key: str, typ: type | tuple[type, ...]) -> Any:
