@@ -123,6 +123,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     }
     try:
         cfg, plant = filter_from_args(args)
+        if cfg.plant_options() and not (args.config or args.scenario):
+            print(
+                f"safenav replay: note: {' / '.join(cfg.plant_options())} model the base's"
+                " dynamics; without --config or --scenario the base is the single integrator"
+            )
         opts = ReplayOptions(
             filter=cfg, plant=plant, **{k: v for k, v in given.items() if v is not None}
         )

@@ -285,6 +285,11 @@ class FilterConfig(NodeConfig):
             self.is_on(n) and o.needs.velocity_on(plant) for n, o in DECLARED.options.items()
         )
 
+    def plant_options(self) -> list[str]:
+        """The options on that model the base's dynamics (their Needs has ``plant``): without
+        a plant they run on the paper's single integrator."""
+        return [n for n, o in DECLARED.options.items() if self.is_on(n) and o.needs.plant]
+
     def plant_problem(
         self, plant: SingleIntegratorSpec | FirstOrderLagSpec
     ) -> tuple[str, str] | None:

@@ -187,3 +187,13 @@ def test_a_variable_length_input_gets_a_count_an_offset_and_room_after_the_fixed
     assert at == {"neighbour_at": fixed}
     assert length == fixed + 5 * 4
     assert {s for s, _ in decl.cfg_entries()} >= {"rate_hz", "max_neighbours", "neighbours"}
+
+
+def test_replay_says_when_options_that_model_the_plant_run_without_one(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    assert replay.main(["missing.mcap", "--braking", "--v-max", "0.5"]) == 2  # no such bag
+    out = capsys.readouterr().out
+    assert "braking model the base's dynamics" in out
+    assert replay.main(["missing.mcap", "--latency-aware", "--v-max", "0.5"]) == 2
+    assert "dynamics" not in capsys.readouterr().out  # latency_aware does not model it
