@@ -8,7 +8,7 @@ SOCP.
 Options "ball" and "ball+braking" (sim/experiments/robot.py CONFIGS, the
 scenario's filter and plant): ours is the product path (``SafetyFilterCore.step``
 → the compiled kernels of ``robot.safety_filter.fast``), today's implementation is
-``robot.safety_filter.reference`` on the same inputs, and Clarabel solves the
+``oracle.safety_filter`` (the test oracle) on the same inputs, and Clarabel solves the
 same half-plane QP as the step (its final ``A u ≥ b`` set with the shared slack
 and the speed disc; Clarabel's time is that QP alone, without field queries or the
 braking check). States: every filter step of a simulated run of the
@@ -44,7 +44,8 @@ from scipy.interpolate import RegularGridInterpolator
 
 import sim.run
 from benchmarks.bench_filter import _clarabel, _clarabel_settings
-from robot.safety_filter import fast, reference, variants, warmup
+from oracle import safety_filter as reference
+from robot.safety_filter import fast, variants, warmup
 from robot.safety_filter.build import build_filter
 from robot.safety_filter.core import SafetyFilterCore
 from robot.safety_filter.rcbf import FilterResult, RcbfParams
@@ -193,13 +194,12 @@ def _qp(
 ) -> tuple[tuple[float, float], np.ndarray, np.ndarray, RcbfParams]:
     """The half-plane QP the step solves for ``state`` (the ball constraint's first pass)."""
     field, x, y, u, age, _ = state
-    opts = core.options
-    assert opts is not None
-    plan = variants._KernelPlan(core.params, opts)
-    params = dataclasses.replace(core.params, gamma=float(plan.cfg[fast.C_GAMMA_IN]))
-    vb = variants._speed_bound(core.params, opts)
-    eps = params.epsilon + (vb * max(0.0, age) if opts.latency_aware and vb is not None else 0.0)
-    bc = variants.ball_constraints(field, x, y, eps, params, n=opts.ball_samples)
+    config = core.config
+    plan = variants._KernelPlan(config, core.plant, core.params)
+    params = dataclasses.replace(core.params, gamma=float(plan.cfg[fast.C.gamma_in]))
+    vb = core.params.v_max_mps
+    eps = params.epsilon + (vb * max(0.0, age) if config.latency_aware and vb is not None else 0.0)
+    bc = variants.ball_constraints(field, x, y, eps, params, n=config.ball_samples)
     return u, bc.A, bc.b, params
 
 

@@ -16,15 +16,11 @@ from typing import Any
 
 from app.replay.core import DEFAULT_FILTER, DEFAULT_POSE_TOPICS, ReplayOptions, replay
 from app.replay.figure import figure
-from robot.safety_filter.config import (
-    SINGLE_INTEGRATOR,
-    FilterConfig,
-    FirstOrderLagSpec,
-    SafetyFilterConfig,
-    SingleIntegratorSpec,
-)
+from robot.safety_filter.config import FilterConfig, SafetyFilterConfig
 from safenav.errors import SafenavError
 from safenav.io import atomic_write_json
+from safenav.plantspec import SINGLE_INTEGRATOR, FirstOrderLagSpec, SingleIntegratorSpec
+from safenav.runtime.config import add_flags, flag_values, load_yaml_mapping, model_flags
 
 
 def run(bag: str | Path, out: str | Path, opts: ReplayOptions | None = None) -> dict[str, Any]:
@@ -40,14 +36,9 @@ def run(bag: str | Path, out: str | Path, opts: ReplayOptions | None = None) -> 
 
 #: The default of every replay option: :class:`ReplayOptions`' own.
 _DEFAULT = {f.name: f.default for f in dataclasses.fields(ReplayOptions)}
-#: Filter flags of the replay: (flag, FilterConfig field, what it is).
-_FILTER_FLAGS = (
-    ("--epsilon", "epsilon_m", "ε, m"),
-    ("--beta", "beta", "β"),
-    ("--gamma", "gamma_m", "γ, m"),
-    ("--alpha", "alpha_per_s", "α, 1/s"),
-    ("--v-max", "v_max_mps", "speed bound of the filter, m/s"),
-)
+#: Filter flags of the replay: one per filter option (derived from its declaration; its help
+#: names FilterConfig's default).
+_FILTER_FLAGS = model_flags(FilterConfig)
 #: Option flags: (flag, ReplayOptions field, help; ``{}`` is the field's default).
 _OPTION_FLAGS = (
     ("--cmd-topic", "cmd_topic", "Twist/TwistStamped commands, or an Odometry topic: its "
@@ -64,11 +55,6 @@ _OPTION_FLAGS = (
     ("--max-in-obstacles", "max_in_obstacles", "refuse a map with more of the poses inside "
      "obstacles than this fraction (default {})"),
 )  # fmt: skip
-
-
-def _filter_default(name: str) -> str:
-    v = DEFAULT_FILTER.model_dump()[name]
-    return "none" if v is None else f"{v:g}"
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -101,13 +87,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--odom-topic",
         help="Odometry topic of the base's velocity, when an option reads it (default: the first)",
     )
-    for flag, name, what in _FILTER_FLAGS:
-        p.add_argument(
-            flag,
-            type=float,
-            default=None,
-            help=f"{what} (default {_filter_default(name)}; overrides the config)",
-        )
+    add_flags(p.add_argument_group("filter (each overrides the config)"), _FILTER_FLAGS)
     return p
 
 
@@ -115,11 +95,9 @@ def filter_from_args(
     args: argparse.Namespace,
 ) -> tuple[FilterConfig, SingleIntegratorSpec | FirstOrderLagSpec]:
     """The filter and plant the replay runs: ``--config`` or ``--scenario``, then the flags."""
-    from safenav.runtime.config import load_yaml_mapping  # noqa: PLC0415
     from sim.scenario import load_scenario, scenario_path  # noqa: PLC0415
 
-    flags = {name: getattr(args, flag[2:].replace("-", "_")) for flag, name, _ in _FILTER_FLAGS}
-    flags = {k: v for k, v in flags.items() if v is not None}
+    flags = flag_values(args, _FILTER_FLAGS)
     if args.config:
         base = SafetyFilterConfig.from_dict(load_yaml_mapping(args.config), source=args.config)
         data, plant = base.filter.model_dump(), base.plant
@@ -145,6 +123,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     }
     try:
         cfg, plant = filter_from_args(args)
+        if cfg.plant_options() and not (args.config or args.scenario):
+            print(
+                f"safenav replay: note: {' / '.join(cfg.plant_options())} model the base's"
+                " dynamics; without --config or --scenario the base is the single integrator"
+            )
         opts = ReplayOptions(
             filter=cfg, plant=plant, **{k: v for k, v in given.items() if v is not None}
         )

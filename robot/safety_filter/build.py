@@ -22,58 +22,36 @@ Without options the step is the paper's filter exactly (one field query and
 
 from __future__ import annotations
 
+import math
 from typing import TYPE_CHECKING
 
-from robot.safety_filter.config import (
-    SINGLE_INTEGRATOR,
-    FilterConfig,
-    FirstOrderLagSpec,
-    SingleIntegratorSpec,
-)
+from robot.safety_filter.config import FilterConfig
 from robot.safety_filter.core import SafetyFilterCore
-from robot.safety_filter.variants import FilterOptions
 from safenav.errors import ConfigError
+from safenav.plantspec import SINGLE_INTEGRATOR, FirstOrderLagSpec, SingleIntegratorSpec
 
 if TYPE_CHECKING:
     from safenav.field import DistanceField
 
-__all__ = ["build_filter", "filter_options"]
-
-
-def filter_options(
-    config: FilterConfig, plant: SingleIntegratorSpec | FirstOrderLagSpec = SINGLE_INTEGRATOR
-) -> FilterOptions | None:
-    """The resolved options of the step (None: the paper's filter)."""
-    if config.is_paper:
-        return None
-    lag = plant if isinstance(plant, FirstOrderLagSpec) else None
-    return FilterOptions(
-        constraint=config.constraint,
-        ball_samples=config.ball_samples,
-        latency_aware=config.latency_aware,
-        v_max_mps=config.v_max_mps,
-        sampled_data=config.sampled_data,
-        braking=config.braking,
-        dt_s=config.horizon_s,  # the hold the command's deadline allows
-        lag_tau_s=lag.tau_s if lag is not None else 0.0,
-        accel_max_mps2=lag.accel_max_mps2 if lag is not None else None,
-    )
+__all__ = ["build_filter"]
 
 
 def build_filter(
     config: FilterConfig,
     plant: SingleIntegratorSpec | FirstOrderLagSpec = SINGLE_INTEGRATOR,
     field: DistanceField | None = None,
+    *,
+    max_pose_age_s: float = math.inf,
 ) -> SafetyFilterCore:
     """The running filter for ``config`` on a base with dynamics ``plant``.
 
-    ``field`` may come later (:meth:`SafetyFilterCore.set_field`). Raises
-    ConfigError (naming ``filter.<field>``) when an option cannot take effect
-    with this plant.
+    ``field`` may come later (:meth:`SafetyFilterCore.set_field`); ``max_pose_age_s`` is
+    the oldest pose its steps are given (the node's pose timeout), which its reach
+    depends on (a field built for a smaller reach is refused). Raises ConfigError
+    (naming ``filter.<field>``) when an option cannot take effect with this plant.
     """
     problem = config.plant_problem(plant)
     if problem is not None:
         name, text = problem
         raise ConfigError(text, field=f"filter.{name}", value=getattr(config, name))
-    params = config.rcbf_params(0.0 if field is None else field.margin)
-    return SafetyFilterCore(params, field, options=filter_options(config, plant))
+    return SafetyFilterCore(config, plant, field, max_pose_age_s=max_pose_age_s)

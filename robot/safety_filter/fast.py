@@ -7,9 +7,9 @@ check), each with branches. Vectorised numpy pays ~1 µs per array operation for
 such sizes (the step has hundreds of them) and cannot skip work; compiled scalar
 code pays nanoseconds and can stop a loop as soon as the answer is known.
 
-Every kernel computes what today's implementation
-(:mod:`robot.safety_filter.reference`) computes, operation for operation where
-that decides anything, with three exact shortcuts:
+Every kernel computes what the implementation it replaced (:mod:`oracle.safety_filter`,
+the test oracle outside the wheel) computes, operation for operation where that decides
+anything, with three exact shortcuts:
 
 * **Half-planes** (:func:`_hp_solve`): the enumeration of the reference (every
   candidate point of every active set, the feasible one of least objective) is run
@@ -38,18 +38,39 @@ Compilation: ``cache=True`` (the compiled code is stored next to this file, or
 where NUMBA_CACHE_DIR says); a missing or unwritable cache falls back to
 compiling in memory. :func:`warm_up` compiles or loads every kernel (call it at
 start, before the first step; otherwise the first step compiles).
+
+Why this is one file: numba freezes every global a kernel reads into its compiled
+code (the vector layouts ``C``, ``IN``, ``OUT``, the status codes ``ST``, the constraint
+codes ``CONSTRAINT``, the field tables' columns ``META``, ``OFFS``, ``SEG``, the helpers
+it calls or inlines), and it drops a kernel's on-disk cache only when the file the
+kernel stands in changes. Kernels that inline each other must be compiled against the
+same constants, and no cached kernel may outlive a change of them, so every kernel and
+what it freezes is here. What is frozen from other files is generated from its one
+declaration — the layouts, by name, from the options of
+:class:`robot.safety_filter.config.FilterConfig` (:mod:`robot.safety_filter.options`),
+the status codes from :class:`~robot.safety_filter.result.SolveStatus`, the field
+tables' columns and kinds from :mod:`safenav.field.base` and its codec — and its digest
+is part of every cache key (:class:`_LayoutCache`): declaring an option recompiles.
 """
 
 from __future__ import annotations
 
+import collections
+import hashlib
 import logging
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from typing import Any, Literal, TypeVar, cast
 
 import numba
 import numpy as np
 import numpy.typing as npt
+from numba.core.caching import FunctionCache
+
+from robot.safety_filter.config import DECLARED
+from robot.safety_filter.result import SolveStatus
+from safenav.field.base import KERNEL_TABLES, KIND_OCCUPANCY, KIND_ZONE, META_COLS
+from safenav.field.codec import SEG_COLUMNS
 
 _log = logging.getLogger(__name__)
 
@@ -74,82 +95,81 @@ _NO_CACHE: list[str] = []  # kernels compiled without the on-disk cache
 
 def _compile(fn: _F, inline: Literal["never", "always"]) -> _F:
     try:
-        return cast(_F, numba.njit(cache=True, error_model="numpy", inline=inline)(fn))
+        kernel: Any = numba.njit(cache=True, error_model="numpy", inline=inline)(fn)
+        kernel._cache = _LayoutCache(fn)  # type: ignore[no-untyped-call]
     except Exception as exc:  # no cache locator (read-only tree, no writable cache dir)
         if not _NO_CACHE:
             _log.warning("numba cache unavailable (%s): kernels compile in memory", exc)
         _NO_CACHE.append(fn.__name__)
         return cast(_F, numba.njit(cache=False, error_model="numpy", inline=inline)(fn))
+    return cast(_F, kernel)
 
 
-# Status codes shared with the Python side (robot.safety_filter.variants / rcbf).
-ST_OK = 0
-ST_ACTIVE = 1
-ST_RELAXED = 2
-ST_INFEASIBLE = 3
-ST_INVALID = 4
-ST_ERROR = 5
+class _LayoutCache(FunctionCache):
+    """numba's on-disk cache of one kernel, its entries keyed also by :data:`LAYOUT_DIGEST`.
 
-# Layout of the step kernel's configuration (cfg), input (inp) and output (out) vectors.
-C_CONSTRAINT = 0  # 0 "beta", 1 "ball", 2 "local_beta"
-C_N = 1
-C_ALPHA = 2
-C_GAMMA_IN = 3  # γ of the inner filter (γ + the braking check's allowance)
-C_GAMMA0 = 4  # γ of the parameters
-C_FM = 5  # field_margin_m of the parameters
-C_EPS0 = 6
-C_BETA = 7
-C_RHO = 8
-C_VMAX = 9  # params.v_max_mps, NaN for None
-C_VB = 10  # the speed bound V, NaN for None
-C_LATENCY = 11
-C_SAMPLED = 12
-C_DT = 13
-C_TAU = 14
-C_AMAX = 15  # NaN for None
-C_BRAKING = 16
-C_INERTIA = 17
-C_SPACING = 18
-C_ALLOW_REL = 19
-C_ALLOW_ABS = 20
-C_DRIFT_REL = 21
-C_DRIFT_ABS = 22
-C_TOL_G = 23
-C_TOL_P = 24
-C_ARCS = 25
-C_ARCS_MANY = 26
-C_NORM_SIDES = 27
-C_TRUST_SIDES = 28
-C_NSCALES = 29
-C_SAME_NORMAL = 30
-C_SCALES = 31  # C_NSCALES values from here
-CFG_LEN = C_SCALES + 8
+    numba's own key is the kernel's bytecode and signature, and the cache is dropped
+    when this file changes; the layouts below are made from declarations in other
+    files, so a kernel compiled for another layout (another set of options) must not
+    be loaded: the digest of the layouts is part of every key.
+    """
 
-I_X = 0
-I_Y = 1
-I_R0 = 2
-I_R1 = 3
-I_AGE = 4
-I_VN0 = 5
-I_VN1 = 6
-I_HAS_VN = 7
-I_CERT = 8  # core.brake_certified before the step
-I_FMARGIN = 9  # field.margin (the braking check's m_f)
-I_LIP = 10  # KernelTables.lipschitz_defect_m
-I_GIVEN = 11  # first pass given (non-exact backend): status, u, slack, h, multiplier, residual
-I_G = 12
-INP_LEN = I_G + 7
+    def _index_key(self, sig: Any, codegen: Any) -> Any:
+        key: tuple[Any, ...] = super()._index_key(sig, codegen)  # type: ignore[no-untyped-call]
+        return (*key, LAYOUT_DIGEST)
 
-O_STATUS = 0
-O_U0 = 1
-O_U1 = 2
-O_SLACK = 3
-O_H = 4
-O_MULT = 5
-O_RES = 6
-O_CERT = 7  # -1: None, 0: False, 1: True
-O_BRAKE = 8  # new core.brake_certified: -1 unchanged, 0, 1
-OUT_LEN = 9
+
+def _layout(name: str, entries: Iterable[tuple[str, int]]) -> tuple[Any, int]:
+    """Offsets of named entries of a vector, each ``width`` long, in order: (a namedtuple
+    of the offsets by name, the length). The kernels index with it (``cfg[C.alpha]``):
+    numba freezes a global namedtuple, so every offset is a compile-time constant."""
+    names: list[str] = []
+    offsets: list[int] = []
+    at = 0
+    for entry, width in entries:
+        names.append(entry)
+        offsets.append(at)
+        at += width
+    make: Any = collections.namedtuple
+    return make(name, names)(*offsets), at
+
+
+#: Status codes: a status's position in :class:`~robot.safety_filter.result.SolveStatus`
+#: (``ST.OK``, ``ST.ACTIVE``, …), as the Python side reads them (``STATUS_BY_CODE``).
+ST, _ = _layout("Status", ((s.name, 1) for s in SolveStatus))
+
+# The kernels' vectors, generated from the option declarations (robot.safety_filter.options):
+# the configuration cfg (the options' slots, the plant's and the field's, the constants), the
+# per-step input inp (every step's inputs, then the options'), and the output out.
+#: Offsets in ``cfg`` by slot name (``cfg[C.alpha_per_s]``).
+C, CFG_LEN = _layout("Cfg", DECLARED.cfg_entries())
+#: Offsets in ``inp`` by input name (``inp[IN.x_m]``); variable-length inputs follow INP_LEN.
+IN, INP_LEN = _layout("Inp", DECLARED.input_entries())
+#: Offsets in ``out`` by name; ``certified``: −1 None, 0 False, 1 True; ``brake_certified``:
+#: the core's new certificate, −1 unchanged.
+OUT, OUT_LEN = _layout(
+    "Out",
+    ((n, 1) for n in (
+        "status", "u_x", "u_y", "slack", "h", "multiplier", "residual", "certified",
+        "brake_certified",
+    )),
+)  # fmt: skip
+
+#: The value of ``cfg[C.constraint]`` for each constraint: its position among the choices
+#: of ``FilterConfig.constraint`` (``CONSTRAINT.ball``).
+CONSTRAINT, _ = _layout("Constraint", ((c, 1) for c in DECLARED.choices("constraint")))
+#: The field's tables (safenav.field.base.KernelTables), by name: the columns of ``meta``
+#: (``meta[c, META.xmin]``), of ``offs`` (``offs[c, OFFS.segs]``) and of ``segs``
+#: (``segs[s, SEG.nx]``); and the kinds of a child.
+META, _ = _layout("Meta", ((c, 1) for c in META_COLS))
+OFFS, _ = _layout("Offs", ((t, 1) for t in KERNEL_TABLES))
+SEG, _ = _layout("Seg", ((c, 1) for c in SEG_COLUMNS))
+
+#: What the kernels freeze from other files (the layouts, the field kinds), for
+#: :class:`_LayoutCache`.
+LAYOUT_DIGEST = hashlib.sha256(
+    repr((ST, C, IN, OUT, CONSTRAINT, META, OFFS, SEG, KIND_OCCUPANCY, KIND_ZONE)).encode()
+).hexdigest()[:16]
 
 _INF = math.inf
 _NAN = math.nan
@@ -260,26 +280,26 @@ def _cell_query(
     tuple in an inlined function costs reference counting on every array, 4× the
     query itself.
     """
-    x0 = meta[c, 1]
-    y0 = meta[c, 2]
-    inv_r = meta[c, 3]
-    r = meta[c, 4]
-    nx = int(meta[c, 5])
-    ny = int(meta[c, 6])
+    x0 = meta[c, META.x0]
+    y0 = meta[c, META.y0]
+    inv_r = meta[c, META.inv_r]
+    r = meta[c, META.r]
+    nx = int(meta[c, META.nx])
+    ny = int(meta[c, META.ny])
     j = int((x - x0) * inv_r)
     i = int((y - y0) * inv_r)
     if j >= nx:
         j = nx - 1
     if i >= ny:
         i = ny - 1
-    if meta[c, 0] == 0.0:  # occupancy
-        nxv = int(meta[c, 7])
-        inside = cells[offs[c, 0] + i * nx + j] != 0
+    if meta[c, META.kind] == KIND_OCCUPANCY:
+        nxv = int(meta[c, META.nxv])
+        inside = cells[offs[c, OFFS.cells] + i * nx + j] != 0
         sh = 36 if inside else 32
-        k = offs[c, 1] + i * nxv + j
+        k = offs[c, OFFS.codes] + i * nxv + j
         c0 = codes[k]
         if c0 < 0:
-            return -meta[c, 12], 1.0, 0.0
+            return -meta[c, META.diag], 1.0, 0.0
         c1 = codes[k + 1]
         c2 = codes[k + nxv]
         c3 = codes[k + nxv + 1]
@@ -335,15 +355,15 @@ def _cell_query(
             return 0.0, -ux / nn, -uy / nn
         return 0.0, ux / nn, uy / nn
     # polygons, or a zone part (kind 2: no candidate means the zone is farther than the base)
-    k = offs[c, 3] + i * nx + j
+    k = offs[c, OFFS.ptr] + i * nx + j
     a = ptr[k]
     b = ptr[k + 1]
     if a == b:
-        if meta[c, 0] == 2.0:
+        if meta[c, META.kind] == KIND_ZONE:
             return _INF, 1.0, 0.0
-        return -meta[c, 12], 1.0, 0.0
-    so = offs[c, 2]
-    io = offs[c, 4]
+        return -meta[c, META.diag], 1.0, 0.0
+    so = offs[c, OFFS.segs]
+    io = offs[c, OFFS.idx]
     best = _INF
     brow = so
     bt = 0.0
@@ -351,11 +371,11 @@ def _cell_query(
     bqy = 0.0
     for mm in range(a, b):
         s = so + idx[io + mm]
-        ax = segs[s, 0]
-        ay = segs[s, 1]
-        ex = segs[s, 2]
-        ey = segs[s, 3]
-        t = ((x - ax) * ex + (y - ay) * ey) * segs[s, 4]
+        ax = segs[s, SEG.ax]
+        ay = segs[s, SEG.ay]
+        ex = segs[s, SEG.ex]
+        ey = segs[s, SEG.ey]
+        t = ((x - ax) * ex + (y - ay) * ey) * segs[s, SEG.inv_len2]
         if t < 0.0:
             t = 0.0
         elif t > 1.0:
@@ -372,14 +392,14 @@ def _cell_query(
             bqx = qx
             bqy = qy
     if bt == 0.0:
-        nrx = segs[brow, 7]
-        nry = segs[brow, 8]
+        nrx = segs[brow, SEG.nax]
+        nry = segs[brow, SEG.nay]
     elif bt == 1.0:
-        nrx = segs[brow, 9]
-        nry = segs[brow, 10]
+        nrx = segs[brow, SEG.nbx]
+        nry = segs[brow, SEG.nby]
     else:
-        nrx = segs[brow, 5]
-        nry = segs[brow, 6]
+        nrx = segs[brow, SEG.nx]
+        nry = segs[brow, SEG.ny]
     dx = x - bqx
     dy = y - bqy
     dist = math.sqrt(best)
@@ -404,10 +424,10 @@ def _child_query(
     y: float,
 ) -> tuple[float, float, float]:
     """``query`` of child c at a finite point, with the outside-box rule (``_outside``)."""
-    xmin = meta[c, 8]
-    ymin = meta[c, 9]
-    xmax = meta[c, 10]
-    ymax = meta[c, 11]
+    xmin = meta[c, META.xmin]
+    ymin = meta[c, META.ymin]
+    xmax = meta[c, META.xmax]
+    ymax = meta[c, META.ymax]
     inside = xmin <= x <= xmax and ymin <= y <= ymax
     xc = x if inside else _pmin(_pmax(x, xmin), xmax)
     yc = y if inside else _pmin(_pmax(y, ymin), ymax)
@@ -435,9 +455,12 @@ def _zone_query(
 ) -> tuple[float, float, float]:
     """A zone part's answer (``_ZoneField._in_box``): the point clamped to the union's box
     (child 0's), +inf outside the part's window, the outside-box rule of the union."""
-    xc = _pmin(_pmax(x, meta[0, 8]), meta[0, 10])
-    yc = _pmin(_pmax(y, meta[0, 9]), meta[0, 11])
-    if not (meta[c, 8] <= xc <= meta[c, 10] and meta[c, 9] <= yc <= meta[c, 11]):
+    xc = _pmin(_pmax(x, meta[0, META.xmin]), meta[0, META.xmax])
+    yc = _pmin(_pmax(y, meta[0, META.ymin]), meta[0, META.ymax])
+    if not (
+        meta[c, META.xmin] <= xc <= meta[c, META.xmax]
+        and meta[c, META.ymin] <= yc <= meta[c, META.ymax]
+    ):
         return _INF, 1.0, 0.0
     d, gx, gy = _cell_query(meta, offs, cells, codes, segs, ptr, idx, c, xc, yc)
     if xc == x and yc == y:
@@ -468,7 +491,7 @@ def _query(
     gx = 0.0
     gy = 0.0
     for c in range(meta.shape[0]):
-        if meta[c, 0] == 2.0:
+        if meta[c, META.kind] == KIND_ZONE:
             d2, gx2, gy2 = _zone_query(meta, offs, cells, codes, segs, ptr, idx, c, x, y)
         else:
             d2, gx2, gy2 = _child_query(meta, offs, cells, codes, segs, ptr, idx, c, x, y)
@@ -753,7 +776,7 @@ def _local_beta(F: FloatArray, FI: IntArray, V: FloatArray, m: int, nv: int, eps
 
 
 # ---------------------------------------------------------------------------
-# The paper's constraint, closed form (rcbf._solve_exact)
+# The paper's constraint, closed form (rcbf.solve, whose docstring derives it)
 
 
 @_jit
@@ -789,7 +812,7 @@ def _phi(
 
 
 @_jit
-def _solve_exact(
+def solve_exact(
     r1: float,
     r2: float,
     d: float,
@@ -803,7 +826,8 @@ def _solve_exact(
     vmax: float,
     rho: float,
 ) -> tuple[int, float, float, float, float, float, float]:
-    """(status, u1, u2, slack, h, multiplier, residual) of ``rcbf.solve`` (exact backend)."""
+    """The paper's closed form (derived in :mod:`robot.safety_filter.rcbf`): (status, u1, u2,
+    slack, h, multiplier, residual). ``rcbf.solve`` (exact backend) and the step both call it."""
     h = d - fm - gamma
     c = alpha * (eps - h)
     gg = g1 * g1 + g2 * g2
@@ -821,14 +845,14 @@ def _solve_exact(
     f0 = (s0 * (rg / n0 - beta) - c) if n0 > 0.0 else -c
     if f0 >= 0.0:
         if not (math.isfinite(u1) and math.isfinite(u2) and math.isfinite(f0)):
-            return ST_ERROR, 0.0, 0.0, 0.0, h, 0.0, _NAN
-        return ST_OK, u1, u2, 0.0, h, 0.0, f0
+            return ST.SOLVER_ERROR, 0.0, 0.0, 0.0, h, 0.0, _NAN
+        return ST.OK, u1, u2, 0.0, h, 0.0, f0
     fr, u1, u2, _ = _phi(rho, r1, r2, g1, g2, c, beta, vmax, gg, rg)
     if fr < 0.0:
         slack = -fr
         if not (math.isfinite(u1) and math.isfinite(u2) and math.isfinite(slack)):
-            return ST_ERROR, 0.0, 0.0, 0.0, h, 0.0, _NAN
-        return ST_RELAXED, u1, u2, slack, h, rho, fr
+            return ST.SOLVER_ERROR, 0.0, 0.0, 0.0, h, 0.0, _NAN
+        return ST.RELAXED, u1, u2, slack, h, rho, fr
     tol = 1e-13 * (1.0 + abs(c))
     lo = 0.0
     hi = rho
@@ -865,8 +889,8 @@ def _solve_exact(
             f = hi_f
             break
     if not (math.isfinite(u1) and math.isfinite(u2) and math.isfinite(f)):
-        return ST_ERROR, 0.0, 0.0, 0.0, h, 0.0, _NAN
-    return ST_ACTIVE, u1, u2, 0.0, h, lam, f
+        return ST.SOLVER_ERROR, 0.0, 0.0, 0.0, h, 0.0, _NAN
+    return ST.ACTIVE, u1, u2, 0.0, h, lam, f
 
 
 # ---------------------------------------------------------------------------
@@ -1283,32 +1307,32 @@ def hp_solve(
             u1 = best[2]
             pe = _penalty_exact(r0, r1, u0, u1, A, b, k, rho, vmax, has_vmax, NN)
             if pe < 0:
-                return ST_ERROR, 0.0, 0.0, 0.0, _NAN
+                return ST.SOLVER_ERROR, 0.0, 0.0, 0.0, _NAN
             if pe == 1:
-                st = ST_OK if (u0 == r0 and u1 == r1) else ST_ACTIVE
+                st = ST.OK if (u0 == r0 and u1 == r1) else ST.ACTIVE
                 return st, u0, u1, 0.0, -vfull
     found, nw, vfull = _hp_cut(
         r0, r1, A, b, k, rho, vmax, has_vmax, use_slack, tol, W, inw, nw, best
     )
     if not found:
         if use_slack:
-            return ST_ERROR, 0.0, 0.0, 0.0, _NAN
-        return ST_INFEASIBLE, 0.0, 0.0, 0.0, _NAN
+            return ST.SOLVER_ERROR, 0.0, 0.0, 0.0, _NAN
+        return ST.INFEASIBLE, 0.0, 0.0, 0.0, _NAN
     u0 = best[1]
     u1 = best[2]
     dl = (vfull if vfull > 0.0 else 0.0) if use_slack else 0.0
     res = -vfull if k > 0 else _INF
     if dl > 1e-9:
-        st = ST_RELAXED
+        st = ST.RELAXED
     elif u0 == r0 and u1 == r1:
-        st = ST_OK
+        st = ST.OK
     else:
-        st = ST_ACTIVE
+        st = ST.ACTIVE
     return st, u0, u1, dl, res
 
 
 # ---------------------------------------------------------------------------
-# The braking check (braking.gate, clearance_m, motion_path)
+# The braking check (variants.gate; braking.clearance_m, braking.motion_path)
 
 
 @_jit
@@ -1483,7 +1507,7 @@ def gate(
     allow_abs: float,
     d_start: float,
 ) -> tuple[float, float, float, bool]:
-    """``braking.gate``: (u0, u1, scale, certified); scale −1 if a path is too long to sample.
+    """``variants.gate``: (u0, u1, scale, certified); scale −1 if a path is too long to sample.
 
     ``d_start``: the field at x̂ (the first sample of every path).
     """
@@ -1589,13 +1613,13 @@ def _solve_rows(
     best: FloatArray,
 ) -> tuple[int, float, float, float, float]:
     """``_prune`` then ``solve_halfplanes``: (status, u0, u1, slack, residual)."""
-    vmax = cfg[C_VMAX]
+    vmax = cfg[C.v_max_mps]
     has_vmax = not math.isnan(vmax)
-    k = _prune(RA, RB, nrows, vmax, has_vmax, cfg[C_SAME_NORMAL], PA, PB)
+    k = _prune(RA, RB, nrows, vmax, has_vmax, cfg[C.same_normal], PA, PB)
     for i in range(k):
         if not (math.isfinite(PA[i, 0]) and math.isfinite(PA[i, 1]) and math.isfinite(PB[i])):
-            return ST_INVALID, 0.0, 0.0, 0.0, _NAN
-    return hp_solve(r0, r1, PA, PB, k, cfg[C_RHO], vmax, has_vmax, True, WI, NN, best)
+            return ST.INVALID_INPUT, 0.0, 0.0, 0.0, _NAN
+    return hp_solve(r0, r1, PA, PB, k, cfg[C.slack_weight], vmax, has_vmax, True, WI, NN, best)
 
 
 def workspace(n: int) -> tuple[FloatArray, IntArray]:
@@ -1673,10 +1697,10 @@ def ball_rows(
     wi: IntArray,
 ) -> tuple[int, int, int]:
     """``ball_constraints``: the pruned rows into the workspace's PA/PB; (k, edges, vertices)."""
-    n = int(cfg[C_N])
+    n = int(cfg[C.ball_samples])
     F, FI, V, RA, RB, PA, PB, _, _, _ = _views(wf, wi, n)
-    m, nv = _features(tb, x, y, eps, n, ring, cfg[C_TOL_G], cfg[C_TOL_P], F, FI, V)
-    gam = cfg[C_GAMMA_IN] + cfg[C_FM] + gamma_extra
+    m, nv = _features(tb, x, y, eps, n, ring, cfg[C.tol_g], cfg[C.tol_p_m], F, FI, V)
+    gam = cfg[C.gamma_in] + cfg[C.field_margin_m] + gamma_extra
     nrows, ne = _feature_rows(
         F,
         FI,
@@ -1686,16 +1710,16 @@ def ball_rows(
         x,
         y,
         eps,
-        cfg[C_ALPHA],
+        cfg[C.alpha_per_s],
         gam,
         margin,
-        int(cfg[C_ARCS]),
-        int(cfg[C_ARCS_MANY]),
+        int(cfg[C.arcs]),
+        int(cfg[C.arcs_many]),
         RA,
         RB,
     )
-    vmax = cfg[C_VMAX]
-    k = _prune(RA, RB, nrows, vmax, not math.isnan(vmax), cfg[C_SAME_NORMAL], PA, PB)
+    vmax = cfg[C.v_max_mps]
+    k = _prune(RA, RB, nrows, vmax, not math.isnan(vmax), cfg[C.same_normal], PA, PB)
     return k, ne, nv
 
 
@@ -1711,12 +1735,12 @@ def local_beta(
     wi: IntArray,
 ) -> float:
     """``variants.local_beta``."""
-    n = int(cfg[C_N])
+    n = int(cfg[C.ball_samples])
     views = _views(wf, wi, n)
     F = views[0]
     FI = views[1]
     V = views[2]
-    m, nv = _features(tb, x, y, eps, n, ring, cfg[C_TOL_G], cfg[C_TOL_P], F, FI, V)
+    m, nv = _features(tb, x, y, eps, n, ring, cfg[C.tol_g], cfg[C.tol_p_m], F, FI, V)
     return _local_beta(F, FI, V, m, nv, eps)
 
 
@@ -1731,37 +1755,37 @@ def step(
     out: FloatArray,
 ) -> None:
     """One step of a filter with options (``variants.filter_step``) into ``out``."""
-    n = int(cfg[C_N])
+    n = int(cfg[C.ball_samples])
     F, FI, V, RA, RB, PA, PB, WI, NN, best = _views(wf, wi, n)
-    constraint = int(cfg[C_CONSTRAINT])
-    x = inp[I_X]
-    y = inp[I_Y]
-    r0 = inp[I_R0]
-    r1 = inp[I_R1]
-    age = inp[I_AGE]
-    vn0 = inp[I_VN0]
-    vn1 = inp[I_VN1]
-    has_vn = inp[I_HAS_VN] != 0.0
-    vb = cfg[C_VB]
+    constraint = int(cfg[C.constraint])
+    x = inp[IN.x_m]
+    y = inp[IN.y_m]
+    r0 = inp[IN.u_ref_x]
+    r1 = inp[IN.u_ref_y]
+    age = inp[IN.pose_age_s]
+    vn0 = inp[IN.v_now_x]
+    vn1 = inp[IN.v_now_y]
+    has_vn = inp[IN.has_v_now] != 0.0
+    vb = cfg[C.v_max_mps]
     has_vb = not math.isnan(vb)
-    alpha = cfg[C_ALPHA]
-    fm = cfg[C_FM]
-    dt = cfg[C_DT]
-    tau = cfg[C_TAU]
-    amax = cfg[C_AMAX]
+    alpha = cfg[C.alpha_per_s]
+    fm = cfg[C.field_margin_m]
+    dt = cfg[C.period_s] + cfg[C.command_jitter_s]  # the horizon H a command is held for
+    tau = cfg[C.lag_tau_s]
+    amax = cfg[C.accel_max_mps2]
     has_amax = not math.isnan(amax)
-    vmax = cfg[C_VMAX]
-    out[O_CERT] = -1.0
-    out[O_BRAKE] = -1.0
-    eps = cfg[C_EPS0]
-    if cfg[C_LATENCY] != 0.0 and has_vb:
+    vmax = cfg[C.v_max_mps]
+    out[OUT.certified] = -1.0
+    out[OUT.brake_certified] = -1.0
+    eps = cfg[C.epsilon_m]
+    if cfg[C.latency_aware] != 0.0 and has_vb:
         eps += vb * _pmax(0.0, age)
-    if cfg[C_SAMPLED] != 0.0 and has_vb:
+    if cfg[C.sampled_data] != 0.0 and has_vb:
         eps += vb * dt
     m = 0
     nv = 0
-    if constraint != 0:
-        m, nv = _features(tb, x, y, eps, n, ring, cfg[C_TOL_G], cfg[C_TOL_P], F, FI, V)
+    if constraint != CONSTRAINT.beta:
+        m, nv = _features(tb, x, y, eps, n, ring, cfg[C.tol_g], cfg[C.tol_p_m], F, FI, V)
     last = F.shape[1] - 1  # the scratch column
     F[0, last] = x
     F[1, last] = y
@@ -1770,31 +1794,31 @@ def step(
     g0x = F[3, last]
     g0y = F[4, last]
     if not math.isfinite(d0):
-        out[O_STATUS] = ST_INVALID
-        out[O_U0] = 0.0
-        out[O_U1] = 0.0
-        out[O_SLACK] = 0.0
-        out[O_H] = _NAN
-        out[O_MULT] = 0.0
-        out[O_RES] = _NAN
+        out[OUT.status] = ST.INVALID_INPUT
+        out[OUT.u_x] = 0.0
+        out[OUT.u_y] = 0.0
+        out[OUT.slack] = 0.0
+        out[OUT.h] = _NAN
+        out[OUT.multiplier] = 0.0
+        out[OUT.residual] = _NAN
         return
-    h0 = d0 - fm - cfg[C_GAMMA0]
-    beta = cfg[C_BETA]
-    if constraint == 2:
+    h0 = d0 - fm - cfg[C.gamma_m]
+    beta = cfg[C.beta]
+    if constraint == CONSTRAINT.local_beta:
         beta = _local_beta(F, FI, V, m, nv, eps)
-    arcs = int(cfg[C_ARCS])
-    arcs_many = int(cfg[C_ARCS_MANY])
-    gam = cfg[C_GAMMA_IN] + fm
+    arcs = int(cfg[C.arcs])
+    arcs_many = int(cfg[C.arcs_many])
+    gam = cfg[C.gamma_in] + fm
     # first pass
-    if inp[I_GIVEN] != 0.0:
-        st = int(inp[I_G])
-        u0 = inp[I_G + 1]
-        u1 = inp[I_G + 2]
-        slack = inp[I_G + 3]
-        h = inp[I_G + 4]
-        mult = inp[I_G + 5]
-        res = inp[I_G + 6]
-    elif constraint == 1:
+    if inp[IN.first_pass_given] != 0.0:
+        st = int(inp[IN.first_pass_status])
+        u0 = inp[IN.first_pass_u_x]
+        u1 = inp[IN.first_pass_u_y]
+        slack = inp[IN.first_pass_slack]
+        h = inp[IN.first_pass_h]
+        mult = inp[IN.first_pass_multiplier]
+        res = inp[IN.first_pass_residual]
+    elif constraint == CONSTRAINT.ball:
         nrows, _ = _feature_rows(
             F, FI, V, m, nv, x, y, eps, alpha, gam + 0.0, 0.0, arcs, arcs_many, RA, RB
         )
@@ -1802,7 +1826,7 @@ def step(
         h = h0
         mult = 0.0
     else:
-        st, u0, u1, slack, h, mult, res = _solve_exact(
+        st, u0, u1, slack, h, mult, res = solve_exact(
             r0,
             r1,
             d0,
@@ -1810,16 +1834,16 @@ def step(
             g0y,
             alpha,
             fm,
-            cfg[C_GAMMA_IN],
+            cfg[C.gamma_in],
             eps,
             beta,
             _INF if math.isnan(vmax) else vmax,
-            cfg[C_RHO],
+            cfg[C.slack_weight],
         )
-    if cfg[C_INERTIA] != 0.0 and st != ST_INVALID and st != ST_ERROR:
+    if cfg[C.inertia] != 0.0 and st != ST.INVALID_INPUT and st != ST.SOLVER_ERROR:
         # second pass: the inertia margins for a trust region around the plant velocity
         vmax_b = vb if has_vb else 0.0
-        trust_sides = int(cfg[C_TRUST_SIDES])
+        trust_sides = int(cfg[C.trust_sides])
         if not has_vn:
             w = 2.0 * vmax_b
             trust = False
@@ -1830,69 +1854,69 @@ def step(
             trust = w < cap
             w = _pmin(w, cap)
         e_m = _drift(w, dt, tau, amax, has_amax)
-        e_m = e_m * (1.0 + cfg[C_DRIFT_REL]) + cfg[C_DRIFT_ABS]
+        e_m = e_m * (1.0 + cfg[C.drift_rel]) + cfg[C.drift_abs_m]
         mu = alpha * e_m / (-math.expm1(-alpha * dt))
-        if constraint == 1:
+        if constraint == CONSTRAINT.ball:
             nrows, _ = _feature_rows(
                 F, FI, V, m, nv, x, y, eps, alpha, gam + e_m, mu, arcs, arcs_many, RA, RB
             )
         else:
             c = alpha * (eps - (h0 - e_m)) + mu
-            nrows = _beta_rows(g0x, g0y, beta, c, int(cfg[C_NORM_SIDES]), RA, RB, 0)
+            nrows = _beta_rows(g0x, g0y, beta, c, int(cfg[C.norm_sides]), RA, RB, 0)
         if trust:
             nrows = _trust_rows(vn0, vn1, w, trust_sides, RA, RB, nrows)
         st, u0, u1, slack, res = _solve_rows(nrows, r0, r1, cfg, RA, RB, PA, PB, WI, NN, best)
         h = h0
         mult = 0.0
-    if cfg[C_BRAKING] != 0.0 and has_vn and st != ST_INVALID and st != ST_ERROR:
+    if cfg[C.braking] != 0.0 and has_vn and st != ST.INVALID_INPUT and st != ST.SOLVER_ERROR:
         vbg = vb if has_vb else 0.0
-        eps_g = cfg[C_EPS0] + vbg * _pmax(0.0, age)
-        ns = int(cfg[C_NSCALES])
+        eps_g = cfg[C.epsilon_m] + vbg * _pmax(0.0, age)
+        ns = int(cfg[C.nscales])
         gu0, gu1, gs, gc = gate(
             tb,
-            inp[I_LIP],
-            inp[I_FMARGIN],
+            inp[IN.lipschitz_defect_m],
+            cfg[C.field_margin_m],
             x,
             y,
             u0,
             u1,
             eps_g,
-            cfg[C_GAMMA0],
+            cfg[C.gamma_m],
             vn0,
             vn1,
             dt,
             tau,
             amax,
             has_amax,
-            inp[I_CERT] != 0.0,
-            cfg[C_SCALES : C_SCALES + ns],
-            cfg[C_SPACING],
-            cfg[C_ALLOW_REL],
-            cfg[C_ALLOW_ABS],
+            inp[IN.brake_certified] != 0.0,
+            cfg[C.scales : C.scales + ns],
+            cfg[C.spacing_m],
+            cfg[C.allow_rel],
+            cfg[C.allow_abs_m],
             d0,
         )
         if gs < 0.0:
-            st = ST_ERROR
+            st = ST.SOLVER_ERROR
         else:
-            out[O_CERT] = 1.0 if gc else 0.0
-            out[O_BRAKE] = out[O_CERT]
+            out[OUT.certified] = 1.0 if gc else 0.0
+            out[OUT.brake_certified] = out[OUT.certified]
         if 0.0 <= gs != 1.0:
             u0 = gu0
             u1 = gu1
-            st = ST_ACTIVE
-    if st == ST_INVALID or st == ST_ERROR:
+            st = ST.ACTIVE
+    if st == ST.INVALID_INPUT or st == ST.SOLVER_ERROR:
         u0 = 0.0
         u1 = 0.0
         slack = 0.0
         mult = 0.0
         res = _NAN
-    out[O_STATUS] = st
-    out[O_U0] = u0
-    out[O_U1] = u1
-    out[O_SLACK] = slack
-    out[O_H] = h
-    out[O_MULT] = mult
-    out[O_RES] = res
+    out[OUT.status] = st
+    out[OUT.u_x] = u0
+    out[OUT.u_y] = u1
+    out[OUT.slack] = slack
+    out[OUT.h] = h
+    out[OUT.multiplier] = mult
+    out[OUT.residual] = res
 
 
 # ---------------------------------------------------------------------------

@@ -37,8 +37,9 @@ is replaced by u = 0, mode ``invalid``. Nothing unfiltered is ever sent.
 
 Fields are swapped in whole or not at all: decode (checksum of the message),
 :meth:`DistanceField.from_bytes` (its own checksum), then one swap of the
-field and the solver's margin for it. A field that fails any step is counted
-in ``rejected`` and the old one kept. Which field is newer is the rule of
+field and the solver's margin for it. A field that fails any step, or that was
+built for a smaller reach than the filter's (:meth:`SafetyFilterCore.set_field`), is
+counted in ``rejected`` and the old one kept. Which field is newer is the rule of
 :class:`safenav.versions.VersionGate`: within one producer run (``origin``) a
 higher version; another origin's field when its version is higher, or when
 the held origin has been silent for ``field_origin_timeout_s`` (its server is
@@ -67,7 +68,7 @@ from robot.safety_filter.config import SafetyFilterConfig
 from robot.safety_filter.rcbf import FilterResult, SolveStatus
 from robot.safety_filter.warmup import warm_up
 from safenav.bus import Bus
-from safenav.errors import FieldFormatError, MessageError
+from safenav.errors import FieldFormatError, FieldReachError, MessageError
 from safenav.field import DistanceField
 from safenav.messages import (
     FieldDeltaMsg,
@@ -140,7 +141,7 @@ class SafetyFilterNode(NodeBase):
     ) -> None:
         super().__init__(bus, robot=robot)
         self.config = config
-        self.core = build_filter(config.filter, config.plant)
+        self.core = build_filter(config.filter, config.plant, max_pose_age_s=config.pose_timeout_s)
         self.pose: Inbox[Pose2D] = Inbox(config.pose_timeout_s, check_stamps=config.check_stamps)
         self.ref: Inbox[VelocityCommand] = Inbox(
             config.ref_timeout_s, check_stamps=config.check_stamps
@@ -184,10 +185,9 @@ class SafetyFilterNode(NodeBase):
     # --- lifecycle ------------------------------------------------------------------
 
     def on_start(self) -> None:
-        """Compile the options' step (if any), subscribe, ask for the field, start the timers,
+        """Compile (or load) the step's kernels, subscribe, ask for the field, start the timers,
         declare liveliness."""
-        if self.core.options is not None:
-            log.info("filter step compiled in %.2f s", warm_up())
+        log.info("filter step compiled in %.2f s", warm_up())
         t = self.topics
         self.subscribe(t.field, self._on_field, history=True)
         self.subscribe(t.field_delta, self._on_delta, history=True)
@@ -446,6 +446,9 @@ class SafetyFilterNode(NodeBase):
         try:
             # One swap: the field and the solver's margin for it, on the clock thread.
             self.core.set_field(field)
+        except FieldReachError as exc:  # built for a smaller reach than this filter's
+            self._reject(kind, str(exc))
+            return
         except Exception as exc:  # a field with an unusable margin
             self._reject(kind, f"unusable margin {field.margin!r}: {exc}")
             return

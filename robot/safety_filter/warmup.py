@@ -3,10 +3,12 @@
 :func:`warm_up` runs every kernel of :mod:`robot.safety_filter.fast` once, with
 the argument types of the onboard step, on a small union of an occupancy and a
 polygon field, so that no step compiles. The filter node calls it before it
-declares itself alive: ~1 s with the cache, about a minute without (the first
-run after an install or a change of fast.py; it says so after
+declares itself alive, whatever its options (the paper's closed form is compiled
+too): ~1 s with the cache, about a minute without (the first run after an install
+or a change of fast.py or of the option declarations; it says so after
 :data:`SAY_AFTER_S`). ``python -m robot.safety_filter.warmup`` fills the cache:
-``make venv`` (the README's set-up) and the container image run it. If loading or saving the cache
+``make venv`` (the README's set-up) and the container image run it. If loading or saving
+the cache
 fails, the kernels are compiled again without it. Where the package's folder
 is read-only, point ``NUMBA_CACHE_DIR`` at a writable one (the container
 image does).
@@ -18,16 +20,16 @@ import logging
 import sys
 import threading
 import time
-from typing import Literal
 
 import numpy as np
 from shapely.geometry import box
 
 from robot.safety_filter import braking, fast, variants
-from robot.safety_filter.core import SafetyFilterCore
-from robot.safety_filter.rcbf import RcbfParams, solve_halfplanes
-from robot.safety_filter.variants import FilterOptions
+from robot.safety_filter.build import build_filter
+from robot.safety_filter.config import DECLARED, FilterConfig
+from robot.safety_filter.rcbf import RcbfParams, solve, solve_halfplanes
 from safenav.field import DistanceField
+from safenav.plantspec import FirstOrderLagSpec
 
 log = logging.getLogger(__name__)
 
@@ -84,24 +86,27 @@ def _exercise() -> None:
     )
     field = occ.union(poly)
     params = RcbfParams(epsilon=0.1, beta=0.5, gamma=0.1, alpha=1.0, v_max_mps=0.5)
-    constraints: tuple[Literal["ball", "local_beta", "beta"], ...] = ("ball", "local_beta", "beta")
-    for constraint in constraints:
-        opts = FilterOptions(
-            constraint=constraint,
-            latency_aware=True,
-            sampled_data=True,
-            braking=True,
-            dt_s=0.1,
-            lag_tau_s=0.3,
-            accel_max_mps2=1.0,
-        )
-        core = SafetyFilterCore(params, field, options=opts)
+    config = FilterConfig(
+        epsilon_m=0.1,
+        beta=0.5,
+        gamma_m=0.1,
+        alpha_per_s=1.0,
+        v_max_mps=0.5,
+        rate_hz=10.0,
+        latency_aware=True,
+        sampled_data=True,
+        braking=True,
+    )
+    lag = FirstOrderLagSpec(model="first_order_lag", tau_s=0.3, accel_max_mps2=1.0)
+    for constraint in DECLARED.choices("constraint"):
+        core = build_filter(config.replace(constraint=constraint), lag, field)
         for xy in ((1.0, 0.25), (0.2, 0.2), (1.5, 1.5)):
             core.step(xy[0], xy[1], (0.4, -0.1), pose_age_s=0.05, v_now=(0.1, 0.0))
+    solve((0.4, -0.1), 0.3, (1.0, 0.0), params)  # the paper's filter
     variants.ball_constraints(field, 1.0, 0.25, 0.1, params)
     variants.local_beta(field, 1.0, 0.25, 0.1)
     solve_halfplanes((0.1, 0.2), [[1.0, 0.0], [0.0, 1.0], [1.0, 1.0]], [0.2, 0.3, 0.1], params)
-    braking.gate(
+    variants.gate(
         field,
         (1.0, 0.25),
         (0.3, 0.0),

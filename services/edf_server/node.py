@@ -84,6 +84,7 @@ class EdfServerNode(NodeBase):
             ),
             stamp_s=self.clock.now(),
             origin=versions.new_origin() if origin is None else origin,
+            zone_reach_m=config.zone_reach_m,
         )
         self._zones: tuple[Zone, ...] = ()
         self._payload: bytes = encode(self.core.current.msg)  # the current field, whole

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import msgpack
@@ -443,12 +444,17 @@ def _braking_config(**changes: object) -> SafetyFilterConfig:
 def test_options_need_the_measured_velocity_and_stop_without_it(field_payload: bytes) -> None:
     rig = Rig(_braking_config())
     assert rig.node.core.needs_velocity
-    opts = rig.node.core.options
-    assert opts is not None
-    assert (opts.constraint, opts.braking, opts.latency_aware) == ("ball", True, True)
+    core = rig.node.core
+    assert (core.config.constraint, core.config.braking, core.config.latency_aware) == (
+        "ball",
+        True,
+        True,
+    )
+    kernel = dict(core.config.kernel_values(core.plant, 0.0))  # what the kernel is given
     # the hold certified is the command's horizon: the 10 Hz period plus the 50 ms jitter
-    assert opts.dt_s == pytest.approx(0.15) == rig.node.config.horizon_s
-    assert (opts.lag_tau_s, opts.accel_max_mps2) == (0.6, 0.3)
+    horizon = kernel["period_s"] + kernel["command_jitter_s"]
+    assert horizon == pytest.approx(0.15) == rig.node.config.horizon_s
+    assert (kernel["lag_tau_s"], kernel["accel_max_mps2"]) == (0.6, 0.3)
     rig.start()
     rig.field(field_payload)
     rig.pose(0.0, 0.0)
@@ -509,10 +515,14 @@ def test_every_option_of_the_scenarios_filter_section_reaches_the_node(tmp_path:
     assert cfg.filter == scn.filter
     assert cfg.plant == scn.plant
     node = SafetyFilterNode(MemoryNetwork().bus("f"), cfg)
-    opts = node.core.options
-    assert opts is not None
-    assert (opts.constraint, opts.ball_samples, opts.braking) == ("ball", 12, True)
-    assert (opts.lag_tau_s, opts.accel_max_mps2) == (0.6, 0.3)
+    core = node.core
+    assert (core.config.constraint, core.config.ball_samples, core.config.braking) == (
+        "ball",
+        12,
+        True,
+    )
+    kernel = dict(core.config.kernel_values(core.plant, 0.0))  # what the kernel is given
+    assert (kernel["ball_samples"], kernel["lag_tau_s"], kernel["accel_max_mps2"]) == (12, 0.6, 0.3)
     assert node.running_config["ball_samples"] == 12
 
 
@@ -552,8 +562,10 @@ def test_the_node_reads_its_sections_of_a_scenario_file(tmp_path: Path) -> None:
         load_config(build_parser().parse_args(["--scenario", str(bad)]))
 
 
-def _zone_delta(version: int, base: DistanceField, *zones: tuple[str, object]) -> bytes:
-    parts = [base.zone_part(zone_part_key(k, []), z) for k, z in zones]
+def _zone_delta(
+    version: int, base: DistanceField, *zones: tuple[str, object], reach_m: float = math.inf
+) -> bytes:
+    parts = [base.zone_part(zone_part_key(k, []), z, reach_m=reach_m) for k, z in zones]
     f = base.with_zone_parts([p for p in parts if p is not None])
     return encode(FieldDeltaMsg.from_data(version, 1, base.checksum, f.zone_delta_bytes()))
 
@@ -618,3 +630,28 @@ def test_a_delta_on_a_missing_base_keeps_the_field_and_waits_for_the_base() -> N
     rig.clock.advance(0.0)
     assert rig.node.counts["rejected"] == rejected + 1
     assert rig.node.field_version == 5
+
+
+def test_a_delta_built_for_a_smaller_reach_than_the_filters_is_refused() -> None:
+    cfg = CONFIG.replace(v_max_mps=0.5)  # the paper's filter with a speed bound: finite reach
+    rig = Rig(cfg)
+    rig.start()
+    base = wall_field()
+    rig.field(encode(FieldMsg.from_data(1, base.to_bytes(), seq=1)))
+    rig.clock.advance(0.0)
+    own = rig.node.core.reach_m(base)
+    assert 1.0 < own < 2.0  # ε + m_f + γ + (1 + β)V/a + L
+    crate = ("crate", box(-1.5, -0.5, -1.0, 0.5))
+    rejected = rig.node.counts["rejected"]
+    rig.probe.publish_latched(T.field_delta, _zone_delta(2, base, crate, reach_m=0.5 * own))
+    rig.clock.advance(0.0)
+    assert rig.node.counts["rejected"] == rejected + 1
+    assert rig.node.field_version == 1
+    assert rig.node.field is not None
+    assert rig.node.field.checksum == base.checksum  # the field in use is kept
+    rig.probe.publish_latched(T.field_delta, _zone_delta(3, base, crate, reach_m=own))
+    rig.clock.advance(0.0)
+    assert rig.node.field_version == 3
+    assert rig.node.field is not None
+    assert rig.node.field.reach_m == own
+    assert rig.node.field.query(-0.5, 0.0)[0] == pytest.approx(0.5, abs=1e-9)  # the crate
