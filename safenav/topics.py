@@ -19,7 +19,7 @@ project writes a key as a string literal.
 
 Adding a topic is one declaration here (plus its tests); adding a message is
 its class in :mod:`safenav.messages` (it registers itself) and, to record it,
-its ROS type in :mod:`safenav.ros2.record`.
+its ROS type in :mod:`safenav.ros2.channels`.
 
 =====================  =====================================  ==================
 attribute              key                                    message

@@ -52,7 +52,7 @@ def test_invalid_service_name_is_rejected() -> None:
 
 def test_one_table_declares_every_topic_its_message_and_its_users() -> None:
     from safenav.messages import REGISTRY
-    from safenav.ros2.record import TO_ROS
+    from safenav.ros2.channels import TO_ROS
     from safenav.security.zenoh_config import POLICY
 
     declared = list(Topics.declared())

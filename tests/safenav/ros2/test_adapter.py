@@ -15,7 +15,7 @@ import pytest
 
 from safenav.bus.memory import MemoryNetwork
 from safenav.messages import MeasuredVelocity, Pose2D, decode
-from safenav.ros2 import convert, record, wire
+from safenav.ros2 import channels, convert, wire
 from safenav.ros2.adapter import AdapterConfig, Ros2AdapterNode
 from safenav.topics import Topics
 
@@ -56,7 +56,7 @@ def _tf(parent: str, child: str, x: float, y: float, yaw: float) -> Any:
         child_frame_id=child,
         transform=ts["geometry_msgs/msg/Transform"](
             translation=ts["geometry_msgs/msg/Vector3"](x=x, y=y, z=0.0),
-            rotation=record._quat(yaw, "jazzy"),
+            rotation=channels._quat(yaw, "jazzy"),
         ),
     )
     return ts["tf2_msgs/msg/TFMessage"](transforms=[tr])
@@ -69,7 +69,7 @@ def _odom(vx: float, wz: float) -> Any:
         header=convert.header(0, "odom"),
         child_frame_id="base_link",
         pose=ts["geometry_msgs/msg/PoseWithCovariance"](
-            pose=record._pose(0.0, 0.0, 0.0, "jazzy"), covariance=np.zeros(36)
+            pose=channels._pose(0.0, 0.0, 0.0, "jazzy"), covariance=np.zeros(36)
         ),
         twist=ts["geometry_msgs/msg/TwistWithCovariance"](
             twist=ts["geometry_msgs/msg/Twist"](
@@ -114,7 +114,7 @@ def test_tf_gives_the_pose_between_amcl_updates_and_odom_the_map_frame_velocity(
     graph.deliver("/odom", _odom(0.2, 0.0))
     clock.advance(0.01)
     assert vels == []  # no pose yet: no frame to rotate into
-    amcl = record.to_ros(Pose2D(x_m=5.0, y_m=1.0, yaw_rad=math.pi / 2))[0][1]
+    amcl = channels.to_ros(Pose2D(x_m=5.0, y_m=1.0, yaw_rad=math.pi / 2))[0][1]
     graph.deliver("/amcl_pose", amcl)
     # AMCL's correction: odom is shifted by (4, 1) and turned by 90°
     graph.deliver("/tf", _tf("map", "odom", 4.0, 1.0, math.pi / 2))

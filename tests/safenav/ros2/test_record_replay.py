@@ -14,7 +14,7 @@ from robot.safety_filter.config import FilterConfig
 from safenav.bus.memory import MemoryNetwork
 from safenav.maps import load_map_yaml
 from safenav.messages import FilterMode, FilterStatus, Pose2D, VelocityCommand, encode
-from safenav.ros2 import convert, record, wire
+from safenav.ros2 import channels, convert, record, wire
 from safenav.topics import Topics
 from sim import replay
 
@@ -87,7 +87,7 @@ def write_bag(path: Path, storage: StoragePlugin) -> None:
         info = ts.types["nav_msgs/msg/MapMetaData"](
             map_load_time=convert.header(t0, "").stamp, resolution=occ.resolution_m,
             width=occ.grid.shape[1], height=occ.grid.shape[0],
-            origin=record._pose(occ.origin_xy_m[0], occ.origin_xy_m[1], 0.0, "jazzy"),
+            origin=channels._pose(occ.origin_xy_m[0], occ.origin_xy_m[1], 0.0, "jazzy"),
         )  # fmt: skip
         grid = ts.types["nav_msgs/msg/OccupancyGrid"](
             header=convert.header(t0, "map"), info=info, data=cells
@@ -96,7 +96,7 @@ def write_bag(path: Path, storage: StoragePlugin) -> None:
         x, y, yaw = 0.6, 0.0, math.pi  # heading -x, towards the pillar near (-0.5, 0)
         for k in range(60):
             t = t0 + k * 100_000_000
-            pose = record.to_ros(Pose2D(x_m=x, y_m=y, yaw_rad=yaw, stamp_s=t * 1e-9))[0][1]
+            pose = channels.to_ros(Pose2D(x_m=x, y_m=y, yaw_rad=yaw, stamp_s=t * 1e-9))[0][1]
             w.write(c_pose, t, wire.serialize(pose, "geometry_msgs/msg/PoseWithCovarianceStamped"))
             w.write(
                 c_cmd,

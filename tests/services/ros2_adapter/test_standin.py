@@ -21,7 +21,7 @@ import pytest
 from safenav.bus.zenoh_bus import ZenohBus, ZenohBusConfig
 from safenav.messages import MeasuredVelocity, Pose2D, decode
 from safenav.procs import ProcessGroup, free_port
-from safenav.ros2 import convert, record, wire
+from safenav.ros2 import channels, convert, wire
 from safenav.ros2.graph import RosGraph, open_session
 from safenav.topics import Topics
 
@@ -36,7 +36,7 @@ def _grid(ts: Any) -> Any:
     cells[0, :] = cells[-1, :] = cells[:, 0] = 100
     info = ts.types["nav_msgs/msg/MapMetaData"](
         map_load_time=convert.header(0, "").stamp, resolution=0.05, width=n, height=n,
-        origin=record._pose(0.0, 0.0, 0.0, "jazzy"),
+        origin=channels._pose(0.0, 0.0, 0.0, "jazzy"),
     )  # fmt: skip
     return ts.types["nav_msgs/msg/OccupancyGrid"](
         header=convert.header(0, "map"), info=info, data=cells.ravel()
@@ -49,7 +49,7 @@ def _tf(ts: Any, parent: str, child: str, p: tuple[float, float, float]) -> Any:
         child_frame_id=child,
         transform=ts.types["geometry_msgs/msg/Transform"](
             translation=ts.types["geometry_msgs/msg/Vector3"](x=p[0], y=p[1], z=0.0),
-            rotation=record._quat(p[2], "jazzy"),
+            rotation=channels._quat(p[2], "jazzy"),
         ),
     )
     return ts.types["tf2_msgs/msg/TFMessage"](transforms=[tr])
@@ -61,7 +61,7 @@ def _odom(ts: Any, vx: float) -> Any:
         header=convert.header(time.time_ns(), "odom"),
         child_frame_id="base_link",
         pose=ts.types["geometry_msgs/msg/PoseWithCovariance"](
-            pose=record._pose(0.0, -0.6, -math.pi / 2, "jazzy"), covariance=np.zeros(36)
+            pose=channels._pose(0.0, -0.6, -math.pi / 2, "jazzy"), covariance=np.zeros(36)
         ),
         twist=ts.types["geometry_msgs/msg/TwistWithCovariance"](
             twist=ts.types["geometry_msgs/msg/Twist"](
@@ -89,7 +89,9 @@ def test_standin_ros_node_drives_the_stack_through_the_adapter(tmp_path: Path) -
             "/amcl_pose", "geometry_msgs/msg/PoseWithCovarianceStamped", wire.QOS_AMCL_POSE
         )
         cov = (0.0123, 0.0, 0.0, 0.0, 0.0123, 0.0, 0.0, 0.0, 0.01)
-        amcl_pub.publish(record.to_ros(Pose2D(x_m=1.6, y_m=2.0, yaw_rad=0.0, covariance=cov))[0][1])
+        amcl_pub.publish(
+            channels.to_ros(Pose2D(x_m=1.6, y_m=2.0, yaw_rad=0.0, covariance=cov))[0][1]
+        )
         map_pub = ros.publisher("/map", "nav_msgs/msg/OccupancyGrid", wire.QOS_MAP)
         map_pub.publish(_grid(ts))  # before the adapter may be up: transient local must deliver it
         group.start("ros2_adapter", "services.ros2_adapter", [*bus, "--ros-connect", ep])
