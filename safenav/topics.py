@@ -291,6 +291,18 @@ class Topics:
             if isinstance(v, Topic):
                 yield v
 
+    @classmethod
+    def topic_of(cls, key: str) -> Topic[Any] | None:
+        """The declared topic of a concrete key ``safenav/<robot or site>/<suffix>``, or None
+        (suffixes are unique across scopes: the namespace need not be known)."""
+        parts = key.split("/", 2)
+        if len(parts) < 3 or parts[0] != PREFIX:
+            return None
+        return _BY_SUFFIX.get(parts[2])
+
+
+#: Every declared topic by key suffix (:meth:`Topics.topic_of`).
+_BY_SUFFIX: Final[dict[str, Topic[Any]]] = {t.suffix: t for t in Topics.declared()}
 
 #: What each identity does, derived from the table: attribute names of :class:`Topics`
 #: by ``publishes``, ``latched_publishes``, ``queryables``, ``subscribes``,

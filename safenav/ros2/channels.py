@@ -18,21 +18,60 @@ ZoneList         geometry_msgs/PolygonStamped, one per zone
 MapMsg           nav_msgs/OccupancyGrid
 ===============  =============================================
 
-Distance fields (``FieldMsg``, ``FieldDeltaMsg``) have no ROS form here (None in
-:data:`TO_ROS`).
+Distance fields (``FieldMsg``, ``FieldDeltaMsg``) have no ROS form of their own
+(None in :data:`TO_ROS`).
+
+**Views** (:data:`VIEWS`): channels derived from the messages, for what a viewer
+must see that the messages hold only as numbers. Each is ``/<key of its
+topic><suffix>`` (``<r>`` a robot, ``site`` the site), in the ``map`` frame:
+
+- ``/safenav/site/field/grid`` (nav_msgs/OccupancyGrid): the field in use (map ∪
+  zones, from ``field`` and ``field/delta``), cell = ``100·(1 − d / FIELD_RANGE_M)``
+  clipped to 0…100 (100: inside an obstacle; 0, transparent in Foxglove's costmap
+  colours, from 2 m on); a field over FIELD_GRID_MAX_CELLS a side is sampled coarser.
+- ``/safenav/site/field/base`` (nav_msgs/OccupancyGrid): the map, the field's base
+  without zones: 100 where ``d ≤ 0``, else 0.
+- ``/safenav/site/zones/markers`` (visualization_msgs/MarkerArray): the active
+  zones' outlines, after a DELETEALL (a zone removed disappears).
+- ``/safenav/<r>/pose/estimate/epsilon`` (visualization_msgs/Marker): the ε disc
+  around x̂, where the true position is.
+- ``/safenav/<r>/pose/estimate/footprint``, ``/safenav/<r>/pose/true/footprint``
+  (Marker): the γ circle around x̂, the γ disc around x (γ = robot radius + margin,
+  what the filter keeps clear of obstacles).
+- ``/safenav/<r>/cmd_vel/ref/arrow``, ``/safenav/<r>/cmd_vel/safe/arrow`` (Marker):
+  u_ref and u_safe as arrows from x̂, ARROW_S (1 m) per m/s.
+- ``/safenav/<r>/filter/status/state`` (safenav_msgs/FilterState): the filter's mode,
+  h, slack, field version, ages, ε, γ and counts as numbers (plottable; the
+  DiagnosticArray on ``…/filter/status`` holds them as text).
+
+ε and γ are the ones the robot's filter reports (``FilterStatus.config``); a view
+that needs what has not arrived yet (the disc before the first status, an arrow
+before the first estimate, a delta before its base) is left out until it has.
+:class:`Scene` turns one sample into every channel it feeds (its :data:`TO_ROS`
+form and its views): the recorder (:mod:`safenav.ros2.record`) writes them, the
+live view (``services.live``) serves them, so a recording and a live run have the
+same topics, types and frames.
 """
 
 from __future__ import annotations
 
+import functools
+import logging
 import math
+import threading
 from collections.abc import Callable
+from dataclasses import dataclass, field
 from typing import Any, Final
 
 import numpy as np
+from rosbags.typesys import get_types_from_msg
+from rosbags.typesys.store import Typestore
 
+from safenav.field import DistanceField
 from safenav.messages import (
     FieldDeltaMsg,
     FieldMsg,
+    FilterMode,
     FilterStatus,
     Goal,
     MapMsg,
@@ -46,6 +85,9 @@ from safenav.messages import (
 )
 from safenav.messages import Path as PathMsg
 from safenav.ros2 import convert, wire
+from safenav.topics import PREFIX, Topic, Topics
+
+log = logging.getLogger(__name__)
 
 
 def _quat(yaw: float, distro: str) -> Any:
@@ -174,3 +216,456 @@ def to_ros(msg: Message, distro: str = "jazzy") -> RosOut:
     """The ROS 2 message(s) ``(ros_type, object)`` recorded for one safenav message."""
     conv = TO_ROS.get(type(msg))
     return [] if conv is None else conv(msg, _ns(msg.stamp_s), distro)
+
+
+# --- safenav's own ROS 2 message ---------------------------------------------------------
+
+#: The filter's status as numbers: what a plot panel can draw (DiagnosticArray holds text).
+FILTER_STATE: Final = "safenav_msgs/msg/FilterState"
+#: Its definition: ``mode_code`` is the mode's index in :class:`FilterMode` (constants below);
+#: NaN where the filter reports nothing (h without a field, ages of inputs never received),
+#: −1 for ``field_version`` without a field.
+FILTER_STATE_MSG: Final = "".join(f"uint8 {m.name}={i}\n" for i, m in enumerate(FilterMode)) + (
+    "std_msgs/Header header\n"
+    "string mode\n"
+    "uint8 mode_code\n"
+    "float64 h_m\n"
+    "float64 slack\n"
+    "int64 field_version\n"
+    "float64 field_age_s\n"
+    "float64 pose_age_s\n"
+    "float64 ref_age_s\n"
+    "float64 velocity_age_s\n"
+    "float64 epsilon_m\n"
+    "float64 gamma_m\n"
+    "uint64 commands\n"
+    "uint64 stops\n"
+    "uint64 rejected\n"
+)
+_OWN_TYPES: Final = {FILTER_STATE: FILTER_STATE_MSG}
+_REGISTER = threading.Lock()
+
+
+def typestore(distro: str = "jazzy") -> Typestore:
+    """The typestore of ``distro`` (:func:`safenav.ros2.wire.typestore`) with safenav's
+    own message types registered (once; ``wire.serialize`` then knows them too)."""
+    store = wire.typestore(distro)
+    if any(t not in store.types for t in _OWN_TYPES):
+        with _REGISTER:
+            for name, text in _OWN_TYPES.items():
+                if name not in store.types:
+                    store.register(get_types_from_msg(text, name))
+    return store
+
+
+@functools.cache
+def schema_text(ros_type: str, distro: str = "jazzy") -> str:
+    """The ``ros2msg`` schema of ``ros_type``: its ``.msg`` text and every dependency's
+    (as rosbag2 and Foxglove read it)."""
+    text, _ = typestore(distro).generate_msgdef(ros_type, ros_version=2)
+    return str(text)
+
+
+def serialize(obj: Any, ros_type: str, distro: str = "jazzy") -> bytes:
+    """CDR bytes of a ROS object of any type this module writes (safenav's own included)."""
+    return bytes(typestore(distro).serialize_cdr(obj, ros_type))
+
+
+# --- views --------------------------------------------------------------------------------
+
+#: Distance at which the field grid's value reaches 0 (transparent in a costmap palette), m.
+FIELD_RANGE_M: Final = 2.0
+#: Largest side of a field grid, cells: a larger field is sampled on a coarser lattice.
+FIELD_GRID_MAX_CELLS: Final = 1000
+#: An arrow's length per unit of speed, s (1 m per m/s).
+ARROW_S: Final = 1.0
+
+MARKER: Final = "visualization_msgs/msg/Marker"
+MARKER_ARRAY: Final = "visualization_msgs/msg/MarkerArray"
+GRID: Final = "nav_msgs/msg/OccupancyGrid"
+
+Rgba = tuple[float, float, float, float]
+_EPS_RGBA: Final[Rgba] = (0.2, 0.5, 1.0, 0.3)
+_EST_RGBA: Final[Rgba] = (0.2, 0.5, 1.0, 1.0)
+_TRUE_RGBA: Final[Rgba] = (0.15, 0.15, 0.15, 0.8)
+_REF_RGBA: Final[Rgba] = (1.0, 0.55, 0.0, 1.0)
+_SAFE_RGBA: Final[Rgba] = (0.0, 0.75, 0.25, 1.0)
+_ZONE_RGBA: Final[Rgba] = (0.9, 0.1, 0.1, 1.0)
+_CIRCLE_POINTS: Final = 48
+# visualization_msgs/Marker types and actions
+_ARROW, _CYLINDER, _LINE_STRIP = 0, 3, 4
+_ADD, _DELETEALL = 0, 3
+
+
+@dataclass
+class _Robot:
+    """What the views of one robot remember: the last estimate and the filter's ε, γ."""
+
+    estimate: tuple[float, float] | None = None
+    epsilon_m: float | None = None
+    gamma_m: float | None = None
+
+
+@dataclass
+class _Site:
+    """What the field views remember: the field in use, its version, its base's checksum,
+    and a delta that arrived before its base."""
+
+    field: DistanceField | None = None
+    version: int | None = None
+    base_checksum: str | None = None
+    pending: FieldDeltaMsg | None = None
+
+
+@dataclass
+class _Ctx:
+    """One sample being converted: its namespace's state, stamp (ns since the epoch, the
+    sender's clock) and the distribution."""
+
+    space: str
+    robot: _Robot
+    site: _Site
+    ts: int
+    distro: str
+    #: Set by the field grid view when this sample changed the field in use (the base map
+    #: view, next, then sends the base when the sample was a whole field).
+    took_field: bool = False
+
+    def header(self, frame: str = "map") -> Any:
+        return convert.header(self.ts, frame, self.distro)
+
+
+def _color(rgba: Rgba, distro: str) -> Any:
+    r, g, b, a = rgba
+    return wire.msg_class("std_msgs/msg/ColorRGBA", distro)(r=r, g=g, b=b, a=a)
+
+
+def _point(x: float, y: float, distro: str) -> Any:
+    return wire.msg_class("geometry_msgs/msg/Point", distro)(x=float(x), y=float(y), z=0.0)
+
+
+def _marker(
+    c: _Ctx,
+    kind: int,
+    rgba: Rgba,
+    *,
+    xy: tuple[float, float] = (0.0, 0.0),
+    scale: tuple[float, float, float] = (1.0, 1.0, 1.0),
+    points: list[tuple[float, float]] | None = None,
+    ns: str | None = None,
+    marker_id: int = 0,
+    action: int = _ADD,
+) -> Any:
+    """A visualization_msgs/Marker in the map frame (ns: the sample's namespace)."""
+    cls = wire.msg_class
+    d = c.distro
+    sx, sy, sz = scale
+    return cls(MARKER, d)(
+        header=c.header(),
+        ns=c.space if ns is None else ns,
+        id=marker_id,
+        type=kind,
+        action=action,
+        pose=_pose(xy[0], xy[1], 0.0, d),
+        scale=cls("geometry_msgs/msg/Vector3", d)(x=sx, y=sy, z=sz),
+        color=_color(rgba, d),
+        lifetime=cls("builtin_interfaces/msg/Duration", d)(sec=0, nanosec=0),
+        frame_locked=False,
+        points=[_point(x, y, d) for x, y in (points or [])],
+        colors=[],
+        texture_resource="",
+        texture=cls("sensor_msgs/msg/CompressedImage", d)(
+            header=convert.header(0, "", d), format="", data=np.zeros(0, np.uint8)
+        ),
+        uv_coordinates=[],
+        text="",
+        mesh_resource="",
+        mesh_file=cls("visualization_msgs/msg/MeshFile", d)(
+            filename="", data=np.zeros(0, np.uint8)
+        ),
+        mesh_use_embedded_materials=False,
+    )
+
+
+def _disc(c: _Ctx, xy: tuple[float, float], radius_m: float | None, rgba: Rgba) -> list[Any]:
+    if radius_m is None:
+        return []
+    dia = 2.0 * max(radius_m, 0.0)
+    return [_marker(c, _CYLINDER, rgba, xy=xy, scale=(dia, dia, 0.01))]
+
+
+def _circle(c: _Ctx, xy: tuple[float, float], radius_m: float | None, rgba: Rgba) -> list[Any]:
+    if radius_m is None:
+        return []
+    a = np.linspace(0.0, 2.0 * math.pi, _CIRCLE_POINTS + 1)
+    pts = list(zip(xy[0] + radius_m * np.cos(a), xy[1] + radius_m * np.sin(a), strict=True))
+    return [_marker(c, _LINE_STRIP, rgba, scale=(0.02, 0.0, 0.0), points=pts)]
+
+
+def _estimate_epsilon(c: _Ctx, msg: Pose2D) -> list[Any]:
+    c.robot.estimate = (msg.x_m, msg.y_m)
+    return _disc(c, c.robot.estimate, c.robot.epsilon_m, _EPS_RGBA)
+
+
+def _estimate_footprint(c: _Ctx, msg: Pose2D) -> list[Any]:
+    return _circle(c, (msg.x_m, msg.y_m), c.robot.gamma_m, _EST_RGBA)
+
+
+def _true_footprint(c: _Ctx, msg: TruePose) -> list[Any]:
+    return _disc(c, (msg.x_m, msg.y_m), c.robot.gamma_m, _TRUE_RGBA)
+
+
+def _arrow(c: _Ctx, msg: VelocityCommand, rgba: Rgba) -> list[Any]:
+    if c.robot.estimate is None:
+        return []
+    x, y = c.robot.estimate
+    tip = (x + ARROW_S * msg.vx_mps, y + ARROW_S * msg.vy_mps)
+    return [_marker(c, _ARROW, rgba, scale=(0.04, 0.08, 0.08), points=[(x, y), tip])]
+
+
+def _cmd_ref_arrow(c: _Ctx, msg: VelocityCommand) -> list[Any]:
+    return _arrow(c, msg, _REF_RGBA)
+
+
+def _cmd_safe_arrow(c: _Ctx, msg: VelocityCommand) -> list[Any]:
+    return _arrow(c, msg, _SAFE_RGBA)
+
+
+def _config_m(msg: FilterStatus, key: str) -> float | None:
+    v = msg.config.get(key)
+    return float(v) if isinstance(v, int | float) and not isinstance(v, bool) else None
+
+
+def _filter_state(c: _Ctx, msg: FilterStatus) -> list[Any]:
+    c.robot.epsilon_m = _config_m(msg, "epsilon_m")
+    c.robot.gamma_m = _config_m(msg, "gamma_m")
+
+    def num(v: float | None) -> float:
+        return math.nan if v is None else float(v)
+
+    modes = list(FilterMode)
+    return [
+        typestore(c.distro).types[FILTER_STATE](
+            header=c.header(""),
+            mode=msg.mode.value,
+            mode_code=modes.index(msg.mode),
+            h_m=num(msg.h_m),
+            slack=float(msg.slack),
+            field_version=-1 if msg.field_version is None else msg.field_version,
+            field_age_s=num(msg.field_age_s),
+            pose_age_s=num(msg.pose_age_s),
+            ref_age_s=num(msg.ref_age_s),
+            velocity_age_s=num(msg.velocity_age_s),
+            epsilon_m=num(c.robot.epsilon_m),
+            gamma_m=num(c.robot.gamma_m),
+            commands=msg.counts.get("commands", 0),
+            stops=msg.counts.get("stops", 0),
+            rejected=msg.counts.get("rejected", 0),
+        )
+    ]
+
+
+def _zone_markers(c: _Ctx, msg: ZoneList) -> list[Any]:
+    d = c.distro
+    out = [_marker(c, _ARROW, _ZONE_RGBA, ns="", action=_DELETEALL)]
+    for z in msg.zones:
+        ring = [*z.polygon, z.polygon[0]]
+        out.append(
+            _marker(c, _LINE_STRIP, _ZONE_RGBA, scale=(0.05, 0.0, 0.0), points=ring, ns=z.zone_id)
+        )
+    return [wire.msg_class(MARKER_ARRAY, d)(markers=out)]
+
+
+def _grid_msg(
+    c: _Ctx, cells: np.ndarray[Any, np.dtype[np.int8]], resolution_m: float, f: DistanceField
+) -> Any:
+    cls = wire.msg_class
+    d = c.distro
+    ny, nx = cells.shape
+    info = cls("nav_msgs/msg/MapMetaData", d)(
+        map_load_time=c.header().stamp,
+        resolution=float(resolution_m),
+        width=int(nx),
+        height=int(ny),
+        origin=_pose(f.origin[0], f.origin[1], 0.0, d),
+    )
+    return cls(GRID, d)(header=c.header(), info=info, data=cells.ravel())
+
+
+def _sampled(f: DistanceField) -> tuple[np.ndarray[Any, np.dtype[np.float64]], float]:
+    """The signed distance at the cell centres of ``f``'s lattice, or of a coarser one
+    (cells k times as large, inside the field's box) when a side exceeds
+    FIELD_GRID_MAX_CELLS; and its cell size."""
+    ny, nx = f.shape
+    k = max(1, math.ceil(max(nx, ny) / FIELD_GRID_MAX_CELLS))
+    if k == 1:
+        return f.distance_grid, f.resolution
+    r = f.resolution * k
+    xs = f.origin[0] + (np.arange(max(1, nx // k)) + 0.5) * r
+    ys = f.origin[1] + (np.arange(max(1, ny // k)) + 0.5) * r
+    xx, yy = np.meshgrid(xs, ys)
+    return f.query_many(xx, yy)[0], r
+
+
+def field_cells(f: DistanceField) -> tuple[np.ndarray[Any, np.dtype[np.int8]], float]:
+    """The field grid's cells ``100·(1 − d/FIELD_RANGE_M)`` clipped to 0…100, and cell size."""
+    dist, r = _sampled(f)
+    cells = np.clip(np.rint(100.0 * (1.0 - dist / FIELD_RANGE_M)), 0, 100)
+    return np.nan_to_num(cells, nan=100.0).astype(np.int8), r
+
+
+def map_cells(f: DistanceField) -> tuple[np.ndarray[Any, np.dtype[np.int8]], float]:
+    """The map grid of a field's base: 100 where ``d ≤ 0``, else 0; and cell size."""
+    dist, r = _sampled(f.base_field)
+    return np.where(~(dist > 0.0), 100, 0).astype(np.int8), r
+
+
+def _on_field(s: _Site, msg: FieldMsg) -> bool:
+    """Take a whole field in (True), or ignore an old version or a re-send (False)."""
+    if s.version is not None and msg.version <= s.version:
+        return False
+    s.field, s.version = DistanceField.from_bytes(msg.data), msg.version
+    s.base_checksum = s.field.base_field.checksum
+    pending, s.pending = s.pending, None
+    if pending is not None:
+        _on_delta(s, pending)
+    return True
+
+
+def _on_delta(s: _Site, msg: FieldDeltaMsg) -> bool:
+    """Apply a zone delta on the base held (True); hold it until its base arrives, or ignore
+    an old version (False)."""
+    if s.version is not None and msg.version <= s.version:
+        return False
+    if s.field is None or msg.base_checksum != s.base_checksum:
+        s.pending = msg
+        return False
+    s.field, s.version = s.field.base_field.with_zone_delta(msg.data), msg.version
+    return True
+
+
+def _field_grid(c: _Ctx, msg: FieldMsg | FieldDeltaMsg) -> list[Any]:
+    s = c.site
+    c.took_field = _on_field(s, msg) if isinstance(msg, FieldMsg) else _on_delta(s, msg)
+    if not c.took_field or s.field is None:
+        return []
+    cells, r = field_cells(s.field)
+    return [_grid_msg(c, cells, r, s.field)]
+
+
+def _field_base(c: _Ctx, _msg: FieldMsg) -> list[Any]:
+    """After :func:`_field_grid` took a whole field in: the map grid of its base."""
+    f = c.site.field
+    if not c.took_field or f is None:
+        return []
+    cells, r = map_cells(f)
+    return [_grid_msg(c, cells, r, f.base_field)]
+
+
+@dataclass(frozen=True)
+class View:
+    """A channel derived from the messages of one class.
+
+    Its topic is ``/<key><suffix>`` where ``key`` is the sample's key, or (``at``) the key
+    of that :class:`~safenav.topics.Topics` attribute in the sample's namespace; ``on``
+    (a Topics attribute) restricts it to the samples of that topic. ``make`` returns 0 or
+    more messages of ``ros_type`` (and may update the namespace's state). The views of
+    one sample run in declaration order.
+    """
+
+    source: type[Message]
+    suffix: str
+    ros_type: str
+    make: Callable[[_Ctx, Any], list[Any]]
+    on: str | None = None
+    at: str | None = None
+
+    def topic(self, key: str, space: str) -> str:
+        """This view's channel for a sample on ``key`` in namespace ``space``."""
+        if self.at is None:
+            return f"/{key}{self.suffix}"
+        decl: Topic[Any] = getattr(Topics, self.at)
+        return f"/{PREFIX}/{space}/{decl.suffix}{self.suffix}"
+
+
+#: Every view, by source class (see the module docstring's table).
+VIEWS: Final[tuple[View, ...]] = (
+    View(Pose2D, "/epsilon", MARKER, _estimate_epsilon),
+    View(Pose2D, "/footprint", MARKER, _estimate_footprint),
+    View(TruePose, "/footprint", MARKER, _true_footprint),
+    View(VelocityCommand, "/arrow", MARKER, _cmd_ref_arrow, on="cmd_ref"),
+    View(VelocityCommand, "/arrow", MARKER, _cmd_safe_arrow, on="cmd_safe"),
+    View(FilterStatus, "/state", FILTER_STATE, _filter_state),
+    View(ZoneList, "/markers", MARKER_ARRAY, _zone_markers),
+    View(FieldMsg, "/grid", GRID, _field_grid, at="field"),
+    View(FieldMsg, "/base", GRID, _field_base, at="field"),
+    View(FieldDeltaMsg, "/grid", GRID, _field_grid, at="field"),
+)
+
+
+@dataclass(frozen=True)
+class Out:
+    """One message for one channel: ``topic`` (``/safenav/…``), its ROS type and object,
+    and whether the channel is latched (its source topic is: a viewer that joins later
+    needs its last message)."""
+
+    topic: str
+    ros_type: str
+    obj: Any
+    latched: bool
+
+
+@dataclass
+class Scene:
+    """Turns samples into every channel they feed (see the module docstring); keeps the
+    state the views need, per namespace. Never raises: a sample or view that cannot be
+    converted is counted in :attr:`failed` (by class name) and left out."""
+
+    distro: str = "jazzy"
+    robots: dict[str, _Robot] = field(default_factory=dict)
+    sites: dict[str, _Site] = field(default_factory=dict)
+    failed: dict[str, int] = field(default_factory=dict)
+
+    def convert(self, key: str, msg: Message) -> list[Out]:
+        """The channels of one sample on ``key`` (``safenav/<namespace>/…``)."""
+        parts = key.split("/")
+        space = parts[1] if len(parts) > 2 and parts[0] == PREFIX else ""
+        decl = Topics.topic_of(key)
+        latched = decl is not None and decl.latched
+        ctx = _Ctx(
+            space,
+            self.robots.setdefault(space, _Robot()),
+            self.sites.setdefault(space, _Site()),
+            _ns(msg.stamp_s),
+            self.distro,
+        )
+        out: list[Out] = []
+        try:
+            base = TO_ROS.get(type(msg))
+            if base is not None:
+                ros = base(msg, ctx.ts, self.distro)
+                out += [Out("/" + key, t, obj, latched) for t, obj in ros]
+            for v in VIEWS:
+                if v.source is type(msg) and (v.on is None or (decl and decl.name == v.on)):
+                    chan = v.topic(key, space)
+                    out += [Out(chan, v.ros_type, obj, latched) for obj in v.make(ctx, msg)]
+        except Exception as exc:  # a bad sample is data: count it, never raise
+            name = type(msg).__name__
+            self.failed[name] = self.failed.get(name, 0) + 1
+            log.debug("cannot convert %s on %s: %s", name, key, exc)
+        return out
+
+
+def schema_reader(name: str, text: str) -> Callable[[bytes], Any]:
+    """A CDR decoder of ``name`` built from its ``ros2msg`` schema text alone (no typestore
+    of a distribution: what a viewer such as Foxglove does with an advertised schema).
+    Raises TypesysError/ValueError on a bad schema; the decoder raises on bad bytes."""
+    from rosbags.typesys import Stores, get_typestore  # noqa: PLC0415
+
+    store = get_typestore(Stores.EMPTY)
+    store.register(get_types_from_msg(text, name))
+
+    def read(data: bytes) -> Any:
+        return store.deserialize_cdr(data, name)
+
+    return read

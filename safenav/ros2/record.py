@@ -9,12 +9,13 @@ on the topic ``/<key>`` (e.g. ``/safenav/r1/pose/estimate``), log time = the
 receive time (ns since the epoch). Foxglove Studio and ``ros2 bag`` open the
 file without plug-ins.
 
-The ROS 2 type of each safenav message is the table of
-:mod:`safenav.ros2.channels` (:data:`~safenav.ros2.channels.TO_ROS`).
-
-Distance fields (``FieldMsg``, ``FieldDeltaMsg``) and undecodable samples are not written; they
-are counted in :attr:`McapRecorder.counts`. The file is finished (summary and
-index written) on close — on SIGINT/SIGTERM for the process.
+What is written for each sample (its ROS 2 form, and the views derived from it:
+the field as a grid, the zones, the ε disc, footprints, u_ref/u_safe arrows, the
+filter's status as numbers) is :class:`safenav.ros2.channels.Scene`'s, the same
+channels the live view serves (``safenav up --live``), so one Foxglove layout opens
+both. Undecodable samples are not written; they are counted in
+:attr:`McapRecorder.counts`. The file is finished (summary and index written) on
+close — on SIGINT/SIGTERM for the process.
 """
 
 from __future__ import annotations
@@ -33,9 +34,9 @@ from mcap.writer import CompressionType, Writer
 
 from safenav.bus import Bus
 from safenav.errors import MessageError
-from safenav.messages import FieldDeltaMsg, FieldMsg, decode
+from safenav.messages import decode
 from safenav.ros2 import wire
-from safenav.ros2.channels import _ns, to_ros
+from safenav.ros2.channels import Scene, _ns, schema_text, serialize
 from safenav.runtime.node import NodeBase
 from safenav.topics import ALL, DEFAULT_ROBOT
 
@@ -58,6 +59,8 @@ class McapRecorder:
         self._channels: dict[tuple[str, str], int] = {}
         self._seq: Counter[int] = Counter()
         self.counts: Counter[str] = Counter()
+        #: The views' state (ε, γ, the last estimate, the field's base): one per file.
+        self.scene = Scene(distro=self.distro)
         self._lock = threading.Lock()
         self._closed = False
 
@@ -67,7 +70,7 @@ class McapRecorder:
             return ch
         sid = self._schemas.get(ros_type)
         if sid is None:
-            text, _ = wire.typestore(self.distro).generate_msgdef(ros_type, ros_version=2)
+            text = schema_text(ros_type, self.distro)
             sid = self._w.register_schema(name=ros_type, encoding="ros2msg", data=text.encode())
             self._schemas[ros_type] = sid
         ch = self._w.register_channel(topic=topic, message_encoding="cdr", schema_id=sid)
@@ -81,17 +84,14 @@ class McapRecorder:
         except MessageError:
             self.counts["undecodable"] += 1
             return 0
-        if isinstance(msg, FieldMsg | FieldDeltaMsg):
-            self.counts["skipped:field"] += 1
-            return 0
         now = time.time_ns() if log_time_ns is None else log_time_ns
-        out = to_ros(msg, self.distro)
         with self._lock:
             if self._closed:
                 return 0
-            for ros_type, obj in out:
-                ch = self._channel("/" + key, ros_type)
-                data = wire.serialize(obj, ros_type, self.distro)
+            out = self.scene.convert(key, msg)
+            for o in out:
+                ch = self._channel(o.topic, o.ros_type)
+                data = serialize(o.obj, o.ros_type, self.distro)
                 self._seq[ch] += 1
                 pub = _ns(msg.stamp_s) or now
                 self._w.add_message(

@@ -78,3 +78,17 @@ def test_a_key_refuses_a_message_of_another_topic() -> None:
     t.cmd_safe.pack(VelocityCommand(vx_mps=0.1, vy_mps=0.0))
     with pytest.raises(MessageError, match="Pose2D on safenav/r1/cmd_vel/safe"):
         t.cmd_safe.pack(Pose2D(x_m=0.0, y_m=0.0))  # type: ignore[arg-type]
+
+
+def test_a_concrete_key_names_its_declared_topic() -> None:
+    declared = list(Topics.declared())
+    assert len({t.suffix for t in declared}) == len(declared)  # suffixes are unique
+    for robot in ("r1", "robot_7"):
+        t = Topics(robot, site="hall")
+        for spec in declared:
+            found = Topics.topic_of(getattr(t, spec.name))
+            assert found is not None
+            assert found.name == spec.name
+    assert Topics.topic_of("safenav/r1/cmd_vel") is None
+    assert Topics.topic_of("other/r1/cmd_vel/safe") is None
+    assert Topics.topic_of("safenav/r1") is None

@@ -51,8 +51,17 @@ def test_recorded_run_reads_back_with_ros2_schemas(tmp_path: Path) -> None:
             assert channel.message_encoding == "cdr"
             if channel.topic == "/" + t.pose_estimate and first_pose is None:
                 first_pose = message.data
-    assert counts == {"/" + t.pose_estimate: 5, "/" + t.cmd_safe: 3, "/" + t.filter_status: 1}
+    # each message's ROS form, and the views it feeds: u_safe's arrow from the last estimate,
+    # the status as numbers (no ε or γ reported: no disc, no footprint)
+    assert counts == {
+        "/" + t.pose_estimate: 5,
+        "/" + t.cmd_safe: 3,
+        f"/{t.cmd_safe}/arrow": 3,
+        "/" + t.filter_status: 1,
+        f"/{t.filter_status}/state": 1,
+    }
     assert schemas["/" + t.pose_estimate] == "geometry_msgs/msg/PoseWithCovarianceStamped"
+    assert schemas[f"/{t.filter_status}/state"] == "safenav_msgs/msg/FilterState"
     assert rec.counts["undecodable"] == 1
     assert first_pose is not None
     msg = wire.deserialize(first_pose, "geometry_msgs/msg/PoseWithCovarianceStamped")
