@@ -10,6 +10,7 @@ from collections import deque
 from dataclasses import dataclass, field
 from typing import Any, TypeVar
 
+import numpy as np
 from pydantic import ValidationError
 
 from robot.safety_filter.config import FilterConfig
@@ -40,9 +41,12 @@ class Monitor:
     ``world`` / ``filter`` / ``path`` / ``true_pose`` are the latest messages;
     the ``*_history`` deques hold ``(arrival time s, message)`` pairs (arrival
     on ``time.monotonic()``). Read histories with :meth:`since` (a copy, taken
-    under the lock: callbacks run on Zenoh threads).
+    under the lock: callbacks run on Zenoh threads). ``goal`` is the robot's (map
+    frame, m; for the status line), ``driven_m`` the length of the true path so far.
     """
 
+    goal: tuple[float, float] | None = None
+    driven_m: float = 0.0
     world: WorldStatus | None = None
     filter: FilterStatus | None = None
     path: PathMsg | None = None
@@ -104,6 +108,9 @@ class Monitor:
         msg = self._decode(payload, TruePose)
         if msg is not None:
             with self.lock:
+                last = self.true_pose
+                if last is not None:
+                    self.driven_m += math.hypot(msg.x_m - last.x_m, msg.y_m - last.y_m)
                 self.true_pose = msg
                 self.pose_history.append((time.monotonic(), msg))
 
@@ -132,9 +139,52 @@ def option_set(f: FilterStatus) -> str:
     return "+".join(cfg.option_names()) or "paper beta"
 
 
+def remaining_m(position: tuple[float, float], path: list[tuple[float, float]]) -> float:
+    """The length of ``path`` (a polyline, m) from its point nearest to ``position`` to its
+    end; the straight distance to it for a path of one point; 0 for none."""
+    if not path:
+        return 0.0
+    p = np.asarray(position, dtype=float)
+    pts = np.asarray(path, dtype=float)
+    if len(pts) == 1:
+        return float(np.hypot(*(pts[0] - p)))
+    a, b = pts[:-1], pts[1:]
+    ab = b - a
+    seg = np.hypot(ab[:, 0], ab[:, 1])
+    t = np.clip(np.einsum("ij,ij->i", p - a, ab) / np.maximum(seg * seg, 1e-18), 0.0, 1.0)
+    near = a + t[:, None] * ab
+    i = int(np.argmin(np.hypot(near[:, 0] - p[0], near[:, 1] - p[1])))
+    return float((1.0 - t[i]) * seg[i] + seg[i + 1 :].sum())
+
+
+def progress(m: Monitor) -> tuple[tuple[float, float], float | None, float | None] | None:
+    """``(position, distance to goal, progress)`` of the robot ``m`` hears, or None before
+    its first true pose. Progress (0…1) is the way driven over the way driven plus the
+    current path's rest (from its point nearest the robot; the straight line to the goal
+    without a path): it survives replanning and reaches 1 at the goal. None without a goal."""
+    with m.lock:
+        pose, path, driven = m.true_pose, m.path, m.driven_m
+    if pose is None:
+        return None
+    xy = (pose.x_m, pose.y_m)
+    if m.goal is None:
+        return xy, None, None
+    to_goal = math.hypot(m.goal[0] - xy[0], m.goal[1] - xy[1])
+    rest = remaining_m(xy, list(path.poses)) if path is not None and path.poses else to_goal
+    way = driven + rest
+    return xy, to_goal, (driven / way if way > 0.0 else 1.0)
+
+
 def status_line(m: Monitor, t_s: float) -> str:
     w, f = m.world, m.filter
     parts = [f"t = {t_s:5.1f} s"]
+    where = progress(m)
+    if where is not None:
+        (x, y), to_goal, done = where
+        text = f"x ({x:5.2f}, {y:5.2f})"
+        if to_goal is not None and done is not None:
+            text += f", goal {to_goal:5.2f} m, {100.0 * done:3.0f} %"
+        parts.append(text)
     if w is not None:
         parts.append(f"world {w.t_s:5.1f} s, min d(x) {w.min_distance_m or math.nan:5.2f} m")
     if f is not None:

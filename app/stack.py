@@ -184,7 +184,7 @@ class Stack:
         self.ready_timeout_s = ready_timeout_s
         self.say = say if say is not None else log.info
         #: What the launcher hears, per robot; ``monitor`` is the first robot's.
-        self.monitors = {t.name: Monitor() for t in self.tasks}
+        self.monitors = {t.name: Monitor(goal=t.goal) for t in self.tasks}
         self.monitor = self.monitors[self.robot]
         self.port = 0
         self.endpoint = ""
