@@ -437,8 +437,9 @@ def _config_m(msg: FilterStatus, key: str) -> float | None:
 
 
 def _filter_state(c: _Ctx, msg: FilterStatus) -> list[Any]:
-    c.robot.epsilon_m = _config_m(msg, "epsilon_m")
-    c.robot.gamma_m = _config_m(msg, "gamma_m")
+    r = c.robot  # a status that does not report them keeps the last ones
+    r.epsilon_m = _config_m(msg, "epsilon_m") or r.epsilon_m
+    r.gamma_m = _config_m(msg, "gamma_m") or r.gamma_m
 
     def num(v: float | None) -> float:
         return math.nan if v is None else float(v)
