@@ -158,7 +158,7 @@ class _Session:
         ) as ws:
             self.rep.subprotocol = ws.subprotocol
             t_end = time.monotonic() + seconds
-            t_stall = time.monotonic() + min(1.0, seconds) if stall_s > 0 else None
+            t_stall = time.monotonic() + min(1.0, seconds / 2) if stall_s > 0 else None
             while (left := t_end - time.monotonic()) > 0:
                 if t_stall is not None and time.monotonic() >= t_stall:
                     t_stall = None
@@ -233,7 +233,8 @@ def watch(
     url: str, seconds: float, *, stall_s: float = 0.0, topics: Sequence[str] | None = None
 ) -> Report:
     """Connect to ``url``, subscribe to every advertised channel (or to ``topics``), read
-    and decode for ``seconds`` (plus ``stall_s`` without reading, after the first second);
+    and decode for ``seconds`` (plus ``stall_s`` without reading, after the first second or
+    half of ``seconds``);
     the report of the session. Raises OSError / websockets' errors if it cannot connect."""
     session = _Session(None if topics is None else set(topics))
     return asyncio.run(session.run(url, seconds, stall_s))
