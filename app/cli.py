@@ -8,6 +8,7 @@ import sys
 from pathlib import Path
 
 from safenav.errors import SafenavError
+from services.live import DEFAULT_ADDRESS as DEFAULT_LIVE
 
 
 def _experiment(args: argparse.Namespace) -> int:
@@ -55,9 +56,20 @@ def _up(args: argparse.Namespace) -> int:
     from app.up import up
 
     doc = up(
-        args.scenario, Path(args.out), secure=args.secure, record=args.record, robots=args.robots
+        args.scenario,
+        Path(args.out),
+        secure=args.secure,
+        record=args.record,
+        robots=args.robots,
+        live=args.live,
     )
     return 0 if doc["outcome"] != "violated" else 1
+
+
+def _view(args: argparse.Namespace) -> int:
+    from app.view import view
+
+    return view(Path(args.stack), router=args.router, tls_dir=args.tls_dir, live=args.live)
 
 
 def _localization(args: argparse.Namespace) -> int:
@@ -124,6 +136,14 @@ def build_parser() -> argparse.ArgumentParser:
         "--record", default=None, metavar="FILE.mcap", help="record every message to MCAP"
     )
     up.add_argument(
+        "--live",
+        nargs="?",
+        const=DEFAULT_LIVE,
+        default=None,
+        metavar="HOST:PORT",
+        help=f"serve the run live to Foxglove on ws://HOST:PORT (default {DEFAULT_LIVE})",
+    )
+    up.add_argument(
         "--robots",
         type=int,
         default=None,
@@ -132,6 +152,27 @@ def build_parser() -> argparse.ArgumentParser:
         " one edge for all",
     )
     up.set_defaults(func=_up)
+
+    vw = sub.add_parser(
+        "view", help="serve a running stack live to Foxglove, attached through its router"
+    )
+    vw.add_argument(
+        "stack",
+        nargs="?",
+        default="out/up",
+        help="the running stack's output folder or its stack.json (default out/up)",
+    )
+    vw.add_argument("--router", default=None, metavar="ENDPOINT", help="the router's endpoint")
+    vw.add_argument(
+        "--tls-dir", default=None, metavar="DIR", help="certificates of a --secure stack"
+    )
+    vw.add_argument(
+        "--live",
+        default=DEFAULT_LIVE,
+        metavar="HOST:PORT",
+        help=f"serve on ws://HOST:PORT (default {DEFAULT_LIVE})",
+    )
+    vw.set_defaults(func=_view)
 
     loc = sub.add_parser(
         "localization",

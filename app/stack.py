@@ -32,7 +32,14 @@ listens on ``tls/127.0.0.1:PORT`` with mutual TLS and the access-control
 policy, every service and the monitor (identity ``launcher``) use their own
 certificate. ``record`` (an MCAP path): ``python -m safenav.ros2.record``
 runs as a client of the router from before the services start, and finishes
-the file when the stack stops.
+the file when the stack stops. ``live`` (``HOST:PORT``): ``python -m
+services.live`` serves the run to Foxglove on ``ws://HOST:PORT`` from before the
+services start (the recording's channels; with ``secure``, as the read-only
+identity ``recorder``); it is an observer: if it exits, the run goes on.
+
+While it runs the stack says where to find it in ``out/stack.json`` (the
+router's endpoint, the certificate directory, the robots, the live address:
+what ``safenav view`` attaches with), removed when it stops.
 """
 
 from __future__ import annotations
@@ -41,7 +48,9 @@ import contextlib
 import json
 import logging
 import math
+import os
 import signal
+import socket
 import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
@@ -58,6 +67,7 @@ from safenav.errors import ConfigError, SafenavError
 from safenav.io import atomic_write_json, atomic_write_text
 from safenav.procs import Child, ProcessGroup, free_port, wait_port
 from safenav.topics import ALIVE_ALL, DEFAULT_ROBOT, Topics, identity
+from services.live.config import parse_address
 from sim.fleet import fleet
 from sim.scenario import RobotSpec, Scenario, absolute_paths, load_scenario, scenario_path
 
@@ -68,6 +78,10 @@ DEFAULT_SCENARIO = "fig1_room"
 ROUTER = "router"
 #: The MCAP recorder's name in the process group (started with ``record=``).
 RECORDER = "recorder"
+#: The live view's name in the process group (started with ``live=``).
+LIVE = "live"
+#: The file in the output folder that says how to reach a running stack.
+STACK_FILE = "stack.json"
 #: Default certificate directory of ``safenav up --secure``.
 DEFAULT_CERT_DIR = Path("out/certs")
 
@@ -149,6 +163,7 @@ class Stack:
         say: Callable[[str], None] | None = None,
         secure: str | Path | None = None,
         record: str | Path | None = None,
+        live: str | None = None,
         start_delay_s: float = 0.0,
     ) -> None:
         self.path = scenario_path(scenario, DEFAULT_SCENARIO)
@@ -165,7 +180,7 @@ class Stack:
                 name = f"{task.name}/{service}" if self.is_fleet else service
                 self.procs[name] = Proc(name, service, task.name)
         unknown = set(extra_args or {}) | set(service_env or {})
-        unknown -= {*SERVICES, *self.procs, ROUTER}
+        unknown -= {*SERVICES, *self.procs, ROUTER, LIVE}
         if unknown:
             raise SafenavError(
                 f"unknown service(s) {', '.join(sorted(unknown))}; known: {', '.join(SERVICES)}"
@@ -173,6 +188,8 @@ class Stack:
         self.scenario_faults = scenario_faults(self.scn, self.path)
         self.cert_dir = Path(secure) if secure is not None else None
         self.record_path = Path(record) if record is not None else None
+        #: ``(host, port)`` of the live view, or None.
+        self.live = parse_address(live) if live is not None else None
         self.out = Path(out)
         #: The scenario file the processes read (a fleet's copy holds its robots: list).
         self.run_path = self.out / "scenario.yaml" if self.is_fleet else self.path
@@ -197,6 +214,7 @@ class Stack:
         self._bus: ZenohBus | None = None
         self._subs: list[Closeable] = []
         self._stopped = False
+        self._live_gone = False
 
     # --- lifecycle ------------------------------------------------------------------
 
@@ -243,6 +261,23 @@ class Stack:
                 "--listen",
                 self.endpoint,
                 *acl,
+                *self.extra_args.get(name, []),
+            ]
+        if name == LIVE:
+            assert self.live is not None
+            host, port = self.live
+            watch = [a for t in self.tasks for a in ("--watch", t.name)]
+            as_recorder = ["--identity", RECORDER] if tls else []  # a read-only observer
+            return "services.live", [
+                "--mode",
+                "client",
+                "--connect",
+                self.endpoint,
+                "--live",
+                f"{host}:{port}",
+                *watch,
+                *tls,
+                *as_recorder,
                 *self.extra_args.get(name, []),
             ]
         if name == RECORDER:
@@ -321,6 +356,9 @@ class Stack:
             self.record_path.parent.mkdir(parents=True, exist_ok=True)
             self._spawn(RECORDER)
             self.say(f"recording to {self.record_path}")
+        if self.live is not None:
+            self._start_live()
+        self._write_stack_file()
         self._bus = bus = ZenohBus.open(
             ZenohBusConfig(mode="client", connect=(self.endpoint,), extra=monitor_extra)
         )
@@ -342,11 +380,46 @@ class Stack:
         n = len(self.procs)
         self.say(f"all {n} services alive after {time.monotonic() - self.t0:.1f} s")
 
+    def _start_live(self) -> None:
+        """Start the live view and wait until its WebSocket server listens."""
+        assert self.live is not None
+        host, port = self.live
+        child = self._spawn(LIVE)
+        deadline = time.monotonic() + self.ready_timeout_s
+        while not listens(host, port):
+            if child.proc.poll() is not None:
+                raise SafenavError(
+                    f"the live view exited (code {child.proc.returncode}) during start-up;"
+                    f" see {child.log_path}"
+                )
+            if time.monotonic() > deadline:
+                raise SafenavError(f"the live view does not listen on {host}:{port}")
+            time.sleep(0.05)
+        self.say(live_banner(host, port))
+
+    @property
+    def stack_file(self) -> Path:
+        """Where the running stack says how to reach it (:data:`STACK_FILE`)."""
+        return self.out / STACK_FILE
+
+    def _write_stack_file(self) -> None:
+        atomic_write_json(
+            self.stack_file,
+            {
+                "router": self.endpoint,
+                "tls_dir": str(self.cert_dir.resolve()) if self.cert_dir is not None else None,
+                "robots": [t.name for t in self.tasks],
+                "live": f"{self.live[0]}:{self.live[1]}" if self.live is not None else None,
+                "pid": os.getpid(),
+            },
+        )
+
     def stop(self) -> dict[str, int]:
         """Stop every process (idempotent); returns the exit codes (killed ones included)."""
         if self._stopped:
             return self.codes
         self._stopped = True
+        self.stack_file.unlink(missing_ok=True)
         for s in self._subs:
             with contextlib.suppress(Exception):
                 s.close()
@@ -360,10 +433,11 @@ class Stack:
         return self.codes
 
     def _terminate_all(self, timeout_s: float = 10.0) -> None:
-        """SIGTERM every service at once, then the recorder (it hears the last messages),
-        then the router; wait for each batch (not one by one)."""
-        services = [c for c in self.group.children if c.name not in (ROUTER, RECORDER)]
-        recorders = [c for c in self.group.children if c.name == RECORDER]
+        """SIGTERM every service at once, then the recorder and the live view (they hear the
+        last messages), then the router; wait for each batch (not one by one)."""
+        observers = (RECORDER, LIVE)
+        services = [c for c in self.group.children if c.name not in (ROUTER, *observers)]
+        recorders = [c for c in self.group.children if c.name in observers]
         routers = [c for c in self.group.children if c.name == ROUTER]
         for batch in (services, recorders, routers):
             for c in batch:
@@ -460,10 +534,18 @@ class Stack:
         return name in self.procs and self.procs[name].service == "sim"
 
     def failed(self) -> list[Child]:
-        """Processes that exited on their own, other than a world finishing its run."""
-        return [
-            c for c in self.group.dead() if not (self._is_world(c.name) and c.proc.returncode == 0)
-        ]
+        """Processes that exited on their own, other than a world finishing its run and the
+        live view (an observer: the run goes on without it; its log says why)."""
+        out = []
+        for c in self.group.dead():
+            if c.name == LIVE:
+                if not self._live_gone:
+                    self._live_gone = True
+                    self.say(f"the live view exited (code {c.proc.returncode}); see {c.log_path}")
+                continue
+            if not (self._is_world(c.name) and c.proc.returncode == 0):
+                out.append(c)
+        return out
 
     def check(self) -> None:
         """SafenavError if a process exited unexpectedly."""
@@ -548,6 +630,25 @@ class Stack:
         self.stop_world()
         codes = self.stop()
         return write_results(self, codes)
+
+
+#: Where the README tells how to open the live view and a recording in Foxglove.
+LAYOUT = "docs/foxglove/safenav_layout.json"
+
+
+def live_banner(host: str, port: int) -> str:
+    """What ``safenav up --live`` and ``safenav view`` say about the live view."""
+    return (
+        f"live view on ws://{host}:{port} (Foxglove: Open connection → Foxglove WebSocket →"
+        f" ws://{host}:{port}; layout {LAYOUT})"
+    )
+
+
+def listens(host: str, port: int) -> bool:
+    """Whether something accepts TCP connections on ``host:port`` right now."""
+    with contextlib.suppress(OSError), socket.create_connection((host, port), timeout=0.2):
+        return True
+    return False
 
 
 def read_record(path: Path, out: Path) -> dict[str, Any]:

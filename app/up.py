@@ -25,13 +25,15 @@ def up(
     secure: str | Path | None = None,
     record: str | Path | None = None,
     robots: int | None = None,
+    live: str | None = None,
 ) -> dict[str, Any]:
     """Run the stack to the end of the scenario; returns the results document.
 
     ``secure``: certificate directory (mTLS + access control, see :class:`Stack`);
     ``record``: MCAP file of every message of the run; ``robots``: a fleet of that
     many robots placed on free starts and goals (else the scenario's ``robots:`` or its
-    one robot), one edge for all.
+    one robot), one edge for all; ``live``: ``HOST:PORT`` of a Foxglove WebSocket server
+    showing the run (the recording's channels).
     """
     say: Callable[[str], None] = (lambda s: print(s, flush=True)) if echo else (lambda _s: None)
     stack = Stack(
@@ -44,6 +46,7 @@ def up(
         secure=secure,
         record=record,
         robots=robots,
+        live=live,
     )
     if stack.is_fleet:
         for t in stack.tasks:

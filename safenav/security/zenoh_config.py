@@ -32,7 +32,9 @@ launcher           goal, map                            world_status, filter_sta
                                                         pose_true, path, field, zones
 recorder           —                                    everything of the robot and its site
                                                         (``<robot>/**``, ``<site>/**``,
-                                                        read-only: the MCAP recorder)
+                                                        the latched topics' caches;
+                                                        read-only: the MCAP recorder and
+                                                        the live view)
 =================  ===================================  ==========================================
 
 Every identity may declare its own liveliness token ``alive/<identity>``
@@ -80,7 +82,9 @@ class Grant:
 
 #: The access policy of the stack by identity (CN), derived from the one topic table
 #: (:class:`safenav.topics.Topics`: who publishes / subscribes each topic), plus the
-#: recorder's read-only view of the whole namespace (``Topics.all`` = safenav/<robot>/**).
+#: recorder's read-only view of the whole namespace (``Topics.all`` = safenav/<robot>/**),
+#: with the latched topics' caches (the live view, which attaches late, takes this
+#: identity too).
 POLICY: Final[Mapping[str, Grant]] = {
     **{
         name: Grant(
@@ -93,7 +97,10 @@ POLICY: Final[Mapping[str, Grant]] = {
         )
         for name, g in grants().items()
     },
-    "recorder": Grant(subscribes=("all", "site_all")),
+    "recorder": Grant(
+        subscribes=("all", "site_all"),
+        latched_subscribes=tuple(t.name for t in Topics.declared() if t.latched),
+    ),
 }
 
 _ING: Final = ["ingress"]

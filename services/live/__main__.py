@@ -23,7 +23,8 @@ from typing import Any
 from safenav.bus import Bus
 from safenav.runtime.main import node_main
 from safenav.runtime.options import CommonOptions, add_common_args
-from services.live.config import DEFAULT_ADDRESS, LiveConfig, parse_address
+from services.live import DEFAULT_ADDRESS
+from services.live.config import LiveConfig, parse_address
 from services.live.node import SERVICE, LiveNode
 
 PROG = "python -m services.live"

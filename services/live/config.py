@@ -12,25 +12,34 @@ watch (their namespaces and the site's); none: every robot there is.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated, Any, Final
+from typing import Annotated, Any
 
 from pydantic import BaseModel, ConfigDict, Field
 
 from safenav.errors import ConfigError
 from safenav.runtime.config import model_from_dict
 from safenav.topics import validate_name
+from services.live import DEFAULT_ADDRESS
 
-#: ``safenav up --live`` without an address; Foxglove's own default port.
-DEFAULT_ADDRESS: Final = "127.0.0.1:8765"
+
+def parse_address(text: str, *, what: str = "--live") -> tuple[str, int]:
+    """``HOST:PORT`` → ``(host, port)`` with 1 ≤ port ≤ 65535; ConfigError naming ``what``."""
+    host, sep, port = str(text).rpartition(":")
+    if not sep or not host or not port.isdigit() or not 1 <= int(port) <= 65_535:
+        raise ConfigError("must be HOST:PORT with a port in 1..65535", field=what, value=text)
+    return host.strip("[]"), int(port)
+
+
+_HOST, _PORT = parse_address(DEFAULT_ADDRESS)
 
 
 class LiveConfig(BaseModel):
     """Validated live-view settings."""
 
     model_config = ConfigDict(frozen=True, extra="forbid")
-    host: Annotated[str, Field(min_length=1, max_length=255)] = "127.0.0.1"
+    host: Annotated[str, Field(min_length=1, max_length=255)] = _HOST
     #: 0: any free port (the server says which).
-    port: Annotated[int, Field(ge=0, le=65_535)] = 8765
+    port: Annotated[int, Field(ge=0, le=65_535)] = _PORT
     #: Messages buffered per client before its oldest data message is dropped.
     backlog: Annotated[int, Field(ge=8, le=65_536)] = 256
     #: Keys whose newest sample may wait for the worker at once.
@@ -49,11 +58,3 @@ class LiveConfig(BaseModel):
     def url(self) -> str:
         """The address a Foxglove client opens."""
         return f"ws://{self.host}:{self.port}"
-
-
-def parse_address(text: str, *, what: str = "--live") -> tuple[str, int]:
-    """``HOST:PORT`` → ``(host, port)`` with 1 ≤ port ≤ 65535; ConfigError naming ``what``."""
-    host, sep, port = str(text).rpartition(":")
-    if not sep or not host or not port.isdigit() or not 1 <= int(port) <= 65_535:
-        raise ConfigError("must be HOST:PORT with a port in 1..65535", field=what, value=text)
-    return host.strip("[]"), int(port)

@@ -8,9 +8,9 @@ from pathlib import Path
 import pytest
 import yaml
 
-from app.stack import RECORDER, ROUTER, SERVICES, Stack
+from app.stack import LIVE, RECORDER, ROUTER, SERVICES, Stack
 from safenav.bus import FaultSpec
-from safenav.errors import ConfigError
+from safenav.errors import ConfigError, SafenavError
 from sim.scenario import SCENARIO_DIR
 
 CORRIDOR = SCENARIO_DIR / "net_corridor.yaml"
@@ -114,3 +114,59 @@ def test_a_secure_recording_uses_the_recorder_identity(tmp_path: Path) -> None:
     assert args[args.index("--connect") + 1] == "tls/127.0.0.1:7447"
     assert args[args.index("--tls-dir") + 1] == str(tmp_path / "certs")
     assert "--identity" not in args  # its default is "recorder"
+
+
+def test_live_starts_the_live_view_as_a_client_of_the_router_watching_the_robots(
+    tmp_path: Path,
+) -> None:
+    st = Stack(CORRIDOR, tmp_path, live="127.0.0.1:8800")
+    st.endpoint = "tcp/127.0.0.1:7447"
+    module, args = st.command(LIVE)
+    assert module == "services.live"
+    assert args == [
+        "--mode",
+        "client",
+        "--connect",
+        "tcp/127.0.0.1:7447",
+        "--live",
+        "127.0.0.1:8800",
+        "--watch",
+        "r1",
+    ]
+    secure = Stack(CORRIDOR, tmp_path, live="0.0.0.0:9000", secure=tmp_path / "certs")
+    secure.endpoint = "tls/127.0.0.1:7447"
+    args = secure.command(LIVE)[1]
+    assert args[args.index("--identity") + 1] == RECORDER  # a read-only observer
+    with pytest.raises(ConfigError, match="--live"):
+        Stack(CORRIDOR, tmp_path, live="8765")
+
+
+def test_the_up_command_takes_live_and_the_view_command_its_stack() -> None:
+    from app.cli import build_parser
+
+    assert build_parser().parse_args(["up", "--live"]).live == "127.0.0.1:8765"
+    assert build_parser().parse_args(["up", "--live", "0.0.0.0:9"]).live == "0.0.0.0:9"
+    assert build_parser().parse_args(["up"]).live is None
+    args = build_parser().parse_args(["view"])
+    assert (args.stack, args.router, args.live) == ("out/up", None, "127.0.0.1:8765")
+    args = build_parser().parse_args(["view", "--router", "tcp/10.0.0.2:7447", "--live", "h:1"])
+    assert (args.router, args.live) == ("tcp/10.0.0.2:7447", "h:1")
+
+
+def test_view_needs_a_running_stack_or_a_router(tmp_path: Path) -> None:
+    from app.view import read_stack_file, view_argv
+
+    with pytest.raises(SafenavError, match="no running stack"):
+        read_stack_file(tmp_path)
+    (tmp_path / "stack.json").write_text('{"router": "tcp/127.0.0.1:7447", "robots": ["r1"]}')
+    path, doc = read_stack_file(tmp_path)
+    assert path == tmp_path / "stack.json"
+    assert doc["router"] == "tcp/127.0.0.1:7447"
+    (tmp_path / "stack.json").write_text("{}")
+    with pytest.raises(SafenavError, match="not a stack file"):
+        read_stack_file(tmp_path)
+    argv = view_argv("tls/h:1", "127.0.0.1:2", tls_dir="c", robots=["r1", "r2"])
+    assert argv == [
+        "--mode", "client", "--connect", "tls/h:1", "--live", "127.0.0.1:2",
+        "--watch", "r1", "--watch", "r2", "--tls-dir", "c", "--identity", "recorder",
+    ]  # fmt: skip
