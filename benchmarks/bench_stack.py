@@ -25,6 +25,15 @@ host, so one-way times from a child's stamp to this process are meaningful.
    validation) and build (``DistanceField.from_bytes``) separately, and their
    total. Reference: raw Zenoh (reliable, BLOCK) delivery of a bytes payload
    of the same size through the same router.
+4. **u_ref → u_safe with the live view** (``safenav up --live``): the same
+   latency (filter at 100 Hz) without the live view; with the live view process
+   (``python -m services.live``, a client of the same router watching this robot)
+   and no client; with a Foxglove WebSocket client process reading and decoding
+   every channel (``python -m services.live.client``); with a client that
+   subscribed to everything and stopped reading (a stalled client); and, for the
+   design not taken, with the live view as a thread of the measuring process (as
+   it would be in the launcher) and a reading client. Cases interleaved in
+   ``--live-rounds`` rounds; ratio = case / no live view.
 3. **filter rate (the heartbeat).** Arrivals of ``cmd_safe`` over ``--rate-s``
    seconds at the configured rate (100 Hz and 10 Hz) when only poses arrive
    (50 Hz, no new reference: every command comes from the heartbeat, which
@@ -35,7 +44,7 @@ host, so one-way times from a child's stamp to this process are meaningful.
 
 Usage::
 
-    python -m benchmarks.bench_stack --out bench_stack.json [--quick]
+    python -m benchmarks.bench_stack --out bench_stack.json [--quick] [--live-only]
 
 The same module is the helper child processes (``--role echo|periodic|field-pub``).
 All processes are owned by one :class:`safenav.procs.ProcessGroup` and stopped
@@ -685,6 +694,143 @@ def _field_delivery(
     return out
 
 
+#: The live-view cases of part 4, in the order measured in each round.
+LIVE_CASES = {
+    "none": "no live view",
+    "process": "live view process, no client",
+    "client": "live view process + a client reading every channel",
+    "stalled": "live view process + a stalled client (subscribed, not reading)",
+    "thread": "live view as a thread of the measuring process + a reading client",
+}
+#: Time for a client process to start, connect and subscribe before a case is measured, s.
+_CLIENT_SETTLE_S = 3.0
+
+
+def _live_argv(endpoint: str, port: int) -> list[str]:
+    return [
+        "--mode", "client", "--connect", endpoint, "--live", f"127.0.0.1:{port}",
+        "--watch", ROBOT, "--log-level", "WARNING",
+    ]  # fmt: skip
+
+
+def _client(group: ProcessGroup, name: str, url: str, *, stall: bool = False) -> None:
+    """A Foxglove client process (ours) on ``url``: reading every channel, or stalled."""
+    from services.live import client
+
+    client.connect_when_up(url, 60.0)
+    args = [url, "--seconds", "1", "--stall", "100000"] if stall else [url, "--seconds", "100000"]
+    group.start(name, "services.live.client", args)
+    time.sleep(_CLIENT_SETTLE_S)
+
+
+def _live_latency(
+    group: ProcessGroup, st: _Stack, n: int, centre_m: float, rounds: int
+) -> dict[str, dict[str, list[float]]]:
+    """Part 4: u_ref → u_safe (the filter at 100 Hz runs) per :data:`LIVE_CASES`, in rounds."""
+    from services.live import client
+    from services.live.config import LiveConfig
+    from services.live.node import LiveNode
+
+    out: dict[str, dict[str, list[float]]] = {k: {"raw": [], "missed": [0.0]} for k in LIVE_CASES}
+
+    def measure(case: str) -> None:
+        lat = _latency_filter(st, n, 0.01, centre_m)
+        out[case]["raw"] += lat["raw"]
+        out[case]["missed"][0] += lat["missed"][0]
+
+    for r in range(rounds):
+        print(f"stack: live view, round {r + 1}/{rounds} ...", flush=True)
+        measure("none")
+        port = free_port()
+        url = f"ws://127.0.0.1:{port}"
+        group.start("live", "services.live", _live_argv(st.endpoint, port))
+        client.connect_when_up(url, 60.0)
+        time.sleep(_CLIENT_SETTLE_S)  # its subscriptions up, the field converted
+        measure("process")
+        _client(group, "client", url)
+        measure("client")
+        group.stop_one("client")
+        _client(group, "stalled", url, stall=True)
+        measure("stalled")
+        group.stop_one("stalled")
+        group.stop_one("live")
+        port = free_port()
+        node = LiveNode(st.bus, LiveConfig(port=port, robots=(ROBOT,)))
+        node.start()
+        try:
+            _client(group, "client-t", f"ws://127.0.0.1:{port}")
+            measure("thread")
+            group.stop_one("client-t")
+        finally:
+            node.close()
+    return out
+
+
+def _live_rows(live: dict[str, dict[str, list[float]]]) -> list[dict[str, Any]]:
+    b50, b99 = _pct(live["none"]["raw"], 50), _pct(live["none"]["raw"], 99)
+    rows = []
+    for key, label in LIVE_CASES.items():
+        xs = live[key]["raw"]
+        o50, o99 = _pct(xs, 50), _pct(xs, 99)
+        rows.append(
+            {
+                "case": label,
+                "key": key,
+                "p50_ms": o50,
+                "p99_ms": o99,
+                "ratio_p50": _ratio(o50, b50),
+                "ratio_p99": _ratio(o99, b99),
+                "samples": len(xs),
+                "missed": int(live[key]["missed"][0]),
+            }
+        )
+    return rows
+
+
+def _print_live(rows: list[dict[str, Any]]) -> None:
+    print(
+        f"\n{'u_ref → u_safe with the live view (ms), filter 100 Hz':<68} {'p50':>7} {'p99':>7}"
+        f" {'ratio50':>8} {'ratio99':>8} {'n':>6} {'missed':>6}"
+    )
+    for row in rows:
+        print(
+            f"{row['case']:<68} {_fmt(row['p50_ms'], 7)} {_fmt(row['p99_ms'], 7)}"
+            f" {_fmt(row['ratio_p50'], 8)} {_fmt(row['ratio_p99'], 8)}"
+            f" {row['samples']:>6d} {row['missed']:>6d}"
+        )
+    print("ratio = case / no live view, same filter process, cases interleaved in rounds")
+
+
+def _header(quick: bool, wall_s: float, load_start: tuple[float, float, float]) -> dict[str, Any]:
+    return {
+        "benchmark": "stack",
+        "python": platform.python_version(),
+        "machine": platform.machine(),
+        "cpus": os.cpu_count(),
+        "loadavg_1_5_15_start": list(load_start),
+        "loadavg_1_5_15_end": list(os.getloadavg()),
+        "quick": quick,
+        "wall_s": wall_s,
+    }
+
+
+def _live_only(
+    args: argparse.Namespace,
+    live: dict[str, dict[str, list[float]]],
+    t_all: float,
+    load_start: tuple[float, float, float],
+    tmp: Path,
+) -> int:
+    """``--live-only``: part 4's table and JSON."""
+    rows = _live_rows(live)
+    _print_live(rows)
+    wall = time.monotonic() - t_all
+    print(f"({wall:.0f} s, load average {load_start[0]:.1f} → {os.getloadavg()[0]:.1f})")
+    atomic_write_json(args.out, {**_header(bool(args.quick), wall, load_start), "live": rows})
+    shutil.rmtree(tmp, ignore_errors=True)
+    return 0
+
+
 def _summ(xs: list[float]) -> dict[str, float | None]:
     return {"p50_ms": _pct(xs, 50), "p99_ms": _pct(xs, 99), "n": float(len(xs))}
 
@@ -734,9 +880,13 @@ def _bench(args: argparse.Namespace) -> int:
 
             print("stack: filter at 100 Hz ...", flush=True)
             startup = {"100": _start_filter(group, st, 100.0, centre, "filter100")}
+            if args.live_only:
+                live = _live_latency(group, st, n_lat, centre, int(args.live_rounds))
+                return _live_only(args, live, t_all, load_start, tmp)
             lat100 = _latency_filter(st, n_lat, 0.01, centre)
             echo100 = _latency_echo(st, n_lat, pose_size, 0.01)
             rate100 = _rate_filter(st, 100.0, dur, centre)
+            live = _live_latency(group, st, n_lat, centre, int(args.live_rounds))
             group.stop_one("filter100")
             ref_rate100 = _rate_periodic(group, st, 100.0, dur, size=cmd_size, centre_m=centre)
 
@@ -873,19 +1023,15 @@ def _bench(args: argparse.Namespace) -> int:
         f" periodic publisher process. ratio = ours / ref. All through one router. ({wall:.0f} s,"
         f" load average {load_start[0]:.1f} → {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs)"
     )
+    live_rows = _live_rows(live)
+    _print_live(live_rows)
     results = {
-        "benchmark": "stack",
-        "python": platform.python_version(),
-        "machine": platform.machine(),
-        "cpus": os.cpu_count(),
-        "loadavg_1_5_15_start": list(load_start),
-        "loadavg_1_5_15_end": list(os.getloadavg()),
-        "quick": quick,
-        "wall_s": wall,
+        **_header(quick, wall, load_start),
         "filter_startup": startup,
         "latency": lat_rows,
         "field": field_rows,
         "rate": rate_rows,
+        "live": live_rows,
     }
     atomic_write_json(args.out, results)
     shutil.rmtree(tmp, ignore_errors=True)  # kept (with the children's logs) on error
@@ -897,6 +1043,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", type=Path, help="JSON output file (required for the benchmark)")
     ap.add_argument("--quick", action="store_true", help="fewer samples, 3 s rate windows")
     ap.add_argument("--rate-s", type=float, default=10.0, help="rate window per case, s")
+    ap.add_argument("--live-rounds", type=int, default=3, help="rounds of the live-view cases")
+    ap.add_argument(
+        "--live-only", action="store_true", help="only part 4 (u_ref → u_safe with the live view)"
+    )
     ap.add_argument("--role", choices=("echo", "periodic", "field-pub"), help=argparse.SUPPRESS)
     ap.add_argument("--connect", help=argparse.SUPPRESS)
     ap.add_argument("--rate", help=argparse.SUPPRESS)

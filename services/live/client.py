@@ -12,9 +12,10 @@ alone, :func:`safenav.ros2.channels.schema_reader`) or ``json`` (with a
 ``jsonschema``, its ``required`` keys checked); another encoding counts as an
 error. The tests and ``bench_stack`` use it; from a terminal::
 
-    python -m services.live.client ws://127.0.0.1:8765 [--seconds 5]
+    python -m services.live.client ws://127.0.0.1:8765 [--seconds 5] [--stall S]
 
-prints each channel, its schema and how many messages arrived and decoded.
+prints each channel, its schema and how many messages arrived and decoded
+(``--stall``: a slow client, as below; ``bench_stack`` runs it so).
 
 :func:`watch` reads for a while and reports (:class:`Report`); ``stall_s``
 makes it a *slow client*: it subscribes, then reads nothing for that long, with
@@ -260,8 +261,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m services.live.client", description=__doc__)
     ap.add_argument("url", help="ws://HOST:PORT")
     ap.add_argument("--seconds", type=float, default=5.0, help="how long to listen")
+    ap.add_argument(
+        "--stall", type=float, default=0.0, metavar="S", help="then read nothing for S seconds"
+    )
     args = ap.parse_args(argv)
-    rep = watch(args.url, args.seconds)
+    rep = watch(args.url, args.seconds, stall_s=args.stall)
     print(f"{args.url}: subprotocol {rep.subprotocol}, {len(rep.channels)} channels")
     bad = 0
     for topic, (ch, rec) in sorted(rep.by_topic().items()):
