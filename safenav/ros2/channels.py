@@ -402,9 +402,12 @@ def _circle(c: _Ctx, xy: tuple[float, float], radius_m: float | None, rgba: Rgba
     return [_marker(c, _LINE_STRIP, rgba, scale=(0.02, 0.0, 0.0), points=pts)]
 
 
-def _estimate_epsilon(c: _Ctx, msg: Pose2D) -> list[Any]:
+def _note_estimate(c: _Ctx, msg: Pose2D) -> None:
     c.robot.estimate = (msg.x_m, msg.y_m)
-    return _disc(c, c.robot.estimate, c.robot.epsilon_m, _EPS_RGBA)
+
+
+def _estimate_epsilon(c: _Ctx, msg: Pose2D) -> list[Any]:
+    return _disc(c, (msg.x_m, msg.y_m), c.robot.epsilon_m, _EPS_RGBA)
 
 
 def _estimate_footprint(c: _Ctx, msg: Pose2D) -> list[Any]:
@@ -436,10 +439,13 @@ def _config_m(msg: FilterStatus, key: str) -> float | None:
     return float(v) if isinstance(v, int | float) and not isinstance(v, bool) else None
 
 
-def _filter_state(c: _Ctx, msg: FilterStatus) -> list[Any]:
+def _note_filter(c: _Ctx, msg: FilterStatus) -> None:
     r = c.robot  # a status that does not report them keeps the last ones
     r.epsilon_m = _config_m(msg, "epsilon_m") or r.epsilon_m
     r.gamma_m = _config_m(msg, "gamma_m") or r.gamma_m
+
+
+def _filter_state(c: _Ctx, msg: FilterStatus) -> list[Any]:
 
     def num(v: float | None) -> float:
         return math.nan if v is None else float(v)
@@ -569,9 +575,10 @@ class View:
 
     Its topic is ``/<key><suffix>`` where ``key`` is the sample's key, or (``at``) the key
     of that :class:`~safenav.topics.Topics` attribute in the sample's namespace; ``on``
-    (a Topics attribute) restricts it to the samples of that topic. ``make`` returns 0 or
-    more messages of ``ros_type`` (and may update the namespace's state). The views of
-    one sample run in declaration order.
+    (a Topics attribute) restricts it to the samples of that topic. ``note`` updates the
+    namespace's state from every sample (what other views read: the last estimate, ε and
+    γ), ``make`` returns 0 or more messages of ``ros_type`` when the channel is wanted. The
+    views of one sample run in declaration order.
     """
 
     source: type[Message]
@@ -580,6 +587,7 @@ class View:
     make: Callable[[_Ctx, Any], list[Any]]
     on: str | None = None
     at: str | None = None
+    note: Callable[[_Ctx, Any], None] | None = None
 
     def topic(self, key: str, space: str) -> str:
         """This view's channel for a sample on ``key`` in namespace ``space``."""
@@ -591,12 +599,12 @@ class View:
 
 #: Every view, by source class (see the module docstring's table).
 VIEWS: Final[tuple[View, ...]] = (
-    View(Pose2D, "/epsilon", MARKER, _estimate_epsilon),
+    View(Pose2D, "/epsilon", MARKER, _estimate_epsilon, note=_note_estimate),
     View(Pose2D, "/footprint", MARKER, _estimate_footprint),
     View(TruePose, "/footprint", MARKER, _true_footprint),
     View(VelocityCommand, "/arrow", MARKER, _cmd_ref_arrow, on="cmd_ref"),
     View(VelocityCommand, "/arrow", MARKER, _cmd_safe_arrow, on="cmd_safe"),
-    View(FilterStatus, "/state", FILTER_STATE, _filter_state),
+    View(FilterStatus, "/state", FILTER_STATE, _filter_state, note=_note_filter),
     View(ZoneList, "/markers", MARKER_ARRAY, _zone_markers),
     View(FieldMsg, "/grid", GRID, _field_grid, at="field"),
     View(FieldMsg, "/base", GRID, _field_base, at="field"),
@@ -616,6 +624,10 @@ class Out:
     latched: bool
 
 
+def _always(_topic: str) -> bool:
+    return True
+
+
 @dataclass
 class Scene:
     """Turns samples into every channel they feed (see the module docstring); keeps the
@@ -627,12 +639,18 @@ class Scene:
     sites: dict[str, _Site] = field(default_factory=dict)
     failed: dict[str, int] = field(default_factory=dict)
 
-    def convert(self, key: str, msg: Message) -> list[Out]:
-        """The channels of one sample on ``key`` (``safenav/<namespace>/…``)."""
+    def convert(
+        self, key: str, msg: Message, wanted: Callable[[str], bool] | None = None
+    ) -> list[Out]:
+        """The channels of one sample on ``key`` (``safenav/<namespace>/…``); only those
+        ``wanted`` says yes to (by topic; default all) are built, but every sample updates
+        the state, and a latched topic's channels are always built (a viewer that comes
+        later needs their last message)."""
         parts = key.split("/")
         space = parts[1] if len(parts) > 2 and parts[0] == PREFIX else ""
         decl = Topics.topic_of(key)
         latched = decl is not None and decl.latched
+        want = wanted if wanted is not None and not latched else _always
         ctx = _Ctx(
             space,
             self.robots.setdefault(space, _Robot()),
@@ -643,13 +661,16 @@ class Scene:
         out: list[Out] = []
         try:
             base = TO_ROS.get(type(msg))
-            if base is not None:
+            if base is not None and want("/" + key):
                 ros = base(msg, ctx.ts, self.distro)
                 out += [Out("/" + key, t, obj, latched) for t, obj in ros]
             for v in VIEWS:
                 if v.source is type(msg) and (v.on is None or (decl and decl.name == v.on)):
+                    if v.note is not None:
+                        v.note(ctx, msg)
                     chan = v.topic(key, space)
-                    out += [Out(chan, v.ros_type, obj, latched) for obj in v.make(ctx, msg)]
+                    if want(chan):
+                        out += [Out(chan, v.ros_type, obj, latched) for obj in v.make(ctx, msg)]
         except Exception as exc:  # a bad sample is data: count it, never raise
             name = type(msg).__name__
             self.failed[name] = self.failed.get(name, 0) + 1

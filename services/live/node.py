@@ -4,8 +4,9 @@ Threads and bounds (nothing here can hold back the bus or the stack):
 
 - The bus callback (:meth:`LiveNode._on_sample`) only puts the sample in the
   :class:`~services.live.core.Handoff` (newest per key, bounded) and returns.
-- One worker thread decodes, converts (:class:`Scene`), serializes (only for
-  channels someone subscribes to, and for latched ones) and logs to the SDK.
+- One worker thread decodes, converts (:class:`Scene`: only the channels someone
+  subscribes to, the latched ones, and each channel once, to advertise it) and
+  logs to the SDK.
 - The SDK's server (Rust, its own threads) keeps at most ``backlog`` messages
   per client and drops the oldest data message of a client that does not keep
   up; a slow client loses frames, the others and the stack do not notice.
@@ -211,8 +212,13 @@ class LiveNode(NodeBase):
             return
         if not self.config.robots:
             self._discover(sample.key)
-        for out in self.scene.convert(sample.key, msg):
+        for out in self.scene.convert(sample.key, msg, self._wanted):
             self._log(out, sample.t_ns)
+
+    def _wanted(self, topic: str) -> bool:
+        """A channel is built while it has no channel yet (to advertise it) or a subscriber."""
+        ch = self._channels.get(topic)
+        return ch is None or ch.has_sinks()
 
     def _channel(self, out: Out) -> foxglove.Channel:
         ch = self._channels.get(out.topic)

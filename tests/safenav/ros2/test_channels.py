@@ -173,3 +173,21 @@ def test_a_bad_sample_is_counted_not_raised() -> None:
     assert sc.convert(T.field, bad) == []
     assert sc.failed == {"FieldMsg": 1}
     assert sc.convert(T.path, Path(poses=[(0.0, 0.0), (1.0, 1.0)]))[0].latched
+
+
+def test_only_wanted_channels_are_built_but_every_sample_updates_the_state() -> None:
+    sc = Scene()
+    nothing: set[str] = set()
+    assert sc.convert(T.filter_status, _status(), nothing.__contains__) == []
+    assert sc.convert(T.pose_estimate, Pose2D(x_m=3.0, y_m=1.0), nothing.__contains__) == []
+    arrow = f"/{T.cmd_safe}/arrow"
+    outs = sc.convert(T.cmd_safe, VelocityCommand(vx_mps=0.5, vy_mps=0.0), {arrow}.__contains__)
+    assert [o.topic for o in outs] == [arrow]
+    tail = _read(outs[0]).points[0]
+    assert (tail.x, tail.y) == (3.0, 1.0)  # the estimate nobody watched still placed it
+    disc = f"/{T.pose_estimate}/epsilon"
+    outs = sc.convert(T.pose_estimate, Pose2D(x_m=3.0, y_m=1.0), {disc}.__contains__)
+    assert _read(outs[0]).scale.x == pytest.approx(0.5)  # ε from the unwatched status
+    # a latched topic's channels are always built: a later viewer needs their last message
+    path = sc.convert(T.path, Path(poses=[(0.0, 0.0), (1.0, 0.0)]), nothing.__contains__)
+    assert [o.topic for o in path] == [f"/{T.path}"]
