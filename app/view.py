@@ -95,12 +95,12 @@ def view(
             while child.proc.poll() is None:
                 if stack_file is not None and not stack_file.exists():
                     say("the stack stopped; stopping the live view")
-                    break
+                    return 0  # leaving the group stops it (its router is gone: how it
+                    # ends does not matter)
                 time.sleep(0.2)
         except KeyboardInterrupt:
             say("interrupted; stopping the live view")
-        if child.proc.poll() not in (None, 0):
-            raise SafenavError(
-                f"the live view exited (code {child.proc.returncode}); see {child.log_path}"
-            )
-    return 0
+            return 0
+        raise SafenavError(
+            f"the live view exited (code {child.proc.returncode}); see {child.log_path}"
+        )

@@ -54,6 +54,7 @@ at the end, also on error.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import platform
@@ -75,6 +76,7 @@ from typing import Any
 import numpy as np
 
 from benchmarks.bench_field import _grid
+from benchmarks.bench_fleet import read_proc
 from safenav.bus import ZenohBus, ZenohBusConfig
 from safenav.field import DistanceField
 from safenav.io import atomic_write_json
@@ -702,6 +704,8 @@ LIVE_CASES = {
     "stalled": "live view process + a stalled client (subscribed, not reading)",
     "thread": "live view as a thread of the measuring process + a reading client",
 }
+#: The processes whose CPU each live-view case reports.
+_CPU_OF = ("filter", "router", "live", "client", "bench")
 #: Time for a client process to start, connect and subscribe before a case is measured, s.
 _CLIENT_SETTLE_S = 3.0
 
@@ -731,10 +735,31 @@ def _live_latency(
     from services.live.config import LiveConfig
     from services.live.node import LiveNode
 
-    out: dict[str, dict[str, list[float]]] = {k: {"raw": [], "missed": [0.0]} for k in LIVE_CASES}
+    out: dict[str, dict[str, list[float]]] = {
+        k: {"raw": [], "missed": [0.0], "wall_s": [0.0]} | {f"cpu_{w}": [0.0] for w in _CPU_OF}
+        for k in LIVE_CASES
+    }
+
+    def pids() -> dict[str, int]:
+        names = {"filter": "filter100", "router": "router"}
+        names |= {"live": "live", "client": "client", "stalled": "stalled", "client-t": "client-t"}
+        got = {"bench": os.getpid()}
+        for who, name in names.items():
+            with contextlib.suppress(KeyError):
+                got[who] = group.get(name).proc.pid
+        return got
 
     def measure(case: str) -> None:
+        who = pids()
+        before = {w: read_proc(pid) for w, pid in who.items()}
+        t0 = time.monotonic()
         lat = _latency_filter(st, n, 0.01, centre_m)
+        out[case]["wall_s"][0] += time.monotonic() - t0
+        for w, pid in who.items():
+            a, b = before[w], read_proc(pid)
+            if a is not None and b is not None:
+                key = "client" if w in ("stalled", "client-t") else w
+                out[case][f"cpu_{key}"][0] += b.cpu_s - a.cpu_s
         out[case]["raw"] += lat["raw"]
         out[case]["missed"][0] += lat["missed"][0]
 
@@ -772,6 +797,11 @@ def _live_rows(live: dict[str, dict[str, list[float]]]) -> list[dict[str, Any]]:
     for key, label in LIVE_CASES.items():
         xs = live[key]["raw"]
         o50, o99 = _pct(xs, 50), _pct(xs, 99)
+        wall = live[key]["wall_s"][0]
+        cpu = {
+            f"cpu_{w}_pct": 100.0 * live[key][f"cpu_{w}"][0] / wall if wall > 0 else None
+            for w in _CPU_OF
+        }
         rows.append(
             {
                 "case": label,
@@ -782,23 +812,29 @@ def _live_rows(live: dict[str, dict[str, list[float]]]) -> list[dict[str, Any]]:
                 "ratio_p99": _ratio(o99, b99),
                 "samples": len(xs),
                 "missed": int(live[key]["missed"][0]),
+                **cpu,
             }
         )
     return rows
 
 
 def _print_live(rows: list[dict[str, Any]]) -> None:
+    cpu_head = " ".join(f"{w:>7}" for w in _CPU_OF)
     print(
         f"\n{'u_ref → u_safe with the live view (ms), filter 100 Hz':<68} {'p50':>7} {'p99':>7}"
-        f" {'ratio50':>8} {'ratio99':>8} {'n':>6} {'missed':>6}"
+        f" {'ratio50':>8} {'ratio99':>8} {'n':>5} {'miss':>4}  CPU % of a core: {cpu_head}"
     )
     for row in rows:
+        cpu = " ".join(_fmt(row[f"cpu_{w}_pct"], 7, 1) for w in _CPU_OF)
         print(
             f"{row['case']:<68} {_fmt(row['p50_ms'], 7)} {_fmt(row['p99_ms'], 7)}"
             f" {_fmt(row['ratio_p50'], 8)} {_fmt(row['ratio_p99'], 8)}"
-            f" {row['samples']:>6d} {row['missed']:>6d}"
+            f" {row['samples']:>5d} {row['missed']:>4d}                   {cpu}"
         )
-    print("ratio = case / no live view, same filter process, cases interleaved in rounds")
+    print(
+        "ratio = case / no live view, same filter process, cases interleaved in rounds; CPU from"
+        " /proc over the measurement (bench: this process, which publishes u_ref and hears u_safe)"
+    )
 
 
 def _header(quick: bool, wall_s: float, load_start: tuple[float, float, float]) -> dict[str, Any]:

@@ -27,7 +27,7 @@ import threading
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from types import FrameType
-from typing import Protocol
+from typing import Literal, Protocol
 
 from safenav.bus import Bus
 from safenav.errors import SafenavError
@@ -82,11 +82,13 @@ def run_node(
     make_node: Callable[[Bus], Node],
     *,
     stop: threading.Event | None = None,
+    dispatch: Literal["clock", "direct"] = "clock",
 ) -> int:
-    """Open the bus, start the node, run until SIGINT/SIGTERM (or ``stop``), close; return 0."""
+    """Open the bus (``dispatch``: see :func:`open_bus`), start the node, run until
+    SIGINT/SIGTERM (or ``stop``), close; return 0."""
     stop = stop if stop is not None else threading.Event()
     with signals_stop(stop, service):
-        bus = open_bus(opts, service=service)
+        bus = open_bus(opts, service=service, dispatch=dispatch)
         node: Node | None = None
         try:
             node = make_node(bus)
@@ -140,13 +142,15 @@ def node_main(
     parser: argparse.ArgumentParser,
     service: str,
     make: Callable[[argparse.Namespace, CommonOptions, threading.Event], Callable[[Bus], Node]],
+    *,
+    dispatch: Literal["clock", "direct"] = "clock",
 ) -> int:
     """The ``main`` of a node process. ``make(args, opts, stop)`` builds the config (an
     error exits 2 before the bus opens) and returns the node's factory; setting ``stop``
-    ends the run (as SIGINT/SIGTERM do). Then :func:`run_node`."""
+    ends the run (as SIGINT/SIGTERM do). Then :func:`run_node` (with ``dispatch``)."""
 
     def run(args: argparse.Namespace, opts: CommonOptions) -> int:
         stop = threading.Event()
-        return run_node(service, opts, make(args, opts, stop), stop=stop)
+        return run_node(service, opts, make(args, opts, stop), stop=stop, dispatch=dispatch)
 
     return cli_main(prog, argv, parser, run)

@@ -200,11 +200,18 @@ def common_options(
     )
 
 
-def open_bus(opts: CommonOptions, *, service: str | None = None) -> Bus:
+def open_bus(
+    opts: CommonOptions,
+    *,
+    service: str | None = None,
+    dispatch: Literal["clock", "direct"] = "clock",
+) -> Bus:
     """A Zenoh bus for ``opts`` (wall clock), wrapped in a FaultyBus if there are faults.
 
     With ``opts.tls_dir`` the session uses mutual TLS with the certificate of
-    ``opts.identity`` (default ``service``).
+    ``opts.identity`` (default ``service``). ``dispatch``: where sample callbacks run
+    (``ZenohBusConfig.dispatch``: the clock's thread, or Zenoh's own threads for a node
+    whose callbacks only hand samples over).
     """
     from safenav.bus.zenoh_bus import ZenohBus, ZenohBusConfig  # noqa: PLC0415 (heavy import)
 
@@ -224,6 +231,7 @@ def open_bus(opts: CommonOptions, *, service: str | None = None) -> Bus:
             "connect": list(opts.connect),
             "listen": list(opts.listen),
             "extra": extra,
+            "dispatch": dispatch,
         },
         source="bus options",
     )

@@ -62,7 +62,8 @@ def _make(
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the live view; returns the exit status."""
-    return node_main(PROG, argv, build_parser(), SERVICE, _make)
+    # the bus callback only hands the sample over: run it on Zenoh's thread, no clock hop
+    return node_main(PROG, argv, build_parser(), SERVICE, _make, dispatch="direct")
 
 
 if __name__ == "__main__":

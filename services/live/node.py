@@ -2,7 +2,8 @@
 
 Threads and bounds (nothing here can hold back the bus or the stack):
 
-- The bus callback (:meth:`LiveNode._on_sample`) only puts the sample in the
+- The bus callback (:meth:`LiveNode._on_sample`; on Zenoh's own thread, the
+  process's bus dispatching directly) only puts the sample in the
   :class:`~services.live.core.Handoff` (newest per key, bounded) and returns.
 - One worker thread decodes, converts (:class:`Scene`: only the channels someone
   subscribes to, the latched ones, and each channel once, to advertise it) and

@@ -65,9 +65,10 @@ def _assert_every_channel_decodes(rep: client.Report) -> dict[str, str]:
     """Every advertised channel delivered messages, all decoded from its schema; its types."""
     assert rep.subprotocol == "foxglove.sdk.v1"
     got = rep.by_topic()
+    counts = {t: rec.count for t, (_, rec) in got.items()}
     for topic, (ch, rec) in got.items():
         assert (ch.encoding, ch.schema_encoding) == ("cdr", "ros2msg"), topic
-        assert rec.count > 0, f"{topic}: advertised, nothing delivered"
+        assert rec.count > 0, f"{topic}: advertised, nothing delivered ({counts})"
         assert rec.errors == [], topic
         assert rec.decoded == rec.count, topic
     return {t: ch.schema_name for t, (ch, _) in got.items()}
