@@ -155,3 +155,16 @@ def test_view_attaches_to_a_running_stack_through_its_router(
     assert f"attached to the stack at {stack.endpoint}" in out
     assert "the stack stopped" in out
     assert not (stack.out / "stack.json").exists()
+
+
+def test_up_secure_live_serves_every_channel_through_the_access_controlled_router(
+    start_stack: StartStack, tmp_path: Path
+) -> None:
+    """With mTLS and access control the live view is the read-only identity ``recorder``:
+    the router lets it hear every topic of the robot and its site (the latched topics'
+    caches too) and nothing else."""
+    stack = start_stack(Net.corridor, live=f"127.0.0.1:{free_port()}", secure=tmp_path / "certs")
+    Net.wait_moving(stack)
+    live = _assert_every_channel_decodes(client.watch(_url(stack), 4.0))
+    assert set(live) >= MUST_SHOW, sorted(MUST_SHOW - set(live))
+    assert "mutual TLS as 'recorder'" in (stack.out / "logs" / "live.log").read_text()
