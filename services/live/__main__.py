@@ -40,6 +40,9 @@ def build_parser() -> argparse.ArgumentParser:
         "--watch", action="append", default=[], metavar="ROBOT", help="show only these robots"
     )
     p.add_argument("--backlog", type=int, default=None, help="messages buffered per client")
+    p.add_argument(
+        "--max-hz", type=float, default=None, help="most messages a second per channel (0: all)"
+    )
     add_common_args(p)
     p.set_defaults(mode="client")
     return p
@@ -52,6 +55,8 @@ def _make(
     data: dict[str, Any] = {"host": host, "port": port, "robots": list(args.watch)}
     if args.backlog is not None:
         data["backlog"] = args.backlog
+    if args.max_hz is not None:
+        data["max_hz"] = args.max_hz
     config = LiveConfig.from_dict(data, source="command line")
 
     def make(bus: Bus) -> LiveNode:

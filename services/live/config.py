@@ -5,7 +5,8 @@
 ``backlog`` bounds what the server buffers per client: past it the oldest
 data message for that client is dropped (a slow client loses frames, nothing
 waits for it). ``max_keys`` bounds the hand-off from the bus to the server's
-worker (:class:`services.live.core.Handoff`). ``robots``: the robots to
+worker (:class:`services.live.core.Handoff`); ``max_hz`` thins a channel faster
+than a display needs (a 50 Hz pose to 30 Hz). ``robots``: the robots to
 watch (their namespaces and the site's); none: every robot there is.
 """
 
@@ -44,6 +45,9 @@ class LiveConfig(BaseModel):
     backlog: Annotated[int, Field(ge=8, le=65_536)] = 256
     #: Keys whose newest sample may wait for the worker at once.
     max_keys: Annotated[int, Field(ge=16, le=1_000_000)] = 4096
+    #: Most messages a second served on one channel (a faster stream is thinned: a display
+    #: shows no more, the recording keeps every one); 0: no limit. Latched channels: all.
+    max_hz: Annotated[float, Field(ge=0.0, le=10_000.0, allow_inf_nan=False)] = 30.0
     robots: tuple[str, ...] = ()
 
     @classmethod

@@ -6,8 +6,8 @@ Threads and bounds (nothing here can hold back the bus or the stack):
   process's bus dispatching directly) only puts the sample in the
   :class:`~services.live.core.Handoff` (newest per key, bounded) and returns.
 - One worker thread decodes, converts (:class:`Scene`: only the channels someone
-  subscribes to, the latched ones, and each channel once, to advertise it) and
-  logs to the SDK.
+  subscribes to, at most ``max_hz`` a channel, the latched ones, and each channel
+  once, to advertise it) and logs to the SDK.
 - The SDK's server (Rust, its own threads) keeps at most ``backlog`` messages
   per client and drops the oldest data message of a client that does not keep
   up; a slow client loses frames, the others and the stack do not notice.
@@ -24,6 +24,7 @@ field and the zones.
 from __future__ import annotations
 
 import logging
+import math
 import threading
 import time
 from collections import Counter
@@ -81,6 +82,7 @@ class LiveNode(NodeBase):
         self.server: Any = None
         self._channels: dict[str, foxglove.Channel] = {}
         self._latched: dict[str, bytes] = {}
+        self._sent: dict[str, float] = {}  # when each channel last logged (monotonic s)
         self._history: set[str] = set()
         self._robots: set[str] = set()
         self._lock = threading.Lock()
@@ -217,9 +219,15 @@ class LiveNode(NodeBase):
             self._log(out, sample.t_ns)
 
     def _wanted(self, topic: str) -> bool:
-        """A channel is built while it has no channel yet (to advertise it) or a subscriber."""
+        """A channel is built while it has no channel yet (to advertise it), or when it has a
+        subscriber and its last message is at least 1/max_hz old."""
         ch = self._channels.get(topic)
-        return ch is None or ch.has_sinks()
+        if ch is None:
+            return True
+        if not ch.has_sinks():
+            return False
+        hz = self.config.max_hz
+        return hz <= 0.0 or time.monotonic() - self._sent.get(topic, -math.inf) >= 1.0 / hz
 
     def _channel(self, out: Out) -> foxglove.Channel:
         ch = self._channels.get(out.topic)
@@ -242,6 +250,7 @@ class LiveNode(NodeBase):
             with self._lock:
                 self._latched[out.topic] = data
         ch.log(data, log_time=t_ns)
+        self._sent[out.topic] = time.monotonic()
         self.counts["logged"] += 1
 
     def on_subscribe(self, client_id: int, topic: str) -> None:

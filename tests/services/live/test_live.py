@@ -149,11 +149,12 @@ class Live:
 
 
 @contextlib.contextmanager
-def live_node(backlog: int = 256) -> Iterator[Live]:
+def live_node(backlog: int = 256, max_hz: float = 0.0) -> Iterator[Live]:
     net = MemoryNetwork()
     bus = net.bus("live")
     port = free_port()
-    node = LiveNode(bus, LiveConfig(port=port, backlog=backlog, robots=("r1",)))
+    cfg = LiveConfig(port=port, backlog=backlog, max_hz=max_hz, robots=("r1",))
+    node = LiveNode(bus, cfg)
     node.start()
     try:
         yield Live(net, net.bus("stack"), node, f"ws://127.0.0.1:{node.port}", threading.Lock())
@@ -228,6 +229,27 @@ def test_every_advertised_channel_delivers_decodable_messages_of_its_schema() ->
     assert (state.mode, state.h_m, state.epsilon_m) == ("filtering", 0.5, 0.25)
     arrow = got[f"/{T.cmd_safe}/arrow"][1].last
     assert arrow.points[1].y - arrow.points[0].y == pytest.approx(0.05)
+
+
+def test_a_fast_channel_is_thinned_to_max_hz_and_a_latched_one_is_not() -> None:
+    reports: list[client.Report] = []
+    with live_node(max_hz=10.0) as live, feeding(live, period_s=0.01):  # a robot at 100 Hz
+        watcher = threading.Thread(target=lambda: reports.append(client.watch(live.url, 3.0)))
+        watcher.start()
+        time.sleep(1.0)
+        for k in range(10):  # 10 path versions in 0.5 s, latched: every one is served
+            live.publish(T.path, Path(poses=[(0.0, 0.0), (1.0, float(k))]), latched=True)
+            time.sleep(0.05)
+        watcher.join(20.0)
+    got = reports[0].by_topic()
+    for topic in (f"/{T.pose_true}", f"/{T.pose_estimate}/epsilon", f"/{T.cmd_safe}/arrow"):
+        rec = got[topic][1]
+        gaps = np.diff(np.asarray(rec.log_times_ns)) * 1e-9
+        assert rec.count > 5, topic
+        assert gaps.min() > 0.08, topic  # at most 10 a second (of the 100 a second)
+    path = got[f"/{T.path}"][1]
+    assert path.count >= 10  # each of the 10 versions, 20 a second, none thinned
+    assert path.last.poses[-1].pose.position.y == 9.0
 
 
 def test_a_client_joining_later_gets_the_latched_channels_at_once() -> None:
