@@ -32,8 +32,10 @@ host, so one-way times from a child's stamp to this process are meaningful.
    every channel (``python -m services.live.client``); with a client that
    subscribed to everything and stopped reading (a stalled client); and, for the
    design not taken, with the live view as a thread of the measuring process (as
-   it would be in the launcher) and a reading client. Cases interleaved in
-   ``--live-rounds`` rounds; ratio = case / no live view.
+   it would be in the launcher) and a reading client. Reference: a bare Zenoh
+   subscriber process of the same keys (one more subscriber, no work). Cases
+   interleaved in ``--live-rounds`` rounds; ratio = case / no live view; CPU of
+   each process from ``/proc`` (the bare subscriber's in the live column).
 3. **filter rate (the heartbeat).** Arrivals of ``cmd_safe`` over ``--rate-s``
    seconds at the configured rate (100 Hz and 10 Hz) when only poses arrive
    (50 Hz, no new reference: every command comes from the heartbeat, which
@@ -179,6 +181,21 @@ def _role_echo(args: argparse.Namespace) -> int:
         pass
     sub.undeclare()
     pub.undeclare()
+    s.close()
+    return 0
+
+
+def _role_sub(args: argparse.Namespace) -> int:
+    """Subscribe to every key of the benchmark's robot and its site, and do nothing with the
+    samples (what one more subscriber costs the router and the stack, without a live view)."""
+    stop = _stop_event()
+    t = Topics(ROBOT)
+    s = _raw_session(args.connect)
+    subs = [s.declare_subscriber(k, lambda _sample: None) for k in (t.all, t.site_all)]
+    while not stop.wait(0.2):
+        pass
+    for sub in subs:
+        sub.undeclare()
     s.close()
     return 0
 
@@ -699,6 +716,7 @@ def _field_delivery(
 #: The live-view cases of part 4, in the order measured in each round.
 LIVE_CASES = {
     "none": "no live view",
+    "bare": "reference: a bare Zenoh subscriber process of the same keys",
     "process": "live view process, no client",
     "client": "live view process + a client reading every channel",
     "stalled": "live view process + a stalled client (subscribed, not reading)",
@@ -743,6 +761,7 @@ def _live_latency(
     def pids() -> dict[str, int]:
         names = {"filter": "filter100", "router": "router"}
         names |= {"live": "live", "client": "client", "stalled": "stalled", "client-t": "client-t"}
+        names |= {"bare": "bare"}
         got = {"bench": os.getpid()}
         for who, name in names.items():
             with contextlib.suppress(KeyError):
@@ -758,7 +777,7 @@ def _live_latency(
         for w, pid in who.items():
             a, b = before[w], read_proc(pid)
             if a is not None and b is not None:
-                key = "client" if w in ("stalled", "client-t") else w
+                key = {"stalled": "client", "client-t": "client", "bare": "live"}.get(w, w)
                 out[case][f"cpu_{key}"][0] += b.cpu_s - a.cpu_s
         out[case]["raw"] += lat["raw"]
         out[case]["missed"][0] += lat["missed"][0]
@@ -766,6 +785,10 @@ def _live_latency(
     for r in range(rounds):
         print(f"stack: live view, round {r + 1}/{rounds} ...", flush=True)
         measure("none")
+        group.start("bare", "benchmarks.bench_stack", ["--role", "sub", "--connect", st.endpoint])
+        time.sleep(_CLIENT_SETTLE_S)
+        measure("bare")
+        group.stop_one("bare")
         port = free_port()
         url = f"ws://127.0.0.1:{port}"
         group.start("live", "services.live", _live_argv(st.endpoint, port))
@@ -1083,7 +1106,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument(
         "--live-only", action="store_true", help="only part 4 (u_ref → u_safe with the live view)"
     )
-    ap.add_argument("--role", choices=("echo", "periodic", "field-pub"), help=argparse.SUPPRESS)
+    ap.add_argument(
+        "--role", choices=("echo", "periodic", "field-pub", "sub"), help=argparse.SUPPRESS
+    )
     ap.add_argument("--connect", help=argparse.SUPPRESS)
     ap.add_argument("--rate", help=argparse.SUPPRESS)
     ap.add_argument("--size", help=argparse.SUPPRESS)
@@ -1097,6 +1122,8 @@ def main(argv: list[str] | None = None) -> int:
         return _role_periodic(args)
     if args.role == "field-pub":
         return _role_field_pub(args)
+    if args.role == "sub":
+        return _role_sub(args)
     if args.out is None:
         ap.error("--out is required")
     return _bench(args)

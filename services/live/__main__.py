@@ -15,6 +15,7 @@ configuration error (one line on stderr).
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import threading
 from collections.abc import Callable, Sequence
@@ -65,8 +66,13 @@ def _make(
     return make
 
 
+#: The live view's scheduling priority (``nice``): an observer yields the CPU to the stack.
+NICE = 10
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    """Run the live view; returns the exit status."""
+    """Run the live view (at nice :data:`NICE`); returns the exit status."""
+    os.nice(NICE)
     # the bus callback only hands the sample over: run it on Zenoh's thread, no clock hop
     return node_main(PROG, argv, build_parser(), SERVICE, _make, dispatch="direct")
 
