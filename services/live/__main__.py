@@ -61,6 +61,7 @@ def _make(
     config = LiveConfig.from_dict(data, source="command line")
 
     def make(bus: Bus) -> LiveNode:
+        os.nice(NICE)  # this process, once its configuration and bus are good
         return LiveNode(bus, config, robot=opts.robot)
 
     return make
@@ -72,7 +73,6 @@ NICE = 10
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the live view (at nice :data:`NICE`); returns the exit status."""
-    os.nice(NICE)
     # the bus callback only hands the sample over: run it on Zenoh's thread, no clock hop
     return node_main(PROG, argv, build_parser(), SERVICE, _make, dispatch="direct")
 
