@@ -34,7 +34,7 @@ import foxglove
 from foxglove.websocket import ChannelView, Client, ServerListener
 
 from safenav.bus import Bus
-from safenav.errors import MessageError
+from safenav.errors import ConfigError, MessageError
 from safenav.messages import decode
 from safenav.ros2.channels import Out, Scene, schema_text, serialize
 from safenav.runtime.node import NodeBase
@@ -98,14 +98,21 @@ class LiveNode(NodeBase):
 
     def on_start(self) -> None:
         cfg = self.config
-        self.server = foxglove.start_server(
-            name="safenav",
-            host=cfg.host,
-            port=cfg.port,
-            context=self.context,
-            server_listener=_Listener(self),
-            message_backlog_size=cfg.backlog,
-        )
+        try:
+            self.server = foxglove.start_server(
+                name="safenav",
+                host=cfg.host,
+                port=cfg.port,
+                context=self.context,
+                server_listener=_Listener(self),
+                message_backlog_size=cfg.backlog,
+            )
+        except Exception as exc:  # the SDK's error (address in use, bad host): the user's to fix
+            raise ConfigError(
+                f"cannot serve on {cfg.host}:{cfg.port}: {exc}",
+                field="--live",
+                value=f"{cfg.host}:{cfg.port}",
+            ) from None
         self._worker.start()
         site = Topics(site=DEFAULT_SITE)
         if cfg.robots:

@@ -319,3 +319,16 @@ def test_a_bad_address_exits_2_naming_it(capsys: pytest.CaptureFixture[str]) -> 
 
     assert main(["--live", "localhost", "--connect", "tcp/127.0.0.1:9"]) == 2
     assert "--live" in capsys.readouterr().err
+
+
+def test_a_port_in_use_is_a_config_error_naming_it() -> None:
+    import socket
+
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen()
+        port = taken.getsockname()[1]
+        node = LiveNode(MemoryNetwork().bus("live"), LiveConfig(port=port))
+        with pytest.raises(ConfigError, match=f"cannot serve on 127.0.0.1:{port}"):
+            node.start()
+        node.close()
