@@ -73,13 +73,15 @@ class Received:
 
 @dataclass
 class Report:
-    """The session: the subprotocol agreed, ``serverInfo``, channels by id, and what was
-    received per channel id (only subscribed channels)."""
+    """The session: the subprotocol agreed, ``serverInfo``, channels by id, what was
+    received per channel id (only subscribed channels), and whether it was cut short."""
 
     subprotocol: str | None = None
     server_info: dict[str, Any] = field(default_factory=dict)
     channels: dict[int, ChannelInfo] = field(default_factory=dict)
     received: dict[int, Received] = field(default_factory=dict)
+    #: Why the session ended before its time (the server closed it), or None.
+    closed: str | None = None
 
     def by_topic(self) -> dict[str, tuple[ChannelInfo, Received]]:
         """Channels and what they delivered, by topic."""
@@ -145,6 +147,15 @@ class _Session:
         self.by_sub: dict[int, int] = {}  # subscription id → channel id
 
     async def run(self, url: str, seconds: float, stall_s: float) -> Report:
+        from websockets.exceptions import ConnectionClosed  # noqa: PLC0415
+
+        try:
+            await self._run(url, seconds, stall_s)
+        except ConnectionClosed as exc:  # the server ended it: what arrived is the report
+            self.rep.closed = f"{type(exc).__name__}: {exc}"
+        return self.rep
+
+    async def _run(self, url: str, seconds: float, stall_s: float) -> None:
         from websockets.asyncio.client import connect  # noqa: PLC0415
 
         sock = _small_socket(url) if stall_s > 0 else None
@@ -155,6 +166,7 @@ class _Session:
             max_queue=1 if stall_s > 0 else 64,
             proxy=None,
             compression=None,
+            ping_interval=None,  # no keepalive: a deliberate stall must not end the session
             sock=sock,
         ) as ws:
             self.rep.subprotocol = ws.subprotocol
@@ -177,7 +189,6 @@ class _Session:
                         await ws.send(json.dumps({"op": "subscribe", "subscriptions": subs}))
                 else:
                     self.on_binary(frame)
-        return self.rep
 
     def on_text(self, msg: dict[str, Any]) -> list[dict[str, int]]:
         """Take a JSON message in; the subscriptions to send (for new channels)."""

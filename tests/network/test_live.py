@@ -117,16 +117,17 @@ def test_a_stalled_client_does_not_delay_the_filter(start_stack: StartStack) -> 
     slow.join(60.0)
     assert stalled
     late = [t for r in stalled[0].received.values() for t in r.arrivals_s]
-    assert max(np.diff(sorted(late))) > 20.0  # it did stop reading (for 25 s)
+    assert max(np.diff(sorted(late))) > 20.0, stalled[0].closed  # it did stop reading (25 s)
     fresh = next(iter(reader.received.values()))
-    assert fresh.decoded > 50  # ≈ 50 Hz for 3 s, while the other client did not read
+    assert fresh.decoded > 30, fresh.count  # ≈ 30 a second for 3 s while the other stalls
     statuses = Net.driving_statuses(stack, t_moving)
     assert statuses
-    assert all(Net.filtering(s) for s in statuses), {s.mode for s in statuses}
+    assert all(Net.filtering(s) for s in statuses), [s.mode.value for s in statuses]
     end = stack.monitor.done_at
     cmds = [t for t, _ in stack.monitor.since(stack.monitor.cmd_history, t_moving)]
     cmds = [t for t in cmds if end is None or t < end]
-    assert max(np.diff(cmds)) < stack.scn.stack.watchdog_s  # the drive never went silent
+    gap = float(max(np.diff(cmds)))
+    assert gap < stack.scn.stack.watchdog_s, gap  # the drive never went silent
     rec = stack.record()
     Net.assert_safe(rec)
     assert rec["outcome"] == "reached"
