@@ -24,6 +24,8 @@ YAML (every key optional)::
     latency_aware: false      # ε' = ε + V·(age of the pose)
     sampled_data: false       # ε' += V·dt, and the plant's lag margins
     braking: false            # apply only commands the base can still stop safely after
+    command_jitter_s: 0.05    # how late a command may begin, and the horizon's extra over the
+                              # period: every u_safe is certified for 1/rate_hz + this, s
 
 The node's config (``python -m robot.safety_filter --config FILE``) adds::
 
@@ -36,6 +38,8 @@ The node's config (``python -m robot.safety_filter --config FILE``) adds::
                               # Hz (null: rate_hz)
     field_query_period_s: 0.5 # while no field: ask the EDF queryable this often
     field_query_timeout_s: 0.5
+    field_origin_timeout_s: 3 # take another producer's field, even of a lower version,
+                              # once the one held has been silent this long, s
     check_stamps: false       # also age inputs by their sender stamp (shared clock only)
     plant:                    # the base's dynamics, as the scenario's plant section
       model: first_order_lag
@@ -117,6 +121,14 @@ class FilterConfig(NodeConfig):
     latency_aware: bool = False
     sampled_data: bool = False
     braking: bool = False
+    command_jitter_s: NonNegFloat = 0.05
+
+    @property
+    def horizon_s(self) -> float:
+        """How long every u_safe may be applied (s): the period plus the jitter. The options
+        that model holding (sampled_data, braking) certify exactly this horizon; the
+        command carries it as its deadline and the base brakes when it passes."""
+        return 1.0 / self.rate_hz + self.command_jitter_s
 
     @model_validator(mode="after")
     def _rules(self) -> Self:
@@ -209,6 +221,7 @@ class SafetyFilterConfig(FilterConfig):
     refilter_max_hz: PosFloat | None = None
     field_query_period_s: PosFloat = 0.5
     field_query_timeout_s: PosFloat = 0.5
+    field_origin_timeout_s: PosFloat = 3.0
     check_stamps: bool = False
     plant: PlantSpec = SINGLE_INTEGRATOR
 

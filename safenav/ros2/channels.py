@@ -1,11 +1,18 @@
-"""The ROS 2 form of every safenav message: the one "bus topic → recorded channel" mapping.
+"""What a bus sample becomes in a recording: its ROS 2 message, channel and schema.
 
-Each sample on ``safenav/**`` is written, converted to a standard ROS 2
-message, on the topic ``/<key>`` (e.g. ``/safenav/r1/pose/estimate``) in the
-``map`` frame unless the message names another:
+The one mapping from safenav's bus to ROS 2 tooling, shared by the MCAP
+recorder (:mod:`services.recorder`) and any live view: a sample on the bus key
+``K`` becomes, per :func:`samples`, one or more messages on the channel
+``/K`` (:func:`channel_topic`, e.g. ``/safenav/r1/pose/estimate``), each a
+standard ROS 2 message (:data:`TO_ROS`) encoded as CDR
+(:data:`MESSAGE_ENCODING`) with a ``ros2msg`` schema (:data:`SCHEMA_ENCODING`:
+the full ``.msg`` text with its dependencies, as rosbag2 writes it;
+:func:`schema`), stamped and framed as the safenav message is (header stamp =
+``stamp_s``, ``frame_id`` = its ``frame``). Foxglove Studio and ``ros2 bag``
+read it without plug-ins.
 
 ===============  =============================================
-safenav          ROS 2 type written
+safenav          ROS 2 type
 ===============  =============================================
 Pose2D           geometry_msgs/PoseWithCovarianceStamped
 TruePose, Goal   geometry_msgs/PoseStamped
@@ -19,7 +26,7 @@ MapMsg           nav_msgs/OccupancyGrid
 ===============  =============================================
 
 Distance fields (``FieldMsg``, ``FieldDeltaMsg``) have no ROS form of their own
-(None in :data:`TO_ROS`).
+(None in :data:`TO_ROS`); they feed views (below).
 
 **Views** (:data:`VIEWS`): channels derived from the messages, for what a viewer
 must see that the messages hold only as numbers. Each is ``/<key of its
@@ -48,9 +55,9 @@ topic><suffix>`` (``<r>`` a robot, ``site`` the site), in the ``map`` frame:
 that needs what has not arrived yet (the disc before the first status, an arrow
 before the first estimate, a delta before its base) is left out until it has.
 :class:`Scene` turns one sample into every channel it feeds (its :data:`TO_ROS`
-form and its views): the recorder (:mod:`safenav.ros2.record`) writes them, the
-live view (``services.live``) serves them, so a recording and a live run have the
-same topics, types and frames.
+form and its views): the recorder (:mod:`services.recorder`) writes them, the
+live view (:mod:`services.live`) serves them, so a recording and a live run have
+the same topics, types and frames.
 """
 
 from __future__ import annotations
@@ -78,6 +85,7 @@ from safenav.messages import (
     MeasuredVelocity,
     Message,
     Pose2D,
+    RunStart,
     TruePose,
     VelocityCommand,
     WorldStatus,
@@ -89,17 +97,10 @@ from safenav.topics import PREFIX, Topic, Topics
 
 log = logging.getLogger(__name__)
 
-
-def _quat(yaw: float, distro: str) -> Any:
-    q = wire.msg_class("geometry_msgs/msg/Quaternion", distro)
-    return q(x=0.0, y=0.0, z=math.sin(yaw / 2.0), w=math.cos(yaw / 2.0))
-
-
-def _pose(x: float, y: float, yaw: float, distro: str) -> Any:
-    p = wire.msg_class("geometry_msgs/msg/Point", distro)
-    return wire.msg_class("geometry_msgs/msg/Pose", distro)(
-        position=p(x=x, y=y, z=0.0), orientation=_quat(yaw, distro)
-    )
+#: How a sample's payload is encoded (MCAP ``message_encoding``).
+MESSAGE_ENCODING: Final = "cdr"
+#: How a channel's schema is written (MCAP ``schema.encoding``).
+SCHEMA_ENCODING: Final = "ros2msg"
 
 
 def _ns(stamp_s: float) -> int:
@@ -117,7 +118,7 @@ def _pose2d(msg: Pose2D, ts: int, distro: str) -> RosOut:
         idx = [0, 1, 5]
         cov[np.ix_(idx, idx)] = c3
     pwc = cls("geometry_msgs/msg/PoseWithCovariance", distro)(
-        pose=_pose(msg.x_m, msg.y_m, msg.yaw_rad, distro), covariance=cov.ravel()
+        pose=convert.pose_msg(msg.x_m, msg.y_m, msg.yaw_rad, distro), covariance=cov.ravel()
     )
     t = "geometry_msgs/msg/PoseWithCovarianceStamped"
     return [(t, cls(t, distro)(header=convert.header(ts, msg.frame, distro), pose=pwc))]
@@ -125,7 +126,7 @@ def _pose2d(msg: Pose2D, ts: int, distro: str) -> RosOut:
 
 def _pose_stamped(msg: TruePose | Goal, ts: int, distro: str) -> RosOut:
     t = "geometry_msgs/msg/PoseStamped"
-    pose = _pose(msg.x_m, msg.y_m, msg.yaw_rad or 0.0, distro)
+    pose = convert.pose_msg(msg.x_m, msg.y_m, msg.yaw_rad or 0.0, distro)
     return [(t, wire.msg_class(t, distro)(header=convert.header(ts, msg.frame, distro), pose=pose))]
 
 
@@ -163,7 +164,7 @@ def _path(msg: PathMsg, ts: int, distro: str) -> RosOut:
     cls = wire.msg_class
     ps = cls("geometry_msgs/msg/PoseStamped", distro)
     h = convert.header(ts, msg.frame, distro)
-    poses = [ps(header=h, pose=_pose(x, y, 0.0, distro)) for x, y in msg.poses]
+    poses = [ps(header=h, pose=convert.pose_msg(x, y, 0.0, distro)) for x, y in msg.poses]
     t = "nav_msgs/msg/Path"
     return [(t, cls(t, distro)(header=h, poses=poses))]
 
@@ -188,7 +189,7 @@ def _map(msg: MapMsg, ts: int, distro: str) -> RosOut:
         resolution=msg.resolution_m,
         width=msg.width,
         height=msg.height,
-        origin=_pose(msg.origin[0], msg.origin[1], msg.origin[2], distro),
+        origin=convert.pose_msg(msg.origin[0], msg.origin[1], msg.origin[2], distro),
     )
     t = "nav_msgs/msg/OccupancyGrid"
     data = np.frombuffer(msg.data, dtype=np.int8)
@@ -196,6 +197,7 @@ def _map(msg: MapMsg, ts: int, distro: str) -> RosOut:
 
 
 #: The ROS 2 form of each safenav message (None: not recorded): the one lookup table.
+#: Every registered message has an entry (a test checks it).
 TO_ROS: Final[dict[type[Message], Callable[[Any, int, str], RosOut] | None]] = {
     Pose2D: _pose2d,
     TruePose: _pose_stamped,
@@ -209,6 +211,7 @@ TO_ROS: Final[dict[type[Message], Callable[[Any, int, str], RosOut] | None]] = {
     MapMsg: _map,
     FieldMsg: None,  # distance fields are the project's own: counted, not written
     FieldDeltaMsg: None,
+    RunStart: None,  # the run's time origin: the stack's own bookkeeping
 }
 
 
@@ -259,11 +262,11 @@ def typestore(distro: str = "jazzy") -> Typestore:
 
 
 @functools.cache
-def schema_text(ros_type: str, distro: str = "jazzy") -> str:
-    """The ``ros2msg`` schema of ``ros_type``: its ``.msg`` text and every dependency's
-    (as rosbag2 and Foxglove read it)."""
-    text, _ = typestore(distro).generate_msgdef(ros_type, ros_version=2)
-    return str(text)
+def schema(ros_type: str, distro: str = "jazzy") -> bytes:
+    """The ``ros2msg`` schema of ``ros_type``: its ``.msg`` text with every dependency (as
+    rosbag2 and Foxglove read it; safenav's own types included)."""
+    text, _ = typestore(wire.check_distro(distro)).generate_msgdef(ros_type, ros_version=2)
+    return str(text).encode()
 
 
 def serialize(obj: Any, ros_type: str, distro: str = "jazzy") -> bytes:
@@ -366,7 +369,7 @@ def _marker(
         id=marker_id,
         type=kind,
         action=action,
-        pose=_pose(xy[0], xy[1], 0.0, d),
+        pose=convert.pose_msg(xy[0], xy[1], 0.0, d),
         scale=cls("geometry_msgs/msg/Vector3", d)(x=sx, y=sy, z=sz),
         color=_color(rgba, d),
         lifetime=cls("builtin_interfaces/msg/Duration", d)(sec=0, nanosec=0),
@@ -494,7 +497,7 @@ def _grid_msg(
         resolution=float(resolution_m),
         width=int(nx),
         height=int(ny),
-        origin=_pose(f.origin[0], f.origin[1], 0.0, d),
+        origin=convert.pose_msg(f.origin[0], f.origin[1], 0.0, d),
     )
     return cls(GRID, d)(header=c.header(), info=info, data=cells.ravel())
 
@@ -592,7 +595,7 @@ class View:
     def topic(self, key: str, space: str) -> str:
         """This view's channel for a sample on ``key`` in namespace ``space``."""
         if self.at is None:
-            return f"/{key}{self.suffix}"
+            return f"{channel_topic(key)}{self.suffix}"
         decl: Topic[Any] = getattr(Topics, self.at)
         return f"/{PREFIX}/{space}/{decl.suffix}{self.suffix}"
 
@@ -661,9 +664,9 @@ class Scene:
         out: list[Out] = []
         try:
             base = TO_ROS.get(type(msg))
-            if base is not None and want("/" + key):
+            if base is not None and want(channel_topic(key)):
                 ros = base(msg, ctx.ts, self.distro)
-                out += [Out("/" + key, t, obj, latched) for t, obj in ros]
+                out += [Out(channel_topic(key), t, obj, latched) for t, obj in ros]
             for v in VIEWS:
                 if v.source is type(msg) and (v.on is None or (decl and decl.name == v.on)):
                     if v.note is not None:
@@ -691,3 +694,39 @@ def schema_reader(name: str, text: str) -> Callable[[bytes], Any]:
         return store.deserialize_cdr(data, name)
 
     return read
+
+
+def recorded(message: type[Message]) -> bool:
+    """Whether messages of this class give samples: a ROS form, or a view."""
+    return TO_ROS.get(message) is not None or any(v.source is message for v in VIEWS)
+
+
+def channel_topic(key: str) -> str:
+    """The channel (ROS topic) a bus key's own ROS form is recorded on: ``/`` + the key."""
+    return "/" + key
+
+
+@dataclass(frozen=True)
+class Sample:
+    """One recorded message: its channel ``topic``, its schema's name ``ros_type``, the CDR
+    ``data`` and ``publish_time_ns`` (the message's stamp, ns; 0 when it has none)."""
+
+    topic: str
+    ros_type: str
+    data: bytes
+    publish_time_ns: int
+
+
+def samples(
+    key: str, msg: Message, distro: str = "jazzy", *, scene: Scene | None = None
+) -> list[Sample]:
+    """What ``msg`` received on the bus key ``key`` becomes: one sample per message of
+    :meth:`Scene.convert` (its ROS form on :func:`channel_topic` of ``key``, its views),
+    serialized. ``scene`` holds what the views remember across samples (a recorder keeps
+    one); without it, the sample alone."""
+    sc = scene if scene is not None else Scene(distro=distro)
+    ts = _ns(msg.stamp_s)
+    return [
+        Sample(o.topic, o.ros_type, serialize(o.obj, o.ros_type, sc.distro), ts)
+        for o in sc.convert(key, msg)
+    ]

@@ -1,6 +1,6 @@
 """The EDF server node: binds :class:`EdfCore` to a Bus and a Clock.
 
-- Loads the static map once (:func:`services.mapspec.load_static_map`).
+- Loads the static map once (:func:`services.static_map.load_static_map`).
 - Subscribes to ``Topics.zones`` (``ZoneList``, with history) and rebuilds
   only the zone part of the field when the active set changes.
 - **Start-up waits for the zones.** The first field is published only once
@@ -25,33 +25,38 @@
   immutable bytes, encoded on the clock thread after the delta went out).
 - Re-evaluates zone times (``appear_s`` / ``expire_s``, s since ``t0_s`` on
   the bus clock) at the next boundary.
-- Declares the liveliness token ``Topics.alive("edf_server")`` once the
-  first field is published.
+- Declares its liveliness token, the site's ``Topics.site_alive("edf_server")``
+  (an edge service serves every robot), once the first field is published.
 """
 
 from __future__ import annotations
 
 import logging
 
+from safenav import versions
 from safenav.bus import Bus
 from safenav.errors import MessageError
 from safenav.messages import Zone, ZoneList, decode, encode
+from safenav.roster import Roster
 from safenav.runtime.node import NodeBase
 from safenav.topics import DEFAULT_ROBOT
 from services.edf_server.config import EdfServerConfig
 from services.edf_server.core import EdfCore, FieldUpdate, next_zone_change_s
-from services.mapspec import StaticMap, load_static_map
+from services.static_map import StaticMap, load_static_map
 
 log = logging.getLogger(__name__)
 
-SERVICE = "edf_server"
+SERVICE = Roster.edf_server.name
 
 
 class EdfServerNode(NodeBase):
     """EDF server on ``bus`` for ``robot``.
 
     ``t0_s``: clock time (s) at which zone time 0 is; default the clock's now at
-    construction. ``first_version``: version of the first (map-only) field.
+    construction. ``first_version``: version of the first (map-only) field (default
+    :func:`safenav.versions.first_version` of the clock: the host's monotonic ms
+    networked, so a restart starts above its predecessor whatever the wall clock did);
+    ``origin``: this run's name on every field (default a new random one).
     ``static_map``: the already loaded map (default: load ``config.map``).
     """
 
@@ -64,7 +69,8 @@ class EdfServerNode(NodeBase):
         *,
         robot: str = DEFAULT_ROBOT,
         t0_s: float | None = None,
-        first_version: int = 1,
+        first_version: int | None = None,
+        origin: str | None = None,
         static_map: StaticMap | None = None,
     ) -> None:
         super().__init__(bus, robot=robot)
@@ -72,7 +78,12 @@ class EdfServerNode(NodeBase):
         self.t0_s = self.clock.now() if t0_s is None else float(t0_s)
         self.static_map = static_map if static_map is not None else load_static_map(config.map)
         self.core = EdfCore(
-            self.static_map.field, first_version=first_version, stamp_s=self.clock.now()
+            self.static_map.field,
+            first_version=(
+                versions.first_version(self.clock.now()) if first_version is None else first_version
+            ),
+            stamp_s=self.clock.now(),
+            origin=versions.new_origin() if origin is None else origin,
         )
         self._zones: tuple[Zone, ...] = ()
         self._payload: bytes = encode(self.core.current.msg)  # the current field, whole

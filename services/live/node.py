@@ -36,7 +36,8 @@ from foxglove.websocket import ChannelView, Client, ServerListener
 from safenav.bus import Bus
 from safenav.errors import ConfigError, MessageError
 from safenav.messages import decode
-from safenav.ros2.channels import Out, Scene, schema_text, serialize
+from safenav.ros2 import channels
+from safenav.ros2.channels import Out, Scene, serialize
 from safenav.runtime.node import NodeBase
 from safenav.topics import ALL, DEFAULT_ROBOT, DEFAULT_SITE, PREFIX, Topics
 from services.live.config import LiveConfig
@@ -240,10 +241,15 @@ class LiveNode(NodeBase):
         ch = self._channels.get(out.topic)
         if ch is None:
             schema = foxglove.Schema(
-                name=out.ros_type, encoding="ros2msg", data=schema_text(out.ros_type).encode()
+                name=out.ros_type,
+                encoding=channels.SCHEMA_ENCODING,
+                data=channels.schema(out.ros_type),
             )
             ch = foxglove.Channel(
-                out.topic, schema=schema, message_encoding="cdr", context=self.context
+                out.topic,
+                schema=schema,
+                message_encoding=channels.MESSAGE_ENCODING,
+                context=self.context,
             )
             self._channels[out.topic] = ch
         return ch

@@ -1,4 +1,5 @@
-"""The one mapping from bus samples to recorded / served channels (safenav.ros2.channels)."""
+"""The one mapping from bus samples to recorded / served channels (safenav.ros2.channels):
+the topic, the schema, the CDR, the stamp of a sample's ROS form, and the views."""
 
 from __future__ import annotations
 
@@ -23,7 +24,7 @@ from safenav.messages import (
     Zone,
     ZoneList,
 )
-from safenav.ros2 import channels
+from safenav.ros2 import channels, wire
 from safenav.ros2.channels import Out, Scene
 from safenav.topics import Topics
 
@@ -48,7 +49,7 @@ def _status(**kw: Any) -> FilterStatus:
 def _read(o: Out) -> Any:
     """Serialize one output and read it back from its schema text alone (as a viewer does)."""
     data = channels.serialize(o.obj, o.ros_type)
-    return channels.schema_reader(o.ros_type, channels.schema_text(o.ros_type))(data)
+    return channels.schema_reader(o.ros_type, channels.schema(o.ros_type).decode())(data)
 
 
 def _by_topic(outs: list[Out]) -> dict[str, Any]:
@@ -69,7 +70,7 @@ def test_every_view_names_a_registered_message_and_a_declared_topic() -> None:
         assert v.on is None or v.on in names
         assert v.at is None or v.at in names
         assert v.suffix.startswith("/")
-        channels.schema_text(v.ros_type)  # its schema exists (safenav's own type included)
+        channels.schema(v.ros_type)  # its schema exists (safenav's own type included)
 
 
 def test_a_robot_gets_its_disc_footprints_arrows_and_status_numbers() -> None:
@@ -191,3 +192,30 @@ def test_only_wanted_channels_are_built_but_every_sample_updates_the_state() -> 
     # a latched topic's channels are always built: a later viewer needs their last message
     path = sc.convert(T.path, Path(poses=[(0.0, 0.0), (1.0, 0.0)]), nothing.__contains__)
     assert [o.topic for o in path] == [f"/{T.path}"]
+
+
+def test_a_pose_becomes_one_stamped_sample_on_its_keys_channel() -> None:
+    msg = Pose2D(x_m=1.5, y_m=-2.0, yaw_rad=0.3, seq=4, stamp_s=12.25)
+    (s,) = channels.samples(T.pose_estimate, msg)  # alone: no ε, γ yet, so no disc
+    assert s.topic == "/safenav/r1/pose/estimate" == channels.channel_topic(T.pose_estimate)
+    assert s.ros_type == "geometry_msgs/msg/PoseWithCovarianceStamped"
+    assert s.publish_time_ns == 12_250_000_000
+    back = wire.deserialize(s.data, s.ros_type)
+    assert (back.pose.pose.position.x, back.pose.pose.position.y) == (1.5, -2.0)
+    assert back.header.frame_id == "map"
+    text = channels.schema(s.ros_type).decode()
+    assert "geometry_msgs/Pose pose" in text  # the .msg text with its dependencies
+    assert "MSG: geometry_msgs/Point" in text
+
+
+def test_a_zone_list_gives_one_polygon_per_zone_and_its_outlines() -> None:
+    sq = [(0.0, 0.0), (1.0, 0.0), (1.0, 1.0)]
+    zl = ZoneList(zones=[Zone(zone_id="a", polygon=sq), Zone(zone_id="b", polygon=sq)])
+    out = channels.samples(T.zones, zl)
+    assert [(s.topic, s.ros_type) for s in out] == [
+        ("/safenav/site/zones", "geometry_msgs/msg/PolygonStamped"),
+        ("/safenav/site/zones", "geometry_msgs/msg/PolygonStamped"),
+        ("/safenav/site/zones/markers", channels.MARKER_ARRAY),
+    ]
+    assert channels.recorded(FieldMsg)  # a field has no ROS form of its own, but views
+    assert channels.samples(T.field, FieldMsg.from_data(1, b"\x00" * 8)) == []  # not a field

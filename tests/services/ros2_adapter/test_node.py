@@ -1,7 +1,7 @@
 """The adapter's ROS → safenav mapping, on the memory bus with a recording stand-in graph.
 
 Wire-level behaviour (keys, tokens, attachments) is tested with a stand-in ROS node
-in tests/services/ros2_adapter/test_standin.py.
+in test_standin.py.
 """
 
 from __future__ import annotations
@@ -16,8 +16,8 @@ import pytest
 from safenav.bus.memory import MemoryNetwork
 from safenav.messages import MeasuredVelocity, Pose2D, decode
 from safenav.ros2 import channels, convert, wire
-from safenav.ros2.adapter import AdapterConfig, Ros2AdapterNode
 from safenav.topics import Topics
+from services.ros2_adapter.node import AdapterConfig, Ros2AdapterNode
 
 
 class _Pub:
@@ -56,7 +56,7 @@ def _tf(parent: str, child: str, x: float, y: float, yaw: float) -> Any:
         child_frame_id=child,
         transform=ts["geometry_msgs/msg/Transform"](
             translation=ts["geometry_msgs/msg/Vector3"](x=x, y=y, z=0.0),
-            rotation=channels._quat(yaw, "jazzy"),
+            rotation=convert.quaternion(yaw, "jazzy"),
         ),
     )
     return ts["tf2_msgs/msg/TFMessage"](transforms=[tr])
@@ -69,7 +69,7 @@ def _odom(vx: float, wz: float) -> Any:
         header=convert.header(0, "odom"),
         child_frame_id="base_link",
         pose=ts["geometry_msgs/msg/PoseWithCovariance"](
-            pose=channels._pose(0.0, 0.0, 0.0, "jazzy"), covariance=np.zeros(36)
+            pose=convert.pose_msg(0.0, 0.0, 0.0, "jazzy"), covariance=np.zeros(36)
         ),
         twist=ts["geometry_msgs/msg/TwistWithCovariance"](
             twist=ts["geometry_msgs/msg/Twist"](
