@@ -189,6 +189,8 @@ class Stack:
         self.record_path = Path(record) if record is not None else None
         #: ``(host, port)`` of the live view, or None.
         self.live = parse_address(live) if live is not None else None
+        if self.live is not None and listens(*self.live):  # refused before anything runs
+            raise ConfigError("something listens there already", field="--live", value=live)
         self.out = Path(out)
         #: The scenario file the processes read (a fleet's copy holds its robots: list).
         self.run_path = self.out / "scenario.yaml" if self.is_fleet else self.path

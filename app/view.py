@@ -21,7 +21,7 @@ from pathlib import Path
 from typing import Any
 
 from app.stack import RECORDER, STACK_FILE, listens, live_banner
-from safenav.errors import SafenavError
+from safenav.errors import ConfigError, SafenavError
 from safenav.procs import ProcessGroup, interrupt_on_sigterm
 from services.live.config import parse_address
 
@@ -67,6 +67,8 @@ def view(
     """Serve the stack until Ctrl-C, SIGTERM or until it stops; 0 then, SafenavError on
     failure. The live view's process is stopped in every case."""
     host, port = parse_address(live)
+    if listens(host, port):
+        raise ConfigError("something listens there already", field="--live", value=live)
     if threading.current_thread() is threading.main_thread():
         interrupt_on_sigterm()  # SIGTERM too stops the live view before this process ends
     stack_file: Path | None = None

@@ -66,9 +66,9 @@ class LiveNode(NodeBase):
     """Serves the channels of the bus's samples on a Foxglove WebSocket server.
 
     ``counts``: ``samples`` taken from the hand-off, ``undecodable``, ``logged``
-    messages, ``resent`` latched messages to new subscribers, ``refreshed`` ones; the hand-off's own
-    counts (``replaced``, ``refused``) are in ``handoff.counts``, the conversion
-    failures in ``scene.failed``. :attr:`port` is the port listened on.
+    messages, latched ones ``resent`` to a new subscriber and ``refreshed``; the
+    hand-off's own counts (``replaced``, ``refused``) are in ``handoff.counts``, the
+    conversion failures in ``scene.failed``. :attr:`port` is the port listened on.
     """
 
     SERVICE: ClassVar[str] = SERVICE

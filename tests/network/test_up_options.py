@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import socket
 from pathlib import Path
 
 import pytest
@@ -141,6 +142,12 @@ def test_live_starts_the_live_view_as_a_client_of_the_router_watching_the_robots
     assert args[args.index("--identity") + 1] == RECORDER  # a read-only observer
     with pytest.raises(ConfigError, match="--live"):
         Stack(CORRIDOR, tmp_path, live="8765")
+    with socket.socket() as taken:  # a port in use is refused before anything runs
+        taken.bind(("127.0.0.1", 0))
+        taken.listen()
+        port = taken.getsockname()[1]
+        with pytest.raises(ConfigError, match="listens there already"):
+            Stack(CORRIDOR, tmp_path, live=f"127.0.0.1:{port}")
 
 
 def test_the_up_command_takes_live_and_the_view_command_its_stack() -> None:
