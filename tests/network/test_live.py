@@ -108,7 +108,9 @@ def test_a_stalled_client_does_not_delay_the_filter(start_stack: StartStack) -> 
     stack = start_stack(Net.corridor, live=f"127.0.0.1:{free_port()}")
     url = _url(stack)
     stalled: list[client.Report] = []
-    slow = threading.Thread(target=lambda: stalled.append(client.watch(url, 1.0, stall_s=25.0)))
+    slow = threading.Thread(
+        target=lambda: stalled.append(client.watch(url, 1.0, stall_s=25.0)), daemon=True
+    )
     slow.start()
     Net.wait_moving(stack)
     t_moving = stack.monitor.pose_history[-1][0]

@@ -73,13 +73,13 @@ def test_the_handoff_keeps_the_newest_sample_per_key_in_arrival_order() -> None:
 def test_the_handoff_wakes_a_waiting_worker_and_closes() -> None:
     h = Handoff(max_keys=4)
     got: list[object] = []
-    t = threading.Thread(target=lambda: got.append(h.get(10.0)))
+    t = threading.Thread(target=lambda: got.append(h.get(10.0)), daemon=True)
     t.start()
     h.put("k", b"x", 1)
     t.join(5.0)
     assert got
     assert got[0] is not None
-    t2 = threading.Thread(target=lambda: got.append(h.get(10.0)))
+    t2 = threading.Thread(target=lambda: got.append(h.get(10.0)), daemon=True)
     t2.start()
     h.close()
     t2.join(5.0)
@@ -234,7 +234,9 @@ def test_every_advertised_channel_delivers_decodable_messages_of_its_schema() ->
 def test_a_fast_channel_is_thinned_to_max_hz_and_a_latched_one_is_not() -> None:
     reports: list[client.Report] = []
     with live_node(max_hz=10.0) as live, feeding(live, period_s=0.01):  # a robot at 100 Hz
-        watcher = threading.Thread(target=lambda: reports.append(client.watch(live.url, 3.0)))
+        watcher = threading.Thread(
+            target=lambda: reports.append(client.watch(live.url, 3.0)), daemon=True
+        )
         watcher.start()
         time.sleep(1.0)
         for k in range(10):  # 10 path versions in 0.5 s, latched: every one is served
@@ -286,7 +288,8 @@ def test_a_stalled_client_loses_frames_while_a_reading_client_gets_them() -> Non
         feeder = threading.Thread(target=maps, daemon=True)
         feeder.start()
         slow = threading.Thread(
-            target=lambda: stalled.append(client.watch(live.url, 2.0, stall_s=3.0, topics=[topic]))
+            target=lambda: stalled.append(client.watch(live.url, 2.0, stall_s=3.0, topics=[topic])),
+            daemon=True,
         )
         slow.start()
         time.sleep(0.3)
