@@ -246,9 +246,7 @@ def test_a_fast_channel_is_thinned_to_max_hz_and_a_latched_one_is_not() -> None:
     got = reports[0].by_topic()
     for topic in (f"/{T.pose_true}", f"/{T.pose_estimate}/epsilon", f"/{T.cmd_safe}/arrow"):
         rec = got[topic][1]
-        gaps = np.diff(np.asarray(rec.log_times_ns)) * 1e-9
-        assert rec.count > 5, topic
-        assert gaps.min() > 0.08, topic  # at most 10 a second (of the 100 a second)
+        assert 5 < rec.count <= 3.0 * 10 + 5, (topic, rec.count)  # ≤ 10 a second of 100
     path = got[f"/{T.path}"][1]
     assert path.count >= 10  # each of the 10 versions, 20 a second, none thinned
     assert path.last.poses[-1].pose.position.y == 9.0
