@@ -16,12 +16,12 @@ each topic is one in :class:`safenav.topics.Topics`:
   launcher's monitor runs inside ``safenav up``);
 - its **args**: its own part of the command line, after the bus options, as
   templates (:meth:`Service.command`: ``{scenario}``, ``{t0}``, ``{record}``,
-  ``{mcap}``) — the one place the launcher (``app.stack``) gets them from, and
+  ``{mcap}``, ``{live}``) — the one place the launcher (``app.stack``) gets them from, and
   what the compose files must pass (a test reads them);
 - whether it has an **identity** (a certificate of the development CA and a
   subject of the access policy under ``--secure``);
 - **launch**: whether ``safenav up`` starts it ``always``, with ``--record``
-  only, or ``never`` (started by hand);
+  only, with ``--live`` only, or ``never`` (started by hand);
 - **compose**: whether ``docker-compose*.yml`` run it (a test checks the files'
   services and certificates against this table).
 
@@ -43,9 +43,9 @@ from safenav.errors import ConfigError
 
 Side = Literal["edge", "onboard"]
 Kind = Literal["service", "observer", "router"]
-Launch = Literal["always", "record", "never"]
+Launch = Literal["always", "record", "live", "never"]
 #: The placeholders a command-line template may use (see :meth:`Service.command`).
-PLACEHOLDERS: Final = frozenset({"scenario", "t0", "record", "mcap"})
+PLACEHOLDERS: Final = frozenset({"scenario", "t0", "record", "mcap", "live"})
 
 
 @dataclass(frozen=True)
@@ -107,6 +107,12 @@ class Roster:
     recorder = Service(
         "edge", "services.recorder", ("--out", "{mcap}"), kind="observer", launch="record"
     )
+    #: The Foxglove live view (``safenav up --live``, ``safenav view``): read-only, it takes
+    #: the recorder's identity under ``--secure`` (no certificate of its own).
+    live = Service(
+        "edge", "services.live", ("--live", "{live}"), kind="observer", identity=False,
+        launch="live",
+    )  # fmt: skip
     #: ``safenav up``'s own monitor: it publishes the goal and the map and listens.
     launcher = Service("edge", "", kind="observer", launch="never")
 

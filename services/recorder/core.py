@@ -2,8 +2,11 @@
 
 :meth:`McapRecorder.write` decodes one bus sample and writes what
 :func:`safenav.ros2.channels.samples` makes of it — each ROS 2 message as CDR on
-its channel ``/<key>`` with a ``ros2msg`` schema, log time = the receive time
-(ns since the epoch), publish time = the message's stamp. Distance fields and
+its channel ``/<key>`` with a ``ros2msg`` schema, and the views derived from it
+(the field and the map as grids, the zones, the ε disc, footprints, u_ref/u_safe
+arrows, the filter's status as numbers: the channels the live view serves, one
+:class:`~safenav.ros2.channels.Scene` per file), log time = the receive time (ns
+since the epoch), publish time = the message's stamp. Messages with neither and
 undecodable samples are not written; they are counted in
 :attr:`McapRecorder.counts` (``skipped:<Message>``, ``undecodable``). The file
 is finished (summary and index written) on :meth:`~McapRecorder.close`.
@@ -41,6 +44,9 @@ class McapRecorder:
         self._channels: dict[tuple[str, str], int] = {}
         self._seq: Counter[int] = Counter()
         self.counts: Counter[str] = Counter()
+        #: What the views remember across samples (the last estimate, ε, γ, the field's
+        #: base): one per file.
+        self.scene = channels.Scene(distro=self.distro)
         self._lock = threading.Lock()
         self._closed = False
 
@@ -73,10 +79,10 @@ class McapRecorder:
             self.counts[f"skipped:{type(msg).__name__}"] += 1
             return 0
         now = wall_time_ns() if log_time_ns is None else log_time_ns
-        out = channels.samples(key, msg, self.distro)
         with self._lock:
             if self._closed:
                 return 0
+            out = channels.samples(key, msg, self.distro, scene=self.scene)
             for s in out:
                 ch = self._channel(s.topic, s.ros_type)
                 self._seq[ch] += 1

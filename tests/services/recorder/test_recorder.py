@@ -4,10 +4,12 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
 import pytest
 from mcap.reader import make_reader
 
 from safenav.bus.memory import MemoryNetwork
+from safenav.field import DistanceField
 from safenav.messages import FieldMsg, FilterMode, FilterStatus, Pose2D, VelocityCommand, encode
 from safenav.ros2 import convert, wire
 from safenav.topics import Topics
@@ -46,8 +48,17 @@ def test_recorded_run_reads_back_with_ros2_schemas(tmp_path: Path) -> None:
             assert channel.message_encoding == "cdr"
             if channel.topic == "/" + t.pose_estimate and first_pose is None:
                 first_pose = message.data
-    assert counts == {"/" + t.pose_estimate: 5, "/" + t.cmd_safe: 3, "/" + t.filter_status: 1}
+    # each message's ROS form, and the views it feeds: u_safe's arrow from the last estimate,
+    # the status as numbers (no ε or γ reported: no disc, no footprint)
+    assert counts == {
+        "/" + t.pose_estimate: 5,
+        "/" + t.cmd_safe: 3,
+        f"/{t.cmd_safe}/arrow": 3,
+        "/" + t.filter_status: 1,
+        f"/{t.filter_status}/state": 1,
+    }
     assert schemas["/" + t.pose_estimate] == "geometry_msgs/msg/PoseWithCovarianceStamped"
+    assert schemas[f"/{t.filter_status}/state"] == "safenav_msgs/msg/FilterState"
     assert rec.counts["undecodable"] == 1
     assert first_pose is not None
     msg = wire.deserialize(first_pose, "geometry_msgs/msg/PoseWithCovarianceStamped")
@@ -67,12 +78,20 @@ def test_recorder_node_records_bus_traffic(tmp_path: Path) -> None:
     assert node.recorder.counts["written"] == 1
 
 
-def test_distance_fields_are_counted_not_written(tmp_path: Path) -> None:
+def test_a_distance_field_is_written_as_its_grids_and_a_bad_one_counted(tmp_path: Path) -> None:
     rec = McapRecorder(tmp_path / "f.mcap")
-    assert rec.write(Topics("r1").field, encode(FieldMsg.from_data(1, b"\x00" * 8))) == 0
+    t = Topics("r1")
+    g = np.zeros((40, 60), dtype=bool)
+    g[:2, :] = True
+    field = DistanceField.from_occupancy(g, resolution=0.05, origin=(0.0, 0.0))
+    assert rec.write(t.field, encode(FieldMsg.from_data(1, field.to_bytes()))) == 2
+    assert rec.write(t.field, encode(FieldMsg.from_data(2, b"\x00" * 8))) == 0
     rec.close()
-    assert rec.counts["skipped:FieldMsg"] == 1
-    assert rec.counts["written"] == 0
+    assert rec.counts["written"] == 2  # the field in use and the map, as grids
+    assert rec.scene.failed == {"FieldMsg": 1}
+    with (tmp_path / "f.mcap").open("rb") as fh:
+        topics = {c.topic for _s, c, _m in make_reader(fh).iter_messages()}
+    assert topics == {f"/{t.field}/grid", f"/{t.field}/base"}
 
 
 def test_an_unknown_distro_is_refused_before_the_bus_opens(
