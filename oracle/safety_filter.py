@@ -61,12 +61,15 @@ def step(
     *,
     pose_age_s: float = 0.0,
     v_now: tuple[float, float] | None = None,
+    v_now_age_s: float = 0.0,
 ) -> FilterResult:
     """``core.step`` (a core with options) through this module's :func:`filter_step`."""
     if core.field is None or not (math.isfinite(x_m) and math.isfinite(y_m)):
         return stop_result(SolveStatus.INVALID_INPUT)
     try:
-        return filter_step(core, x_m, y_m, u_ref, pose_age_s=pose_age_s, v_now=v_now)
+        return filter_step(
+            core, x_m, y_m, u_ref, pose_age_s=pose_age_s, v_now=v_now, v_now_age_s=v_now_age_s
+        )
     except Exception:  # never raise on the hot path
         _log.exception("filter variant step failed")
         return stop_result(SolveStatus.SOLVER_ERROR)
@@ -311,6 +314,7 @@ def filter_step(
     *,
     pose_age_s: float,
     v_now: tuple[float, float] | None,
+    v_now_age_s: float = 0.0,
 ) -> FilterResult:
     """One step of a filter with options (called by :meth:`SafetyFilterCore.step`)."""
     config = core.config
@@ -318,19 +322,24 @@ def filter_step(
     field = core.field
     assert field is not None
     r = _finite2(u_ref)
-    if r is None or not math.isfinite(pose_age_s):
+    if r is None or not math.isfinite(pose_age_s) or not math.isfinite(v_now_age_s):
         return stop_result(SolveStatus.INVALID_INPUT)
     vb = params.v_max_mps
     lag = _lag_model(core)
+    holds = (config.sampled_data or config.braking) and vb is not None
+    latency = config.command_latency_s
+    switch = braking.switch_margin_m(vb, lag, latency, v_now_age_s) if holds and vb else 0.0
     if config.braking and vb is not None:
         # the inner filter keeps the estimate where the braking check can pass
-        extra = braking.inner_gamma_extra_m(vb, lag)
+        extra = braking.inner_gamma_extra_m(vb, lag) + braking.switch_margin_m(
+            vb, lag, latency, 0.0
+        )
         params = dataclasses.replace(params, gamma=params.gamma + extra)
     eps = params.epsilon
     if config.latency_aware and vb is not None:
         eps += vb * max(0.0, pose_age_s)
     if config.sampled_data and vb is not None:
-        eps += vb * lag.dt_s
+        eps += vb * lag.dt_s + switch
     inertia = config.sampled_data and core.plant.has_inertia
     vn = _finite2(v_now) if v_now is not None else None
 
@@ -359,7 +368,7 @@ def filter_step(
 
     res1 = first_pass()
     if not inertia or res1.status in (SolveStatus.INVALID_INPUT, SolveStatus.SOLVER_ERROR):
-        return _braked(core, (x_m, y_m), res1, pose_age_s=pose_age_s, v_now=vn)
+        return _braked(core, (x_m, y_m), res1, pose_age_s=pose_age_s, v_now=vn, switch_m=switch)
     # Second pass: the inertia margins for a trust region around the plant velocity.
     u1 = (float(res1.u[0]), float(res1.u[1]))
     vmax_b = vb if vb is not None else 0.0
@@ -390,7 +399,7 @@ def filter_step(
         bs += tb
     A, b = _prune(rows, bs, params.v_max_mps)
     res2 = solve_halfplanes(r, A, b, params)._replace(h=h0)
-    return _braked(core, (x_m, y_m), res2, pose_age_s=pose_age_s, v_now=vn)
+    return _braked(core, (x_m, y_m), res2, pose_age_s=pose_age_s, v_now=vn, switch_m=switch)
 
 
 def _lag_model(core: StepState) -> LagModel:
@@ -404,18 +413,20 @@ def _braked(
     *,
     pose_age_s: float,
     v_now: tuple[float, float] | None,
+    switch_m: float,
 ) -> FilterResult:
     """``res`` through the braking check (:mod:`robot.safety_filter.braking`) if it is on.
 
     The check's radius is ε + V·age whatever ``latency_aware`` says (the check
-    is about the true position now). Without ``v_now`` it cannot run: ``res``.
+    is about the true position now), plus ``switch_m`` (a command begun late, from an
+    aged velocity: § 5c). Without ``v_now`` it cannot run: ``res``.
     """
     if not core.config.braking or v_now is None or core.field is None:
         return res
     if res.status in (SolveStatus.INVALID_INPUT, SolveStatus.SOLVER_ERROR):
         return res
     vb = core.params.v_max_mps or 0.0
-    eps = core.params.epsilon + vb * max(0.0, pose_age_s)
+    eps = core.params.epsilon + vb * max(0.0, pose_age_s) + switch_m
     u = (float(res.u[0]), float(res.u[1]))
     g = gate(
         core.field,

@@ -190,6 +190,39 @@ def _sampling_allowance_m(sigma_m: float, length_m: float) -> float:
     return 0.5 * sigma_m + ALLOW_REL * length_m + ALLOW_ABS_M
 
 
+def switch_margin_m(
+    v_max_mps: float,
+    model: LagModel,
+    latency_s: float,
+    velocity_age_s: float,
+) -> float:
+    """How far (m) the true path can be from the one modelled at the filter's instant t_k
+    (docs/robust_constraint.md § 5c, Lemma 6): the base begins the command up to
+    ``latency_s`` after t_k (until then it applies the previous one), and the velocity the
+    path starts from was measured ``velocity_age_s`` before t_k.
+
+    Without inertia (v = u at once) the two paths differ only by what the previous command
+    did in the delay: ``2V·δ``. With inertia the plant's velocity map is non-expansive (its
+    vector field is minus the gradient of a convex function of v − u), so a velocity
+    difference e never grows once the inputs agree, and the position difference is at most
+    ``e·T`` with ``T = H + V/a_max + τ`` (the held rest of the horizon, the braking at the
+    limit, the lag's exponential tail): ``e = min(2V, a_v·age)`` from the measurement's age
+    and ``min(2V, 2a_v·δ)`` from the delay, plus ``min(2V·δ, a_v·δ²)`` during it, with
+    ``a_v = min(a_max, 2V/τ)`` the plant's largest acceleration.
+    """
+    v = max(0.0, v_max_mps)
+    delay = max(0.0, latency_s)
+    age = max(0.0, velocity_age_s)
+    tau, amax = max(0.0, model.tau_s), model.accel_max_mps2
+    if tau == 0.0 and amax is None:
+        return 2.0 * v * delay
+    a_v = min(amax if amax is not None else math.inf, 2.0 * v / tau if tau > 0.0 else math.inf)
+    span = model.dt_s + (v / amax if amax is not None else 0.0) + tau
+    e_age = min(2.0 * v, a_v * age)
+    e_delay = min(2.0 * v, 2.0 * a_v * delay)
+    return (e_age + e_delay) * span + min(2.0 * v * delay, a_v * delay * delay)
+
+
 def inner_gamma_extra_m(v_max_mps: float, model: LagModel) -> float:
     """What the check asks beyond ``γ + ε' + m_f`` at most (m), plus :data:`BUFFER_M`.
 

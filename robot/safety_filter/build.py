@@ -42,16 +42,24 @@ def build_filter(
     field: DistanceField | None = None,
     *,
     max_pose_age_s: float = math.inf,
+    max_velocity_age_s: float | None = None,
 ) -> SafetyFilterCore:
     """The running filter for ``config`` on a base with dynamics ``plant``.
 
-    ``field`` may come later (:meth:`SafetyFilterCore.set_field`); ``max_pose_age_s`` is
-    the oldest pose its steps are given (the node's pose timeout), which its reach
-    depends on (a field built for a smaller reach is refused). Raises ConfigError
+    ``field`` may come later (:meth:`SafetyFilterCore.set_field`); ``max_pose_age_s`` and
+    ``max_velocity_age_s`` (default: as the pose) are the oldest pose and measured
+    velocity its steps are given (the node's timeouts), which its reach depends on (a
+    field built for a smaller reach is refused). Raises ConfigError
     (naming ``filter.<field>``) when an option cannot take effect with this plant.
     """
     problem = config.plant_problem(plant)
     if problem is not None:
         name, text = problem
         raise ConfigError(text, field=f"filter.{name}", value=getattr(config, name))
-    return SafetyFilterCore(config, plant, field, max_pose_age_s=max_pose_age_s)
+    return SafetyFilterCore(
+        config,
+        plant,
+        field,
+        max_pose_age_s=max_pose_age_s,
+        max_velocity_age_s=max_velocity_age_s,
+    )

@@ -59,11 +59,23 @@ def _inertia(c: PackContext) -> float:
     return float(bool(c.config.sampled_data and c.plant.has_inertia))
 
 
+def _switch_m(cfg: Any, lag: braking.LagModel, velocity_age_s: float) -> float:
+    """What a command begun up to ``command_latency_s`` late, from a velocity measured
+    ``velocity_age_s`` before, can add to the true path (m; § 5c, Lemma 6): 0 unless an
+    option models holding (sampled_data, braking)."""
+    if not (cfg.sampled_data or cfg.braking) or cfg.v_max_mps is None:
+        return 0.0
+    return braking.switch_margin_m(cfg.v_max_mps, lag, cfg.command_latency_s, velocity_age_s)
+
+
 def _gamma_in(c: PackContext) -> float:
-    """γ of the inner filter (m): γ, plus what the braking check asks beyond it."""
+    """γ of the inner filter (m): γ, plus what the braking check asks beyond it (with a
+    command begun late from a fresh velocity)."""
     cfg = c.config
     if cfg.braking and cfg.v_max_mps is not None:
-        return float(cfg.gamma_m + braking.inner_gamma_extra_m(cfg.v_max_mps, c.lag_model()))
+        lag = c.lag_model()
+        extra = braking.inner_gamma_extra_m(cfg.v_max_mps, lag) + _switch_m(cfg, lag, 0.0)
+        return float(cfg.gamma_m + extra)
     return float(cfg.gamma_m)
 
 
@@ -125,7 +137,7 @@ def _gate_stage(c: ReachContext, _ball: Ball) -> Stage | None:
         return None
     v, lag = c.v_mps, c.lag_model()
     path = v * lag.dt_s + braking.stopping_m(v, lag.tau_s, lag.accel_max_mps2)
-    eps = float(cfg.epsilon_m) + v * c.max_pose_age_s
+    eps = float(cfg.epsilon_m) + v * c.max_pose_age_s + _switch_m(cfg, lag, c.max_velocity_age_s)
     need = braking.required_m(eps, float(cfg.gamma_m), c.field_margin_m, CONSTANTS.spacing_m, path)
     return Stage(need + path + c.lipschitz_defect_m, path)
 
@@ -136,8 +148,11 @@ def _latency_eps_m(c: ReachContext) -> float:
 
 
 def _sampled_eps_m(c: ReachContext) -> float:
-    """ε' += V·H (the horizon)."""
-    return c.v_mps * float(c.config.horizon_s) if c.config.sampled_data else 0.0
+    """ε' += V·H (the horizon), and the late begin's margin at the oldest velocity."""
+    if not c.config.sampled_data:
+        return 0.0
+    lag = c.lag_model()
+    return c.v_mps * float(c.config.horizon_s) + _switch_m(c.config, lag, c.max_velocity_age_s)
 
 
 def _braking_gamma_m(c: ReachContext) -> float:
@@ -235,10 +250,17 @@ class FilterConfig(NodeConfig):
     command_jitter_s: Annotated[
         NonNegFloat,
         Option(
-            "how late a command may begin, and the horizon's extra over the period: every"
-            " u_safe is certified for 1/rate_hz + this, s",
+            "the horizon's extra over the period: every u_safe is certified for, and the base"
+            " applies it until, 1/rate_hz + this, s",
         ),
     ] = 0.05
+    command_latency_s: Annotated[
+        NonNegFloat,
+        Option(
+            "how late after its stamp the base may begin a command (later: dropped, the"
+            " previous one runs out); sampled_data and braking cover a begin that late, s",
+        ),
+    ] = 0.02
 
     @property
     def horizon_s(self) -> float:
@@ -253,6 +275,9 @@ class FilterConfig(NodeConfig):
         if timed and self.v_max_mps is None:
             msg = f"must be set (the speed bound V) when {' / '.join(timed)} is on"
             raise RuleError("v_max_mps", msg, None)
+        if self.command_latency_s > self.horizon_s:
+            msg = f"must be at most the horizon 1/rate_hz + command_jitter_s = {self.horizon_s:g} s"
+            raise RuleError("command_latency_s", msg, self.command_latency_s)
         if self.backend == "osqp" and self.constraint == "ball":
             msg = "osqp solves the beta constraints only; constraint ball needs backend exact"
             raise RuleError("backend", msg, self.backend)
@@ -327,13 +352,16 @@ class FilterConfig(NodeConfig):
         max_pose_age_s: float,
         field_margin_m: float,
         lipschitz_defect_m: float,
+        max_velocity_age_s: float | None = None,
     ) -> float:
         """The filter's reach (m; docs/robust_constraint.md §9): on two fields that agree, bit
         for bit, wherever either is at most this distance (and are both beyond it
         elsewhere), its command, status, slack and certificate are the same at every
-        estimate, for poses at most ``max_pose_age_s`` old and ‖v_now‖ ≤ V, on a field with
+        estimate, for poses at most ``max_pose_age_s`` old, measured velocities at most
+        ``max_velocity_age_s`` old (default: as the pose) and ‖v_now‖ ≤ V, on a field with
         this margin and Lipschitz defect. ``math.inf`` without ``v_max_mps``."""
-        ctx = ReachContext(self, plant, max_pose_age_s, field_margin_m, lipschitz_defect_m)
+        vel_age = max_pose_age_s if max_velocity_age_s is None else max_velocity_age_s
+        ctx = ReachContext(self, plant, max_pose_age_s, field_margin_m, lipschitz_defect_m, vel_age)
         return DECLARED.reach_m(ctx)
 
     def kernel_values(

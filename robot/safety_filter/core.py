@@ -47,11 +47,16 @@ class SafetyFilterCore:
         field: DistanceField | None = None,
         *,
         max_pose_age_s: float = math.inf,
+        max_velocity_age_s: float | None = None,
     ) -> None:
         self.config = config
         self.plant = plant
         #: The oldest pose a step is given (s; the node's pose timeout): the reach's age.
         self.max_pose_age_s = max_pose_age_s
+        #: The oldest measured velocity a step is given (s; the node's velocity timeout).
+        self.max_velocity_age_s = (
+            max_pose_age_s if max_velocity_age_s is None else max_velocity_age_s
+        )
         self.params = rcbf_params(config, 0.0)
         #: Every option off: the paper's filter (one query, the closed form).
         self.is_paper = config.is_paper
@@ -73,6 +78,7 @@ class SafetyFilterCore:
             max_pose_age_s=self.max_pose_age_s,
             field_margin_m=field.margin,
             lipschitz_defect_m=field.lipschitz_defect_m,
+            max_velocity_age_s=self.max_velocity_age_s,
         )
 
     def set_field(self, field: DistanceField) -> None:
@@ -101,12 +107,16 @@ class SafetyFilterCore:
         u_ref: tuple[float, float],
         pose_age_s: float = 0.0,
         v_now: tuple[float, float] | None = None,
+        *,
+        v_now_age_s: float = 0.0,
     ) -> FilterResult:
         """Filter ``u_ref`` (m/s) at the estimate ``(x_m, y_m)`` (map frame, m).
 
         ``pose_age_s`` — age of the estimate (s; used by latency_aware);
-        ``v_now`` — the plant's current velocity (m/s; used by the inertia
-        margin). Both are ignored by the paper's filter. Never raises.
+        ``v_now`` — the plant's measured velocity (m/s; used by the inertia
+        margin and the braking check), ``v_now_age_s`` how old it is (s; 0: exact, as
+        in the in-process simulator). All are ignored by the paper's filter. Never
+        raises.
         """
         field = self.field
         if field is None or not (math.isfinite(x_m) and math.isfinite(y_m)):
@@ -115,7 +125,9 @@ class SafetyFilterCore:
             d, grad = field.query(x_m, y_m)
             return solve(u_ref, d, grad, self.params)
         try:
-            return filter_step(self, x_m, y_m, u_ref, pose_age_s=pose_age_s, v_now=v_now)
+            return filter_step(
+                self, x_m, y_m, u_ref, pose_age_s=pose_age_s, v_now=v_now, v_now_age_s=v_now_age_s
+            )
         except Exception:  # never raise on the hot path
             _log.exception("filter variant step failed")
             return stop_result(SolveStatus.SOLVER_ERROR)

@@ -1336,6 +1336,28 @@ def hp_solve(
 
 
 @_jit
+def _switch_margin(
+    v: float, dt: float, tau: float, amax: float, has_amax: bool, delay: float, age: float
+) -> float:
+    """``braking.switch_margin_m`` (docs/robust_constraint.md § 5c, Lemma 6)."""
+    v = _pmax(0.0, v)
+    delay = _pmax(0.0, delay)
+    age = _pmax(0.0, age)
+    tau = _pmax(0.0, tau)
+    if tau == 0.0 and not has_amax:
+        return 2.0 * v * delay
+    a_v = amax if has_amax else _INF
+    if tau > 0.0:
+        a_v = _pmin(a_v, 2.0 * v / tau)
+    span = dt + tau
+    if has_amax:
+        span += v / amax
+    e_age = _pmin(2.0 * v, a_v * age)
+    e_delay = _pmin(2.0 * v, 2.0 * a_v * delay)
+    return (e_age + e_delay) * span + _pmin(2.0 * v * delay, a_v * delay * delay)
+
+
+@_jit
 def _drift(w0: float, dt: float, tau: float, amax: float, has_amax: bool) -> float:
     """``braking.inertia_drift_m``."""
     w = _pmax(0.0, w0)
@@ -1777,11 +1799,17 @@ def step(
     vmax = cfg[C.v_max_mps]
     out[OUT.certified] = -1.0
     out[OUT.brake_certified] = -1.0
+    # a command begun up to command_latency_s late, from a velocity v_now_age_s old (§ 5c)
+    switch = 0.0
+    if has_vb and (cfg[C.sampled_data] != 0.0 or cfg[C.braking] != 0.0):
+        switch = _switch_margin(
+            vb, dt, tau, amax, has_amax, cfg[C.command_latency_s], inp[IN.v_now_age_s]
+        )
     eps = cfg[C.epsilon_m]
     if cfg[C.latency_aware] != 0.0 and has_vb:
         eps += vb * _pmax(0.0, age)
     if cfg[C.sampled_data] != 0.0 and has_vb:
-        eps += vb * dt
+        eps += vb * dt + switch
     m = 0
     nv = 0
     if constraint != CONSTRAINT.beta:
@@ -1870,7 +1898,7 @@ def step(
         mult = 0.0
     if cfg[C.braking] != 0.0 and has_vn and st != ST.INVALID_INPUT and st != ST.SOLVER_ERROR:
         vbg = vb if has_vb else 0.0
-        eps_g = cfg[C.epsilon_m] + vbg * _pmax(0.0, age)
+        eps_g = cfg[C.epsilon_m] + vbg * _pmax(0.0, age) + switch
         ns = int(cfg[C.nscales])
         gu0, gu1, gs, gc = gate(
             tb,

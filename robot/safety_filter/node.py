@@ -12,12 +12,14 @@ a newer pose re-filters the held reference, at most ``refilter_max_hz``
 (default ``rate_hz``) times a second; and when nothing was published for one period
 (1 / ``rate_hz``) the heartbeat publishes, applying the stale-input rules.
 Every published command is filtered at the newest pose and carries its window
-(:class:`VelocityCommand`): ``start_by_s`` = its stamp + ``command_jitter_s``
+(:class:`VelocityCommand`): ``start_by_s`` = its stamp + ``command_latency_s``
 and ``deadline_s`` = its stamp + the horizon H = 1 / ``rate_hz`` +
 ``command_jitter_s``, the hold ``sampled_data`` and ``braking`` certify; the
 base brakes at the deadline, so a starved filter (or a lost command) never
-makes it hold a command longer than certified. A FilterStatus goes out at ``status_rate_hz`` on
-``Topics.filter_status``, with the filter configuration it runs
+makes it hold a command longer than certified; a command begun late (up to the
+latency) from a velocity measured a while ago is covered by the switch margin
+(docs/robust_constraint.md § 5c). A FilterStatus goes out at ``status_rate_hz``
+on ``Topics.filter_status``, with the filter configuration it runs
 (``config``: :meth:`FilterConfig.filter_values` plus the plant). Rules, first
 match wins (ages on the bus clock):
 
@@ -141,7 +143,12 @@ class SafetyFilterNode(NodeBase):
     ) -> None:
         super().__init__(bus, robot=robot)
         self.config = config
-        self.core = build_filter(config.filter, config.plant, max_pose_age_s=config.pose_timeout_s)
+        self.core = build_filter(
+            config.filter,
+            config.plant,
+            max_pose_age_s=config.pose_timeout_s,
+            max_velocity_age_s=config.velocity_timeout_s,
+        )
         self.pose: Inbox[Pose2D] = Inbox(config.pose_timeout_s, check_stamps=config.check_stamps)
         self.ref: Inbox[VelocityCommand] = Inbox(
             config.ref_timeout_s, check_stamps=config.check_stamps
@@ -155,9 +162,9 @@ class SafetyFilterNode(NodeBase):
             **{f"plant_{k}": v for k, v in config.plant.model_dump().items()},
         }
         self._period_s = 1.0 / config.rate_hz
-        #: Every u_safe's window: begun within the jitter, held until the horizon the step
+        #: Every u_safe's window: begun within the latency, held until the horizon the step
         #: certified (its period plus the jitter), then the base brakes.
-        self._jitter_s = config.command_jitter_s
+        self._latency_s = config.command_latency_s
         self._horizon_s = config.horizon_s
         self._refilter_s = 1.0 / (config.refilter_max_hz or config.rate_hz)
         self._published_s = -math.inf
@@ -234,17 +241,21 @@ class SafetyFilterNode(NodeBase):
         if pose is None or pose_age is None or pose_age > self.pose.timeout_s:
             return FilterMode.STALE_POSE, None, (0.0, 0.0)
         v_now: tuple[float, float] | None = None
+        v_now_age = 0.0
         if self.core.needs_velocity:
             vel = self.velocity.msg
-            if vel is None or not self.velocity.fresh(now):
+            age = self.velocity.age_s(now)
+            if vel is None or age is None or not self.velocity.fresh(now):
                 return FilterMode.STALE_VELOCITY, None, (0.0, 0.0)
-            v_now = (vel.vx_mps, vel.vy_mps)
+            v_now, v_now_age = (vel.vx_mps, vel.vy_mps), age
         ref = self.ref.msg
         if ref is not None and self.ref.fresh(now):
             mode, u_ref = FilterMode.FILTERING, (ref.vx_mps, ref.vy_mps)
         else:
             mode, u_ref = FilterMode.STALE_REF, (0.0, 0.0)
-        res = self.core.step(pose.x_m, pose.y_m, u_ref, pose_age_s=pose_age, v_now=v_now)
+        res = self.core.step(
+            pose.x_m, pose.y_m, u_ref, pose_age_s=pose_age, v_now=v_now, v_now_age_s=v_now_age
+        )
         ux, uy = float(res.u[0]), float(res.u[1])
         if res.status in _BAD or not (math.isfinite(ux) and math.isfinite(uy)):
             return FilterMode.INVALID, res, (0.0, 0.0)
@@ -289,7 +300,7 @@ class SafetyFilterNode(NodeBase):
             source=SERVICE,
             seq=self._seq,
             stamp_s=now,
-            start_by_s=now + self._jitter_s,
+            start_by_s=now + self._latency_s,
             deadline_s=now + self._horizon_s,
         )
         self.last_command = cmd

@@ -135,6 +135,8 @@ class ReachContext(NamedTuple):
     max_pose_age_s: float
     field_margin_m: float
     lipschitz_defect_m: float
+    #: The oldest measured velocity a step is given (s).
+    max_velocity_age_s: float = 0.0
 
     @property
     def v_mps(self) -> float:
@@ -269,6 +271,7 @@ STEP_INPUTS: tuple[Input | Rows, ...] = (
     Input("v_now_x"),
     Input("v_now_y"),
     Input("has_v_now"),
+    Input("v_now_age_s"),
     Input("lipschitz_defect_m"),
 )
 

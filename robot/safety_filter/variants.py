@@ -379,6 +379,7 @@ def filter_step(
     *,
     pose_age_s: float,
     v_now: tuple[float, float] | None,
+    v_now_age_s: float = 0.0,
 ) -> FilterResult:
     """One step of a filter with options (called by :meth:`SafetyFilterCore.step`).
 
@@ -389,7 +390,7 @@ def filter_step(
     field = core.field
     assert field is not None
     r = _finite2(u_ref)
-    if r is None or not math.isfinite(pose_age_s):
+    if r is None or not math.isfinite(pose_age_s) or not math.isfinite(v_now_age_s):
         return stop_result(SolveStatus.INVALID_INPUT)
     vn = _finite2(v_now) if v_now is not None else None
     plan = _kernel_plan(core)
@@ -403,6 +404,7 @@ def filter_step(
     m[_IN.v_now_x] = vn[0] if vn is not None else 0.0
     m[_IN.v_now_y] = vn[1] if vn is not None else 0.0
     m[_IN.has_v_now] = vn is not None
+    m[_IN.v_now_age_s] = v_now_age_s
     m[_IN.lipschitz_defect_m] = tables.lipschitz_defect_m
     m[_IN.brake_certified] = core.brake_certified
     m[_IN.first_pass_given] = 0.0

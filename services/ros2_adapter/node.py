@@ -34,7 +34,11 @@ is rotated into the map frame with the current map-frame yaw and published as
 forwarded.
 
 safenav → ROS: ``Topics.cmd_safe`` → ``cmd_out`` (default ``/cmd_vel_safe``,
-body frame), ``Topics.filter_status`` → ``/diagnostics`` (DiagnosticArray).
+body frame) within each command's window: one that arrives after its
+``start_by_s`` is dropped, and at its ``deadline_s`` (unless a newer one came)
+a zero twist goes out — the adapter is the executor the filter's horizon
+relies on (set the base's own cmd_vel timeout no longer than the horizon:
+docs/nav2.md); ``Topics.filter_status`` → ``/diagnostics`` (DiagnosticArray).
 
 Frames: ``cmd_vel`` is rotated into the map frame with the yaw of the latest
 pose, and ``cmd_safe`` back with the latest yaw (:func:`convert.body_to_map`).
@@ -49,14 +53,15 @@ guarantee then holds only approximately.
 Field: with ``field_from_map`` (default) the adapter builds the distance field
 of each ``/map`` itself (:meth:`DistanceField.from_occupancy`, unknown =
 occupied) and publishes it latched on ``Topics.field`` and on the
-``Topics.field_query`` queryable, versions = epoch ms (a restarted adapter's
-exceed its predecessor's). Turn it off when an ``edf_server`` serves the same
-map. Liveliness: ``Topics.alive("ros2_adapter")`` once subscribed.
+``Topics.field_query`` queryable, with this run's origin and versions from
+the host's monotonic ms (:mod:`safenav.versions`). Turn it off when an
+``edf_server`` serves the same map. Liveliness: ``Topics.alive("ros2_adapter")`` once subscribed.
 """
 
 from __future__ import annotations
 
 import logging
+import math
 from collections import Counter
 from collections.abc import Callable
 from typing import Any
@@ -190,12 +195,34 @@ class Ros2AdapterNode(NodeBase):
     # --- safenav → ROS ------------------------------------------------------------------
 
     def on_cmd_safe(self, _key: str, payload: bytes) -> None:
+        """Forward u_safe to the base within its window (the executor's rule (D),
+        docs/robust_constraint.md § 5c): a command that arrives after its ``start_by_s`` is
+        dropped (the previous one runs out); at its deadline, unless a newer one came,
+        a zero command goes out, whatever the base's own cmd_vel timeout is."""
         try:
             cmd = decode(payload, VelocityCommand)
         except MessageError:
             self.counts["rejected"] += 1
             return
-        vx, vy, wz = self.core.command_out(cmd, self.clock.now())
+        now = self.clock.now()
+        start_by, deadline = cmd.window(now)
+        if now > start_by:
+            self.counts["late"] += 1
+            return
+        self._publish_twist(*self.core.command_out(cmd, now))
+        if math.isfinite(deadline):
+            self.later("deadline", max(0.0, deadline - now), self._at_deadline)
+        else:
+            self.cancel("deadline")
+
+    def _at_deadline(self) -> None:
+        """The last u_safe's deadline passed with no newer one: the base brakes."""
+        if self._closed:
+            return
+        self.counts["deadline"] += 1
+        self._publish_twist(0.0, 0.0, 0.0)
+
+    def _publish_twist(self, vx: float, vy: float, wz: float) -> None:
         c = self.config
         self._cmd_pub.publish(
             convert.twist_msg(

@@ -176,3 +176,68 @@ def test_braking_check_keeps_a_robot_with_weak_brakes_safe_at_10hz(
 def test_braking_needs_a_speed_bound() -> None:
     with pytest.raises(ConfigError, match="v_max_mps: must be set"):
         FilterConfig.from_dict({"braking": True})
+
+
+def _track(
+    v0: np.ndarray, inputs: list[tuple[np.ndarray, float]], tau: float, amax: float | None
+) -> np.ndarray:
+    """Positions every 1 ms of the simulator's plant from the origin at velocity ``v0`` under
+    ``(u, duration)`` pieces, then u = 0 until at rest (at most 20 s)."""
+    plant = FirstOrderLag(tau, amax)
+    plant.reset((0.0, 0.0))
+    plant.velocity_mps = v0.copy()
+    h = 1e-3
+    pts = [plant.position_m.copy()]
+    for u, duration in inputs:
+        for _ in range(round(duration / h)):
+            plant.step(u, h)
+            pts.append(plant.position_m.copy())
+    for _ in range(20_000):
+        plant.step(np.zeros(2), h)
+        pts.append(plant.position_m.copy())
+        if math.hypot(*plant.velocity_mps) < 1e-7:
+            break
+    return np.array(pts)
+
+
+def _speed_bounded(rng: np.random.Generator, v: float) -> np.ndarray:
+    w = rng.normal(size=2)
+    return w / np.linalg.norm(w) * rng.uniform(0.0, v)
+
+
+@pytest.mark.parametrize(("tau", "amax"), [(0.6, 0.3), (0.3, 0.5), (0.2, None), (0.0, 0.5)])
+def test_a_late_begin_from_an_aged_velocity_stays_within_the_switch_margin(
+    tau: float, amax: float | None
+) -> None:
+    """Lemma 6 (docs/robust_constraint.md § 5c), numerically: the base applies the previous
+    command for δ ≤ the latency, then u until the horizon H, then brakes, starting from the
+    true velocity, which the filter knew only ``age`` s earlier; the modelled path (u from
+    the measured velocity for H, then braking) is never further than the margin, at any
+    time (random commands, velocities, delays and ages)."""
+    rng = np.random.default_rng(int(tau * 10) + (0 if amax is None else int(amax * 100)))
+    v_max, horizon, latency = 0.8, 0.15, 0.05
+    model = LagModel(horizon, tau, amax)
+    worst = 0.0
+    for _ in range(40):
+        age = float(rng.uniform(0.0, 0.1))
+        delay = float(rng.uniform(0.0, latency))
+        u_prev, u, u_before = (_speed_bounded(rng, v_max) for _ in range(3))
+        v_meas = _speed_bounded(rng, v_max)
+        # the velocity the filter measured, age s before its instant, then the plant ran on
+        # under the command in force then: the true velocity at the filter's instant
+        probe = FirstOrderLag(tau, amax)
+        probe.reset((0.0, 0.0))
+        probe.velocity_mps = v_meas.copy()
+        for _ in range(round(age / 1e-3)):
+            probe.step(u_before, 1e-3)
+        v_true = probe.velocity_mps.copy()
+        modelled = _track(v_meas, [(u, horizon)], tau, amax)
+        actual = _track(v_true, [(u_prev, delay), (u, horizon - delay)], tau, amax)
+        n = max(len(modelled), len(actual))
+        a, b = (np.vstack([p, np.repeat(p[-1:], n - len(p), axis=0)]) for p in (modelled, actual))
+        gap = float(np.max(np.linalg.norm(a - b, axis=1)))
+        margin = braking.switch_margin_m(v_max, model, latency, age)
+        assert gap <= margin + 1e-4, (gap, margin, age, delay)
+        worst = max(worst, gap / margin if margin else 0.0)
+    print(f"\nτ {tau} a_max {amax}: the largest gap is {worst:.2f} of the margin")
+    assert worst > 0.05  # the cases come near the bound, not trivially far below it

@@ -120,10 +120,12 @@ def _random_fields(seed: int) -> list[tuple[str, list[DistanceField], float, flo
 
 # ------------------------------------------------------------------- configs
 
-#: The robot_fig7 base at 10 Hz, each command held one period (no jitter).
+#: The robot_fig7 base at 10 Hz, each command held one period (no jitter), begun up to
+#: 20 ms late (the switch margin: the steps give velocities of random ages).
 LAG = {
     "rate_hz": 10.0,
     "command_jitter_s": 0.0,
+    "command_latency_s": 0.02,
     "plant": FirstOrderLagSpec(model="first_order_lag", tau_s=0.6, accel_max_mps2=0.3),
 }
 CONFIGS: dict[str, tuple[dict[str, Any], float]] = {
@@ -145,6 +147,7 @@ CONFIGS: dict[str, tuple[dict[str, Any], float]] = {
             "braking": True,
             "rate_hz": 100.0,
             "command_jitter_s": 0.0,
+            "command_latency_s": 0.005,
         },
         0.95,
     ),
@@ -181,8 +184,9 @@ def _near(rng: np.random.Generator, field: DistanceField) -> tuple[float, float]
 
 def _sequences(
     rng: np.random.Generator, fields: list[DistanceField], n_steps: int, dt: float
-) -> Iterator[tuple[int, int, tuple[float, float], tuple[float, float], float, Any]]:
-    """(sequence, field index, x̂, u_ref, pose age, v_now) of sequences of 1–30 steps.
+) -> Iterator[tuple[int, int, tuple[float, float], tuple[float, float], float, Any, float]]:
+    """(sequence, field index, x̂, u_ref, pose age, v_now, its age) of sequences of 1–30
+    steps.
 
     The caller moves the robot: it sends back the applied command with ``send``.
     """
@@ -205,7 +209,8 @@ def _sequences(
             u_ref = (speed * math.cos(th), speed * math.sin(th))
             age = float(rng.uniform(0.0, 0.2))
             v_now = None if rng.random() < 0.05 else (float(v[0]), float(v[1]))
-            applied = yield seq, fi, (x, y), u_ref, age, v_now
+            v_age = float(rng.uniform(0.0, 0.1))
+            applied = yield seq, fi, (x, y), u_ref, age, v_now, v_age
             u = np.asarray(applied)
             v = v + (u - v) * (1.0 - math.exp(-dt / 0.6)) + rng.normal(size=2) * 0.02
             x += float(u[0]) * dt + float(rng.normal(0.0, 0.01))
@@ -294,7 +299,7 @@ def _run(
         applied: Any = None
         while True:
             try:
-                seq, fi, (x, y), u_ref, age, v_now = gen.send(applied)
+                seq, fi, (x, y), u_ref, age, v_now, v_age = gen.send(applied)
             except StopIteration:
                 break
             if seq != last_seq:  # a new robot: a fresh certificate, on the first field
@@ -306,9 +311,12 @@ def _run(
                 tally.swaps += 1
                 for c in (fcore, rcore):
                     c.set_field(fields[fi])
-            a = fcore.step(x, y, u_ref, pose_age_s=age, v_now=v_now)
-            b = reference.step(rcore, x, y, u_ref, pose_age_s=age, v_now=v_now)
-            case = f"{name} field {fi} x̂=({x!r}, {y!r}) u_ref={u_ref!r} age={age!r} v_now={v_now!r}"
+            a = fcore.step(x, y, u_ref, pose_age_s=age, v_now=v_now, v_now_age_s=v_age)
+            b = reference.step(rcore, x, y, u_ref, pose_age_s=age, v_now=v_now, v_now_age_s=v_age)
+            case = (
+                f"{name} field {fi} x̂=({x!r}, {y!r}) u_ref={u_ref!r} age={age!r}"
+                f" v_now={v_now!r} v_age={v_age!r}"
+            )
             _compare(config, (a, b), (fcore, rcore), tally, case, u_ref=u_ref)
             applied = (float(a.u[0]), float(a.u[1]))
     return tally

@@ -159,7 +159,7 @@ def test_commands_are_filtered_never_forwarded(field_payload: bytes) -> None:
 
 
 def test_every_command_carries_the_window_it_was_certified_for(field_payload: bytes) -> None:
-    config = CONFIG.replace(command_jitter_s=0.03)
+    config = CONFIG.replace(command_jitter_s=0.03, command_latency_s=0.015)
     rig = Rig(config)
     rig.start()
     rig.field(field_payload)
@@ -167,11 +167,14 @@ def test_every_command_carries_the_window_it_was_certified_for(field_payload: by
     assert config.horizon_s == pytest.approx(1.0 / 100.0 + 0.03)
     assert rig.cmds
     for c in rig.cmds:  # stops and filtered commands alike
-        assert c.start_by_s == pytest.approx(c.stamp_s + 0.03)
+        assert c.start_by_s == pytest.approx(c.stamp_s + 0.015)
         assert c.deadline_s == pytest.approx(c.stamp_s + config.horizon_s)
     assert rig.node.running_config["command_jitter_s"] == 0.03
+    assert rig.node.running_config["command_latency_s"] == 0.015
     with pytest.raises(ConfigError, match="command_jitter_s"):
         CONFIG.replace(command_jitter_s=-0.01)
+    with pytest.raises(ConfigError, match="command_latency_s: must be at most the horizon"):
+        CONFIG.replace(command_latency_s=0.5)
 
 
 def test_stale_pose_stops_within_the_timeout(field_payload: bytes) -> None:

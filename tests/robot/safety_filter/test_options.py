@@ -66,7 +66,7 @@ def _another(name: str) -> Any:
         return not value
     if isinstance(value, int):
         return value + 1
-    return 0.5 if value is None else value * 1.5 + 0.1
+    return 0.5 if value is None else value * 1.5 + 0.01
 
 
 def test_every_option_has_kernel_slots_or_inputs_and_a_kernel_reads_each() -> None:

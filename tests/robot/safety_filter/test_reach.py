@@ -28,6 +28,9 @@ pytestmark = pytest.mark.slow
 
 V_MAX = 0.6
 AGE_S = 0.2
+#: The oldest measured velocity a step is given (s; odometry at 50 Hz): the switch margin's
+#: age (§ 5c).
+VEL_AGE_S = 0.02
 LAG = FirstOrderLagSpec(model="first_order_lag", tau_s=0.6, accel_max_mps2=0.3)
 CONFIGS: dict[str, tuple[dict[str, Any], Any]] = {
     "paper": ({}, SINGLE_INTEGRATOR),
@@ -94,27 +97,43 @@ def _fields(
     )
 
 
+def _differing(a: DistanceField, b: DistanceField) -> np.ndarray:
+    """The points of a 10 cm grid where the two fields answer differently (k × 2)."""
+    x0, y0, x1, y1 = a.bounds
+    xx, yy = np.meshgrid(np.arange(x0 + 0.05, x1, 0.1), np.arange(y0 + 0.05, y1, 0.1))
+    xs, ys = xx.ravel(), yy.ravel()
+    mask = a.query_many(xs, ys)[0] != b.query_many(xs, ys)[0]
+    return np.column_stack((xs[mask], ys[mask]))
+
+
 def _run(
-    cores: tuple[SafetyFilterCore, SafetyFilterCore], seed: int, n_steps: int
+    cores: tuple[SafetyFilterCore, SafetyFilterCore],
+    seed: int,
+    n_steps: int,
 ) -> tuple[int, int, list[str]]:
-    """Sequences of steps on both cores (each robot moved by the first core's command):
-    (steps, steps where the two fields differ at x̂, differences of the command)."""
+    """Sequences of steps on both cores (each robot moved by the first core's command): a
+    third start where the two fields differ (beyond the reach of the bounded parts), a
+    third near a zone (within 5 m), a third anywhere: (steps, steps where the two fields
+    differ at x̂, differences of the command)."""
     rng = np.random.default_rng(seed)
     a, b = cores
     assert a.field is not None
     assert b.field is not None
+    beyond = _differing(a.field, b.field)
     x0, y0, x1, y1 = a.field.bounds
     dt = 1.0 / a.config.rate_hz
     steps = differ = 0
     diffs: list[str] = []
     while steps < n_steps:
-        # half the robots start near a zone (within 5 m), half anywhere
         cx, cy = ZONE_CENTRES[int(rng.integers(len(ZONE_CENTRES)))]
         near = rng.uniform((cx - 5.0, cy - 5.0), (cx + 5.0, cy + 5.0))
         anywhere = rng.uniform((x0 + 0.1, y0 + 0.1), (x1 - 0.1, y1 - 0.1))
-        p = np.clip(
-            near if rng.random() < 0.5 else anywhere, (x0 + 0.1, y0 + 0.1), (x1 - 0.1, y1 - 0.1)
-        )
+        pick = rng.random()
+        if pick < 1 / 3 and len(beyond):
+            start = beyond[int(rng.integers(len(beyond)))]
+        else:
+            start = near if pick < 2 / 3 else anywhere
+        p = np.clip(start, (x0 + 0.1, y0 + 0.1), (x1 - 0.1, y1 - 0.1))
         x, y = float(p[0]), float(p[1])
         v = rng.normal(size=2) * 0.2
         v *= min(1.0, V_MAX / max(1e-9, float(np.hypot(*v))))
@@ -127,8 +146,9 @@ def _run(
             u_ref = (speed * math.cos(th), speed * math.sin(th))
             age = float(rng.uniform(0.0, AGE_S))
             v_now = (float(v[0]), float(v[1]))
-            ra = a.step(x, y, u_ref, pose_age_s=age, v_now=v_now)
-            rb = b.step(x, y, u_ref, pose_age_s=age, v_now=v_now)
+            v_age = float(rng.uniform(0.0, VEL_AGE_S))  # as old as the reach allows
+            ra = a.step(x, y, u_ref, pose_age_s=age, v_now=v_now, v_now_age_s=v_age)
+            rb = b.step(x, y, u_ref, pose_age_s=age, v_now=v_now, v_now_age_s=v_age)
             steps += 1
             differ += a.field.query(x, y) != b.field.query(x, y)
             same = (
@@ -157,13 +177,14 @@ def test_a_field_exact_within_the_filters_reach_changes_no_command(
         max_pose_age_s=AGE_S,
         field_margin_m=base.margin,
         lipschitz_defect_m=base.lipschitz_defect_m,
+        max_velocity_age_s=VEL_AGE_S,
     )
     assert math.isfinite(reach)
     whole, near = _fields(base, zones, reach)
     assert near.reach_m == reach
     cores = (
-        build_filter(cfg, plant, whole, max_pose_age_s=AGE_S),
-        build_filter(cfg, plant, near, max_pose_age_s=AGE_S),
+        build_filter(cfg, plant, whole, max_pose_age_s=AGE_S, max_velocity_age_s=VEL_AGE_S),
+        build_filter(cfg, plant, near, max_pose_age_s=AGE_S, max_velocity_age_s=VEL_AGE_S),
     )
     steps, differ, diffs = _run(cores, seed=sum(map(ord, name)), n_steps=800)
     print(f"\n{name}: reach {reach:.3f} m, {steps} steps, the fields differ at x̂ in {differ}")

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from safenav.bus.memory import MemoryNetwork
-from safenav.messages import MeasuredVelocity, Pose2D, decode
+from safenav.messages import MeasuredVelocity, Pose2D, VelocityCommand, decode, encode
 from safenav.ros2 import channels, convert, wire
 from safenav.topics import Topics
 from services.ros2_adapter.node import AdapterConfig, Ros2AdapterNode
@@ -143,3 +143,45 @@ def test_an_old_correction_is_not_composed(setup: Any) -> None:
     clock.advance(0.01)
     assert poses == []
     assert node.counts["tf_stale_localization"] == 1
+
+
+class _Recording(_Pub):
+    def __init__(self) -> None:
+        self.sent: list[Any] = []
+
+    def publish(self, msg: Any) -> None:
+        self.sent.append(msg)
+
+
+def test_the_adapter_brakes_the_base_at_a_commands_deadline_and_drops_a_late_one() -> None:
+    net = MemoryNetwork()
+    graph = StandinGraph()
+    out = _Recording()
+    graph.publisher = lambda *_a, **_k: out  # type: ignore[method-assign]
+    node = Ros2AdapterNode(net.bus("adapter"), graph, AdapterConfig(), robot="r1")  # type: ignore[arg-type]
+    node.start()
+    filt = net.bus("filter")
+    t, clock = Topics("r1"), net.clock
+
+    def send(vx: float, *, stamp: float, seq: int) -> None:
+        cmd = VelocityCommand(
+            vx_mps=vx, vy_mps=0.0, seq=seq, stamp_s=stamp, start_by_s=stamp + 0.02,
+            deadline_s=stamp + 0.15,
+        )  # fmt: skip
+        filt.publish(t.cmd_safe, encode(cmd))
+        clock.advance(0.0)
+
+    send(0.4, stamp=clock.now(), seq=1)
+    assert [m.linear.x for m in out.sent] == [pytest.approx(0.4)]
+    clock.advance(0.1)
+    send(0.3, stamp=clock.now(), seq=2)  # a newer one before the deadline: no brake yet
+    clock.advance(0.1)
+    assert [round(m.linear.x, 6) for m in out.sent] == [0.4, 0.3]
+    clock.advance(0.1)  # 0.15 s after the second: the base is told to brake
+    assert [round(m.linear.x, 6) for m in out.sent] == [0.4, 0.3, 0.0]
+    assert node.counts["deadline"] == 1
+    send(0.5, stamp=clock.now() - 0.1, seq=3)  # stamped 0.1 s ago: later than its start_by
+    clock.advance(0.5)
+    assert [round(m.linear.x, 6) for m in out.sent] == [0.4, 0.3, 0.0]
+    assert node.counts["late"] == 1
+    node.close()
