@@ -194,7 +194,7 @@ class SafetyFilterNode(NodeBase):
     def on_start(self) -> None:
         """Compile (or load) the step's kernels, subscribe, ask for the field, start the timers,
         declare liveliness."""
-        log.info("filter step compiled in %.2f s", warm_up())
+        log.info("filter step compiled in %.2f s", warm_up(self.config.filter))
         t = self.topics
         self.subscribe(t.field, self._on_field, history=True)
         self.subscribe(t.field_delta, self._on_delta, history=True)
