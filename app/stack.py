@@ -102,6 +102,9 @@ LIVE = Roster.live.name
 STACK_FILE = "stack.json"
 #: What a process's log says while it compiles its kernels (robot.safety_filter.warmup).
 START_NOTICE = "compiling the filter"
+#: How much longer the launcher waits for a process that says it is compiling (s): twice
+#: the cold compile measured on a loaded 2-core machine (95 s).
+COMPILE_GRACE_S = 200.0
 #: How long after every service is alive the run starts (s): time for RunStart to reach
 #: every node before its t0 (a latched sample, a few ms on loopback).
 RUN_START_MARGIN_S = 0.5
@@ -501,7 +504,8 @@ class Stack:
         cancel: threading.Event | None = None,
     ) -> None:
         """Wait until every service in ``names`` is alive; SafenavError on timeout or exit,
-        when the stack stops meanwhile, or when ``cancel`` is set."""
+        when the stack stops meanwhile, or when ``cancel`` is set. A process that says it is
+        compiling its kernels (:data:`START_NOTICE`) gets :data:`COMPILE_GRACE_S` more."""
         want = set(names)
         deadline = time.monotonic() + timeout_s
         seen: set[str] = set()
@@ -514,7 +518,9 @@ class Stack:
             seen = now_seen
             if want <= seen:
                 return
-            self._relay_start_notices(want - seen, told)
+            if self._relay_start_notices(want - seen, told):
+                deadline += COMPILE_GRACE_S
+                timeout_s += COMPILE_GRACE_S
             for c in self.group.dead():
                 if c.name in want or c.name == ROUTER:
                     raise SafenavError(
@@ -524,9 +530,11 @@ class Stack:
             time.sleep(0.2)
         raise SafenavError(f"not alive after {timeout_s:g} s: {', '.join(sorted(want - seen))}")
 
-    def _relay_start_notices(self, waiting: set[str], told: set[str]) -> None:
+    def _relay_start_notices(self, waiting: set[str], told: set[str]) -> int:
         """Say once what a process still starting up says it is doing (the filter compiling
-        its kernels on a first run), so a long start-up is not a silent one."""
+        its kernels on a first run), so a long start-up is not a silent one; how many new
+        notices there were."""
+        before = len(told)
         for c in self.group.children:
             if c.name not in waiting or c.name in told:
                 continue
@@ -539,6 +547,7 @@ class Stack:
                     told.add(c.name)
                     self.say(f"  {c.name}: {line[line.index(START_NOTICE) :]}")
                     break
+        return len(told) - before
 
     # --- faults: kill and restart -------------------------------------------------
 
