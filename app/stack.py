@@ -73,6 +73,7 @@ from app.results import fleet_results, results
 from safenav.bus import Closeable, FaultSpec, ZenohBus, ZenohBusConfig
 from safenav.bus.faults import ENV_VAR as FAULTS_ENV
 from safenav.errors import ConfigError, SafenavError
+from safenav.field import DistanceField
 from safenav.io import atomic_write_json, atomic_write_text
 from safenav.messages import RunStart, encode
 from safenav.procs import Child, ProcessGroup, free_port, wait_port
@@ -179,7 +180,10 @@ class Stack:
         self.scn = load_scenario(self.path)  # fails before anything runs
         #: The robots the stack drives (one, the scenario's ``robots:`` or ``robots`` placed).
         self.tasks = fleet(self.scn, robots, robot=robot)
-        preflight.check(self.scn, self.tasks)  # files and tasks, before anything runs
+        static = preflight.check(self.scn, self.tasks)  # files and tasks, before anything runs
+        #: The filters' reach on this map (m; inf without a speed bound): the EDF server
+        #: builds zone parts only within it (docs/design.md § 2), every filter checks it.
+        self.zone_reach_m = zone_reach_m(self.scn, static.field)
         self.is_fleet = robots is not None or bool(self.scn.robots)
         self.procs: dict[str, Proc] = {n: Proc(n, n) for n in EDGE}
         for task in self.tasks:
@@ -203,6 +207,9 @@ class Stack:
         #: The scenario file the processes read (a fleet's copy holds its robots: list).
         self.run_path = self.out / "scenario.yaml" if self.is_fleet else self.path
         self.extra_args = {k: list(v) for k, v in (extra_args or {}).items()}
+        if math.isfinite(self.zone_reach_m):
+            reach = ["--zone-reach", repr(self.zone_reach_m)]
+            self.extra_args["edf_server"] = reach + self.extra_args.get("edf_server", [])
         self.env = dict(env or {})
         self.service_env = {k: dict(v) for k, v in (service_env or {}).items()}
         self.robot = self.tasks[0].name
@@ -785,6 +792,19 @@ def listens(host: str, port: int) -> bool:
     with contextlib.suppress(OSError), socket.create_connection((host, port), timeout=0.2):
         return True
     return False
+
+
+def zone_reach_m(scn: Scenario, field: DistanceField) -> float:
+    """The reach (m) of the filter every robot of ``scn`` runs, on ``field`` (the static
+    map's), with the node's timeouts: what the EDF server builds zone parts for. The
+    filter's own check (:meth:`SafetyFilterCore.set_field`) refuses a field built for less."""
+    return scn.filter.reach_m(
+        scn.plant,
+        max_pose_age_s=scn.stack.pose_timeout_s,
+        field_margin_m=field.margin,
+        lipschitz_defect_m=field.lipschitz_defect_m,
+        max_velocity_age_s=scn.stack.velocity_timeout_s,
+    )
 
 
 def read_record(path: Path, out: Path) -> dict[str, Any]:
