@@ -257,6 +257,7 @@ class FilterMode(StrEnum):
     """What the safety filter did with the last command."""
 
     NO_FIELD = "no_field"  # no valid distance field yet: stop
+    FIELD_REFUSED = "field_refused"  # a newer field was built for too small a reach: stop
     STALE_POSE = "stale_pose"  # pose older than its timeout: stop
     STALE_REF = "stale_ref"  # reference older than its timeout: stop
     STALE_VELOCITY = "stale_velocity"  # an option needs the measured velocity; none fresh: stop

@@ -23,7 +23,10 @@ on ``Topics.filter_status``, with the filter configuration it runs
 (``config``: :meth:`FilterConfig.filter_values` plus the plant). Rules, first
 match wins (ages on the bus clock):
 
-1. no valid field yet → u = 0, mode ``no_field``;
+1. no valid field yet → u = 0, mode ``no_field``; a newer field refused because it
+   was built for a smaller reach than this filter reads (a misconfigured EDF server:
+   the field in use may lack what the newer one has) → u = 0, mode
+   ``field_refused``, until a field it can use arrives;
 2. no pose, or pose age > ``pose_timeout_s`` → u = 0, mode ``stale_pose``;
 3. an option reads the velocity and none came, or it is older than
    ``velocity_timeout_s`` → u = 0, mode ``stale_velocity`` (counted, logged
@@ -176,6 +179,9 @@ class SafetyFilterNode(NodeBase):
         #: the held one's producer fell silent (safenav.versions).
         self.versions = VersionGate(config.field_origin_timeout_s)
         self.field_rx_s = -math.inf
+        #: (origin, version) of a newer field refused for its reach (None: none since the
+        #: field in use): the filter stops in mode field_refused until it can use one.
+        self._refused: tuple[str, int] | None = None
         self._base_checksum: str | None = None
         self._pending_delta: bytes | None = None
         self.mode = FilterMode.NO_FIELD
@@ -236,6 +242,8 @@ class SafetyFilterNode(NodeBase):
         now = self.clock.now() if now is None else now
         if self.core.field is None:
             return FilterMode.NO_FIELD, None, (0.0, 0.0)
+        if self._refused is not None:
+            return FilterMode.FIELD_REFUSED, None, (0.0, 0.0)
         pose = self.pose.msg
         pose_age = self.pose.age_s(now)
         if pose is None or pose_age is None or pose_age > self.pose.timeout_s:
@@ -458,12 +466,16 @@ class SafetyFilterNode(NodeBase):
             # One swap: the field and the solver's margin for it, on the clock thread.
             self.core.set_field(field)
         except FieldReachError as exc:  # built for a smaller reach than this filter's
+            # A newer field exists that this filter cannot use: the one it holds may lack
+            # what the newer one has (a zone). Stop until a field it can use arrives.
+            self._refused = (msg.origin, msg.version)
             self._reject(kind, str(exc))
             return
         except Exception as exc:  # a field with an unusable margin
             self._reject(kind, f"unusable margin {field.margin!r}: {exc}")
             return
         gate.took(msg.origin, msg.version, now)
+        self._refused = None
         self.field_rx_s = now
         if isinstance(msg, FieldMsg):
             self.field_msg = msg

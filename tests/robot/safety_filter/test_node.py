@@ -651,9 +651,15 @@ def test_a_delta_built_for_a_smaller_reach_than_the_filters_is_refused() -> None
     assert rig.node.counts["rejected"] == rejected + 1
     assert rig.node.field_version == 1
     assert rig.node.field is not None
-    assert rig.node.field.checksum == base.checksum  # the field in use is kept
+    assert rig.node.field.checksum == base.checksum  # the field in use is kept, but
+    # it may lack what the refused one has (the crate): the filter stops until it can use one
+    rig.run(0.05, x=1.2, y=0.0, u_ref=(-0.3, 0.0))
+    assert rig.node.mode is FilterMode.FIELD_REFUSED
+    assert rig.last == (0.0, 0.0)
     rig.probe.publish_latched(T.field_delta, _zone_delta(3, base, crate, reach_m=own))
     rig.clock.advance(0.0)
+    rig.run(0.05, x=1.2, y=0.0, u_ref=(-0.3, 0.0))
+    assert rig.node.mode is FilterMode.FILTERING
     assert rig.node.field_version == 3
     assert rig.node.field is not None
     assert rig.node.field.reach_m == own
