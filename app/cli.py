@@ -31,6 +31,7 @@ def _experiment(args: argparse.Namespace) -> int:
             events=args.events,
             start_delay_s=args.start_delay,
             replay_run=args.replay,
+            reanalyse_only=args.reanalyse,
         )
         return 0
     if len(args.scenario) > 1:
@@ -179,6 +180,12 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="RUN",
         help="chaos: run a recorded run again exactly (its folder, or its id"
         " SCENARIO/CONFIG/seedNNNN in --out)",
+    )
+    ex.add_argument(
+        "--reanalyse",
+        action="store_true",
+        help="chaos: no run; recompute the records' (Z)-at-delivery analysis in --out from"
+        " their folders and rewrite results.json and the figure",
     )
     ex.set_defaults(func=_experiment)
 

@@ -116,3 +116,29 @@ def run_effects(world: dict[str, Any], statuses: Statuses, watchdog_s: float) ->
         "filter_mode_entries": entries,
         "stale_entries": sum(entries.get(m.value, 0) for m in STALE_MODES),
     }
+
+
+def inside_before_delivery(
+    t_s: np.ndarray[Any, np.dtype[np.float64]],
+    x_m: np.ndarray[Any, np.dtype[np.float64]],
+    *,
+    zones: Sequence[Any],
+    appear_s: Sequence[float],
+    delivered_s: Sequence[float | None],
+    gamma_m: float,
+) -> bool:
+    """Whether the true robot came within γ of a zone after it appeared and before the
+    zone reached the filter (a fault delayed the report: no filter avoids what it is not
+    told): assumption (Z) broken at the delivery, whatever the margin is by then (the robot
+    may have crossed the zone and left it). ``zones`` have a shapely ``polygon``."""
+    from shapely import distance, points  # noqa: PLC0415 (numpy-only elsewhere)
+
+    for zone, a, d in zip(zones, appear_s, delivered_s, strict=True):
+        end = np.inf if d is None else d
+        k = (t_s >= a) & (t_s < end)
+        if not k.any():
+            continue
+        gaps = distance(zone.polygon, points(x_m[k, 0], x_m[k, 1]))
+        if float(np.min(gaps)) < gamma_m:
+            return True
+    return False

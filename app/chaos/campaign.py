@@ -54,7 +54,7 @@ from app.chaos.driver import Driver
 from app.chaos.schedule import KINDS, DrawSpace, Schedule, draw, load_schedule
 from app.stack import SERVICES
 from safenav.errors import ConfigError, SafenavError
-from safenav.io import atomic_write_json
+from safenav.io import atomic_write_json, atomic_write_text
 from safenav.procs import interrupt_on_sigterm
 from safenav.runtime.config import model_from_dict
 from sim.experiments import monte_carlo
@@ -233,18 +233,57 @@ def _chaos_fields(
     }
     appear = rec.get("zone_appear_s") or []
     if appear and world.get("t_s"):
-        delivered = analysis.zone_delivery_s(statuses, appear)
-        out["zone_delivered_s"] = delivered
-        prep = monte_carlo.prepared_scenario(plan.scenario_path)
-        t = np.asarray(world["t_s"], dtype=float)
-        x = np.asarray(world["x_m"], dtype=float).reshape(-1, 2)
-        at = [math.inf if d is None else d for d in delivered]
-        z = monte_carlo.zone_report(prep, t, x, zones_of(scn), at)
-        never = any(d is None and a < t[-1] for d, a in zip(delivered, appear, strict=True))
-        out["zone_assumption_ok_delivered"] = bool(z["zone_assumption_ok"]) and not never
-        if "zone_margin_minus_stop_m" in z:
-            out["zone_margin_minus_stop_delivered_m"] = z["zone_margin_minus_stop_m"]
+        out.update(zone_delivery_fields(folder, appear, analysis.zone_delivery_s(statuses, appear)))
     return out
+
+
+def zone_delivery_fields(
+    folder: Path, appear_s: Sequence[float], delivered_s: Sequence[float | None]
+) -> dict[str, Any]:
+    """Assumption (Z) when each zone reached the filter (``delivered_s``, s since t0; None:
+    never): the margin to it then against the stopping distance, and whether the robot was
+    already within γ of it before (a fault delayed the report), from the run's folder."""
+    world = _world(folder)
+    scn = load_scenario(folder / "scenario.yaml")
+    prep = monte_carlo.prepared_scenario(str(folder / "scenario.yaml"))
+    t = np.asarray(world["t_s"], dtype=float)
+    x = np.asarray(world["x_m"], dtype=float).reshape(-1, 2)
+    at = [math.inf if d is None else d for d in delivered_s]
+    z = monte_carlo.zone_report(prep, t, x, zones_of(scn), at)
+    never = any(d is None and a < t[-1] for d, a in zip(delivered_s, appear_s, strict=True))
+    # inside before it was told: the margin at the delivery says nothing (it may have
+    # crossed the zone by then)
+    inside = analysis.inside_before_delivery(
+        t, x, zones=zones_of(scn), appear_s=appear_s, delivered_s=delivered_s,
+        gamma_m=scn.filter.gamma_m,
+    )  # fmt: skip
+    out: dict[str, Any] = {
+        "zone_delivered_s": list(delivered_s),
+        "zone_entered_before_delivery": inside,
+        "zone_assumption_ok_delivered": bool(z["zone_assumption_ok"]) and not never and not inside,
+    }
+    if "zone_margin_minus_stop_m" in z:
+        out["zone_margin_minus_stop_delivered_m"] = z["zone_margin_minus_stop_m"]
+    return out
+
+
+def reanalyse(out: Path) -> int:
+    """Recompute every record's (Z)-at-delivery fields from its run's folder (after a change
+    of that analysis), rewrite ``runs.jsonl`` atomically; how many records changed."""
+    path = out / "runs.jsonl"
+    recs = monte_carlo.read_runs(path)
+    changed = 0
+    for r in recs:
+        appear, delivered = r.get("zone_appear_s"), r.get("zone_delivered_s")
+        folder = Path(str(r.get("folder") or out / "runs" / str(r.get("run_id"))))
+        if not appear or delivered is None or not (folder / "trajectory.json").is_file():
+            continue
+        fields = zone_delivery_fields(folder, appear, delivered)
+        if any(r.get(k) != v for k, v in fields.items()):
+            r.update(fields)
+            changed += 1
+    atomic_write_text(path, "".join(json.dumps(r) + "\n" for r in recs))
+    return changed
 
 
 # --- the campaign -------------------------------------------------------------------
@@ -294,7 +333,7 @@ class _Progress:
             what = "did not start (made again next time)"
         else:
             self.violations += report.violated(rec)
-            self.z_ok += report.violated(rec) and not report.excused(rec)
+            self.z_ok += report.unexcused(rec)
             h = rec.get("min_true_h_m")
             hs = "—" if h is None else f"{h * 1e3:.0f} mm"
             kinds = ",".join(report.fired_kinds(rec)) or "nothing fired"
@@ -397,7 +436,7 @@ def write_results(
         "configs": configs,
         "runs_total": len(recs),
         "violations": sum(report.violated(r) for r in recs),
-        "violations_z_ok": sum(report.violated(r) and not report.excused(r) for r in recs),
+        "violations_z_ok": sum(report.unexcused(r) for r in recs),
         "z_excused": sum(report.excused(r) for r in recs),
         "errors": len(recs) - len(ok),
         "per_kind": report.per_kind(recs),
@@ -497,10 +536,20 @@ def main(
     events: Sequence[int] | None = None,
     start_delay_s: float = networked.START_DELAY_S,
     replay_run: str | None = None,
+    reanalyse_only: bool = False,
 ) -> dict[str, Any]:
     """``safenav experiment chaos``: default the three certified scenarios. A SIGTERM
     stops the run under way as Ctrl-C does (its processes stopped, what it paused
-    continued); the campaign resumes where it stopped."""
+    continued); the campaign resumes where it stopped. ``reanalyse_only``: no run;
+    the records in ``out`` get their (Z)-at-delivery analysis again and the tables and
+    the figure are rewritten."""
+    if reanalyse_only:
+        changed = reanalyse(out)
+        recs = monte_carlo.read_runs(out / "runs.jsonl")
+        names = {str(r.get("scenario")) for r in recs}
+        configs_seen = sorted({str(r.get("config")) for r in recs})
+        sys.stdout.write(f"chaos: {changed} of {len(recs)} records reanalysed in {out}\n")
+        return write_results(out, scn_names=names, configs=configs_seen, figure=True)
     if replay_run is not None:
         if scenarios or runs is not None or schedule is not None:
             raise ConfigError(

@@ -5,7 +5,9 @@ A run counts for a kind when an event of that kind fired before the run ended
 *(Z)-excused* when assumption (Z) was broken at a zone report (the networked
 campaign's test: a zone reported closer to the robot than it can stop), and
 counted apart; ``(Z) late`` counts the violations where (Z) held at the report
-but not when the zone reached the filter (a fault delayed it).
+but not when the zone reached the filter (a fault delayed it: the robot was
+then too close to stop, or already in the zone). ``violations, (Z) ok`` are the
+others: the ones no assumption excuses.
 """
 
 from __future__ import annotations
@@ -45,6 +47,12 @@ def late(rec: dict[str, Any]) -> bool:
     return violated(rec) and not excused(rec) and rec.get("zone_assumption_ok_delivered") is False
 
 
+def unexcused(rec: dict[str, Any]) -> bool:
+    """A violation no assumption excuses: (Z) held at the report and when the zone reached
+    the filter. The campaign's goal is none."""
+    return violated(rec) and not excused(rec) and not late(rec)
+
+
 def _row(name: str, recs: list[dict[str, Any]], events: list[dict[str, Any]]) -> dict[str, Any]:
     h = [r["min_true_h_m"] for r in recs if r.get("min_true_h_m") is not None]
     gaps = [e["max_cmd_gap_s"] for e in events if e.get("max_cmd_gap_s") is not None]
@@ -54,7 +62,7 @@ def _row(name: str, recs: list[dict[str, Any]], events: list[dict[str, Any]]) ->
         "events": len(events),
         "violations": sum(violated(r) for r in recs),
         "z_excused": sum(excused(r) for r in recs),
-        "violations_z_ok": sum(violated(r) and not excused(r) for r in recs),
+        "violations_z_ok": sum(unexcused(r) for r in recs),
         "z_late": sum(late(r) for r in recs),
         "errors": sum(r.get("outcome") == "error" for r in recs),
         "min_true_h_m": round(min(h), 4) if h else None,

@@ -4,9 +4,12 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from types import SimpleNamespace
 from typing import Any
 
+import numpy as np
 import pytest
+from shapely.geometry import box
 
 from app import cli
 from app.chaos import analysis, campaign, report
@@ -120,7 +123,7 @@ def test_the_table_counts_each_kind_that_fired_and_excuses_only_broken_z(tmp_pat
     assert rows["cpu_hog"]["z_late"] == 1
     assert rows["restart"]["runs"] == 0  # it never fired
     assert rows["none"]["runs"] == 1
-    assert rows["all"]["violations_z_ok"] == 2
+    assert rows["all"]["violations_z_ok"] == 1  # the late one: the fault delayed the report
     assert rows["all"]["stops"] == 8
     targets = {r["kind"]: r for r in report.per_target(recs)}
     assert set(targets) == {"pause safety_filter", "netem safety_filter", "cpu_hog safety_filter"}
@@ -129,6 +132,17 @@ def test_the_table_counts_each_kind_that_fired_and_excuses_only_broken_z(tmp_pat
     assert "| pause | 2 | 2 | 2 | 1 | 1 |" in report.markdown(report.per_kind(recs))
     png = report.figure(recs, tmp_path / "chaos.png", watchdog_s=0.5)
     assert png.stat().st_size > 10_000
+
+
+def test_a_robot_in_a_zone_before_it_reached_the_filter_breaks_z_at_delivery() -> None:
+    zone = SimpleNamespace(polygon=box(3.6, 0.9, 4.4, 2.1))
+    t = np.linspace(0.0, 10.0, 101)
+    x = np.column_stack((1.0 + 0.7 * t, np.full_like(t, 1.5)))  # through the zone at 3.7 s
+    kw = {"zones": [zone], "appear_s": [1.8], "gamma_m": 0.29}
+    # told at 8.4 s, when the robot had crossed it (its margin then looks fine)
+    assert analysis.inside_before_delivery(t, x, delivered_s=[8.4], **kw)
+    assert analysis.inside_before_delivery(t, x, delivered_s=[None], **kw)  # never told
+    assert not analysis.inside_before_delivery(t, x, delivered_s=[2.0], **kw)  # told in time
 
 
 def _status(mode: FilterMode, version: int | None, stops: int) -> FilterStatus:
