@@ -32,7 +32,8 @@ ALLOWED: dict[str, set[str]] = {
 #: replay and figure stand on the filter and the core alone — no simulator, no service,
 #: no launcher (its command line, ``app.replay.cli``, may resolve shipped scenarios).
 NARROWER: dict[str, tuple[str, ...]] = {
-    "app.replay.core": ("safenav", "robot"),
+    "app.replay.core": ("safenav", "robot", "app.replay.scancheck"),
+    "app.replay.scancheck": ("safenav", "robot"),
     "app.replay.figure": ("safenav", "robot", "app.replay.core"),
 }
 

@@ -54,6 +54,10 @@ _OPTION_FLAGS = (
      "poses than this fraction (default {})"),
     ("--max-in-obstacles", "max_in_obstacles", "refuse a map with more of the poses inside "
      "obstacles than this fraction (default {})"),
+    ("--min-scan-fit", "min_scan_fit", "refuse a map that fewer of the LaserScan endpoints lie "
+     "near (within --scan-tolerance of its obstacles), a fraction (default {})"),
+    ("--scan-tolerance", "scan_tolerance_m", "a scan endpoint fits within this distance of the "
+     "map's obstacles, m (default {})"),
 )  # fmt: skip
 
 
@@ -71,6 +75,14 @@ def build_parser() -> argparse.ArgumentParser:
         f"{', '.join(DEFAULT_POSE_TOPICS)})",
     )
     p.add_argument("--no-tf", action="store_true", help="ignore /tf: poses from --pose-topic only")
+    p.add_argument(
+        "--time",
+        dest="time_base",
+        choices=("header", "log"),
+        help="the one time base of the replay: the messages' header stamps or the bag's log"
+        " times (default: header stamps where every topic used has them on one clock, else"
+        " log times)",
+    )
     for flag, name, what in _OPTION_FLAGS:
         kind = type(_DEFAULT[name])
         metavar = flag[2:].upper().replace("-", "_")
@@ -83,6 +95,10 @@ def build_parser() -> argparse.ArgumentParser:
         "--config", help="the filter node's config YAML (robot.safety_filter.config): its filter"
     )
     src.add_argument("--scenario", help="a scenario (file or shipped name): its filter and plant")
+    p.add_argument(
+        "--scan-topic",
+        help="LaserScan topic of the map check (default: /scan, else the first LaserScan)",
+    )
     p.add_argument(
         "--odom-topic",
         help="Odometry topic of the base's velocity, when an option reads it (default: the first)",
@@ -110,6 +126,25 @@ def filter_from_args(
     return cfg, plant
 
 
+def _map_line(doc: dict[str, Any]) -> str:
+    """``map: SOURCE — checked …: the figures``."""
+    mc = doc["map_check"]
+    if not mc.get("poses"):
+        return f"map: {doc['map']}"
+    head = "checked" if mc["checked"] else "not checked (--no-map-check)"
+    figs = [
+        f"{100 * mc['in_map_fraction']:.1f} % of the poses within its extent",
+        f"{100 * mc['in_obstacles_fraction']:.1f} % inside obstacles",
+    ]
+    if mc["scan"] is not None:
+        sc = mc["scan"]
+        figs.append(
+            f"scan fit {100 * sc['fit']:.1f} % ({sc['topic']}: {sc['endpoints']} endpoints of"
+            f" {sc['scans']} scans within {sc['tolerance_m']:g} m of its obstacles)"
+        )
+    return f"map: {doc['map']}, {head} ({mc['checked_with']}): {', '.join(figs)}"
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """``safenav replay BAG [--out DIR] [...]``; prints a summary, returns 0 (2 on error)."""
     args = build_parser().parse_args(list(argv) if argv is not None else None)
@@ -117,9 +152,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     given |= {
         "pose_topic": args.pose_topic,
         "odom_topic": args.odom_topic,
+        "scan_topic": args.scan_topic,
         "map_yaml": Path(args.map_yaml) if args.map_yaml else None,
         "use_tf": False if args.no_tf else None,
         "check_map": False if args.no_map_check else None,
+        "time_base": args.time_base,
     }
     try:
         cfg, plant = filter_from_args(args)
@@ -136,7 +173,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"safenav replay: error: {' '.join(str(exc).split())}")
         return 2
     c = doc["counts"]
+    for note in doc["notes"]:
+        print(f"note: {note}")
     print(f"poses: {doc['pose_source']}; replayed: {doc['cmd_topic']} ({doc['cmd_source']})")
+    print(_map_line(doc))
     print(
         f"{c['commands']} messages, {c['filtered']} filtered, {c['stale_pose']} with a stale pose,"
         f" {c['no_pose']} without a pose; {c['changed']} changed"

@@ -3,7 +3,12 @@
 The bag is a bare ``.mcap`` file or a rosbag2 folder (MCAP or sqlite3), read
 by :mod:`safenav.ros2.bag`. For every command:
 
-- **its time** is its header stamp (TwistStamped, Odometry), else its log time;
+- **its time** is on the replay's one time base (:mod:`safenav.ros2.timebase`): the
+  messages' header stamps where every topic used (commands, poses, TF, odometry, scans)
+  has them and they are on one clock (they agree with ``/clock`` when the bag has it),
+  else the bag's log times for every topic; ``time_base`` (``--time header|log``)
+  forces one. A mismatch between stamps and log times (a recording made in simulation:
+  stamps on ``/clock``'s time, log times on the wall clock) is detected and said;
 - **the robot's pose** at that time comes from TF the way Nav2 composes it:
   ``map→odom`` (localization: AMCL's correction, held between its updates for
   at most ``pose_timeout_s``) ∘ ``odom→base_link`` (odometry, interpolated
@@ -33,9 +38,18 @@ as the node does).
 The map is ``--map MAP.yaml`` or ``/map`` in the bag. Before filtering, the
 replay checks that the map is the robot's: it refuses (ConfigError naming the
 map and the numbers) when fewer than ``min_map_coverage`` (0.9) of the
-command poses lie within the map's extent or more than ``max_in_obstacles``
-(0.5) of them lie inside obstacles (d ≤ 0); ``check_map=False``
-(``--no-map-check``) replays anyway.
+command poses lie within the map's extent, when more than ``max_in_obstacles``
+(0.5) of them lie inside obstacles (d ≤ 0), or, where the bag has a LaserScan
+(``scan_topic``), when fewer than ``min_scan_fit`` (0.7) of the scans' endpoints
+lie within ``scan_tolerance_m`` of the map's obstacles at the replay's poses
+(:mod:`app.replay.scancheck`: a map a metre off still holds the poses in free
+space, not the scans' endpoints on its walls); ``check_map=False``
+(``--no-map-check``) replays anyway. Without a scan the report says the map was
+checked only for extent and obstacles. A replay in which no command had a pose is
+an error that says why (the poses' ages, the time base), never a map accepted
+unchecked. The report's notes say how the bag was read (a recording cut short:
+what was recovered), the time base, poses of another frame used as map-frame
+poses (``--no-tf`` with ``/odom``), and where h(x̂) < 0.
 
 :func:`replay` returns a :class:`ReplayReport`: the sources (pose, commands),
 counts, the map check, the fraction of commands the filter changed by more
@@ -56,6 +70,7 @@ from typing import Any
 
 import numpy as np
 
+from app.replay.scancheck import SCAN_TYPE, ScanFit, scan_fit
 from robot.safety_filter.build import build_filter
 from robot.safety_filter.config import FilterConfig
 from robot.safety_filter.rcbf import SolveStatus
@@ -64,8 +79,8 @@ from safenav.field import DistanceField
 from safenav.maps import OccupancyMap, load_map_yaml
 from safenav.messages import Pose2D
 from safenav.plantspec import SINGLE_INTEGRATOR, FirstOrderLagSpec, SingleIntegratorSpec
-from safenav.ros2 import convert
-from safenav.ros2.bag import Bag, open_bag
+from safenav.ros2 import convert, timebase
+from safenav.ros2.bag import Bag, BagMessage, open_bag
 from safenav.ros2.tf import PlanarTf
 
 log = logging.getLogger(__name__)
@@ -106,13 +121,28 @@ class ReplayOptions:
     check_map: bool = True
     min_map_coverage: float = 0.9
     max_in_obstacles: float = 0.5
+    #: The time base (safenav.ros2.timebase): ``auto``, or forced ``header`` / ``log``.
+    time_base: timebase.Choice = "auto"
+    #: The LaserScan topic of the map check's scan fit (default: /scan, else the first).
+    scan_topic: str | None = None
+    #: Refuse a map that fewer of the scan endpoints lie near (app.replay.scancheck).
+    min_scan_fit: float = 0.7
+    #: An endpoint fits within this distance of the map's obstacles, m.
+    scan_tolerance_m: float = 0.15
 
     def __post_init__(self) -> None:
         for name in ("pose_timeout_s", "odom_timeout_s"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0.0):
                 raise ConfigError("must be a time > 0 s", field=f"replay.{name}", value=v)
-        for name in ("min_map_coverage", "max_in_obstacles"):
+        if self.time_base not in ("auto", "header", "log"):
+            raise ConfigError("must be auto, header or log", field="--time", value=self.time_base)
+        if not (math.isfinite(self.scan_tolerance_m) and self.scan_tolerance_m > 0.0):
+            raise ConfigError(
+                "must be a distance > 0 m", field="replay.scan_tolerance_m",
+                value=self.scan_tolerance_m,
+            )  # fmt: skip
+        for name in ("min_map_coverage", "max_in_obstacles", "min_scan_fit"):
             v = getattr(self, name)
             if not (math.isfinite(v) and 0.0 <= v <= 1.0):
                 raise ConfigError("must be a fraction in [0, 1]", field=f"replay.{name}", value=v)
@@ -137,6 +167,10 @@ class ReplayReport:
     pose_source: str = ""
     cmd_source: str = "commands"
     map_check: dict[str, Any] = field(default_factory=dict)
+    #: The time base chosen (safenav.ros2.timebase.TimeBase.as_dict).
+    time_base: dict[str, Any] = field(default_factory=dict)
+    #: What the user must know about this replay, one line each (printed; in the JSON).
+    notes: list[str] = field(default_factory=list)
 
     def delta(self) -> np.ndarray[Any, np.dtype[np.float64]]:
         """``‖u_safe − u_ref‖`` (m/s) per filtered command."""
@@ -156,6 +190,8 @@ class ReplayReport:
             "cmd_source": self.cmd_source,
             "map": self.map_source,
             "map_check": self.map_check,
+            "time_base": self.time_base,
+            "notes": self.notes,
             "counts": {**self.counts, "filtered": len(d), "changed": len(changed)},
             "changed_fraction": float(len(changed) / len(d)) if len(d) else 0.0,
             "max_change_mps": float(d.max()) if len(d) else 0.0,
@@ -192,13 +228,34 @@ class _Recording:
     odom: list[tuple[float, float, float]] = field(default_factory=list)
     tf: PlanarTf = field(default_factory=PlanarTf)
     grid: Any | None = None
+    time_base: timebase.TimeBase | None = None
+    #: The frames the pose topic's poses are in.
+    pose_frames: set[str] = field(default_factory=set)
+    #: The LaserScan topic and its scans ``(t, msg)``, for the map check.
+    scan_topic: str = ""
+    scans: list[tuple[float, Any]] = field(default_factory=list)
+    #: ``/tf_static``'s edges (sensor mounts), read with or without TF poses.
+    mounts: PlanarTf = field(default_factory=PlanarTf)
 
 
-def _msg_time(msg: Any, log_time_ns: int) -> float:
-    header = getattr(msg, "header", None)
-    if header is not None and (header.stamp.sec or header.stamp.nanosec):
-        return convert.stamp_s(header)
-    return log_time_ns * 1e-9
+def _tf_stamp(msg: Any) -> Any:
+    """A TFMessage's stamp for the time base: its first transform's header (a TFMessage has
+    no header of its own)."""
+    return msg.transforms[0] if msg.transforms else msg
+
+
+def _time_base(
+    bag: Bag, raw: list[BagMessage], used: list[str], choice: timebase.Choice
+) -> timebase.TimeBase:
+    """The replay's one time base (:mod:`safenav.ros2.timebase`) for the topics ``used``."""
+    times = {t: timebase.TopicTimes(t, bag.topics[t]) for t in used}
+    clock = []
+    for m in raw:
+        if m.topic == timebase.CLOCK_TOPIC:
+            clock.append((m.log_time_ns, m.msg))
+        elif m.topic in times:
+            times[m.topic].add(m.log_time_ns, _tf_stamp(m.msg) if m.msgtype == TF_TYPE else m.msg)
+    return timebase.choose(list(times.values()), timebase.Clock.from_samples(clock), choice)
 
 
 def _read(path: Path, opts: ReplayOptions, *, needs_velocity: bool = False) -> _Recording:
@@ -245,30 +302,50 @@ def _read(path: Path, opts: ReplayOptions, *, needs_velocity: bool = False) -> _
     grid_topic = (
         opts.map_topic if bag.topics.get(opts.map_topic) == "nav_msgs/msg/OccupancyGrid" else None
     )
-    wanted = {opts.cmd_topic, *tf_topics, *([pose_topic] if pose_topic else [])}
-    if odom_topic:
-        wanted.add(odom_topic)
+    scans = bag.of_type(SCAN_TYPE)
+    rec.scan_topic = opts.scan_topic or ("/scan" if "/scan" in scans else next(iter(scans), ""))
+    if opts.scan_topic is not None and opts.scan_topic not in scans:
+        raise TrajectoryError(
+            f"{bag.path}: no LaserScan topic {opts.scan_topic}; topics in the bag: {have}"
+        )
+    # the topics whose times are compared: commands, poses (topic and TF), velocities, scans
+    used = [opts.cmd_topic, *([pose_topic] if pose_topic else []), *tf_topics[:1]]
+    used += [t for t in (odom_topic, rec.scan_topic) if t and t not in used]
+    wanted = {*used, *tf_topics}
+    if bag.topics.get("/tf_static") == TF_TYPE:
+        wanted.add("/tf_static")
+    if bag.topics.get(timebase.CLOCK_TOPIC) == timebase.CLOCK_TYPE:
+        wanted.add(timebase.CLOCK_TOPIC)
     if grid_topic and opts.map_yaml is None:
         wanted.add(grid_topic)
+    raw = list(bag.messages(wanted))
+    tb = rec.time_base = _time_base(bag, raw, [t for t in used if t in bag.topics], opts.time_base)
     n_pose = 0
-    for m in bag.messages(wanted):
+    for m in raw:
+        t = tb.time(m.log_time_ns, _tf_stamp(m.msg) if m.msgtype == TF_TYPE else m.msg)
         if m.topic in tf_topics:
-            rec.tf.add_message(m.msg, static=m.topic == "/tf_static")
+            static = m.topic == "/tf_static"
+            rec.tf.add_message(m.msg, static=static, t_s=None if tb.kind == "header" else t)
+        if m.topic == "/tf_static":
+            rec.mounts.add_message(m.msg, static=True)
+        if m.topic == rec.scan_topic:
+            rec.scans.append((t, m.msg))
         if m.topic == opts.cmd_topic:
-            rec.cmds.append((_msg_time(m.msg, m.log_time_ns), m.msg))
+            rec.cmds.append((t, m.msg))
         if m.topic == pose_topic:
-            t = _msg_time(m.msg, m.log_time_ns)
             pose = convert.pose_from_ros(m.msg, seq=n_pose, stamp=t)
             n_pose += 1
             if pose is not None:
                 rec.poses.append((t, pose))
+                rec.pose_frames.add(pose.frame)
         if m.topic == grid_topic and rec.grid is None:
             rec.grid = m.msg
         if m.topic == odom_topic:
             parts = convert.twist_parts(m.msg.twist)
             if parts is not None:
-                rec.odom.append((_msg_time(m.msg, m.log_time_ns), parts[0], parts[1]))
+                rec.odom.append((t, parts[0], parts[1]))
     rec.cmds.sort(key=lambda c: c[0])
+    rec.scans.sort(key=lambda c: c[0])
     rec.poses.sort(key=lambda p: p[0])
     rec.odom.sort(key=lambda o: o[0])
     return rec
@@ -332,8 +409,11 @@ def check_map(
     field_: DistanceField,
     opts: ReplayOptions,
     source: str,
+    *,
+    scan: ScanFit | None = None,
 ) -> dict[str, Any]:
-    """The map check (see the module docstring); raises ConfigError when it fails."""
+    """The map check (see the module docstring): the poses' extent and obstacles, and with
+    ``scan`` the scan endpoints' fit; raises ConfigError when it fails."""
     n = len(xy_m)
     if n == 0:
         return {"poses": 0}
@@ -341,26 +421,35 @@ def check_map(
     inside = (xy_m[:, 0] >= x0) & (xy_m[:, 0] <= x1) & (xy_m[:, 1] >= y0) & (xy_m[:, 1] <= y1)
     d = field_.query_many(xy_m[:, 0], xy_m[:, 1])[0]
     in_obst = inside & (np.asarray(d) <= 0.0)
-    res = {
+    in_map, in_obstacles = round(float(inside.mean()), 4), round(float(in_obst.mean()), 4)
+    res: dict[str, Any] = {
         "poses": n,
-        "in_map_fraction": round(float(inside.mean()), 4),
-        "in_obstacles_fraction": round(float(in_obst.mean()), 4),
+        "in_map_fraction": in_map,
+        "in_obstacles_fraction": in_obstacles,
         "min_map_coverage": opts.min_map_coverage,
         "max_in_obstacles": opts.max_in_obstacles,
         "checked": opts.check_map,
+        "checked_with": "extent, obstacles, scan" if scan is not None else "extent, obstacles",
+        "scan": None if scan is None else {**scan.as_dict(), "min_fit": opts.min_scan_fit},
     }
     if not opts.check_map:
         return res
     why = []
-    if res["in_map_fraction"] < opts.min_map_coverage:
+    if in_map < opts.min_map_coverage:
         why.append(
-            f"only {100 * res['in_map_fraction']:.1f} % of the {n} poses lie within its extent "
+            f"only {100 * in_map:.1f} % of the {n} poses lie within its extent "
             f"[{x0:g}, {x1:g}] × [{y0:g}, {y1:g}] m (needs ≥ {100 * opts.min_map_coverage:g} %)"
         )
-    if res["in_obstacles_fraction"] > opts.max_in_obstacles:
+    if in_obstacles > opts.max_in_obstacles:
         why.append(
-            f"the robot sits inside obstacles at {100 * res['in_obstacles_fraction']:.1f} % of "
+            f"the robot sits inside obstacles at {100 * in_obstacles:.1f} % of "
             f"the poses (at most {100 * opts.max_in_obstacles:g} %)"
+        )
+    if scan is not None and scan.fit < opts.min_scan_fit:
+        why.append(
+            f"only {100 * scan.fit:.1f} % of the {scan.endpoints} endpoints of {scan.scans} scans"
+            f" ({scan.topic}) lie within {scan.tolerance_m:g} m of its obstacles (needs ≥"
+            f" {100 * opts.min_scan_fit:g} %, --min-scan-fit)"
         )
     if why:
         raise ConfigError(
@@ -370,6 +459,83 @@ def check_map(
             field="--map",
         )
     return res
+
+
+def _scan_fit(
+    rec: _Recording, opts: ReplayOptions, field_: DistanceField, times: list[float]
+) -> ScanFit | None:
+    """The scans' fit to the map at the replay's poses (None without scans)."""
+    if not rec.scans:
+        return None
+    frame = rec.scans[0][1].header.frame_id
+    mount = rec.mounts.static_between(opts.base_frame, frame)
+    return scan_fit(
+        rec.scan_topic, rec.scans, lambda t: _pose_at(rec, t, opts, times)[0], mount, field_,
+        tolerance_m=opts.scan_tolerance_m,
+    )  # fmt: skip
+
+
+def _map_notes(rep: ReplayReport, rec: _Recording, opts: ReplayOptions) -> list[str]:
+    """What the map check did not see: without scans, only extent and obstacles; a laser
+    mount not found; the estimate inside the γ margin of the map's obstacles."""
+    out = []
+    scan = rep.map_check.get("scan")
+    if scan is None:
+        out.append(
+            "the map was checked only for extent and obstacles (no sensor_msgs/LaserScan in the"
+            " bag): a map offset by less than the robot's free space around it passes"
+        )
+    elif scan["mount_in_base"] is None:
+        frame = rec.scans[0][1].header.frame_id
+        out.append(
+            f"no {opts.base_frame}→{frame} in /tf_static: the laser was taken at the base for"
+            " the scan fit"
+        )
+    h = [v for v in rep.h_m if math.isfinite(v)]
+    if h and min(h) < 0.0:
+        i = rep.h_m.index(min(h))
+        out.append(
+            f"min h(x̂) {min(h):.3f} m at t = {rep.t_s[i] - rep.t_s[0]:.1f} s ({rep.xy_m[i][0]:.2f},"
+            f" {rep.xy_m[i][1]:.2f}): the estimate came within γ = {opts.filter.gamma_m:g} m"
+            " of the map's obstacles — the robot drove that close, or the map is off"
+            + ("" if scan is not None else " (a LaserScan topic would tell)")
+        )
+    return out
+
+
+def _nothing_replayed(
+    rec: _Recording, opts: ReplayOptions, counts: dict[str, int], stale_ages: list[float]
+) -> str:
+    """Why no command could be filtered (an error: there is nothing to check a map with)."""
+    tb = rec.time_base
+    why = [f"{rec.bag.path}: nothing to replay: none of the {len(rec.cmds)} commands on"
+           f" {rec.cmd_topic} had a pose"]  # fmt: skip
+    if stale_ages:
+        why.append(
+            f"{counts['stale_pose']} had one older than --pose-timeout {opts.pose_timeout_s:g} s"
+            f" (median age {np.median(stale_ages):.4g} s)"
+        )
+    if counts["no_pose"]:
+        why.append(f"{counts['no_pose']} came before the first pose")
+    if tb is not None:
+        why.append(tb.describe())
+        if tb.mismatch and not tb.forced:
+            why.append("if the stamps are what the commands should be compared with, --time header")
+    return "; ".join(why)
+
+
+def _pose_notes(rec: _Recording, opts: ReplayOptions, counts: dict[str, int]) -> list[str]:
+    """What the user must know about where the poses came from."""
+    if counts["pose_from_topic"] and rec.pose_frames - {opts.map_frame}:
+        frames = ", ".join(sorted(rec.pose_frames - {opts.map_frame}))
+        return [
+            f"{counts['pose_from_topic']} poses of {rec.pose_topic} are in the {frames} frame,"
+            f" not {opts.map_frame}: used as {opts.map_frame}-frame poses (no {opts.map_frame}→"
+            f"{opts.odom_frame} correction: odometry drift goes uncorrected"
+            + (", --no-tf" if not opts.use_tf else "")
+            + ")"
+        ]
+    return []
 
 
 def replay(bag: str | Path, opts: ReplayOptions | None = None) -> tuple[ReplayReport, OccupancyMap]:
@@ -393,10 +559,13 @@ def replay(bag: str | Path, opts: ReplayOptions | None = None) -> tuple[ReplayRe
         "stale_velocity": 0,
     }
     steps: list[tuple[float, tuple[float, float, float], tuple[float, float], float]] = []
+    stale_ages: list[float] = []
     for t, msg in rec.cmds:
         pose, how, age = _pose_at(rec, t, opts, times)
         if pose is None:
             counts["stale_pose" if how == "stale" else "no_pose"] += 1
+            if how == "stale":
+                stale_ages.append(age)
             continue
         counts["pose_from_tf" if how == "tf" else "pose_from_topic"] += 1
         parts = convert.twist_parts(msg.twist if rec.cmd_source == MEASURED else msg)
@@ -404,8 +573,11 @@ def replay(bag: str | Path, opts: ReplayOptions | None = None) -> tuple[ReplayRe
             counts["invalid"] += 1
             continue
         steps.append((t, pose, convert.body_to_map(parts[0], parts[1], pose[2]), age))
+    if not steps:
+        raise TrajectoryError(_nothing_replayed(rec, opts, counts, stale_ages))
     xy = np.asarray([p[:2] for _, p, _, _ in steps], dtype=np.float64).reshape(-1, 2)
-    map_check = check_map(xy, occ, field_, opts, src)
+    fit = _scan_fit(rec, opts, field_, times)
+    map_check = check_map(xy, occ, field_, opts, src, scan=fit)
     pose_source = (
         f"tf {opts.map_frame}→{opts.odom_frame}→{opts.base_frame}"
         + (f", {rec.pose_topic} where TF has no pose" if rec.pose_topic else "")
@@ -417,6 +589,14 @@ def replay(bag: str | Path, opts: ReplayOptions | None = None) -> tuple[ReplayRe
         pose_source=pose_source, cmd_source=rec.cmd_source, map_check=map_check,
     )  # fmt: skip
     rep.poses_xy_m = [(float(x), float(y)) for x, y in xy]
+    assert rec.time_base is not None
+    rep.time_base = rec.time_base.as_dict()
+    rep.notes = [rec.time_base.describe(), *rec.bag.notes(), *_pose_notes(rec, opts, counts)]
+    if stale_ages:
+        rep.notes.append(
+            f"{len(stale_ages)} of {len(rec.cmds)} commands skipped: the pose was older than"
+            f" --pose-timeout {opts.pose_timeout_s:g} s (median age {np.median(stale_ages):.3g} s)"
+        )
     for t, (x, y, yaw), u_ref, age in steps:
         v_now = _velocity_at(rec, t, yaw, opts, odom_times) if core.needs_velocity else None
         if core.needs_velocity and v_now is None:
@@ -435,4 +615,5 @@ def replay(bag: str | Path, opts: ReplayOptions | None = None) -> tuple[ReplayRe
         rep.u_safe.append(u)
         rep.h_m.append(float(res.h) if res is not None and math.isfinite(res.h) else math.nan)
     rep.counts = counts
+    rep.notes += _map_notes(rep, rec, opts)
     return rep, occ

@@ -37,6 +37,12 @@ def compose(a: Planar, b: Planar) -> Planar:
     return (a[0] + c * b[0] - s * b[1], a[1] + s * b[0] + c * b[1], _wrap(a[2] + b[2]))
 
 
+def inverse(a: Planar) -> Planar:
+    """``a⁻¹``: ``compose(a, inverse(a))`` is the identity."""
+    c, s = math.cos(a[2]), math.sin(a[2])
+    return (-(c * a[0] + s * a[1]), s * a[0] - c * a[1], -a[2])
+
+
 def _wrap(a: float) -> float:
     return math.atan2(math.sin(a), math.cos(a))
 
@@ -104,11 +110,12 @@ class PlanarTf:
         e.static = e.static or static
         e.add(t_s, value)
 
-    def add_message(self, msg: Any, *, static: bool = False) -> int:
-        """Add every transform of a ``tf2_msgs/TFMessage``; returns how many were added."""
+    def add_message(self, msg: Any, *, static: bool = False, t_s: float | None = None) -> int:
+        """Add every transform of a ``tf2_msgs/TFMessage`` (at their stamps, or all at
+        ``t_s``: a replay on the bag's log times); returns how many were added."""
         n = 0
-        for parent, child, t_s, value in planar_transforms(msg):
-            self.add(parent, child, t_s, value, static=static)
+        for parent, child, stamp_s, value in planar_transforms(msg):
+            self.add(parent, child, stamp_s if t_s is None else t_s, value, static=static)
             n += 1
         return n
 
@@ -155,6 +162,27 @@ class PlanarTf:
         if o_b is None:
             return None
         return compose(m_o, o_b)
+
+    def static_between(self, parent: str, child: str) -> Planar | None:
+        """``parent→child`` through static edges only (a sensor's mount: ``base_link`` →
+        ``rplidar_link``, possibly via other frames, an edge walked either way); the identity
+        for one frame; None where the static tree does not join them."""
+        start, goal = _frame(parent), _frame(child)
+        seen: dict[str, Planar] = {start: (0.0, 0.0, 0.0)}
+        todo = [start]
+        while todo:
+            a = todo.pop()
+            if a == goal:
+                return seen[a]
+            for (p, c), e in self.edges.items():
+                if not e.static:
+                    continue
+                step = e.values[-1] if p == a else inverse(e.values[-1]) if c == a else None
+                nxt = c if p == a else p
+                if step is not None and nxt not in seen:
+                    seen[nxt] = compose(seen[a], step)
+                    todo.append(nxt)
+        return None
 
     def extend(self, messages: Iterable[tuple[Any, bool]]) -> int:
         """Add ``(TFMessage, static)`` pairs; returns the number of transforms added."""
