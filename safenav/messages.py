@@ -289,6 +289,50 @@ class FilterStatus(Message):
     config: Annotated[dict[Name, ConfigValue], Field(max_length=64)] = Field(default_factory=dict)
 
 
+class FilterStep(Message):
+    """What one step of the safety filter was given and gave: exactly the arguments of the
+    running filter's step, so that it can run again offline and give the same command
+    (``safenav replay`` of a recording of the stack).
+
+    Published by the safety filter right after each u_safe; ``command_seq`` is that
+    command's ``seq``, ``stamp_s`` the same instant (the command's ``stamp_s``). ``mode``
+    is the node's rule that applied. Where the step ran (``filtering``, ``stale_ref``,
+    ``invalid``): ``x_m``, ``y_m`` the estimate it used (map frame, m), ``pose_seq`` that
+    pose's ``seq``, ``pose_age_s`` its age (s, the node's clock), ``ref`` the reference it
+    was given (m/s, map frame; ``(0, 0)`` for ``stale_ref``) and ``v_now`` the measured
+    velocity (m/s, map frame) where an option reads it; None where no step ran (no field,
+    a stale pose or velocity: u = 0). ``field_version`` is the field in use and
+    ``field_swaps`` how many fields (whole or as zone deltas) the node had swapped in so
+    far: every swap resets the braking check's certificate, so a replay swaps the field
+    exactly where this count changes.
+    """
+
+    TAG: ClassVar[str] = "filter_step"
+    mode: FilterMode
+    command_seq: NonNegInt
+    x_m: Coord | None = None
+    y_m: Coord | None = None
+    pose_seq: NonNegInt | None = None
+    pose_age_s: NonNegFloat | None = None
+    ref: tuple[Speed, Speed] | None = None
+    v_now: tuple[Speed, Speed] | None = None
+    field_version: NonNegInt | None = None
+    field_swaps: NonNegInt = 0
+
+    @model_validator(mode="after")
+    def _check_step(self) -> Self:
+        ran = (self.x_m, self.y_m, self.pose_age_s, self.ref)
+        if any(v is None for v in ran) and any(v is not None for v in ran):
+            msg = "x_m, y_m, pose_age_s and ref come together (a step that ran) or not at all"
+            raise ValueError(msg)
+        return self
+
+    @property
+    def stepped(self) -> bool:
+        """Whether the filter's step ran (else the node sent u = 0 without it)."""
+        return self.ref is not None
+
+
 class Path(Message):
     """A planned path: ``poses`` as ``(x_m, y_m)`` points in ``frame``."""
 

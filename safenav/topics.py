@@ -31,6 +31,7 @@ attribute              key                                    message
 ``cmd_safe``           ``safenav/<r>/cmd_vel/safe``           ``VelocityCommand``
 ``velocity``           ``safenav/<r>/velocity/measured``      ``MeasuredVelocity``
 ``filter_status``      ``safenav/<r>/filter/status``          ``FilterStatus``
+``filter_step``        ``safenav/<r>/filter/step``            ``FilterStep`` (replay)
 ``path``               ``safenav/<r>/path``                   ``Path`` (latched)
 ``goal``               ``safenav/<r>/goal``                   ``Goal`` (latched)
 ``world_status``       ``safenav/<r>/sim/status``             ``WorldStatus``
@@ -60,6 +61,7 @@ from safenav.messages import (
     FieldDeltaMsg,
     FieldMsg,
     FilterStatus,
+    FilterStep,
     Goal,
     MapMsg,
     MeasuredVelocity,
@@ -189,6 +191,8 @@ class Topics:
     cmd_safe = Topic("cmd_vel/safe", VelocityCommand, ("safety_filter",), ("sim", "launcher"))
     velocity = Topic("velocity/measured", MeasuredVelocity, ("sim",), ("safety_filter",))
     filter_status = Topic("filter/status", FilterStatus, ("safety_filter",), ("launcher",))
+    #: Each step's exact inputs, for replaying a recording (recorded and seen live only).
+    filter_step = Topic("filter/step", FilterStep, ("safety_filter",), ())
     path = Topic("path", Path, ("planner",), ("path_follower", "launcher"), "latched")
     goal = Topic("goal", Goal, ("launcher",), ("planner",), "latched")
     world_status = Topic("sim/status", WorldStatus, ("sim",), ("launcher",))

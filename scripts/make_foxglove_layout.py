@@ -64,7 +64,7 @@ def _dict(obj: Any) -> dict[str, Any]:
 def three_d() -> dict[str, Any]:
     marker = fl.BaseRendererRosMarkerTopicSettings(visible=True)
     topics: dict[str, Any] = {
-        view(FieldMsg, "/base"): fl.BaseRendererRosOccupancyGridTopicSettings(
+        channels.MAP_TOPIC: fl.BaseRendererRosOccupancyGridTopicSettings(
             visible=True, color_mode="map", alpha=1.0, draw_behind=True
         ),
         view(FieldMsg, "/grid"): fl.BaseRendererRosOccupancyGridTopicSettings(

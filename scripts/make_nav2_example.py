@@ -44,7 +44,7 @@ from mcap.writer import CompressionType, Writer
 from shapely.geometry import Polygon, box
 
 from safenav.maps import occupancy_from_polygons, save_map_yaml
-from safenav.ros2 import convert, wire
+from safenav.ros2 import channels, convert, wire
 from safenav.ros2.tf import Planar, compose, inverse
 
 OUT_DIR = Path(__file__).resolve().parent.parent / "sim" / "data" / "nav2"
@@ -71,14 +71,7 @@ SCAN_HZ, SCAN_BEAMS, SCAN_RANGE_M, SCAN_NOISE_M = 5.0, 360, (0.15, 12.0), 0.01
 LASER_IN_BASE: tuple[float, float, float] = (-0.04, 0.0, 0.0)
 CLOCK_HZ = 20.0
 
-QOS_VOLATILE = (
-    "- history: keep_last\n  depth: 10\n  reliability: reliable\n  durability: volatile\n"
-    "  deadline: {sec: 0, nsec: 0}\n  lifespan: {sec: 0, nsec: 0}\n  liveliness: automatic\n"
-    "  liveliness_lease_duration: {sec: 0, nsec: 0}\n  avoid_ros_namespace_conventions: false\n"
-)
-QOS_LATCHED_1 = QOS_VOLATILE.replace("depth: 10", "depth: 1").replace(
-    "durability: volatile", "durability: transient_local"
-)
+QOS_VOLATILE, QOS_LATCHED_1 = channels.QOS_VOLATILE, channels.QOS_LATCHED  # as rosbag2 offers
 
 
 def route_pose(t_s: float) -> tuple[Planar, float, float]:

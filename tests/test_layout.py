@@ -35,6 +35,7 @@ NARROWER: dict[str, tuple[str, ...]] = {
     "app.replay.core": ("safenav", "robot", "app.replay.scancheck"),
     "app.replay.scancheck": ("safenav", "robot"),
     "app.replay.figure": ("safenav", "robot", "app.replay.core"),
+    "app.replay.recorded": ("safenav", "robot", "app.replay.core"),
 }
 
 

@@ -14,6 +14,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from app.replay import recorded
 from app.replay.core import DEFAULT_FILTER, DEFAULT_POSE_TOPICS, ReplayOptions, replay
 from app.replay.figure import figure
 from robot.safety_filter.config import FilterConfig, SafetyFilterConfig
@@ -23,9 +24,27 @@ from safenav.plantspec import SINGLE_INTEGRATOR, FirstOrderLagSpec, SingleIntegr
 from safenav.runtime.config import add_flags, flag_values, load_yaml_mapping, model_flags
 
 
-def run(bag: str | Path, out: str | Path, opts: ReplayOptions | None = None) -> dict[str, Any]:
-    """Replay, write ``out/replay.json`` and ``out/replay.png``; return the JSON document."""
-    rep, occ = replay(bag, opts)
+def run(
+    bag: str | Path,
+    out: str | Path,
+    opts: ReplayOptions | None = None,
+    *,
+    robot: str | None = None,
+    recorded_filter: bool = True,
+) -> dict[str, Any]:
+    """Replay, write ``out/replay.json`` and ``out/replay.png``; return the JSON document.
+
+    A recording of the stack (:func:`app.replay.recorded.is_recording`) is replayed from its
+    own filter steps, with its recorded filter unless ``recorded_filter`` is False (then
+    ``opts``' filter: a what-if); ``robot`` picks one robot of a fleet's recording."""
+    opts = opts if opts is not None else ReplayOptions()
+    if recorded.is_recording(bag):
+        own = None if recorded_filter else (opts.filter, opts.plant)
+        rep, occ = recorded.replay_recording(
+            bag, robot=robot, filter_=own, threshold_mps=opts.threshold_mps
+        )
+    else:
+        rep, occ = replay(bag, opts)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     doc = rep.to_json()
@@ -96,6 +115,10 @@ def build_parser() -> argparse.ArgumentParser:
     )
     src.add_argument("--scenario", help="a scenario (file or shipped name): its filter and plant")
     p.add_argument(
+        "--robot",
+        help="a recording of a fleet (safenav up --record): the robot whose filter to replay",
+    )
+    p.add_argument(
         "--scan-topic",
         help="LaserScan topic of the map check (default: /scan, else the first LaserScan)",
     )
@@ -160,7 +183,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     }
     try:
         cfg, plant = filter_from_args(args)
-        if cfg.plant_options() and not (args.config or args.scenario):
+        given_filter = bool(args.config or args.scenario or flag_values(args, _FILTER_FLAGS))
+        own = recorded.is_recording(args.bag)
+        if cfg.plant_options() and not (args.config or args.scenario) and not own:
             print(
                 f"safenav replay: note: {' / '.join(cfg.plant_options())} model the base's"
                 " dynamics; without --config or --scenario the base is the single integrator"
@@ -168,7 +193,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         opts = ReplayOptions(
             filter=cfg, plant=plant, **{k: v for k, v in given.items() if v is not None}
         )
-        doc = run(args.bag, args.out, opts)
+        doc = run(args.bag, args.out, opts, robot=args.robot, recorded_filter=not given_filter)
     except SafenavError as exc:
         print(f"safenav replay: error: {' '.join(str(exc).split())}")
         return 2
@@ -176,7 +201,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     for note in doc["notes"]:
         print(f"note: {note}")
     print(f"poses: {doc['pose_source']}; replayed: {doc['cmd_topic']} ({doc['cmd_source']})")
-    print(_map_line(doc))
+    if not own:
+        print(_map_line(doc))
     print(
         f"{c['commands']} messages, {c['filtered']} filtered, {c['stale_pose']} with a stale pose,"
         f" {c['no_pose']} without a pose; {c['changed']} changed"

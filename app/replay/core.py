@@ -171,6 +171,9 @@ class ReplayReport:
     time_base: dict[str, Any] = field(default_factory=dict)
     #: What the user must know about this replay, one line each (printed; in the JSON).
     notes: list[str] = field(default_factory=list)
+    #: A recording of the stack replayed from its filter steps (app.replay.recorded): how
+    #: the commands compare with the recorded u_safe; empty for other bags.
+    recorded: dict[str, Any] = field(default_factory=dict)
 
     def delta(self) -> np.ndarray[Any, np.dtype[np.float64]]:
         """``‖u_safe − u_ref‖`` (m/s) per filtered command."""
@@ -192,6 +195,7 @@ class ReplayReport:
             "map_check": self.map_check,
             "time_base": self.time_base,
             "notes": self.notes,
+            **({"recorded": self.recorded} if self.recorded else {}),
             "counts": {**self.counts, "filtered": len(d), "changed": len(changed)},
             "changed_fraction": float(len(changed) / len(d)) if len(d) else 0.0,
             "max_change_mps": float(d.max()) if len(d) else 0.0,

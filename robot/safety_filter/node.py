@@ -16,7 +16,10 @@ Every published command is filtered at the newest pose and carries its window
 and ``deadline_s`` = its stamp + the horizon H = 1 / ``rate_hz`` +
 ``command_jitter_s``, the hold ``sampled_data`` and ``braking`` certify; the
 base brakes at the deadline, so a starved filter (or a lost command) never
-makes it hold a command longer than certified. A FilterStatus goes out at ``status_rate_hz`` on
+makes it hold a command longer than certified. After each command a :class:`FilterStep`
+on ``Topics.filter_step`` reports the step's exact inputs (pose, its age, u_ref, the
+measured velocity, the field version and swaps), so that a recording replays exactly
+(``safenav replay``). A FilterStatus goes out at ``status_rate_hz`` on
 ``Topics.filter_status``, with the filter configuration it runs
 (``config``: :meth:`FilterConfig.filter_values` plus the plant). Rules, first
 match wins (ages on the bus clock):
@@ -75,6 +78,7 @@ from safenav.messages import (
     FieldMsg,
     FilterMode,
     FilterStatus,
+    FilterStep,
     MeasuredVelocity,
     Pose2D,
     VelocityCommand,
@@ -174,6 +178,11 @@ class SafetyFilterNode(NodeBase):
         self.mode = FilterMode.NO_FIELD
         self.last_result: FilterResult | None = None
         self.last_command: VelocityCommand | None = None
+        #: The arguments of the last step that ran (pose, its age, u_ref, v_now): what its
+        #: FilterStep reports; None where the rules stopped before the step.
+        self.step_args: (
+            tuple[Pose2D, float, tuple[float, float], tuple[float, float] | None] | None
+        ) = None
         self.counts: Counter[str] = Counter(dict.fromkeys(COUNT_NAMES, 0))
         self.intake = Intake(self.counts, log)
         inline = None if offload is None else not offload
@@ -227,6 +236,7 @@ class SafetyFilterNode(NodeBase):
         """Apply the rules (module docstring) at ``now`` (default the clock's):
         ``(mode, solver result, u_safe)``."""
         now = self.clock.now() if now is None else now
+        self.step_args = None
         if self.core.field is None:
             return FilterMode.NO_FIELD, None, (0.0, 0.0)
         pose = self.pose.msg
@@ -244,6 +254,7 @@ class SafetyFilterNode(NodeBase):
             mode, u_ref = FilterMode.FILTERING, (ref.vx_mps, ref.vy_mps)
         else:
             mode, u_ref = FilterMode.STALE_REF, (0.0, 0.0)
+        self.step_args = (pose, pose_age, u_ref, v_now)
         res = self.core.step(pose.x_m, pose.y_m, u_ref, pose_age_s=pose_age, v_now=v_now)
         ux, uy = float(res.u[0]), float(res.u[1])
         if res.status in _BAD or not (math.isfinite(ux) and math.isfinite(uy)):
@@ -297,6 +308,27 @@ class SafetyFilterNode(NodeBase):
         self.bus.publish(self.topics.cmd_safe, encode(cmd))
         self._published_s = self.clock.now()
         self._arm_heartbeat(heartbeat)
+        self._publish_step(cmd, mode)
+
+    def _publish_step(self, cmd: VelocityCommand, mode: FilterMode) -> None:
+        """The step's exact inputs (:class:`FilterStep`), after its command went out."""
+        ran = self.step_args
+        pose, age, ref, v_now = ran if ran is not None else (None, None, None, None)
+        step = FilterStep(
+            mode=mode,
+            command_seq=cmd.seq,
+            x_m=None if pose is None else pose.x_m,
+            y_m=None if pose is None else pose.y_m,
+            pose_seq=None if pose is None else pose.seq,
+            pose_age_s=age,
+            ref=ref,
+            v_now=v_now,
+            field_version=self.field_version,
+            field_swaps=self.counts["field_swaps"] + self.counts["delta_swaps"],
+            seq=cmd.seq,
+            stamp_s=cmd.stamp_s,
+        )
+        self.bus.publish(self.topics.filter_step, encode(step))
 
     def _arm_heartbeat(self, after_heartbeat: bool = False) -> None:
         """Publish again one period after the last command, whatever arrives meanwhile.

@@ -31,7 +31,7 @@ from pathlib import Path
 from typing import Any
 
 from safenav.errors import TrajectoryError
-from safenav.ros2 import recover, wire
+from safenav.ros2 import recover
 
 log = logging.getLogger(__name__)
 
@@ -104,7 +104,7 @@ def open_bag(path: str | Path) -> Bag:
     from rosbags.highlevel import AnyReader, AnyReaderError  # noqa: PLC0415
 
     try:
-        with AnyReader([bag_path], default_typestore=wire.typestore("jazzy")) as reader:
+        with AnyReader([bag_path], default_typestore=_typestore()) as reader:
             topics = {c.topic: c.msgtype for c in reader.connections}
             n: Counter[str] = Counter()
             for c in reader.connections:
@@ -129,6 +129,14 @@ def _scanned_bag(path: Path, files: tuple[Path, ...], *, bare_mcap: bool) -> Bag
         counts.update(s.topic_counts())
         found.append(s.recovery)
     return Bag(path, topics, dict(counts), bare_mcap, recovered=tuple(found), scanned=files)
+
+
+def _typestore() -> Any:
+    """The typestore messages are decoded with: Jazzy's, with safenav's own message types
+    (a recording of the stack holds them)."""
+    from safenav.ros2 import channels  # noqa: PLC0415  (it loads the field code: when used)
+
+    return channels.typestore("jazzy")
 
 
 def _mcap_reader(fh: Any, p: Path) -> Any:
@@ -167,7 +175,7 @@ def _mcap_topics(p: Path) -> tuple[dict[str, str], dict[str, int]] | None:
 
 
 def _mcap_messages(p: Path, wanted: set[str]) -> Iterator[BagMessage]:
-    store = wire.typestore("jazzy")
+    store = _typestore()
     with p.open("rb") as fh:
         reader = _mcap_reader(fh, p)
         try:
@@ -202,7 +210,7 @@ def _decoded(store: Any, p: Path, schema: Any, channel: Any, message: Any) -> Ba
 def _scanned_messages(files: tuple[Path, ...], wanted: set[str]) -> Iterator[BagMessage]:
     """The recovered messages on ``wanted`` of ``files``, in log-time order (each file is
     scanned again; only the wanted topics' records are kept, then sorted)."""
-    store = wire.typestore("jazzy")
+    store = _typestore()
     for f in files:
         records: list[Any] = []
         s = recover.scan(f, messages=records, topics=wanted)
@@ -219,7 +227,7 @@ def _anyreader_messages(p: Path, wanted: set[str]) -> Iterator[BagMessage]:
     from rosbags.highlevel import AnyReader, AnyReaderError  # noqa: PLC0415
 
     try:
-        with AnyReader([p], default_typestore=wire.typestore("jazzy")) as reader:
+        with AnyReader([p], default_typestore=_typestore()) as reader:
             conns = [c for c in reader.connections if c.topic in wanted]
             for conn, t_ns, raw in reader.messages(connections=conns):
                 yield BagMessage(

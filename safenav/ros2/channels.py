@@ -19,6 +19,7 @@ TruePose, Goal   geometry_msgs/PoseStamped
 VelocityCommand  geometry_msgs/TwistStamped (map frame)
 MeasuredVelocity geometry_msgs/TwistStamped (map frame)
 FilterStatus     diagnostic_msgs/DiagnosticArray
+FilterStep       safenav_msgs/FilterStep (the step's exact inputs, for a replay)
 WorldStatus      diagnostic_msgs/DiagnosticArray
 Path             nav_msgs/Path
 ZoneList         geometry_msgs/PolygonStamped, one per zone
@@ -30,14 +31,16 @@ Distance fields (``FieldMsg``, ``FieldDeltaMsg``) have no ROS form of their own
 
 **Views** (:data:`VIEWS`): channels derived from the messages, for what a viewer
 must see that the messages hold only as numbers. Each is ``/<key of its
-topic><suffix>`` (``<r>`` a robot, ``site`` the site), in the ``map`` frame:
+topic><suffix>`` (``<r>`` a robot, ``site`` the site), or a name of its own
+(``/map``), in the ``map`` frame:
 
 - ``/safenav/site/field/grid`` (nav_msgs/OccupancyGrid): the field in use (map ∪
   zones, from ``field`` and ``field/delta``), cell = ``100·(1 − d / FIELD_RANGE_M)``
   clipped to 0…100 (100: inside an obstacle; 0, transparent in Foxglove's costmap
   colours, from 2 m on); a field over FIELD_GRID_MAX_CELLS a side is sampled coarser.
-- ``/safenav/site/field/base`` (nav_msgs/OccupancyGrid): the map, the field's base
-  without zones: 100 where ``d ≤ 0``, else 0.
+- ``/map`` (nav_msgs/OccupancyGrid, :data:`MAP_TOPIC`): the map, the field's base
+  without zones: 100 where ``d ≤ 0``, else 0 — where a viewer and a replay (and ``ros2
+  bag play``, offered transient local like map_server's) look for it.
 - ``/safenav/site/zones/markers`` (visualization_msgs/MarkerArray): the active
   zones' outlines, after a DELETEALL (a zone removed disappears).
 - ``/safenav/<r>/pose/estimate/epsilon`` (visualization_msgs/Marker): the ε disc
@@ -50,6 +53,13 @@ topic><suffix>`` (``<r>`` a robot, ``site`` the site), in the ``map`` frame:
 - ``/safenav/<r>/filter/status/state`` (safenav_msgs/FilterState): the filter's mode,
   h, slack, field version, ages, ε, γ and counts as numbers (plottable; the
   DiagnosticArray on ``…/filter/status`` holds them as text).
+- ``/safenav/<r>/filter/status/config`` (std_msgs/String, latched): the configuration
+  the filter reports it runs (``FilterStatus.config``: FilterConfig's keys and the
+  plant) as JSON, written when it changes: what a replay rebuilds the filter from.
+- Recording only (:attr:`View.recording_only`; never served live): the fields' bytes,
+  ``/safenav/site/field`` (safenav_msgs/Field) and ``/safenav/site/field/delta``
+  (safenav_msgs/FieldDelta), once per version: what the filter filtered on, for
+  :mod:`app.replay.recorded`.
 
 ε and γ are the ones the robot's filter reports (``FilterStatus.config``); a view
 that needs what has not arrived yet (the disc before the first status, an arrow
@@ -57,12 +67,15 @@ before the first estimate, a delta before its base) is left out until it has.
 :class:`Scene` turns one sample into every channel it feeds (its :data:`TO_ROS`
 form and its views): the recorder (:mod:`services.recorder`) writes them, the
 live view (:mod:`services.live`) serves them, so a recording and a live run have
-the same topics, types and frames.
+the same topics, types and frames (but for the recording-only fields' data: a
+recording's :class:`Scene` has ``recording=True``).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import functools
+import json
 import logging
 import math
 import threading
@@ -80,6 +93,7 @@ from safenav.messages import (
     FieldMsg,
     FilterMode,
     FilterStatus,
+    FilterStep,
     Goal,
     MapMsg,
     MeasuredVelocity,
@@ -135,6 +149,31 @@ def _twist(msg: VelocityCommand | MeasuredVelocity, ts: int, distro: str) -> Ros
         msg.vx_mps, msg.vy_mps, 0.0, stamped=True, ts_ns=ts, frame="map", distro=distro
     )
     return [("geometry_msgs/msg/TwistStamped", tw)]
+
+
+def _filter_step(msg: FilterStep, ts: int, distro: str) -> RosOut:
+    nan = math.nan
+    x, y = (msg.x_m, msg.y_m) if msg.x_m is not None and msg.y_m is not None else (nan, nan)
+    rx, ry = msg.ref if msg.ref is not None else (nan, nan)
+    vx, vy = msg.v_now if msg.v_now is not None else (nan, nan)
+    obj = typestore(distro).types[FILTER_STEP](
+        header=convert.header(ts, "map", distro),
+        mode=msg.mode.value,
+        command_seq=msg.command_seq,
+        stepped=msg.stepped,
+        x_m=float(x),
+        y_m=float(y),
+        pose_seq=-1 if msg.pose_seq is None else msg.pose_seq,
+        pose_age_s=nan if msg.pose_age_s is None else float(msg.pose_age_s),
+        ref_vx_mps=float(rx),
+        ref_vy_mps=float(ry),
+        has_v_now=msg.v_now is not None,
+        v_now_vx_mps=float(vx),
+        v_now_vy_mps=float(vy),
+        field_version=-1 if msg.field_version is None else msg.field_version,
+        field_swaps=msg.field_swaps,
+    )
+    return [(FILTER_STEP, obj)]
 
 
 def _filter_status(msg: FilterStatus, ts: int, distro: str) -> RosOut:
@@ -205,11 +244,12 @@ TO_ROS: Final[dict[type[Message], Callable[[Any, int, str], RosOut] | None]] = {
     VelocityCommand: _twist,
     MeasuredVelocity: _twist,
     FilterStatus: _filter_status,
+    FilterStep: _filter_step,
     WorldStatus: _world_status,
     PathMsg: _path,
     ZoneList: _zones,
     MapMsg: _map,
-    FieldMsg: None,  # distance fields are the project's own: counted, not written
+    FieldMsg: None,  # distance fields are the project's own: views (and, recorded, the data)
     FieldDeltaMsg: None,
     RunStart: None,  # the run's time origin: the stack's own bookkeeping
 }
@@ -245,7 +285,46 @@ FILTER_STATE_MSG: Final = "".join(f"uint8 {m.name}={i}\n" for i, m in enumerate(
     "uint64 stops\n"
     "uint64 rejected\n"
 )
-_OWN_TYPES: Final = {FILTER_STATE: FILTER_STATE_MSG}
+#: One filter step's exact inputs (:class:`~safenav.messages.FilterStep`): NaN (−1 for the
+#: seqs and ``field_version``) where the step did not run or an input is absent;
+#: ``stepped`` says whether it ran, ``has_v_now`` whether it was given a velocity.
+FILTER_STEP: Final = "safenav_msgs/msg/FilterStep"
+FILTER_STEP_MSG: Final = (
+    "std_msgs/Header header\n"
+    "string mode\n"
+    "uint64 command_seq\n"
+    "bool stepped\n"
+    "float64 x_m\n"
+    "float64 y_m\n"
+    "int64 pose_seq\n"
+    "float64 pose_age_s\n"
+    "float64 ref_vx_mps\n"
+    "float64 ref_vy_mps\n"
+    "bool has_v_now\n"
+    "float64 v_now_vx_mps\n"
+    "float64 v_now_vy_mps\n"
+    "int64 field_version\n"
+    "uint64 field_swaps\n"
+)
+#: A distance field as the stack sends it (recordings only: what a replay filters on):
+#: ``data`` is ``DistanceField.to_bytes()`` (safenav.field's checksummed wire format).
+FIELD_DATA: Final = "safenav_msgs/msg/Field"
+FIELD_DATA_MSG: Final = (
+    "std_msgs/Header header\nuint64 version\nstring origin\nstring checksum\nuint8[] data\n"
+)
+#: A zone delta on a base field (recordings only): ``data`` is
+#: ``DistanceField.zone_delta_bytes()``, applied on the base whose checksum it names.
+FIELD_DELTA_DATA: Final = "safenav_msgs/msg/FieldDelta"
+FIELD_DELTA_DATA_MSG: Final = (
+    "std_msgs/Header header\nuint64 version\nstring origin\nuint64 base_version\n"
+    "string base_checksum\nstring checksum\nuint8[] data\n"
+)
+_OWN_TYPES: Final = {
+    FILTER_STATE: FILTER_STATE_MSG,
+    FILTER_STEP: FILTER_STEP_MSG,
+    FIELD_DATA: FIELD_DATA_MSG,
+    FIELD_DELTA_DATA: FIELD_DELTA_DATA_MSG,
+}
 _REGISTER = threading.Lock()
 
 
@@ -283,6 +362,27 @@ FIELD_GRID_MAX_CELLS: Final = 1000
 #: An arrow's length per unit of speed, s (1 m per m/s).
 ARROW_S: Final = 1.0
 
+#: The map a viewer and a replay expect, as map_server publishes it (transient local).
+MAP_TOPIC: Final = "/map"
+STRING: Final = "std_msgs/msg/String"
+#: rosbag2's ``offered_qos_profiles`` of a channel (MCAP channel metadata): a latched one is
+#: offered transient local with depth 1, as map_server offers /map, so that a player (``ros2
+#: bag play``) re-offers it to late subscribers; the others reliable and volatile.
+QOS_VOLATILE: Final = (
+    "- history: keep_last\n  depth: 10\n  reliability: reliable\n  durability: volatile\n"
+    "  deadline: {sec: 0, nsec: 0}\n  lifespan: {sec: 0, nsec: 0}\n  liveliness: automatic\n"
+    "  liveliness_lease_duration: {sec: 0, nsec: 0}\n  avoid_ros_namespace_conventions: false\n"
+)
+QOS_LATCHED: Final = QOS_VOLATILE.replace("depth: 10", "depth: 1").replace(
+    "durability: volatile", "durability: transient_local"
+)
+
+
+def qos_profile(latched: bool) -> str:
+    """The ``offered_qos_profiles`` metadata of a channel (see QOS_VOLATILE)."""
+    return QOS_LATCHED if latched else QOS_VOLATILE
+
+
 MARKER: Final = "visualization_msgs/msg/Marker"
 MARKER_ARRAY: Final = "visualization_msgs/msg/MarkerArray"
 GRID: Final = "nav_msgs/msg/OccupancyGrid"
@@ -307,6 +407,8 @@ class _Robot:
     estimate: tuple[float, float] | None = None
     epsilon_m: float | None = None
     gamma_m: float | None = None
+    #: The filter configuration last written on the config channel (written when it changes).
+    config: dict[str, Any] | None = None
 
 
 @dataclass
@@ -318,6 +420,8 @@ class _Site:
     version: int | None = None
     base_checksum: str | None = None
     pending: FieldDeltaMsg | None = None
+    #: The fields and deltas already written as data, by (kind, origin, version).
+    written: set[tuple[str, str, int]] = dataclasses.field(default_factory=set)
 
 
 @dataclass
@@ -563,6 +667,44 @@ def _field_grid(c: _Ctx, msg: FieldMsg | FieldDeltaMsg) -> list[Any]:
     return [_grid_msg(c, cells, r, s.field)]
 
 
+def _filter_config(c: _Ctx, msg: FilterStatus) -> list[Any]:
+    """The configuration the filter reports it runs, as JSON, when it changes (latched)."""
+    if not msg.config or msg.config == c.robot.config:
+        return []
+    c.robot.config = dict(msg.config)
+    text = json.dumps(msg.config, sort_keys=True, allow_nan=False)
+    return [wire.msg_class(STRING, c.distro)(data=text)]
+
+
+def _field_data(c: _Ctx, msg: FieldMsg) -> list[Any]:
+    """A whole field's bytes, once per (origin, version)."""
+    key = ("field", msg.origin, msg.version)
+    if key in c.site.written:
+        return []
+    c.site.written.add(key)
+    return [
+        typestore(c.distro).types[FIELD_DATA](
+            header=c.header(), version=msg.version, origin=msg.origin, checksum=msg.checksum,
+            data=np.frombuffer(msg.data, dtype=np.uint8),
+        )
+    ]  # fmt: skip
+
+
+def _field_delta_data(c: _Ctx, msg: FieldDeltaMsg) -> list[Any]:
+    """A zone delta's bytes, once per (origin, version)."""
+    key = ("delta", msg.origin, msg.version)
+    if key in c.site.written:
+        return []
+    c.site.written.add(key)
+    return [
+        typestore(c.distro).types[FIELD_DELTA_DATA](
+            header=c.header(), version=msg.version, origin=msg.origin,
+            base_version=msg.base_version, base_checksum=msg.base_checksum,
+            checksum=msg.checksum, data=np.frombuffer(msg.data, dtype=np.uint8),
+        )
+    ]  # fmt: skip
+
+
 def _field_base(c: _Ctx, _msg: FieldMsg) -> list[Any]:
     """After :func:`_field_grid` took a whole field in: the map grid of its base."""
     f = c.site.field
@@ -591,9 +733,17 @@ class View:
     on: str | None = None
     at: str | None = None
     note: Callable[[_Ctx, Any], None] | None = None
+    #: A channel of its own name (``/map``), whatever the sample's key.
+    name: str | None = None
+    #: Latched although its source topic is not (a viewer that comes later needs it).
+    latched: bool = False
+    #: Written by a recording only, never served live (data for a replay, not a view).
+    recording_only: bool = False
 
     def topic(self, key: str, space: str) -> str:
         """This view's channel for a sample on ``key`` in namespace ``space``."""
+        if self.name is not None:
+            return self.name
         if self.at is None:
             return f"{channel_topic(key)}{self.suffix}"
         decl: Topic[Any] = getattr(Topics, self.at)
@@ -608,11 +758,15 @@ VIEWS: Final[tuple[View, ...]] = (
     View(VelocityCommand, "/arrow", MARKER, _cmd_ref_arrow, on="cmd_ref"),
     View(VelocityCommand, "/arrow", MARKER, _cmd_safe_arrow, on="cmd_safe"),
     View(FilterStatus, "/state", FILTER_STATE, _filter_state, note=_note_filter),
+    View(FilterStatus, "/config", STRING, _filter_config, latched=True),
     View(ZoneList, "/markers", MARKER_ARRAY, _zone_markers),
     View(FieldMsg, "/grid", GRID, _field_grid, at="field"),
-    View(FieldMsg, "/base", GRID, _field_base, at="field"),
+    View(FieldMsg, "", GRID, _field_base, name=MAP_TOPIC),
     View(FieldDeltaMsg, "/grid", GRID, _field_grid, at="field"),
-)
+    View(FieldMsg, "", FIELD_DATA, _field_data, at="field", recording_only=True),
+    View(FieldDeltaMsg, "", FIELD_DELTA_DATA, _field_delta_data, at="field_delta",
+         recording_only=True),
+)  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -641,6 +795,8 @@ class Scene:
     robots: dict[str, _Robot] = field(default_factory=dict)
     sites: dict[str, _Site] = field(default_factory=dict)
     failed: dict[str, int] = field(default_factory=dict)
+    #: A recording's scene: also the recording-only views (the fields' data for a replay).
+    recording: bool = False
 
     def convert(
         self, key: str, msg: Message, wanted: Callable[[str], bool] | None = None
@@ -669,11 +825,14 @@ class Scene:
                 out += [Out(channel_topic(key), t, obj, latched) for t, obj in ros]
             for v in VIEWS:
                 if v.source is type(msg) and (v.on is None or (decl and decl.name == v.on)):
+                    if v.recording_only and not self.recording:
+                        continue
                     if v.note is not None:
                         v.note(ctx, msg)
                     chan = v.topic(key, space)
-                    if want(chan):
-                        out += [Out(chan, v.ros_type, obj, latched) for obj in v.make(ctx, msg)]
+                    if v.latched or want(chan):
+                        made = v.make(ctx, msg)
+                        out += [Out(chan, v.ros_type, o, latched or v.latched) for o in made]
         except Exception as exc:  # a bad sample is data: count it, never raise
             name = type(msg).__name__
             self.failed[name] = self.failed.get(name, 0) + 1
@@ -715,6 +874,8 @@ class Sample:
     ros_type: str
     data: bytes
     publish_time_ns: int
+    #: Its channel is latched (offered transient local: :func:`qos_profile`).
+    latched: bool = False
 
 
 def samples(
@@ -724,9 +885,9 @@ def samples(
     :meth:`Scene.convert` (its ROS form on :func:`channel_topic` of ``key``, its views),
     serialized. ``scene`` holds what the views remember across samples (a recorder keeps
     one); without it, the sample alone."""
-    sc = scene if scene is not None else Scene(distro=distro)
+    sc = scene if scene is not None else Scene(distro=distro, recording=True)
     ts = _ns(msg.stamp_s)
     return [
-        Sample(o.topic, o.ros_type, serialize(o.obj, o.ros_type, sc.distro), ts)
+        Sample(o.topic, o.ros_type, serialize(o.obj, o.ros_type, sc.distro), ts, o.latched)
         for o in sc.convert(key, msg)
     ]

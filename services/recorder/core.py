@@ -6,8 +6,12 @@ its channel ``/<key>`` with a ``ros2msg`` schema, and the views derived from it
 (the field and the map as grids, the zones, the ε disc, footprints, u_ref/u_safe
 arrows, the filter's status as numbers: the channels the live view serves, one
 :class:`~safenav.ros2.channels.Scene` per file), log time = the receive time (ns
-since the epoch), publish time = the message's stamp. Messages with neither and
-undecodable samples are not written; they are counted in
+since the epoch), publish time = the message's stamp; a latched channel (the map on
+``/map``, the field, the zones, the path, the filter's config) is offered transient local
+(its ``offered_qos_profiles``, as rosbag2 writes them), the others volatile. A recording
+holds what a replay needs to filter again exactly (the filter's config, every step's
+inputs on ``…/filter/step``, the fields' data: :mod:`app.replay.recorded`). Messages
+with neither and undecodable samples are not written; they are counted in
 :attr:`McapRecorder.counts` (``skipped:<Message>``, ``undecodable``). The file
 is finished (summary and index written) on :meth:`~McapRecorder.close`.
 """
@@ -46,11 +50,11 @@ class McapRecorder:
         self.counts: Counter[str] = Counter()
         #: What the views remember across samples (the last estimate, ε, γ, the field's
         #: base): one per file.
-        self.scene = channels.Scene(distro=self.distro)
+        self.scene = channels.Scene(distro=self.distro, recording=True)
         self._lock = threading.Lock()
         self._closed = False
 
-    def _channel(self, topic: str, ros_type: str) -> int:
+    def _channel(self, topic: str, ros_type: str, latched: bool) -> int:
         ch = self._channels.get((topic, ros_type))
         if ch is not None:
             return ch
@@ -63,7 +67,10 @@ class McapRecorder:
             )
             self._schemas[ros_type] = sid
         ch = self._w.register_channel(
-            topic=topic, message_encoding=channels.MESSAGE_ENCODING, schema_id=sid
+            topic=topic,
+            message_encoding=channels.MESSAGE_ENCODING,
+            schema_id=sid,
+            metadata={"offered_qos_profiles": channels.qos_profile(latched)},
         )
         self._channels[(topic, ros_type)] = ch
         return ch
@@ -84,7 +91,7 @@ class McapRecorder:
                 return 0
             out = channels.samples(key, msg, self.distro, scene=self.scene)
             for s in out:
-                ch = self._channel(s.topic, s.ros_type)
+                ch = self._channel(s.topic, s.ros_type, s.latched)
                 self._seq[ch] += 1
                 self._w.add_message(
                     channel_id=ch,

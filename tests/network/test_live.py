@@ -20,6 +20,7 @@ from mcap.reader import make_reader
 
 from app.stack import Stack
 from safenav.procs import ProcessGroup, free_port
+from safenav.ros2 import channels
 from safenav.topics import Topics
 from services.live import client
 from tests.network.conftest import Net, StartStack
@@ -34,7 +35,7 @@ LAYOUT = ROOT / "docs" / "foxglove" / "safenav_layout.json"
 #: the zones, the robot's truth and estimate with ε disc and footprints, u_ref and u_safe as
 #: arrows, the path, the filter's status as numbers.
 MUST_SHOW = {
-    f"/{T.field}/base",
+    channels.MAP_TOPIC,
     f"/{T.field}/grid",
     f"/{T.zones}/markers",
     f"/{T.pose_true}",

@@ -3,6 +3,7 @@ the topic, the schema, the CDR, the stamp of a sample's ROS form, and the views.
 
 from __future__ import annotations
 
+import json
 import math
 from typing import Any
 
@@ -17,6 +18,7 @@ from safenav.messages import (
     FieldMsg,
     FilterMode,
     FilterStatus,
+    FilterStep,
     Path,
     Pose2D,
     TruePose,
@@ -69,8 +71,18 @@ def test_every_view_names_a_registered_message_and_a_declared_topic() -> None:
         assert v.source in REGISTRY.values()
         assert v.on is None or v.on in names
         assert v.at is None or v.at in names
-        assert v.suffix.startswith("/")
+        # its own channel: under its source's key, or a name of its own, or the key of a
+        # topic whose message has no ROS form of its own there
+        own = v.at is not None and channels.TO_ROS[getattr(Topics, v.at).message] is None
+        assert v.suffix.startswith("/") or v.name is not None or own
         channels.schema(v.ros_type)  # its schema exists (safenav's own type included)
+    made = [v.topic(getattr(T, v.on or v.at or "pose_estimate"), "r1") for v in channels.VIEWS]
+    recording = Scene(recording=True)
+    assert recording.recording
+    assert not Scene().recording
+    assert len({(t, v.on, v.source) for t, v in zip(made, channels.VIEWS, strict=True)}) == len(
+        made
+    )
 
 
 def test_a_robot_gets_its_disc_footprints_arrows_and_status_numbers() -> None:
@@ -122,9 +134,9 @@ def test_the_field_grid_follows_base_and_deltas_and_skips_resends() -> None:
     assert sc.convert(T.field_delta, delta) == []
     outs = sc.convert(T.field, whole)
     got = _by_topic(outs)
-    assert set(got) == {f"/{T.field}/grid", f"/{T.field}/base"}
+    assert set(got) == {f"/{T.field}/grid", channels.MAP_TOPIC}
     assert all(o.latched for o in outs)
-    grid, mp = got[f"/{T.field}/grid"], got[f"/{T.field}/base"]
+    grid, mp = got[f"/{T.field}/grid"], got[channels.MAP_TOPIC]
     assert (grid.info.width, grid.info.height) == (200, 120)
     assert grid.info.resolution == pytest.approx(RES)  # float32 on the wire
     assert _cell(grid, 4.5, 2.5) == 100  # the held delta was applied: the spill is in
@@ -179,6 +191,10 @@ def test_a_bad_sample_is_counted_not_raised() -> None:
 def test_only_wanted_channels_are_built_but_every_sample_updates_the_state() -> None:
     sc = Scene()
     nothing: set[str] = set()
+    # only the filter's config: latched (written once, when it changes)
+    assert [o.topic for o in sc.convert(T.filter_status, _status(), nothing.__contains__)] == [
+        f"/{T.filter_status}/config"
+    ]
     assert sc.convert(T.filter_status, _status(), nothing.__contains__) == []
     assert sc.convert(T.pose_estimate, Pose2D(x_m=3.0, y_m=1.0), nothing.__contains__) == []
     arrow = f"/{T.cmd_safe}/arrow"
@@ -219,3 +235,51 @@ def test_a_zone_list_gives_one_polygon_per_zone_and_its_outlines() -> None:
     ]
     assert channels.recorded(FieldMsg)  # a field has no ROS form of its own, but views
     assert channels.samples(T.field, FieldMsg.from_data(1, b"\x00" * 8)) == []  # not a field
+
+
+def test_the_filter_config_is_a_latched_json_channel_written_when_it_changes() -> None:
+    sc = Scene()
+    chan = f"/{T.filter_status}/config"
+    first = [o for o in sc.convert(T.filter_status, _status()) if o.topic == chan]
+    assert len(first) == 1
+    assert first[0].latched
+    assert json.loads(_read(first[0]).data) == {"beta": 0.95, "epsilon_m": 0.25, "gamma_m": 0.29}
+    assert [o for o in sc.convert(T.filter_status, _status()) if o.topic == chan] == []
+    changed = FilterStatus(mode=FilterMode.FILTERING, config={"epsilon_m": 0.3})
+    assert [o.topic for o in sc.convert(T.filter_status, changed) if o.topic == chan] == [chan]
+
+
+def test_a_recording_also_gets_the_fields_data_and_a_live_view_does_not() -> None:
+    base = _room()
+    whole = FieldMsg.from_data(1, base.to_bytes(), origin="o1")
+    with_zone = base.with_zone_parts([base.zone_part("spill", Polygon(SPILL))])
+    delta = FieldDeltaMsg.from_data(2, 1, base.checksum, with_zone.zone_delta_bytes())
+    live, rec = Scene(), Scene(recording=True)
+    assert {o.topic for o in live.convert(T.field, whole)} == {f"/{T.field}/grid", "/map"}
+    got = _by_topic(rec.convert(T.field, whole))
+    assert set(got) == {f"/{T.field}/grid", "/map", f"/{T.field}"}
+    data = got[f"/{T.field}"]
+    assert (data.version, data.origin, data.checksum) == (1, "o1", whole.checksum)
+    assert DistanceField.from_bytes(bytes(data.data)).checksum == base.checksum
+    assert rec.convert(T.field, whole) == []  # a re-send: written once
+    d = _by_topic(rec.convert(T.field_delta, delta))[f"/{T.field_delta}"]
+    assert base.with_zone_delta(bytes(d.data)).checksum == with_zone.checksum
+    assert d.base_checksum == base.checksum
+    assert f"/{T.field_delta}" not in {o.topic for o in live.convert(T.field_delta, delta)}
+
+
+def test_a_filter_step_has_its_ros_form_with_nan_where_no_step_ran() -> None:
+    ran = FilterStep(
+        mode=FilterMode.FILTERING, command_seq=7, x_m=1.25, y_m=-0.5, pose_seq=3,
+        pose_age_s=0.0125, ref=(0.3, -0.1), v_now=None, field_version=4, field_swaps=2,
+        stamp_s=12.5,
+    )  # fmt: skip
+    (o,) = channels.to_ros(ran)
+    m = channels.schema_reader(o[0], channels.schema(o[0]).decode())(channels.serialize(o[1], o[0]))
+    assert (m.mode, m.command_seq, m.stepped, m.x_m, m.y_m) == ("filtering", 7, True, 1.25, -0.5)
+    assert (m.pose_age_s, m.ref_vx_mps, m.ref_vy_mps, m.has_v_now) == (0.0125, 0.3, -0.1, False)
+    assert (m.field_version, m.field_swaps, m.pose_seq) == (4, 2, 3)
+    (o,) = channels.to_ros(FilterStep(mode=FilterMode.NO_FIELD, command_seq=1))
+    assert math.isnan(o[1].x_m)
+    assert not o[1].stepped
+    assert o[1].field_version == -1

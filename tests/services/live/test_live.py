@@ -201,11 +201,12 @@ EXPECTED = {
     f"/{T.cmd_safe}/arrow": channels.MARKER,
     f"/{T.filter_status}": "diagnostic_msgs/msg/DiagnosticArray",
     f"/{T.filter_status}/state": channels.FILTER_STATE,
+    f"/{T.filter_status}/config": channels.STRING,
     f"/{T.path}": "nav_msgs/msg/Path",
     f"/{T.zones}": "geometry_msgs/msg/PolygonStamped",
     f"/{T.zones}/markers": channels.MARKER_ARRAY,
     f"/{T.field}/grid": channels.GRID,
-    f"/{T.field}/base": channels.GRID,
+    channels.MAP_TOPIC: channels.GRID,
 }
 
 
@@ -258,7 +259,7 @@ def test_a_client_joining_later_gets_the_latched_channels_at_once() -> None:
         _wait(lambda: live.node.counts["logged"] >= 6)  # grid, base, grid, zones ×2, path
         rep = client.watch(live.url, 1.5)  # no new traffic while it watches
     got = rep.by_topic()
-    for topic in (f"/{T.field}/grid", f"/{T.field}/base", f"/{T.zones}/markers", f"/{T.path}"):
+    for topic in (f"/{T.field}/grid", channels.MAP_TOPIC, f"/{T.zones}/markers", f"/{T.path}"):
         assert got[topic][1].decoded >= 1, topic
     assert live.node.counts["resent"] >= 4
 

@@ -11,7 +11,7 @@ from mcap.reader import make_reader
 from safenav.bus.memory import MemoryNetwork
 from safenav.field import DistanceField
 from safenav.messages import FieldMsg, FilterMode, FilterStatus, Pose2D, VelocityCommand, encode
-from safenav.ros2 import convert, wire
+from safenav.ros2 import channels, convert, wire
 from safenav.topics import Topics
 from services.recorder.__main__ import main
 from services.recorder.core import McapRecorder
@@ -57,6 +57,13 @@ def test_recorded_run_reads_back_with_ros2_schemas(tmp_path: Path) -> None:
         "/" + t.filter_status: 1,
         f"/{t.filter_status}/state": 1,
     }
+    with out.open("rb") as fh:
+        summary = make_reader(fh).get_summary()
+    assert summary is not None
+    for c in summary.channels.values():
+        assert c.metadata["offered_qos_profiles"] == channels.qos_profile(
+            c.topic == f"/{t.filter_status}/config"
+        )
     assert schemas["/" + t.pose_estimate] == "geometry_msgs/msg/PoseWithCovarianceStamped"
     assert schemas[f"/{t.filter_status}/state"] == "safenav_msgs/msg/FilterState"
     assert rec.counts["undecodable"] == 1
@@ -84,14 +91,20 @@ def test_a_distance_field_is_written_as_its_grids_and_a_bad_one_counted(tmp_path
     g = np.zeros((40, 60), dtype=bool)
     g[:2, :] = True
     field = DistanceField.from_occupancy(g, resolution=0.05, origin=(0.0, 0.0))
-    assert rec.write(t.field, encode(FieldMsg.from_data(1, field.to_bytes()))) == 2
+    assert rec.write(t.field, encode(FieldMsg.from_data(1, field.to_bytes()))) == 3
     assert rec.write(t.field, encode(FieldMsg.from_data(2, b"\x00" * 8))) == 0
     rec.close()
-    assert rec.counts["written"] == 2  # the field in use and the map, as grids
+    assert rec.counts["written"] == 3  # the field in use and the map as grids, its data
     assert rec.scene.failed == {"FieldMsg": 1}
     with (tmp_path / "f.mcap").open("rb") as fh:
-        topics = {c.topic for _s, c, _m in make_reader(fh).iter_messages()}
-    assert topics == {f"/{t.field}/grid", f"/{t.field}/base"}
+        reader = make_reader(fh)
+        topics = {c.topic for _s, c, _m in reader.iter_messages()}
+        summary = reader.get_summary()
+    assert topics == {f"/{t.field}/grid", channels.MAP_TOPIC, f"/{t.field}"}
+    assert summary is not None
+    qos = {c.topic: c.metadata["offered_qos_profiles"] for c in summary.channels.values()}
+    assert qos[channels.MAP_TOPIC] == channels.QOS_LATCHED  # /map: transient local, depth 1
+    assert "durability: transient_local" in qos[channels.MAP_TOPIC]
 
 
 def test_an_unknown_distro_is_refused_before_the_bus_opens(
