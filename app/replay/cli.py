@@ -201,13 +201,21 @@ def main(argv: Sequence[str] | None = None) -> int:
     for note in doc["notes"]:
         print(f"note: {note}")
     print(f"poses: {doc['pose_source']}; replayed: {doc['cmd_topic']} ({doc['cmd_source']})")
-    if not own:
+    if own:
+        head = (
+            f"{c['commands']} filter steps, {c['filtered']} ran the filter, {c['no_pose']} stopped"
+            " before it (no field, a stale pose or velocity)"
+        )
+    else:
         print(_map_line(doc))
+        head = (
+            f"{c['commands']} messages, {c['filtered']} filtered, {c['stale_pose']} with a stale"
+            f" pose, {c['no_pose']} without a pose"
+        )
     print(
-        f"{c['commands']} messages, {c['filtered']} filtered, {c['stale_pose']} with a stale pose,"
-        f" {c['no_pose']} without a pose; {c['changed']} changed"
-        f" ({100 * doc['changed_fraction']:.1f} %), max change {doc['max_change_mps']:.3f} m/s,"
-        f" min h(x̂) {doc['min_h_m'] if doc['min_h_m'] is None else round(doc['min_h_m'], 3)} m"
+        f"{head}; {c['changed']} changed ({100 * doc['changed_fraction']:.1f} %), max change"
+        f" {doc['max_change_mps']:.3f} m/s, min h(x̂)"
+        f" {doc['min_h_m'] if doc['min_h_m'] is None else round(doc['min_h_m'], 3)} m"
         f" -> {Path(args.out) / 'replay.json'}"
     )
     return 0

@@ -167,13 +167,15 @@ def _field_of(rec: _Recorded, version: int, source: str) -> DistanceField:
 
 
 def _map(rec: _Recorded, field_: DistanceField | None) -> OccupancyMap:
-    """The recorded /map, else the map of the first field (for the figure)."""
+    """For the figure: the obstacles of the last field the filter used (map ∪ zones), else
+    the recorded /map."""
+    if field_ is not None:
+        occupied = np.asarray(field_.distance_grid <= 0.0)
+        return OccupancyMap(occupied, field_.resolution, field_.origin)
     if rec.grid is not None:
         m = convert.map_from_ros(rec.grid)
         return OccupancyMap(convert.occupancy_grid(m), m.resolution_m, (m.origin[0], m.origin[1]))
-    if field_ is None:
-        return OccupancyMap(np.zeros((1, 1), dtype=bool), 1.0, (0.0, 0.0))
-    return OccupancyMap(np.asarray(field_.distance_grid <= 0.0), field_.resolution, field_.origin)
+    return OccupancyMap(np.zeros((1, 1), dtype=bool), 1.0, (0.0, 0.0))
 
 
 def replay_recording(
