@@ -55,19 +55,17 @@ class Alignment:
         name = {"se2": "SE(2)", "se3": "SE(3)", "none": "scale only"}[self.mode]
         if self.with_scale and self.mode != "none":
             name = name.replace("SE", "Sim")
-        ang = float(
-            np.degrees(
-                np.arccos(
-                    np.clip(
-                        (np.trace(self.rotation) - (self.rotation.shape[0] - 2)) / 2.0, -1.0, 1.0
-                    )
-                )
-            )
-        )
         t = ", ".join(f"{v:.4f}" for v in self.translation_m)
         return (
-            f"{name} Umeyama: rotation {ang:.3f} deg, translation ({t}) m, scale {self.scale:.6f}"
+            f"{name} Umeyama: rotation {self.rotation_deg:.3f} deg, translation ({t}) m,"
+            f" scale {self.scale:.6f}"
         )
+
+    @property
+    def rotation_deg(self) -> float:
+        """The rotation's angle (about its axis), deg."""
+        c = (np.trace(self.rotation) - (self.rotation.shape[0] - 2)) / 2.0
+        return float(np.degrees(np.arccos(np.clip(c, -1.0, 1.0))))
 
 
 def umeyama(

@@ -1,7 +1,11 @@
 """``safenav localization analyze``: argument parsing and output only.
 
-Writes to ``--out DIR``: ``results.json`` (statistics and ε), ``error_series.csv``
-(columns ``t_s, ex_m, ey_m``; the input of the simulator's ``replay`` and
+Prints a warning for every reason not to trust the recommended ε
+(:mod:`safenav.localization.trust`: too few pairs, too few of the poses paired, identical
+inputs, a rotation the data do not determine or a rotation / offset beyond the bounds
+given), each with what would make the figure trustworthy; ``--strict`` then exits 1.
+Writes to ``--out DIR``: ``results.json`` (statistics, ε, ``warnings``, ``trusted``),
+``error_series.csv`` (columns ``t_s, ex_m, ey_m``; the input of the simulator's ``replay`` and
 ``fitted_ou`` error models) and ``localization.png`` (the figure).
 """
 
@@ -10,6 +14,7 @@ from __future__ import annotations
 import argparse
 import logging
 import sys
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
@@ -26,6 +31,7 @@ from safenav.localization.analysis import (
 from safenav.localization.plot import plot_analysis
 from safenav.localization.readers import read_trajectory
 from safenav.localization.stats import EpsilonRule
+from safenav.localization.trust import Limits, TrustWarning, check
 
 log = logging.getLogger(__name__)
 
@@ -106,6 +112,47 @@ def build_parser(prog: str = "safenav localization") -> argparse.ArgumentParser:
         metavar="DIR",
         help="write results.json, error_series.csv, localization.png here",
     )
+    tr = an.add_argument_group(
+        "when not to trust ε (safenav.localization.trust): each failed check is a warning"
+    )
+    tr.add_argument(
+        "--strict", action="store_true", help="exit 1 when a check warns (default: exit 0)"
+    )
+    d = Limits()
+    tr.add_argument(
+        "--min-pairs",
+        type=int,
+        default=d.min_pairs,
+        help=f"warn below this many associated pairs (default {d.min_pairs})",
+    )
+    tr.add_argument(
+        "--min-paired-fraction",
+        type=float,
+        default=d.min_paired_fraction,
+        help="warn when a smaller fraction of the shorter trajectory's poses pair up"
+        f" (default {d.min_paired_fraction})",
+    )
+    tr.add_argument(
+        "--max-rotation-se-deg",
+        type=float,
+        default=d.max_rotation_se_deg,
+        help="warn when the fitted rotation's standard error exceeds this, deg"
+        f" (default {d.max_rotation_se_deg})",
+    )
+    tr.add_argument(
+        "--max-rotation-deg",
+        type=float,
+        default=None,
+        help="warn when the fitted rotation exceeds this, deg (both in one frame;"
+        " default: no bound)",
+    )
+    tr.add_argument(
+        "--max-offset-m",
+        type=float,
+        default=None,
+        help="warn when the fitted translation exceeds this, m (both in one frame;"
+        " default: no bound)",
+    )
     return ap
 
 
@@ -115,6 +162,7 @@ def report(a: Analysis) -> str:
     lines = [
         f"reference: {a.reference.source} ({len(a.reference)} poses)",
         f"estimate:  {a.estimate.source} ({len(a.estimate)} poses)",
+        *(f"note: {n}" for n in dict.fromkeys((*a.reference.notes, *a.estimate.notes))),
     ]
     met = False
     for name, tr in (("reference", a.reference), ("estimate", a.estimate)):
@@ -141,9 +189,16 @@ def report(a: Analysis) -> str:
     return "\n".join(lines)
 
 
-def write_outputs(a: Analysis, out: Path, levels_m: tuple[float, ...]) -> None:
-    """``results.json``, ``error_series.csv`` and ``localization.png`` in ``out``."""
-    atomic_write_json(out / "results.json", a.results())
+def write_outputs(
+    a: Analysis,
+    out: Path,
+    levels_m: tuple[float, ...],
+    warnings: Sequence[TrustWarning] = (),
+) -> None:
+    """``results.json`` (with the ``warnings`` and whether the figure is ``trusted``),
+    ``error_series.csv`` and ``localization.png`` in ``out``."""
+    doc = {**a.results(), "warnings": [w.as_dict() for w in warnings], "trusted": not warnings}
+    atomic_write_json(out / "results.json", doc)
     t = a.t_s - a.t_s[0]
     # The series feeds the simulator, which needs strictly increasing times: of pairs at
     # one time (repeated timestamps) the last is written.
@@ -165,6 +220,13 @@ def localization_main(argv: list[str] | None = None) -> int:
     try:
         if args.max_diff < 0 or not np.isfinite(args.max_diff):
             raise TrajectoryError(f"--max-diff must be a finite time ≥ 0 s (got {args.max_diff})")
+        limits = Limits(
+            min_pairs=args.min_pairs,
+            min_paired_fraction=args.min_paired_fraction,
+            max_rotation_se_deg=args.max_rotation_se_deg,
+            max_rotation_deg=args.max_rotation_deg,
+            max_offset_m=args.max_offset_m,
+        )
         rule = EpsilonRule(
             quantile=args.quantile,
             margin_m=args.margin_m,
@@ -184,9 +246,12 @@ def localization_main(argv: list[str] | None = None) -> int:
             levels_m=args.levels,
         )
         print(report(a))
+        warnings = check(a, limits)
+        for w in warnings:
+            print(f"warning: do not trust this epsilon: {w.text()}")
         if args.out is not None:
             out = Path(args.out)
-            write_outputs(a, out, tuple(args.levels))
+            write_outputs(a, out, tuple(args.levels), warnings)
             print(
                 f"wrote {out / 'results.json'}, {out / 'error_series.csv'}, "
                 f"{out / 'localization.png'}"
@@ -194,6 +259,9 @@ def localization_main(argv: list[str] | None = None) -> int:
     except SafenavError as exc:
         print(f"safenav: error: {exc}", file=sys.stderr)
         return 2
+    if warnings and args.strict:
+        print(f"safenav: {len(warnings)} warning(s) with --strict", file=sys.stderr)
+        return 1
     return 0
 
 

@@ -222,7 +222,7 @@ def read_bag(path: str | Path, topic: str | None) -> Trajectory:
     if not t:
         raise TrajectoryError(f"{src}: the topic has no messages")
     # "pose i" in messages = the i-th message on the topic
-    return Trajectory(np.asarray(t), np.asarray(pos), source=src)
+    return Trajectory(np.asarray(t), np.asarray(pos), source=src, notes=tuple(bag.notes()))
 
 
 def _topic_list(usable: dict[str, str]) -> str:

@@ -30,6 +30,8 @@ class Trajectory:
     ``source`` names the file (and topic) the poses came from, for messages.
     ``quat_xyzw`` is ``(N, 4)`` when the source had orientations, else ``None``.
     ``lines`` are the file lines of the poses (text formats), else ``None``.
+    ``notes`` say what a user must know about how they were read (a bag cut short: how
+    much was recovered).
     """
 
     t_s: FloatArray
@@ -37,6 +39,7 @@ class Trajectory:
     source: str = "<memory>"
     quat_xyzw: FloatArray | None = None
     lines: NDArray[np.int64] | None = None
+    notes: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         t = np.asarray(self.t_s, dtype=np.float64)

@@ -218,3 +218,19 @@ def test_a_recovery_scan_stops_at_a_cut_record_header(tmp_path: Path) -> None:
     s = recover.scan(tmp_path / "c.mcap")
     assert s.recovery.messages == 0
     assert "cut inside a record's header" in s.recovery.stopped
+
+
+def test_localization_reads_a_cut_bag_and_says_so(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from safenav.localization.cli import localization_main
+
+    part = tmp_path / "cut.mcap"
+    _cut(SHIPPED, part, 0.5)
+    argv = ["analyze", "--format", "bag", "--estimate", str(part), "--reference", str(part)]
+    argv += ["--topic", "/amcl_pose", "--reference-topic", "/odom", "--max-diff", "0.02"]
+    assert localization_main(argv) == 0
+    out = capsys.readouterr().out
+    assert f"note: {part}: cut short: recovered" in out
+    assert "associated pairs: 48 " in out  # the AMCL poses of the part recovered (135 in all)
+    assert out.count("cut short") == 1  # one note for the one file
