@@ -1,23 +1,36 @@
 """Atomic file output: results are written to a temp file and renamed into place.
 
 A reader never sees a half-written file, and an interrupted run leaves the
-previous file intact.
+previous file intact. Files get the mode a plain ``open`` gives (0666 less the umask).
 """
 
 from __future__ import annotations
 
 import json
 import os
-import tempfile
+import secrets
 from pathlib import Path
 from typing import Any
+
+
+def _temp_beside(p: Path) -> tuple[int, str]:
+    """A new temp file next to ``p``, open for writing, created with the mode ``open`` gives
+    (0666 less the umask, like every other file the project writes; ``mkstemp``'s 0600
+    made results.json and the figures unreadable to others)."""
+    for _ in range(100):
+        tmp = p.parent / f".{p.name}.{secrets.token_hex(6)}.tmp"
+        try:
+            return os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666), str(tmp)
+        except FileExistsError:
+            continue
+    raise FileExistsError(f"no free temp name beside {p}")
 
 
 def atomic_write_bytes(path: str | Path, data: bytes) -> None:
     """Write ``data`` to ``path`` via a temp file in the same folder + ``os.replace``."""
     p = Path(path)
     p.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp", dir=p.parent)
+    fd, tmp = _temp_beside(p)
     try:
         with os.fdopen(fd, "wb") as fh:
             fh.write(data)
@@ -42,7 +55,7 @@ def atomic_savefig(fig: Any, path: str | Path, **kwargs: Any) -> None:
     """Save a matplotlib figure atomically (PNG unless ``format`` says otherwise)."""
     p = Path(path)
     p.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp", dir=p.parent)
+    fd, tmp = _temp_beside(p)
     os.close(fd)
     try:
         fig.savefig(tmp, format=kwargs.pop("format", p.suffix.lstrip(".") or "png"), **kwargs)

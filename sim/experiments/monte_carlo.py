@@ -41,7 +41,7 @@ import numpy as np
 from shapely.geometry import Point
 
 from safenav.errors import ConfigError, SafenavError
-from safenav.io import atomic_write_json
+from safenav.io import atomic_savefig, atomic_write_json
 from safenav.plantspec import FirstOrderLagSpec
 from sim.experiments.cluster import dask_executor, scenario_ref
 from sim.experiments.robot import CONFIGS, filter_for
@@ -416,7 +416,7 @@ def figure(records: list[dict[str, Any]], out: Path) -> Path:
         ax2.set_ylabel("min over the run of h(x) (mm)")
         ax2.set_title(f"{sname}: minimum true safety margin (whiskers: min/max)", fontsize=10)
     path = out / "monte_carlo.png"
-    fig.savefig(path, dpi=110)
+    atomic_savefig(fig, path, dpi=110)
     plt.close(fig)
     return path
 
