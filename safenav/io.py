@@ -12,6 +12,8 @@ import secrets
 from pathlib import Path
 from typing import Any
 
+import yaml
+
 
 def _temp_beside(p: Path) -> tuple[int, str]:
     """A new temp file next to ``p``, open for writing, created with the mode ``open`` gives
@@ -63,3 +65,14 @@ def atomic_savefig(fig: Any, path: str | Path, **kwargs: Any) -> None:
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
+
+
+def yaml_problem(exc: yaml.YAMLError) -> str:
+    """A YAML parse error as ``line L, column C: what`` — its place in the file (PyYAML's own
+    text names ``"<unicode string>"`` for text read before parsing)."""
+    mark = getattr(exc, "problem_mark", None) or getattr(exc, "context_mark", None)
+    what = ", ".join(
+        str(part) for part in (getattr(exc, "context", None), getattr(exc, "problem", None)) if part
+    )
+    where = f"line {mark.line + 1}, column {mark.column + 1}: " if mark is not None else ""
+    return where + (what or str(exc).replace("\n", " "))

@@ -34,7 +34,7 @@ import yaml
 from PIL import Image, UnidentifiedImageError
 
 from safenav.errors import MapError
-from safenav.io import atomic_write_bytes
+from safenav.io import atomic_write_bytes, yaml_problem
 
 __all__ = [
     "OccupancyMap",
@@ -115,7 +115,7 @@ def load_map_yaml(path: str | Path) -> OccupancyMap:
     try:
         meta = yaml.safe_load(text)
     except yaml.YAMLError as exc:
-        raise _err(path, "file", f"invalid YAML: {exc}", None) from exc
+        raise _err(path, "file", f"invalid YAML at {yaml_problem(exc)}", None) from exc
     if not isinstance(meta, dict):
         raise _err(path, "file", "top level must be a mapping", type(meta).__name__)
 

@@ -25,6 +25,7 @@ from pydantic import BaseModel, ConfigDict, Field, field_validator, model_valida
 from robot.path_follower.config import FollowerConfig
 from robot.safety_filter.config import FilterConfig
 from safenav.errors import ConfigError, RuleError
+from safenav.io import yaml_problem
 from safenav.mapspec import MapSpec
 from safenav.messages import Zone
 from safenav.plantspec import SINGLE_INTEGRATOR, PlantSpec
@@ -233,7 +234,7 @@ def load_scenario(path: str | Path) -> Scenario:
     try:
         data = yaml.safe_load(p.read_text(encoding="utf-8"))
     except yaml.YAMLError as exc:
-        raise ConfigError(f"not valid YAML: {exc}", source=p) from None
+        raise ConfigError(f"not valid YAML at {yaml_problem(exc)}", source=p) from None
     return scenario_from_dict(data, source=p)
 
 

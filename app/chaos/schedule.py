@@ -38,6 +38,7 @@ from app.stack import EDGE, SERVICES
 from safenav.bus.base import validate_key_expr
 from safenav.clock import WALL_CLOCK_OFFSET_ENV
 from safenav.errors import ConfigError, RuleError
+from safenav.io import yaml_problem
 from safenav.runtime.config import model_from_dict
 from safenav.topics import DEFAULT_ROBOT, Topics
 
@@ -561,7 +562,7 @@ def load_schedule(text: str | Path) -> Schedule:
     try:
         data = yaml.safe_load(path.read_text(encoding="utf-8"))
     except yaml.YAMLError as exc:
-        raise ConfigError(f"not YAML/JSON: {exc}", source=path) from None
+        raise ConfigError(f"not YAML/JSON at {yaml_problem(exc)}", source=path) from None
     if not isinstance(data, dict):
         raise ConfigError("must be a mapping with events: and/or repeat:", source=path)
     return model_from_dict(ScheduleFile, data, source=path).schedule(source=path)

@@ -33,6 +33,7 @@ import yaml
 from pydantic import BaseModel, ConfigDict, ValidationError
 
 from safenav.errors import ConfigError, RuleError
+from safenav.io import yaml_problem
 
 ModelT = TypeVar("ModelT", bound=BaseModel)
 
@@ -44,8 +45,10 @@ def load_yaml_mapping(path: str | Path) -> dict[str, Any]:
         raise ConfigError("file not found", source=p)
     try:
         data = yaml.safe_load(p.read_text(encoding="utf-8"))
-    except (OSError, yaml.YAMLError) as exc:
-        raise ConfigError(f"not valid YAML: {exc}".replace("\n", " "), source=p) from None
+    except OSError as exc:
+        raise ConfigError(f"cannot read: {exc.strerror or exc}", source=p) from None
+    except yaml.YAMLError as exc:
+        raise ConfigError(f"not valid YAML at {yaml_problem(exc)}", source=p) from None
     if data is None:
         return {}
     if not isinstance(data, dict):

@@ -54,3 +54,21 @@ def test_a_stricter_umask_is_honoured(tmp_path: Path) -> None:
     finally:
         os.umask(old)
     assert _mode(tmp_path / "r.json") == 0o600
+
+
+def test_a_yaml_error_names_the_file_and_its_line_not_a_unicode_string(tmp_path: Path) -> None:
+    from safenav.errors import ConfigError, MapError
+    from safenav.maps import load_map_yaml
+    from safenav.runtime.config import load_yaml_mapping
+    from sim.scenario import load_scenario
+
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("name: x\nfilter:\n  beta: 0.9\n   gamma_m: 0.3\n")
+    for load, error in ((load_yaml_mapping, ConfigError), (load_scenario, ConfigError),
+                        (load_map_yaml, MapError)):  # fmt: skip
+        with pytest.raises(error) as exc:
+            load(bad)
+        text = str(exc.value)
+        assert str(bad) in text, load
+        assert "line 4, column 11" in text, (load, text)
+        assert "unicode string" not in text
