@@ -1,4 +1,10 @@
-"""The ``safenav`` command line: argument parsing only; work happens in the packages."""
+"""The ``safenav`` command line: argument parsing only; work happens in the packages.
+
+Every option of ``safenav experiment`` belongs to the experiments :data:`OPTION_FOR` names: one
+given to another experiment is refused (it would be ignored), and values the experiment
+validates (``--betas``) are checked before anything runs or prints. An option that a
+subcommand does not know is reported with that subcommand's usage.
+"""
 
 from __future__ import annotations
 
@@ -10,14 +16,42 @@ from pathlib import Path
 from safenav.errors import SafenavError
 from services.live import DEFAULT_ADDRESS as DEFAULT_LIVE
 
+#: What the top-level help says the command is.
+DESCRIPTION = (
+    "Safe navigation of networked robots under localization uncertainty: run the networked"
+    " stack (up, view), the paper's experiments and campaigns (experiment), replay ROS 2"
+    " recordings through the filter (replay), measure the localization error and its bound ε"
+    " (localization), make development certificates (certs)."
+)
+#: The experiments each option of ``safenav experiment`` is for (its attribute: its value).
+OPTION_FOR: dict[str, tuple[str, ...]] = {
+    "betas": ("beta-sweep",),
+    "configs": ("robot", "monte-carlo", "chaos"),
+    "runs": ("monte-carlo", "chaos"),
+    "schedule": ("chaos",),
+    "kinds": ("chaos",),
+    "events": ("chaos",),
+    "replay": ("chaos",),
+}
+
+
+def _only_for(args: argparse.Namespace) -> None:
+    """Refuse an option given to an experiment that would ignore it."""
+    wrong = [k for k, names in OPTION_FOR.items() if getattr(args, k) is not None
+             and args.name not in names]  # fmt: skip
+    for k in wrong:
+        names = OPTION_FOR[k]
+        what = "experiment" if len(names) == 1 else "experiments"
+        raise SafenavError(
+            f"--{k}: for the {' / '.join(names)} {what} only (not {args.name}, which would ignore"
+            " it)"
+        )
+
 
 def _experiment(args: argparse.Namespace) -> int:
     if args.scheduler and (args.name != "monte-carlo" or args.networked):
         raise SafenavError("--scheduler is for the in-process monte-carlo campaign only")
-    chaos_only = {"--schedule": args.schedule, "--kinds": args.kinds, "--events": args.events,
-                  "--replay": args.replay}  # fmt: skip
-    if args.name != "chaos" and (given := [k for k, v in chaos_only.items() if v is not None]):
-        raise SafenavError(f"{', '.join(given)}: for the chaos experiment only")
+    _only_for(args)
     if args.name == "chaos":
         from app.chaos import campaign
 
@@ -41,7 +75,7 @@ def _experiment(args: argparse.Namespace) -> int:
     if args.name == "beta-sweep":
         from sim.experiments import beta_sweep
 
-        beta_sweep.main(args.scenario, Path(args.out), args.betas)
+        beta_sweep.main(args.scenario, Path(args.out), beta_sweep.checked_betas(args.betas))
         return 0
     if args.name == "robot":
         from sim.experiments import robot
@@ -109,7 +143,7 @@ def _replay(args: argparse.Namespace) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="safenav", description=__doc__)
+    ap = argparse.ArgumentParser(prog="safenav", description=DESCRIPTION)
     ap.add_argument("--log-level", default="WARNING", help="logging level (default WARNING)")
     sub = ap.add_subparsers(dest="command", required=True)
 
@@ -180,7 +214,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="chaos: run a recorded run again exactly (its folder, or its id"
         " SCENARIO/CONFIG/seedNNNN in --out)",
     )
-    ex.set_defaults(func=_experiment)
+    ex.set_defaults(func=_experiment, parser=ex)
 
     up = sub.add_parser("up", help="run the networked stack, one process per service")
     up.add_argument("scenario", nargs="?", default=None, help="scenario YAML or shipped name")
@@ -213,7 +247,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="a fleet of N robots on free starts and goals (deterministic from the seed),"
         " one edge for all",
     )
-    up.set_defaults(func=_up)
+    up.set_defaults(func=_up, parser=up)
 
     vw = sub.add_parser(
         "view", help="serve a running stack live to Foxglove, attached through its router"
@@ -234,7 +268,7 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="HOST:PORT",
         help=f"serve on ws://HOST:PORT (default {DEFAULT_LIVE})",
     )
-    vw.set_defaults(func=_view)
+    vw.set_defaults(func=_view, parser=vw)
 
     loc = sub.add_parser(
         "localization",
@@ -242,7 +276,7 @@ def build_parser() -> argparse.ArgumentParser:
         add_help=False,
     )
     loc.add_argument("rest", nargs=argparse.REMAINDER, help="analyze --estimate F --reference F …")
-    loc.set_defaults(func=_localization)
+    loc.set_defaults(func=_localization, parser=loc)
 
     rp = sub.add_parser(
         "replay",
@@ -250,13 +284,13 @@ def build_parser() -> argparse.ArgumentParser:
         add_help=False,
     )
     rp.add_argument("rest", nargs=argparse.REMAINDER, help="BAG [--map YAML] [--out DIR] …")
-    rp.set_defaults(func=_replay)
+    rp.set_defaults(func=_replay, parser=rp)
 
     ce = sub.add_parser("certs", help="development CA and per-service certificates", add_help=False)
     ce.add_argument(
         "rest", nargs=argparse.REMAINDER, help="init DIR [--host H] [--days N] [--force]"
     )
-    ce.set_defaults(func=_certs)
+    ce.set_defaults(func=_certs, parser=ce)
     return ap
 
 
@@ -275,7 +309,9 @@ def main(argv: list[str] | None = None) -> int:
     if argv and argv[0] in PASSTHROUGH:
         return PASSTHROUGH[argv[0]](argparse.Namespace(rest=argv[1:]))
     ap = build_parser()
-    args = ap.parse_args(argv)
+    args, extra = ap.parse_known_args(argv)
+    if extra:  # with the subcommand's usage, not the top level's
+        args.parser.error(f"unrecognized arguments: {' '.join(extra)}")
     logging.basicConfig(
         level=getattr(logging, str(args.log_level).upper(), logging.WARNING),
         format="%(asctime)s %(name)s %(levelname)s: %(message)s",

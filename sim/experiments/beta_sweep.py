@@ -31,11 +31,13 @@ from typing import Any
 
 import matplotlib.pyplot as plt
 import numpy as np
+from pydantic import ValidationError
 
+from safenav.errors import ConfigError
 from safenav.io import atomic_write_json
 from sim import plots
 from sim.run import Prepared, RunResult, prepare, run
-from sim.scenario import Scenario, load_scenario, scenario_path
+from sim.scenario import Scenario, SweepSpec, load_scenario, scenario_path
 
 log = logging.getLogger(__name__)
 DEFAULT_SCENARIO = "beta_sweep"
@@ -197,8 +199,26 @@ def figure(
     return [p1, p2]
 
 
+def checked_betas(betas: list[float] | None) -> list[float] | None:
+    """``betas`` (``--betas``) as the scenario's sweep section would take them: each in the
+    filter's range [0, 2]; ConfigError naming ``--betas`` and the value otherwise."""
+    if betas is None:
+        return None
+    try:
+        return SweepSpec(betas=betas).betas
+    except ValidationError as exc:
+        err = exc.errors(include_url=False)[0]
+        raise ConfigError(
+            f"each β must be in [0, 2] (the filter's range): {err['msg'].lower()}",
+            field="--betas",
+            value=err.get("input"),
+        ) from None
+
+
 def main(scenario: str | None, out: Path, betas: list[float] | None = None) -> dict[str, Any]:
-    """Both sweeps (see the module docstring): print the tables, write JSON and figures."""
+    """Both sweeps (see the module docstring): print the tables, write JSON and figures.
+    ``betas`` are checked before anything runs or prints (:func:`checked_betas`)."""
+    betas = checked_betas(betas)
     path = scenario_path(scenario, DEFAULT_SCENARIO)
     scn = load_scenario(path)
     print(
