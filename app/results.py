@@ -230,7 +230,7 @@ def _fleet_figure(
     ax.plot([], [], "ks", ms=5, label="start")
     ax.plot([], [], "k*", ms=9, label="end (goal when reached)")
     ax.set_title(title, fontsize=10)
-    ax.legend(loc="lower right", fontsize=7, ncol=2)
+    plots.legend_below(ax, ncol=4, fontsize=7)
     plots.save(fig, path)
 
 
@@ -281,6 +281,6 @@ def _figure(
             ax.plot(x[bad, 0], x[bad, 1], "r.", ms=4, label="true h < 0")
     ax.plot(*scn.start, "ks", ms=6)
     ax.plot(*scn.goal, "k*", ms=12, label="goal")
-    ax.legend(loc="lower right", fontsize=8)
+    plots.legend_below(ax, ncol=5)
     ax.set_title(f"safenav up: {scn.name} (networked stack, one process per service)")
     plots.save(fig, path)

@@ -61,6 +61,15 @@ def new_map_axes(world: World, *, figsize: tuple[float, float] = (9.0, 6.0)) -> 
     return fig, ax
 
 
+def legend_below(ax: Axes, *, ncol: int = 3, fontsize: float = 8) -> None:
+    """The axes' legend below the map, outside it: a legend inside covers part of the map
+    (the fig1 room's pillar sits in its lower right corner)."""
+    handles, labels = ax.get_legend_handles_labels()
+    if handles:  # "outside": the constrained layout makes room for it below the axes
+        ax.figure.legend(handles, labels, loc="outside lower center", ncol=ncol,
+                         fontsize=fontsize, frameon=False)  # fmt: skip
+
+
 def save(fig: Any, path: str | Path) -> None:
     atomic_savefig(fig, path, dpi=130)
     plt.close(fig)

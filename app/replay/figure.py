@@ -21,6 +21,15 @@ def _legend(ax: Any, **kw: Any) -> None:
 
 def figure(rep: ReplayReport, occ: OccupancyMap, path: Path) -> None:
     """Write the replay figure (map + interventions, speeds and h over time) to ``path``."""
+    import matplotlib.pyplot as plt  # noqa: PLC0415
+
+    fig = draw(rep, occ)
+    atomic_savefig(fig, path, dpi=110)
+    plt.close(fig)
+
+
+def draw(rep: ReplayReport, occ: OccupancyMap) -> Any:
+    """The replay figure (a matplotlib Figure, Agg)."""
     import matplotlib  # noqa: PLC0415
 
     matplotlib.use("Agg")
@@ -43,10 +52,14 @@ def figure(rep: ReplayReport, occ: OccupancyMap, path: Path) -> None:
             xy[:, 0], xy[:, 1], c=d[ch], cmap="autumn_r", s=14, zorder=3, label="filter changed u"
         )
         fig.colorbar(sc, ax=ax, label="‖u_safe − u_ref‖ (m/s)", shrink=0.8)
-        k = max(1, int(ch.sum()) // 25)
+        k = max(1, int(ch.sum()) // 25)  # about 25 arrows
+        # the longest a fifteenth of the map (set here: quiver's own scale divides by zero
+        # when every arrow shown is a stop)
+        longest = float(np.max(np.linalg.norm(np.vstack([ur[::k], us[::k]]), axis=1)))
+        scale = longest / (max(xmax - xmin, ymax - ymin) / 15.0) if longest > 0 else 1.0
         for u, color, name in ((ur, "tab:red", "u_ref"), (us, "tab:green", "u_safe")):
             ax.quiver(xy[::k, 0], xy[::k, 1], u[::k, 0], u[::k, 1], color=color, width=0.004,
-                      label=name)  # fmt: skip
+                      angles="xy", scale_units="xy", scale=scale, label=name)  # fmt: skip
     ax.set_aspect("equal")
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
@@ -71,5 +84,4 @@ def figure(rep: ReplayReport, occ: OccupancyMap, path: Path) -> None:
     ax2.set_xlabel("t (s, bag time)")
     ax2.set_title("replayed: the recorded inputs, filtered again" if recorded
                   else "recorded vs filtered command")  # fmt: skip
-    atomic_savefig(fig, path, dpi=110)
-    plt.close(fig)
+    return fig

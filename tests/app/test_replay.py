@@ -84,3 +84,38 @@ def test_a_flag_not_given_leaves_the_replay_options_default() -> None:
     for _flag, name, _help in cli._OPTION_FLAGS:
         if name != "pose_timeout_s":
             assert getattr(args, name) is None, name  # ReplayOptions holds the one default
+
+
+def test_the_figure_warns_nothing_and_keeps_its_titles_inside(tmp_path: Path) -> None:
+    """No matplotlib "No artists with labels" warning where nothing is labelled; the left
+    title (two lines, constrained layout) is not cut off."""
+    import warnings
+
+    from app.replay.figure import figure
+
+    occ = load_map_yaml(MAP)
+    rep = replay.ReplayReport("bag", "/amcl_pose", "/cmd_vel", "map")  # nothing replayed
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        figure(rep, occ, tmp_path / "empty.png")
+        rep.t_s, rep.xy_m, rep.u_ref = [0.0, 0.1], [(0.5, 0.0), (0.4, 0.0)], [(0.2, 0.0)] * 2
+        rep.u_safe, rep.h_m, rep.poses_xy_m = [(0.2, 0.0)] * 2, [0.3, 0.2], rep.xy_m
+        figure(rep, occ, tmp_path / "same.png")  # the filter changed nothing
+    from app.replay.figure import draw
+
+    n = 3000  # a long title: "(1500 of 3000 commands)"
+    rep.t_s = [0.1 * k for k in range(n)]
+    rep.xy_m = rep.poses_xy_m = [(-1.0 + 3.0 * k / n, 0.5) for k in range(n)]
+    rep.u_ref, rep.h_m = [(0.2, 0.0)] * n, [0.3] * n
+    rep.u_safe = [(0.2, 0.0) if k % 2 else (0.0, 0.0) for k in range(n)]  # half stopped
+    fig = draw(rep, occ)
+    assert len(fig.axes) == 4  # map, colour bar, speeds, h
+    fig.canvas.draw()
+    page = fig.bbox
+    for ax in fig.axes:
+        box = ax.title.get_window_extent()
+        if ax.get_title():
+            inside = (page.x0 <= box.x0, box.x1 <= page.x1, page.y0 <= box.y0, box.y1 <= page.y1)
+            assert all(inside), ax.get_title()  # not cut off by the page
+            for other in fig.axes:  # nor drawn over by the colour bar or the other plot
+                assert other is ax or not box.overlaps(other.get_window_extent()), ax.get_title()

@@ -174,6 +174,17 @@ class NetnsLab:
         return self.start(side, name, [sys.executable, "-m", module, *args])
 
     # faults on the edge end of the link ----------------------------------------
+    def drops_unavailable(self) -> str | None:
+        """Why packet drops cannot be applied here (None: they can): without netem they are
+        iptables rules, and iptables may not be installed (a test then skips, saying what to
+        install, as the Docker tests do without an engine)."""
+        if self.netem or shutil.which("iptables") is not None:
+            return None
+        return (
+            "the kernel has no netem and iptables is not installed: OS-level packet drops"
+            " cannot be applied (apt-get install iptables; scripts/ci_setup.sh installs it)"
+        )
+
     def shape(self, *, loss: float = 0.0, rate_kbit: int | None = None) -> str:
         """Drop each packet with probability ``loss`` (both directions) and limit the
         edge → robot rate to ``rate_kbit`` kbit/s; replaces earlier faults.

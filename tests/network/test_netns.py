@@ -7,7 +7,8 @@ the world and the follower (peer on the robot's loopback): it publishes a
 fixed x̂ 0.6 m above the bottom wall and u_ref straight at that wall, and
 records every FilterStatus and u_safe. Faults are applied by the OS on the
 edge end of the link (iptables statistic drops and tbf here, netem where the
-kernel has it). Skips without root or ``ip netns``.
+kernel has it). Skips without root or ``ip netns``, and the tests that drop packets skip
+without netem and iptables (the reason says what to install).
 """
 
 from __future__ import annotations
@@ -143,6 +144,8 @@ def test_filter_gets_the_field_across_namespaces(lab: NetnsLab, tmp_path: Path) 
 def test_lossy_rate_limited_edge_link_still_delivers_the_field(
     lab: NetnsLab, tmp_path: Path
 ) -> None:
+    if reason := lab.drops_unavailable():
+        pytest.skip(reason)
     applied = lab.shape(loss=0.2, rate_kbit=2000)
     log.info("edge link: %s", applied)
     out = tmp_path / "probe.jsonl"
@@ -158,6 +161,8 @@ def test_lossy_rate_limited_edge_link_still_delivers_the_field(
 def test_partition_keeps_last_field_and_stale_pose_still_stops(
     lab: NetnsLab, tmp_path: Path
 ) -> None:
+    if reason := lab.drops_unavailable():
+        pytest.skip(reason)
     out = tmp_path / "probe.jsonl"
     _start(lab, out)
     _wait(out, _has_field, 60.0, lab)
@@ -191,3 +196,23 @@ def test_partition_keeps_last_field_and_stale_pose_still_stops(
     assert after, "no u_safe after the pose went stale"
     assert all(c["vx_mps"] == 0.0 and c["vy_mps"] == 0.0 for c in after)
     assert t_stale - t_stop < POSE_TIMEOUT_S + 1.5  # + a status period + scheduling slack
+
+
+def test_without_netem_and_iptables_the_drop_tests_skip_saying_what_to_install(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """On a machine without iptables (and a kernel without netem) the tests that drop packets
+    skip with the reason, instead of failing with ``exec of "iptables" failed``."""
+    import shutil
+
+    lab = NetnsLab(tmp_path / "logs")  # not set up: no namespace is made
+    real = shutil.which
+    monkeypatch.setattr(shutil, "which", lambda c: None if c == "iptables" else real(c))
+    reason = lab.drops_unavailable()
+    assert reason is not None
+    assert "apt-get install iptables" in reason
+    lab.netem = True  # netem drops packets itself: iptables is not needed
+    assert lab.drops_unavailable() is None
+    monkeypatch.setattr(shutil, "which", lambda c: "/usr/sbin/" + c)
+    lab.netem = False
+    assert lab.drops_unavailable() is None
