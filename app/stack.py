@@ -73,6 +73,7 @@ from app.results import fleet_results, results
 from safenav.bus import Closeable, FaultSpec, ZenohBus, ZenohBusConfig
 from safenav.bus.faults import ENV_VAR as FAULTS_ENV
 from safenav.errors import ConfigError, SafenavError
+from safenav.field import DistanceField
 from safenav.io import atomic_write_json, atomic_write_text
 from safenav.messages import RunStart, encode
 from safenav.procs import Child, ProcessGroup, free_port, wait_port
@@ -102,6 +103,9 @@ LIVE = Roster.live.name
 STACK_FILE = "stack.json"
 #: What a process's log says while it compiles its kernels (robot.safety_filter.warmup).
 START_NOTICE = "compiling the filter"
+#: How much longer the launcher waits for a process that says it is compiling (s): twice
+#: the cold compile measured on a loaded 2-core machine (95 s).
+COMPILE_GRACE_S = 200.0
 #: How long after every service is alive the run starts (s): time for RunStart to reach
 #: every node before its t0 (a latched sample, a few ms on loopback).
 RUN_START_MARGIN_S = 0.5
@@ -176,7 +180,10 @@ class Stack:
         self.scn = load_scenario(self.path)  # fails before anything runs
         #: The robots the stack drives (one, the scenario's ``robots:`` or ``robots`` placed).
         self.tasks = fleet(self.scn, robots, robot=robot)
-        preflight.check(self.scn, self.tasks)  # files and tasks, before anything runs
+        static = preflight.check(self.scn, self.tasks)  # files and tasks, before anything runs
+        #: The filters' reach on this map (m; inf without a speed bound): the EDF server
+        #: builds zone parts only within it (docs/design.md § 2), every filter checks it.
+        self.zone_reach_m = zone_reach_m(self.scn, static.field)
         self.is_fleet = robots is not None or bool(self.scn.robots)
         self.procs: dict[str, Proc] = {n: Proc(n, n) for n in EDGE}
         for task in self.tasks:
@@ -200,6 +207,9 @@ class Stack:
         #: The scenario file the processes read (a fleet's copy holds its robots: list).
         self.run_path = self.out / "scenario.yaml" if self.is_fleet else self.path
         self.extra_args = {k: list(v) for k, v in (extra_args or {}).items()}
+        if math.isfinite(self.zone_reach_m):
+            reach = ["--zone-reach", repr(self.zone_reach_m)]
+            self.extra_args["edf_server"] = reach + self.extra_args.get("edf_server", [])
         self.env = dict(env or {})
         self.service_env = {k: dict(v) for k, v in (service_env or {}).items()}
         self.robot = self.tasks[0].name
@@ -501,7 +511,8 @@ class Stack:
         cancel: threading.Event | None = None,
     ) -> None:
         """Wait until every service in ``names`` is alive; SafenavError on timeout or exit,
-        when the stack stops meanwhile, or when ``cancel`` is set."""
+        when the stack stops meanwhile, or when ``cancel`` is set. A process that says it is
+        compiling its kernels (:data:`START_NOTICE`) gets :data:`COMPILE_GRACE_S` more."""
         want = set(names)
         deadline = time.monotonic() + timeout_s
         seen: set[str] = set()
@@ -514,7 +525,9 @@ class Stack:
             seen = now_seen
             if want <= seen:
                 return
-            self._relay_start_notices(want - seen, told)
+            if self._relay_start_notices(want - seen, told):
+                deadline += COMPILE_GRACE_S
+                timeout_s += COMPILE_GRACE_S
             for c in self.group.dead():
                 if c.name in want or c.name == ROUTER:
                     raise SafenavError(
@@ -524,9 +537,11 @@ class Stack:
             time.sleep(0.2)
         raise SafenavError(f"not alive after {timeout_s:g} s: {', '.join(sorted(want - seen))}")
 
-    def _relay_start_notices(self, waiting: set[str], told: set[str]) -> None:
+    def _relay_start_notices(self, waiting: set[str], told: set[str]) -> int:
         """Say once what a process still starting up says it is doing (the filter compiling
-        its kernels on a first run), so a long start-up is not a silent one."""
+        its kernels on a first run), so a long start-up is not a silent one; how many new
+        notices there were."""
+        before = len(told)
         for c in self.group.children:
             if c.name not in waiting or c.name in told:
                 continue
@@ -539,6 +554,7 @@ class Stack:
                     told.add(c.name)
                     self.say(f"  {c.name}: {line[line.index(START_NOTICE) :]}")
                     break
+        return len(told) - before
 
     # --- faults: kill and restart -------------------------------------------------
 
@@ -776,6 +792,19 @@ def listens(host: str, port: int) -> bool:
     with contextlib.suppress(OSError), socket.create_connection((host, port), timeout=0.2):
         return True
     return False
+
+
+def zone_reach_m(scn: Scenario, field: DistanceField) -> float:
+    """The reach (m) of the filter every robot of ``scn`` runs, on ``field`` (the static
+    map's), with the node's timeouts: what the EDF server builds zone parts for. The
+    filter's own check (:meth:`SafetyFilterCore.set_field`) refuses a field built for less."""
+    return scn.filter.reach_m(
+        scn.plant,
+        max_pose_age_s=scn.stack.pose_timeout_s,
+        field_margin_m=field.margin,
+        lipschitz_defect_m=field.lipschitz_defect_m,
+        max_velocity_age_s=scn.stack.velocity_timeout_s,
+    )
 
 
 def read_record(path: Path, out: Path) -> dict[str, Any]:

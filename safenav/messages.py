@@ -257,6 +257,7 @@ class FilterMode(StrEnum):
     """What the safety filter did with the last command."""
 
     NO_FIELD = "no_field"  # no valid distance field yet: stop
+    FIELD_REFUSED = "field_refused"  # a newer field was built for too small a reach: stop
     STALE_POSE = "stale_pose"  # pose older than its timeout: stop
     STALE_REF = "stale_ref"  # reference older than its timeout: stop
     STALE_VELOCITY = "stale_velocity"  # an option needs the measured velocity; none fresh: stop
@@ -299,8 +300,9 @@ class FilterStep(Message):
     is the node's rule that applied. Where the step ran (``filtering``, ``stale_ref``,
     ``invalid``): ``x_m``, ``y_m`` the estimate it used (map frame, m), ``pose_seq`` that
     pose's ``seq``, ``pose_age_s`` its age (s, the node's clock), ``ref`` the reference it
-    was given (m/s, map frame; ``(0, 0)`` for ``stale_ref``) and ``v_now`` the measured
-    velocity (m/s, map frame) where an option reads it; None where no step ran (no field,
+    was given (m/s, map frame; ``(0, 0)`` for ``stale_ref``), ``v_now`` the measured
+    velocity (m/s, map frame) where an option reads it and ``v_now_age_s`` its age (s);
+    None where no step ran (no field,
     a stale pose or velocity: u = 0). ``field_version`` is the field in use and
     ``field_swaps`` how many fields (whole or as zone deltas) the node had swapped in so
     far: every swap resets the braking check's certificate, so a replay swaps the field
@@ -316,6 +318,7 @@ class FilterStep(Message):
     pose_age_s: NonNegFloat | None = None
     ref: tuple[Speed, Speed] | None = None
     v_now: tuple[Speed, Speed] | None = None
+    v_now_age_s: NonNegFloat | None = None
     field_version: NonNegInt | None = None
     field_swaps: NonNegInt = 0
 
@@ -324,6 +327,9 @@ class FilterStep(Message):
         ran = (self.x_m, self.y_m, self.pose_age_s, self.ref)
         if any(v is None for v in ran) and any(v is not None for v in ran):
             msg = "x_m, y_m, pose_age_s and ref come together (a step that ran) or not at all"
+            raise ValueError(msg)
+        if (self.v_now is None) != (self.v_now_age_s is None):
+            msg = "v_now and v_now_age_s come together"
             raise ValueError(msg)
         return self
 

@@ -397,14 +397,14 @@ def _pose_at(
 
 def _velocity_at(
     rec: _Recording, t: float, yaw: float, opts: ReplayOptions, times: list[float]
-) -> tuple[float, float] | None:
-    """The odometry's velocity (map frame) at ``t``: the latest sample no older than
-    ``odom_timeout_s``, rotated with the pose's yaw; None without one."""
+) -> tuple[tuple[float, float], float] | None:
+    """The odometry's velocity (map frame) at ``t`` and its age (s): the latest sample no
+    older than ``odom_timeout_s``, rotated with the pose's yaw; None without one."""
     i = bisect.bisect_right(times, t) - 1
     if i < 0 or t - rec.odom[i][0] > opts.odom_timeout_s:
         return None
-    _, vx, vy = rec.odom[i]
-    return convert.body_to_map(vx, vy, yaw)
+    t_v, vx, vy = rec.odom[i]
+    return convert.body_to_map(vx, vy, yaw), t - t_v
 
 
 def check_map(
@@ -602,12 +602,13 @@ def replay(bag: str | Path, opts: ReplayOptions | None = None) -> tuple[ReplayRe
             f" --pose-timeout {opts.pose_timeout_s:g} s (median age {np.median(stale_ages):.3g} s)"
         )
     for t, (x, y, yaw), u_ref, age in steps:
-        v_now = _velocity_at(rec, t, yaw, opts, odom_times) if core.needs_velocity else None
+        vel = _velocity_at(rec, t, yaw, opts, odom_times) if core.needs_velocity else None
+        v_now, v_age = vel if vel is not None else (None, 0.0)
         if core.needs_velocity and v_now is None:
             counts["stale_velocity"] += 1  # the node's rule: no fresh velocity → stop
             res = None
         else:
-            res = core.step(x, y, u_ref, pose_age_s=age, v_now=v_now)
+            res = core.step(x, y, u_ref, pose_age_s=age, v_now=v_now, v_now_age_s=v_age)
         if res is None or res.status in _BAD:
             counts["invalid"] += res is not None
             u = (0.0, 0.0)

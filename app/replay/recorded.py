@@ -4,7 +4,7 @@ A recording of the stack (``safenav up --record FILE.mcap``: :mod:`services.reco
 holds, besides the messages' ROS forms, what the filter used at every step:
 
 - ``/safenav/<r>/filter/step`` (:class:`~safenav.messages.FilterStep`): the estimate and
-  its age, the reference, the measured velocity, the field version and how many fields
+  its age, the reference, the measured velocity and its age, the field version and how many fields
   the node had swapped in, and the rule that applied;
 - ``/safenav/<r>/filter/status/config``: the configuration the filter reports it runs
   (FilterConfig's keys and the plant), JSON, latched;
@@ -270,6 +270,7 @@ def _step(core: Any, s: Any, counts: dict[str, int]) -> tuple[tuple[float, float
     res = core.step(
         float(s.x_m), float(s.y_m), (float(s.ref_vx_mps), float(s.ref_vy_mps)),
         pose_age_s=float(s.pose_age_s), v_now=v_now,
+        v_now_age_s=float(s.v_now_age_s) if s.has_v_now else 0.0,
     )  # fmt: skip
     ux, uy = float(res.u[0]), float(res.u[1])
     h = float(res.h) if math.isfinite(res.h) else math.nan

@@ -12,19 +12,24 @@ a newer pose re-filters the held reference, at most ``refilter_max_hz``
 (default ``rate_hz``) times a second; and when nothing was published for one period
 (1 / ``rate_hz``) the heartbeat publishes, applying the stale-input rules.
 Every published command is filtered at the newest pose and carries its window
-(:class:`VelocityCommand`): ``start_by_s`` = its stamp + ``command_jitter_s``
+(:class:`VelocityCommand`): ``start_by_s`` = its stamp + ``command_latency_s``
 and ``deadline_s`` = its stamp + the horizon H = 1 / ``rate_hz`` +
 ``command_jitter_s``, the hold ``sampled_data`` and ``braking`` certify; the
 base brakes at the deadline, so a starved filter (or a lost command) never
-makes it hold a command longer than certified. After each command a :class:`FilterStep`
-on ``Topics.filter_step`` reports the step's exact inputs (pose, its age, u_ref, the
-measured velocity, the field version and swaps), so that a recording replays exactly
-(``safenav replay``). A FilterStatus goes out at ``status_rate_hz`` on
-``Topics.filter_status``, with the filter configuration it runs
+makes it hold a command longer than certified; a command begun late (up to the
+latency) from a velocity measured a while ago is covered by the switch margin
+(docs/robust_constraint.md § 5c). After each command a :class:`FilterStep` on
+``Topics.filter_step`` reports the step's exact inputs (pose and its age, u_ref, the
+measured velocity and its age, the field version and swaps), so that a recording
+replays exactly (``safenav replay``). A FilterStatus goes out at ``status_rate_hz``
+on ``Topics.filter_status``, with the filter configuration it runs
 (``config``: :meth:`FilterConfig.filter_values` plus the plant). Rules, first
 match wins (ages on the bus clock):
 
-1. no valid field yet → u = 0, mode ``no_field``;
+1. no valid field yet → u = 0, mode ``no_field``; a newer field refused because it
+   was built for a smaller reach than this filter reads (a misconfigured EDF server:
+   the field in use may lack what the newer one has) → u = 0, mode
+   ``field_refused``, until a field it can use arrives;
 2. no pose, or pose age > ``pose_timeout_s`` → u = 0, mode ``stale_pose``;
 3. an option reads the velocity and none came, or it is older than
    ``velocity_timeout_s`` → u = 0, mode ``stale_velocity`` (counted, logged
@@ -145,7 +150,12 @@ class SafetyFilterNode(NodeBase):
     ) -> None:
         super().__init__(bus, robot=robot)
         self.config = config
-        self.core = build_filter(config.filter, config.plant, max_pose_age_s=config.pose_timeout_s)
+        self.core = build_filter(
+            config.filter,
+            config.plant,
+            max_pose_age_s=config.pose_timeout_s,
+            max_velocity_age_s=config.velocity_timeout_s,
+        )
         self.pose: Inbox[Pose2D] = Inbox(config.pose_timeout_s, check_stamps=config.check_stamps)
         self.ref: Inbox[VelocityCommand] = Inbox(
             config.ref_timeout_s, check_stamps=config.check_stamps
@@ -159,9 +169,9 @@ class SafetyFilterNode(NodeBase):
             **{f"plant_{k}": v for k, v in config.plant.model_dump().items()},
         }
         self._period_s = 1.0 / config.rate_hz
-        #: Every u_safe's window: begun within the jitter, held until the horizon the step
+        #: Every u_safe's window: begun within the latency, held until the horizon the step
         #: certified (its period plus the jitter), then the base brakes.
-        self._jitter_s = config.command_jitter_s
+        self._latency_s = config.command_latency_s
         self._horizon_s = config.horizon_s
         self._refilter_s = 1.0 / (config.refilter_max_hz or config.rate_hz)
         self._published_s = -math.inf
@@ -173,15 +183,18 @@ class SafetyFilterNode(NodeBase):
         #: the held one's producer fell silent (safenav.versions).
         self.versions = VersionGate(config.field_origin_timeout_s)
         self.field_rx_s = -math.inf
+        #: (origin, version) of a newer field refused for its reach (None: none since the
+        #: field in use): the filter stops in mode field_refused until it can use one.
+        self._refused: tuple[str, int] | None = None
         self._base_checksum: str | None = None
         self._pending_delta: bytes | None = None
         self.mode = FilterMode.NO_FIELD
         self.last_result: FilterResult | None = None
         self.last_command: VelocityCommand | None = None
-        #: The arguments of the last step that ran (pose, its age, u_ref, v_now): what its
-        #: FilterStep reports; None where the rules stopped before the step.
+        #: The arguments of the last step that ran (pose, its age, u_ref, v_now, v_now's
+        #: age): what its FilterStep reports; None where the rules stopped before the step.
         self.step_args: (
-            tuple[Pose2D, float, tuple[float, float], tuple[float, float] | None] | None
+            tuple[Pose2D, float, tuple[float, float], tuple[float, float] | None, float] | None
         ) = None
         self.counts: Counter[str] = Counter(dict.fromkeys(COUNT_NAMES, 0))
         self.intake = Intake(self.counts, log)
@@ -196,7 +209,7 @@ class SafetyFilterNode(NodeBase):
     def on_start(self) -> None:
         """Compile (or load) the step's kernels, subscribe, ask for the field, start the timers,
         declare liveliness."""
-        log.info("filter step compiled in %.2f s", warm_up())
+        log.info("filter step compiled in %.2f s", warm_up(self.config.filter))
         t = self.topics
         self.subscribe(t.field, self._on_field, history=True)
         self.subscribe(t.field_delta, self._on_delta, history=True)
@@ -239,23 +252,29 @@ class SafetyFilterNode(NodeBase):
         self.step_args = None
         if self.core.field is None:
             return FilterMode.NO_FIELD, None, (0.0, 0.0)
+        if self._refused is not None:
+            return FilterMode.FIELD_REFUSED, None, (0.0, 0.0)
         pose = self.pose.msg
         pose_age = self.pose.age_s(now)
         if pose is None or pose_age is None or pose_age > self.pose.timeout_s:
             return FilterMode.STALE_POSE, None, (0.0, 0.0)
         v_now: tuple[float, float] | None = None
+        v_now_age = 0.0
         if self.core.needs_velocity:
             vel = self.velocity.msg
-            if vel is None or not self.velocity.fresh(now):
+            age = self.velocity.age_s(now)
+            if vel is None or age is None or not self.velocity.fresh(now):
                 return FilterMode.STALE_VELOCITY, None, (0.0, 0.0)
-            v_now = (vel.vx_mps, vel.vy_mps)
+            v_now, v_now_age = (vel.vx_mps, vel.vy_mps), age
         ref = self.ref.msg
         if ref is not None and self.ref.fresh(now):
             mode, u_ref = FilterMode.FILTERING, (ref.vx_mps, ref.vy_mps)
         else:
             mode, u_ref = FilterMode.STALE_REF, (0.0, 0.0)
-        self.step_args = (pose, pose_age, u_ref, v_now)
-        res = self.core.step(pose.x_m, pose.y_m, u_ref, pose_age_s=pose_age, v_now=v_now)
+        self.step_args = (pose, pose_age, u_ref, v_now, v_now_age)
+        res = self.core.step(
+            pose.x_m, pose.y_m, u_ref, pose_age_s=pose_age, v_now=v_now, v_now_age_s=v_now_age
+        )
         ux, uy = float(res.u[0]), float(res.u[1])
         if res.status in _BAD or not (math.isfinite(ux) and math.isfinite(uy)):
             return FilterMode.INVALID, res, (0.0, 0.0)
@@ -300,7 +319,7 @@ class SafetyFilterNode(NodeBase):
             source=SERVICE,
             seq=self._seq,
             stamp_s=now,
-            start_by_s=now + self._jitter_s,
+            start_by_s=now + self._latency_s,
             deadline_s=now + self._horizon_s,
         )
         self.last_command = cmd
@@ -313,7 +332,7 @@ class SafetyFilterNode(NodeBase):
     def _publish_step(self, cmd: VelocityCommand, mode: FilterMode) -> None:
         """The step's exact inputs (:class:`FilterStep`), after its command went out."""
         ran = self.step_args
-        pose, age, ref, v_now = ran if ran is not None else (None, None, None, None)
+        pose, age, ref, v_now, v_age = ran if ran is not None else (None,) * 5
         step = FilterStep(
             mode=mode,
             command_seq=cmd.seq,
@@ -323,6 +342,7 @@ class SafetyFilterNode(NodeBase):
             pose_age_s=age,
             ref=ref,
             v_now=v_now,
+            v_now_age_s=v_age if v_now is not None else None,
             field_version=self.field_version,
             field_swaps=self.counts["field_swaps"] + self.counts["delta_swaps"],
             seq=cmd.seq,
@@ -479,12 +499,16 @@ class SafetyFilterNode(NodeBase):
             # One swap: the field and the solver's margin for it, on the clock thread.
             self.core.set_field(field)
         except FieldReachError as exc:  # built for a smaller reach than this filter's
+            # A newer field exists that this filter cannot use: the one it holds may lack
+            # what the newer one has (a zone). Stop until a field it can use arrives.
+            self._refused = (msg.origin, msg.version)
             self._reject(kind, str(exc))
             return
         except Exception as exc:  # a field with an unusable margin
             self._reject(kind, f"unusable margin {field.margin!r}: {exc}")
             return
         gate.took(msg.origin, msg.version, now)
+        self._refused = None
         self.field_rx_s = now
         if isinstance(msg, FieldMsg):
             self.field_msg = msg

@@ -170,6 +170,7 @@ def _filter_step(msg: FilterStep, ts: int, distro: str) -> RosOut:
         has_v_now=msg.v_now is not None,
         v_now_vx_mps=float(vx),
         v_now_vy_mps=float(vy),
+        v_now_age_s=nan if msg.v_now_age_s is None else float(msg.v_now_age_s),
         field_version=-1 if msg.field_version is None else msg.field_version,
         field_swaps=msg.field_swaps,
     )
@@ -303,6 +304,7 @@ FILTER_STEP_MSG: Final = (
     "bool has_v_now\n"
     "float64 v_now_vx_mps\n"
     "float64 v_now_vy_mps\n"
+    "float64 v_now_age_s\n"
     "int64 field_version\n"
     "uint64 field_swaps\n"
 )

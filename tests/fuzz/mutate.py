@@ -67,6 +67,7 @@ def seeds() -> list[Message]:
             pose_age_s=0.02,
             ref=(0.3, -0.1),
             v_now=(0.2, 0.0),
+            v_now_age_s=0.01,
             field_version=2,
             field_swaps=1,
             seq=4,

@@ -159,7 +159,7 @@ def test_commands_are_filtered_never_forwarded(field_payload: bytes) -> None:
 
 
 def test_every_command_carries_the_window_it_was_certified_for(field_payload: bytes) -> None:
-    config = CONFIG.replace(command_jitter_s=0.03)
+    config = CONFIG.replace(command_jitter_s=0.03, command_latency_s=0.015)
     rig = Rig(config)
     rig.start()
     rig.field(field_payload)
@@ -167,11 +167,14 @@ def test_every_command_carries_the_window_it_was_certified_for(field_payload: by
     assert config.horizon_s == pytest.approx(1.0 / 100.0 + 0.03)
     assert rig.cmds
     for c in rig.cmds:  # stops and filtered commands alike
-        assert c.start_by_s == pytest.approx(c.stamp_s + 0.03)
+        assert c.start_by_s == pytest.approx(c.stamp_s + 0.015)
         assert c.deadline_s == pytest.approx(c.stamp_s + config.horizon_s)
     assert rig.node.running_config["command_jitter_s"] == 0.03
+    assert rig.node.running_config["command_latency_s"] == 0.015
     with pytest.raises(ConfigError, match="command_jitter_s"):
         CONFIG.replace(command_jitter_s=-0.01)
+    with pytest.raises(ConfigError, match="command_latency_s: must be at most the horizon"):
+        CONFIG.replace(command_latency_s=0.5)
 
 
 def test_stale_pose_stops_within_the_timeout(field_payload: bytes) -> None:
@@ -648,9 +651,15 @@ def test_a_delta_built_for_a_smaller_reach_than_the_filters_is_refused() -> None
     assert rig.node.counts["rejected"] == rejected + 1
     assert rig.node.field_version == 1
     assert rig.node.field is not None
-    assert rig.node.field.checksum == base.checksum  # the field in use is kept
+    assert rig.node.field.checksum == base.checksum  # the field in use is kept, but
+    # it may lack what the refused one has (the crate): the filter stops until it can use one
+    rig.run(0.05, x=1.2, y=0.0, u_ref=(-0.3, 0.0))
+    assert rig.node.mode is FilterMode.FIELD_REFUSED
+    assert rig.last == (0.0, 0.0)
     rig.probe.publish_latched(T.field_delta, _zone_delta(3, base, crate, reach_m=own))
     rig.clock.advance(0.0)
+    rig.run(0.05, x=1.2, y=0.0, u_ref=(-0.3, 0.0))
+    assert rig.node.mode is FilterMode.FILTERING
     assert rig.node.field_version == 3
     assert rig.node.field is not None
     assert rig.node.field.reach_m == own

@@ -271,13 +271,15 @@ def test_a_recording_also_gets_the_fields_data_and_a_live_view_does_not() -> Non
 def test_a_filter_step_has_its_ros_form_with_nan_where_no_step_ran() -> None:
     ran = FilterStep(
         mode=FilterMode.FILTERING, command_seq=7, x_m=1.25, y_m=-0.5, pose_seq=3,
-        pose_age_s=0.0125, ref=(0.3, -0.1), v_now=None, field_version=4, field_swaps=2,
+        pose_age_s=0.0125, ref=(0.3, -0.1), v_now=(0.1, 0.0), v_now_age_s=0.02, field_version=4,
+        field_swaps=2,
         stamp_s=12.5,
     )  # fmt: skip
     (o,) = channels.to_ros(ran)
     m = channels.schema_reader(o[0], channels.schema(o[0]).decode())(channels.serialize(o[1], o[0]))
     assert (m.mode, m.command_seq, m.stepped, m.x_m, m.y_m) == ("filtering", 7, True, 1.25, -0.5)
-    assert (m.pose_age_s, m.ref_vx_mps, m.ref_vy_mps, m.has_v_now) == (0.0125, 0.3, -0.1, False)
+    assert (m.pose_age_s, m.ref_vx_mps, m.ref_vy_mps, m.has_v_now) == (0.0125, 0.3, -0.1, True)
+    assert (m.v_now_vx_mps, m.v_now_age_s) == (0.1, 0.02)
     assert (m.field_version, m.field_swaps, m.pose_seq) == (4, 2, 3)
     (o,) = channels.to_ros(FilterStep(mode=FilterMode.NO_FIELD, command_seq=1))
     assert math.isnan(o[1].x_m)
