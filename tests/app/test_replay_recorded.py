@@ -4,10 +4,10 @@ recorded u_safe (issue 24, item 4).
 The stack runs in-process on the memory bus and a simulated clock (the same node code as
 ``safenav up``: EDF server, external sensor, follower, filter, world, and the MCAP
 recorder), on robot_fig7 (a base with inertia, the spill reported at 14.5 s: a zone delta
-mid-run) with the certified filter (ball + latency-aware + braking: the braking check
-carries a certificate from step to step, the latency term reads the pose's age, the
-inertia terms the measured velocity). The network test of ``safenav up --record`` is in
-tests/network/test_up_record_replay.py.
+mid-run) with every option that reads a step's inputs (ball + latency-aware + sampled-data
++ braking: the braking check carries a certificate from step to step, the latency term
+reads the pose's age, the inertia terms the measured velocity, the switch margin its age).
+The network test of ``safenav up --record`` is in tests/network/test_up_record_replay.py.
 """
 
 from __future__ import annotations
@@ -41,7 +41,9 @@ from sim.scenario import builtin_scenario, load_scenario
 from sim.world_node import WorldNode
 
 T = Topics("r1")
-CERTIFIED = {"constraint": "ball", "beta": 0.0, "latency_aware": True, "braking": True}
+CERTIFIED = {
+    "constraint": "ball", "beta": 0.0, "latency_aware": True, "sampled_data": True, "braking": True,
+}  # fmt: skip
 
 
 def run_recorded(mcap: Path, filter_over: dict[str, Any], until_s: float = 24.0) -> Any:
@@ -87,7 +89,7 @@ def test_the_recorded_commands_filtered_again_give_the_recorded_u_safe(
     r = doc["recorded"]
     assert r["robot"] == "r1"
     assert r["filter"] == "the recording's"
-    assert r["filter_label"].startswith("ball+latency_aware+braking")
+    assert r["filter_label"].startswith("ball+latency_aware+sampled_data+braking")
     assert r["steps"] == filt.counts["commands"] > 200
     assert r["paired"] == r["steps"]  # every step's command recorded and paired
     assert r["differ"] == 0
