@@ -678,33 +678,29 @@ def _filter_config(c: _Ctx, msg: FilterStatus) -> list[Any]:
     return [wire.msg_class(STRING, c.distro)(data=text)]
 
 
-def _field_data(c: _Ctx, msg: FieldMsg) -> list[Any]:
-    """A whole field's bytes, once per (origin, version)."""
-    key = ("field", msg.origin, msg.version)
+def _data_once(c: _Ctx, ros_type: str, msg: FieldMsg | FieldDeltaMsg, **extra: Any) -> list[Any]:
+    """A field's or a zone delta's bytes as ``ros_type``, once per (kind, origin, version): a
+    latched re-send is not written again."""
+    key = (ros_type, msg.origin, msg.version)
     if key in c.site.written:
         return []
     c.site.written.add(key)
+    data = np.frombuffer(msg.data, dtype=np.uint8)
     return [
-        typestore(c.distro).types[FIELD_DATA](
+        typestore(c.distro).types[ros_type](
             header=c.header(), version=msg.version, origin=msg.origin, checksum=msg.checksum,
-            data=np.frombuffer(msg.data, dtype=np.uint8),
+            data=data, **extra,
         )
     ]  # fmt: skip
+
+
+def _field_data(c: _Ctx, msg: FieldMsg) -> list[Any]:
+    return _data_once(c, FIELD_DATA, msg)
 
 
 def _field_delta_data(c: _Ctx, msg: FieldDeltaMsg) -> list[Any]:
-    """A zone delta's bytes, once per (origin, version)."""
-    key = ("delta", msg.origin, msg.version)
-    if key in c.site.written:
-        return []
-    c.site.written.add(key)
-    return [
-        typestore(c.distro).types[FIELD_DELTA_DATA](
-            header=c.header(), version=msg.version, origin=msg.origin,
-            base_version=msg.base_version, base_checksum=msg.base_checksum,
-            checksum=msg.checksum, data=np.frombuffer(msg.data, dtype=np.uint8),
-        )
-    ]  # fmt: skip
+    base = {"base_version": msg.base_version, "base_checksum": msg.base_checksum}
+    return _data_once(c, FIELD_DELTA_DATA, msg, **base)
 
 
 def _field_base(c: _Ctx, _msg: FieldMsg) -> list[Any]:

@@ -14,7 +14,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 from mcap.reader import make_reader
-from rosbags.rosbag2 import Writer
 
 from app.replay import cli
 from app.replay import core as replay
@@ -23,7 +22,7 @@ from safenav.errors import ConfigError
 from safenav.localization.cli import localization_main
 from safenav.maps import OccupancyMap, load_map_yaml, save_map_yaml
 from safenav.plantspec import FirstOrderLagSpec
-from safenav.ros2 import wire
+from tests.safenav.ros2.bags import rosbag2_folder
 from tests.scripts.generator import load_script
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -142,15 +141,7 @@ def test_a_map_with_the_robot_inside_obstacles_is_refused(tmp_path: Path) -> Non
 
 
 def test_a_rosbag2_folder_replays_like_the_bare_file(tmp_path: Path) -> None:
-    folder = tmp_path / "bag"
-    ts = wire.typestore("jazzy")
-    with BAG.open("rb") as fh, Writer(folder, version=9) as w:
-        conns: dict[str, object] = {}
-        for schema, channel, message in make_reader(fh).iter_messages():
-            assert schema is not None
-            if channel.topic not in conns:
-                conns[channel.topic] = w.add_connection(channel.topic, schema.name, typestore=ts)
-            w.write(conns[channel.topic], message.log_time, message.data)  # type: ignore[arg-type]
+    folder = rosbag2_folder(BAG, tmp_path / "bag")
     a, _ = replay.replay(BAG, ODOM)
     b, _ = replay.replay(folder, ODOM)
     assert b.counts == a.counts

@@ -10,11 +10,11 @@ import pytest
 from mcap.reader import make_reader
 from mcap.writer import CompressionType, Writer
 from rosbags.rosbag2 import StoragePlugin
-from rosbags.rosbag2 import Writer as Rosbag2Writer
 
 from safenav.errors import TrajectoryError
 from safenav.ros2 import convert, recover, wire
 from safenav.ros2.bag import open_bag
+from tests.safenav.ros2.bags import rosbag2_folder
 
 ROOT = Path(__file__).resolve().parents[3]
 SHIPPED = ROOT / "sim" / "data" / "nav2" / "turtlebot4_nav2_synthetic.mcap"
@@ -161,18 +161,7 @@ def test_an_empty_file_says_empty_file(tmp_path: Path) -> None:
 
 def _folder(tmp_path: Path) -> tuple[Path, Path]:
     """The shipped recording as a rosbag2 folder (MCAP storage); its .mcap file."""
-    folder = tmp_path / "bag"
-    ts = wire.typestore("jazzy")
-    with (
-        SHIPPED.open("rb") as fh,
-        Rosbag2Writer(folder, version=9, storage_plugin=StoragePlugin.MCAP) as w,
-    ):
-        conns: dict[str, object] = {}
-        for schema, channel, message in make_reader(fh).iter_messages():
-            assert schema is not None
-            if channel.topic not in conns:
-                conns[channel.topic] = w.add_connection(channel.topic, schema.name, typestore=ts)
-            w.write(conns[channel.topic], message.log_time, message.data)  # type: ignore[arg-type]
+    folder = rosbag2_folder(SHIPPED, tmp_path / "bag", StoragePlugin.MCAP)
     return folder, next(folder.glob("*.mcap"))
 
 
