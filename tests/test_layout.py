@@ -4,8 +4,8 @@ Layers, top to bottom (docs/design.md, "Layout"): ``app`` (the ``safenav``
 command and the launcher) may import everything; ``sim`` (the simulator and
 experiments) imports ``robot``, ``services``, ``safenav``; ``services`` (the
 offloaded services) and ``robot`` (the onboard nodes) import only ``safenav``;
-``safenav`` (the core) imports none of them; the bag tool's replay and figure
-(``app.replay.core``, ``app.replay.figure``) import only ``robot`` and ``safenav``.
+``safenav`` (the core) imports none of them; the bag tool's modules (``app.replay.core``,
+``scancheck``, ``recorded``, ``figure``) import only ``robot``, ``safenav`` and each other.
 Every import counts — at module
 level, inside functions, under ``TYPE_CHECKING`` — and no two product modules
 may import each other, directly or around a cycle.
