@@ -149,6 +149,15 @@ def filter_from_args(
     return cfg, plant
 
 
+def _is_recording(bag: str) -> bool:
+    """Whether ``bag`` is a recording of the stack; False for a bag that cannot be read (the
+    replay then says what is wrong with it)."""
+    try:
+        return recorded.is_recording(bag)
+    except SafenavError:
+        return False
+
+
 def _map_line(doc: dict[str, Any]) -> str:
     """``map: SOURCE — checked …: the figures``."""
     mc = doc["map_check"]
@@ -184,7 +193,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         cfg, plant = filter_from_args(args)
         given_filter = bool(args.config or args.scenario or flag_values(args, _FILTER_FLAGS))
-        own = recorded.is_recording(args.bag)
+        own = _is_recording(args.bag)
         if cfg.plant_options() and not (args.config or args.scenario) and not own:
             print(
                 f"safenav replay: note: {' / '.join(cfg.plant_options())} model the base's"
