@@ -140,9 +140,12 @@ def _small_socket(url: str) -> socket.socket:
 class _Session:
     """One connection's state: the report, a decoder per channel, subscriptions by id."""
 
-    def __init__(self, topics: set[str] | None) -> None:
+    def __init__(
+        self, topics: set[str] | None, until: Callable[[Report], bool] | None = None
+    ) -> None:
         self.rep = Report()
         self.topics = topics
+        self.until = until
         self.decoders: dict[int, Decoder] = {}
         self.by_sub: dict[int, int] = {}  # subscription id → channel id
 
@@ -189,6 +192,8 @@ class _Session:
                         await ws.send(json.dumps({"op": "subscribe", "subscriptions": subs}))
                 else:
                     self.on_binary(frame)
+                    if self.until is not None and self.until(self.rep):
+                        return
 
     def on_text(self, msg: dict[str, Any]) -> list[dict[str, int]]:
         """Take a JSON message in; the subscriptions to send (for new channels)."""
@@ -242,13 +247,18 @@ class _Session:
 
 
 def watch(
-    url: str, seconds: float, *, stall_s: float = 0.0, topics: Sequence[str] | None = None
+    url: str,
+    seconds: float,
+    *,
+    stall_s: float = 0.0,
+    topics: Sequence[str] | None = None,
+    until: Callable[[Report], bool] | None = None,
 ) -> Report:
     """Connect to ``url``, subscribe to every advertised channel (or to ``topics``), read
     and decode for ``seconds`` (plus ``stall_s`` without reading, after the first second or
-    half of ``seconds``);
+    half of ``seconds``), or until ``until(report)`` holds after a message;
     the report of the session. Raises OSError / websockets' errors if it cannot connect."""
-    session = _Session(None if topics is None else set(topics))
+    session = _Session(None if topics is None else set(topics), until)
     return asyncio.run(session.run(url, seconds, stall_s))
 
 
