@@ -148,6 +148,8 @@ def run_one(
     x = np.asarray(rec_world["x_m"], dtype=float).reshape(-1, 2)
     counts = dict(statuses[-1].counts) if statuses else {}
     cfg = filter_for(prep.scenario, config)
+    if doc["min_true_h_m"] is None or doc["min_estimate_h_m"] is None:
+        raise SafenavError(f"{scn.name} {config} seed {seed}: the world recorded no sample")
     rec: dict[str, Any] = {
         "scenario": scn.name,
         "config": config,

@@ -26,6 +26,25 @@ log = logging.getLogger(__name__)
 UNFINISHED = ("interrupted", "stuck")
 
 
+def finite_min(values: Any) -> float | None:
+    """The least finite value, or None when there is none (a run stopped before its
+    world recorded a sample: results.json holds no NaN)."""
+    a = np.asarray(values, dtype=float)
+    a = a[np.isfinite(a)]
+    return float(a.min()) if a.size else None
+
+
+def least(values: Sequence[float | None]) -> float | None:
+    """The least of the values that are known (None: none is)."""
+    known = [v for v in values if v is not None]
+    return min(known) if known else None
+
+
+def metres(v: float | None) -> str:
+    """A distance for the console: ``0.123 m``, or ``n/a`` when none was recorded."""
+    return "n/a" if v is None else f"{v:.3f} m"
+
+
 def results(
     scn: Scenario,
     path: Path,
@@ -81,14 +100,15 @@ def robot_results(
         if len(t)
         else np.array([math.nan])
     )
-    violated = bool(np.nanmin(h) < 0)
+    min_h = finite_min(h)
+    violated = min_h is not None and min_h < 0
     outcome = rec.get("outcome") or ("violated" if violated else unfinished)
     f = mon.filter
     doc: dict[str, Any] = {
         "outcome": outcome,
         "world_outcome": mon.world.outcome if mon.world else None,
-        "min_true_h_m": float(np.nanmin(h)),
-        "min_estimate_h_m": float(np.nanmin(he)),
+        "min_true_h_m": min_h,
+        "min_estimate_h_m": finite_min(he),
         "true_violation": violated,
         "time_s": float(t[-1]) if len(t) else 0.0,
         "samples": len(t),
@@ -147,7 +167,7 @@ def fleet_results(
             "stuck": outcomes.count("stuck"),
             "violated": outcomes.count("violated"),
             "true_violation": any(r["true_violation"] for r in robots),
-            "min_true_h_m": min(r["min_true_h_m"] for r in robots),
+            "min_true_h_m": least([r["min_true_h_m"] for r in robots]),
             "time_s": max(r["time_s"] for r in robots),
             "closest_approach": approach,
         },
@@ -162,7 +182,7 @@ def fleet_results(
                 else ("interrupted" if "interrupted" in outcomes else "stuck")
             )
         ),
-        "min_true_h_m": min(r["min_true_h_m"] for r in robots),
+        "min_true_h_m": least([r["min_true_h_m"] for r in robots]),
         "true_violation": any(r["true_violation"] for r in robots),
         "exit_codes": codes,
         "figure": "run.png",

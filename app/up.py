@@ -9,6 +9,7 @@ from pathlib import Path
 from typing import Any
 
 from app.monitor import status_line
+from app.results import metres
 from app.stack import Stack, write_results
 
 log = logging.getLogger(__name__)
@@ -89,14 +90,14 @@ def up(
     doc = write_results(stack, codes, interrupted=interrupted)
     if stack.is_fleet:
         for r in doc["robots"]:
-            say(f"  {r['robot']}: {r['outcome']}, min true h {r['min_true_h_m']:.3f} m,"
+            say(f"  {r['robot']}: {r['outcome']}, min true h {metres(r['min_true_h_m'])},"
                 f" {r['time_s']:.1f} s")  # fmt: skip
         ca = doc["fleet"]["closest_approach"]
         if ca is not None:
             say(f"  closest approach of two robots: {ca['distance_m']:.2f} m"
                 f" ({' & '.join(ca['robots'])} at t = {ca['t_s']:.1f} s)")  # fmt: skip
     say(
-        f"outcome: {doc['outcome']}, min true h {doc['min_true_h_m']:.3f} m;"
+        f"outcome: {doc['outcome']}, min true h {metres(doc['min_true_h_m'])};"
         f" results in {stack.out / 'results.json'}, figure {stack.out / 'run.png'}"
         + (f", recording {stack.record_path}" if stack.record_path is not None else "")
     )

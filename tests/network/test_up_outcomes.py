@@ -4,6 +4,7 @@ the results written as far as the run went."""
 from __future__ import annotations
 
 import json
+import re
 import signal
 import subprocess
 import sys
@@ -14,7 +15,7 @@ import pytest
 
 from sim.scenario import SCENARIO_DIR
 
-pytestmark = [pytest.mark.network, pytest.mark.timeout(180)]
+pytestmark = [pytest.mark.network, pytest.mark.timeout(260)]
 
 
 def test_ctrl_c_reports_interrupted_exits_130_and_writes_the_results(tmp_path: Path) -> None:
@@ -28,11 +29,12 @@ def test_ctrl_c_reports_interrupted_exits_130_and_writes_the_results(tmp_path: P
         stdin=subprocess.DEVNULL,
     )  # fmt: skip
     try:
-        deadline = time.monotonic() + 90.0
+        deadline = time.monotonic() + 150.0
         text = ""
         while time.monotonic() < deadline and proc.poll() is None:
             text = (tmp_path / "up.log").read_text(errors="replace")
-            if "services alive" in text and text.count("\n  ") >= 3:  # a few status lines
+            world_t = [float(v) for v in re.findall(r"world +([0-9.]+) s", text)]
+            if world_t and max(world_t) > 1.0:  # the world has run (and recorded) a while
                 break
             time.sleep(0.2)
         assert proc.poll() is None, text
