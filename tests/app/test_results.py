@@ -21,7 +21,8 @@ def test_a_run_without_samples_has_unknown_minima_and_writes_valid_json(tmp_path
         load_scenario(SCENARIO), rec_path, Monitor(), tmp_path, unfinished="interrupted"
     )
     assert doc["outcome"] == "interrupted"
-    assert doc["min_true_h_m"] is None and doc["min_estimate_h_m"] is None
+    assert doc["min_true_h_m"] is None
+    assert doc["min_estimate_h_m"] is None
     assert doc["true_violation"] is False
     atomic_write_json(tmp_path / "results.json", doc)  # raises on a NaN
     assert json.loads((tmp_path / "results.json").read_text())["min_true_h_m"] is None
@@ -32,4 +33,5 @@ def test_minima_ignore_what_was_not_measured() -> None:
     assert finite_min([float("nan")]) is None
     assert least([None, 0.2, 0.1]) == 0.1
     assert least([None]) is None
-    assert metres(None) == "n/a" and metres(0.1234) == "0.123 m"
+    assert metres(None) == "n/a"
+    assert metres(0.1234) == "0.123 m"
