@@ -38,7 +38,17 @@ import math
 import re
 from collections.abc import Callable
 from enum import StrEnum
-from typing import Annotated, Any, ClassVar, Final, Self, TypedDict, TypeVar, overload
+from typing import (
+    Annotated,
+    Any,
+    ClassVar,
+    Final,
+    Literal,
+    Self,
+    TypedDict,
+    TypeVar,
+    overload,
+)
 
 import msgpack
 from pydantic import (
@@ -46,6 +56,7 @@ from pydantic import (
     BaseModel,
     ConfigDict,
     Field,
+    SerializeAsAny,
     Strict,
     ValidationError,
     ValidationInfo,
@@ -532,6 +543,99 @@ class RunStart(Message):
 
     TAG: ClassVar[str] = "run_start"
     t0_s: Float
+
+
+#: Largest footprint radius a robot may announce, m.
+MAX_FOOTPRINT_M: Final = 100.0
+#: Largest localization error bound a robot may announce, m.
+MAX_EPSILON_M: Final = 100.0
+#: Every footprint kind by its ``kind``; a class with a ``KIND`` registers itself when defined.
+FOOTPRINTS: Final[dict[str, type[Footprint]]] = {}
+
+
+class Footprint(BaseModel):
+    """A robot's footprint about its pose (map frame), one class per kind (``kind`` on the
+    wire). A kind registers itself (``KIND``) and says the radius of the disc about the pose
+    that holds it (:meth:`bounding_radius_m`): what the robots' pair constraint uses, sound
+    for every kind. The disc is the only kind so far; a polygon adds a class here and no
+    new message."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    #: Wire value of ``kind`` of the concrete class; unique.
+    KIND: ClassVar[str] = ""
+    kind: Annotated[str, Strict()]
+
+    @classmethod
+    def __pydantic_init_subclass__(cls, **kwargs: Any) -> None:
+        super().__pydantic_init_subclass__(**kwargs)
+        if cls.KIND:
+            if cls.KIND in FOOTPRINTS:
+                msg = f"footprint kind {cls.KIND!r} of {cls.__name__} is taken"
+                raise TypeError(msg)
+            FOOTPRINTS[cls.KIND] = cls
+
+    def bounding_radius_m(self) -> float:
+        """The radius (m) of the smallest disc about the pose that holds the footprint."""
+        raise NotImplementedError
+
+    @classmethod
+    def parse(cls, value: object) -> Footprint:
+        """A footprint from its wire form (``{"kind": …, …}``) or itself; ValueError names an
+        unknown kind."""
+        if isinstance(value, Footprint):
+            return value
+        if not isinstance(value, dict):
+            msg = f"a footprint is a map with a kind, got {type(value).__name__}"
+            raise ValueError(msg)
+        kind = value.get("kind")
+        if not isinstance(kind, str) or kind not in FOOTPRINTS:
+            msg = f"unknown footprint kind {str(kind)[:32]!r}; known: {', '.join(FOOTPRINTS)}"
+            raise ValueError(msg)
+        return FOOTPRINTS[kind].model_validate(value)
+
+
+class DiscFootprint(Footprint):
+    """A disc of ``radius_m`` about the pose."""
+
+    KIND: ClassVar[str] = "disc"
+    kind: Literal["disc"] = "disc"
+    radius_m: Annotated[float, Strict(), AllowInfNan(False), Field(gt=0.0, le=MAX_FOOTPRINT_M)]
+
+    def bounding_radius_m(self) -> float:
+        return float(self.radius_m)
+
+
+class Announcement(Message):
+    """A robot tells the fleet where it is and how it may move (``safenav/<robot>/announce``;
+    the robot is the key's, which only its filter may put).
+
+    ``x_m, y_m``: its pose estimate x̂ (``frame``), true within ``epsilon_m`` (m) when it was
+    taken, ``pose_age_s`` (s) before the announcement was sent; ``v_max_mps``: its speed
+    bound (m/s); ``footprint``: its shape about the pose (:class:`Footprint`, a kind);
+    ``cooperative``: it runs the safety filter with its neighbours and takes its part of
+    every pair's constraint (docs/robust_constraint.md §10); ``path_m``: the farthest it may
+    still travel under the command it holds (hold at most its horizon, then brake), m. A
+    receiver ages it by its own clock from its arrival (and with shared clocks by
+    ``stamp_s``): the robot may have moved ``v_max_mps`` × that age since.
+    """
+
+    TAG: ClassVar[str] = "announcement"
+    MAX_BYTES: ClassVar[int] = 64 * 1024
+    x_m: Coord
+    y_m: Coord
+    frame: Name = "map"
+    epsilon_m: Annotated[float, Strict(), AllowInfNan(False), Field(ge=0.0, le=MAX_EPSILON_M)]
+    pose_age_s: NonNegFloat = 0.0
+    v_max_mps: Annotated[float, Strict(), AllowInfNan(False), Field(gt=0.0, le=MAX_SPEED_MPS)]
+    footprint: SerializeAsAny[Footprint]
+    cooperative: Annotated[bool, Strict()] = False
+    path_m: NonNegFloat = 0.0
+
+    @field_validator("footprint", mode="before")
+    @classmethod
+    def _footprint(cls, v: object) -> Footprint:
+        return Footprint.parse(v)
 
 
 M = TypeVar("M", bound=Message)

@@ -33,7 +33,8 @@ attribute              key                                    message
 ``filter_status``      ``safenav/<r>/filter/status``          ``FilterStatus``
 ``path``               ``safenav/<r>/path``                   ``Path`` (latched)
 ``goal``               ``safenav/<r>/goal``                   ``Goal`` (latched)
-``world_status``       ``safenav/<r>/sim/status``             ``WorldStatus``
+``world_status``       ``safenav/<r>/sim/status``             ``WorldStatus`` (fleet)
+``announce``           ``safenav/<r>/announce``               ``Announcement`` (fleet)
 ``run_start``          ``safenav/<site>/run/start``           ``RunStart`` (latched)
 ``zones``              ``safenav/<site>/zones``               ``ZoneList`` (latched)
 ``field``              ``safenav/<site>/field``               ``FieldMsg`` (latched)
@@ -57,6 +58,7 @@ from typing import Any, Final, Generic, Literal, TypeVar, overload
 
 from safenav.errors import ConfigError, MessageError
 from safenav.messages import (
+    Announcement,
     FieldDeltaMsg,
     FieldMsg,
     FilterStatus,
@@ -156,6 +158,10 @@ class Topic(Generic[M]):
     subscribers: tuple[str, ...]
     kind: Literal["topic", "latched", "queryable"] = "topic"
     scope: Literal["robot", "site"] = "robot"
+    #: Whose copies a subscriber reads: its own robot's (``own``), or every robot's of the
+    #: site (``fleet``: ``safenav/*/<suffix>``, e.g. the robots' announcements). A
+    #: publisher always puts its own robot's only.
+    readers: Literal["own", "fleet"] = "own"
     name: str = ""
 
     def __set_name__(self, owner: type, name: str) -> None:
@@ -191,7 +197,11 @@ class Topics:
     filter_status = Topic("filter/status", FilterStatus, ("safety_filter",), ("launcher",))
     path = Topic("path", Path, ("planner",), ("path_follower", "launcher"), "latched")
     goal = Topic("goal", Goal, ("launcher",), ("planner",), "latched")
-    world_status = Topic("sim/status", WorldStatus, ("sim",), ("launcher",))
+    world_status = Topic("sim/status", WorldStatus, ("sim",), ("launcher", "sim"), readers="fleet")
+    announce = Topic(
+        "announce", Announcement, ("safety_filter",), ("safety_filter", "launcher"),
+        readers="fleet",
+    )  # fmt: skip
     run_start = Topic(
         "run/start",
         RunStart,
@@ -279,6 +289,13 @@ class Topics:
         if len(parts) < 3 or parts[0] != PREFIX or parts[1] == self.site:
             return None
         return parts[1] if NAME_RE.fullmatch(parts[1]) else None
+
+    def readable(self, topic: Topic[Any]) -> str:
+        """What a subscriber of ``topic`` on this robot subscribes to: its own key, or every
+        robot's (``safenav/*/<suffix>``) for a ``fleet`` topic."""
+        if topic.readers == "fleet":
+            return self.every_robot(topic)
+        return str(topic.__get__(self))
 
     def every_robot(self, topic: Topic[Any]) -> str:
         """The key expression of ``topic`` on every robot: ``safenav/*/<suffix>``."""

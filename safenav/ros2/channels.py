@@ -15,6 +15,7 @@ read it without plug-ins.
 safenav          ROS 2 type
 ===============  =============================================
 Pose2D           geometry_msgs/PoseWithCovarianceStamped
+Announcement     geometry_msgs/PoseWithCovarianceStamped (x̂, ε² on the diagonal)
 TruePose, Goal   geometry_msgs/PoseStamped
 VelocityCommand  geometry_msgs/TwistStamped (map frame)
 MeasuredVelocity geometry_msgs/TwistStamped (map frame)
@@ -76,6 +77,7 @@ from rosbags.typesys.store import Typestore
 
 from safenav.field import DistanceField
 from safenav.messages import (
+    Announcement,
     FieldDeltaMsg,
     FieldMsg,
     FilterMode,
@@ -119,6 +121,19 @@ def _pose2d(msg: Pose2D, ts: int, distro: str) -> RosOut:
         cov[np.ix_(idx, idx)] = c3
     pwc = cls("geometry_msgs/msg/PoseWithCovariance", distro)(
         pose=convert.pose_msg(msg.x_m, msg.y_m, msg.yaw_rad, distro), covariance=cov.ravel()
+    )
+    t = "geometry_msgs/msg/PoseWithCovarianceStamped"
+    return [(t, cls(t, distro)(header=convert.header(ts, msg.frame, distro), pose=pwc))]
+
+
+def _announcement(msg: Announcement, ts: int, distro: str) -> RosOut:
+    """x̂ with ε² on the position's diagonal: the bound, in the field a viewer draws (not a
+    variance); the footprint and the rest are the message's own."""
+    cls = wire.msg_class
+    cov = np.zeros((6, 6))
+    cov[0, 0] = cov[1, 1] = msg.epsilon_m**2
+    pwc = cls("geometry_msgs/msg/PoseWithCovariance", distro)(
+        pose=convert.pose_msg(msg.x_m, msg.y_m, 0.0, distro), covariance=cov.ravel()
     )
     t = "geometry_msgs/msg/PoseWithCovarianceStamped"
     return [(t, cls(t, distro)(header=convert.header(ts, msg.frame, distro), pose=pwc))]
@@ -200,6 +215,7 @@ def _map(msg: MapMsg, ts: int, distro: str) -> RosOut:
 #: Every registered message has an entry (a test checks it).
 TO_ROS: Final[dict[type[Message], Callable[[Any, int, str], RosOut] | None]] = {
     Pose2D: _pose2d,
+    Announcement: _announcement,
     TruePose: _pose_stamped,
     Goal: _pose_stamped,
     VelocityCommand: _twist,

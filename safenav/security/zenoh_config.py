@@ -24,9 +24,10 @@ external_sensor    zones                                —
 edf_server         field (+ answers field_query)        zones
 planner            path                                 map, goal, zones, pose_estimate
 path_follower      cmd_ref                              path, pose_estimate
-safety_filter      cmd_safe, filter_status              field, pose_estimate, cmd_ref, velocity
-                                                        (queries field_query)
-sim                pose_estimate, pose_true,            cmd_safe
+safety_filter      cmd_safe, filter_status, announce    field, pose_estimate, cmd_ref, velocity,
+                                                        every robot's announce (queries
+                                                        field_query)
+sim                pose_estimate, pose_true,            cmd_safe, every robot's world_status
                    velocity, world_status
 launcher           goal, map                            world_status, filter_status, cmd_safe,
                                                         pose_true, path, field, zones
@@ -155,12 +156,20 @@ def grant_rules(
     def keys(attrs: Sequence[str]) -> list[str]:
         return [key(a) for a in attrs]
 
+    def read_keys(attrs: Sequence[str]) -> list[str]:
+        """A subscriber's keys: a ``fleet`` topic's on every robot of the site."""
+        specs = [getattr(Topics, a, None) for a in attrs]
+        return [
+            topics.every_robot(s) if isinstance(s, Topic) and s.readers == "fleet" else key(a)
+            for a, s in zip(attrs, specs, strict=True)
+        ]
+
     def adv(attrs: Sequence[str]) -> list[str]:
         return [f"{k}/{ADV_SUFFIX}" for k in keys(attrs)]
 
     lp, ls = grant.latched_publishes, grant.latched_subscribes
     pub = keys((*grant.publishes, *lp))
-    sub = keys((*grant.subscribes, *ls))
+    sub = read_keys((*grant.subscribes, *ls))
     rules: list[dict[str, Any]] = []
 
     def add(suffix: str, messages: Sequence[str], flows: Sequence[str], ks: Sequence[str]) -> None:

@@ -22,6 +22,8 @@ from shapely.geometry import box
 
 from safenav.field import DistanceField
 from safenav.messages import (
+    Announcement,
+    DiscFootprint,
     FieldDeltaMsg,
     FieldMsg,
     FilterMode,
@@ -65,6 +67,17 @@ def seeds() -> list[Message]:
         MapMsg(width=4, height=2, resolution_m=0.05, data=bytes([0, 100, 255, 0, 0, 0, 50, 0])),
         WorldStatus(t_s=3.0, min_distance_m=0.5, seq=9),
         RunStart(t0_s=1234.5, seq=1),
+        Announcement(
+            x_m=1.0,
+            y_m=-2.0,
+            epsilon_m=0.15,
+            pose_age_s=0.01,
+            v_max_mps=0.5,
+            footprint=DiscFootprint(radius_m=0.2),
+            cooperative=True,
+            path_m=0.08,
+            seq=4,
+        ),
     ]
 
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import logging
+import re
 import stat
 
 import pytest
@@ -106,6 +107,43 @@ def test_a_robots_identities_drive_only_that_robot() -> None:
     # the edge serves every robot of the site: one planner, paths for all
     assert "safenav/*/path" in _puts(acl, "planner")
     assert T.field in _puts(acl, "edf_server")
+
+
+def _reads(acl: dict, cn: str) -> set[str]:
+    policy = next(p for p in acl["policies"] if p["subjects"] == [f"cn-{cn}"])
+    rules = {r["id"]: r for r in acl["rules"]}
+    return {
+        k
+        for rid in policy["rules"]
+        for k in rules[rid]["key_exprs"]
+        if "declare_subscriber" in rules[rid]["messages"] and rules[rid]["flows"] == ["ingress"]
+    }
+
+
+def _covers(patterns: set[str], key: str) -> bool:
+    """Whether a key expression of ``patterns`` (``*``: one chunk) covers ``key``."""
+
+    def rx(p: str) -> str:
+        return "^" + "/".join("[^/]+" if c == "*" else re.escape(c) for c in p.split("/")) + "$"
+
+    return any(re.match(rx(p), key) for p in patterns)
+
+
+def test_a_robots_filter_reads_every_announcement_and_puts_only_its_own() -> None:
+    """r1's filter subscribes to r2's announcement and cannot put one as r2 (nor r2's
+    world one as r1's)."""
+    acl = acl_config(("r1", "r2", "r3"))
+    r1, r2 = Topics("r1"), Topics("r2")
+    assert _covers(_reads(acl, "safety_filter"), r2.announce)  # r1's filter: plain name
+    assert _covers(_reads(acl, "safety_filter.r2"), r1.announce)
+    assert r1.announce in _puts(acl, "safety_filter")
+    assert not _covers(_puts(acl, "safety_filter"), r2.announce)
+    assert not _covers(_puts(acl, "safety_filter.r3"), r2.announce)
+    for ident in ("path_follower", "sim.r2", "planner", "edf_server"):
+        assert not _covers(_puts(acl, ident), r2.announce), ident
+    # the worlds hear each other's status (a world waits for its fleet), put only their own
+    assert _covers(_reads(acl, "sim.r2"), r1.world_status)
+    assert not _covers(_puts(acl, "sim.r2"), r1.world_status)
 
 
 def test_certs_for_a_fleet_give_each_robots_nodes_their_own(tmp_path) -> None:
