@@ -30,6 +30,8 @@ import scipy.optimize
 
 from robot.safety_filter import braking
 from robot.safety_filter.braking import SCALES, Gate, LagModel, clearance_m, inertia_drift_m
+from robot.safety_filter.config import FilterConfig
+from robot.safety_filter.neighbours import NEIGHBOUR_COLUMNS
 from robot.safety_filter.options import CONSTANTS as K
 from robot.safety_filter.options import PackContext
 from robot.safety_filter.rcbf import (
@@ -61,12 +63,15 @@ def step(
     *,
     pose_age_s: float = 0.0,
     v_now: tuple[float, float] | None = None,
+    neighbours: FloatArray | None = None,
 ) -> FilterResult:
     """``core.step`` (a core with options) through this module's :func:`filter_step`."""
     if core.field is None or not (math.isfinite(x_m) and math.isfinite(y_m)):
         return stop_result(SolveStatus.INVALID_INPUT)
     try:
-        return filter_step(core, x_m, y_m, u_ref, pose_age_s=pose_age_s, v_now=v_now)
+        return filter_step(
+            core, x_m, y_m, u_ref, pose_age_s=pose_age_s, v_now=v_now, neighbours=neighbours
+        )
     except Exception:  # never raise on the hot path
         _log.exception("filter variant step failed")
         return stop_result(SolveStatus.SOLVER_ERROR)
@@ -311,6 +316,7 @@ def filter_step(
     *,
     pose_age_s: float,
     v_now: tuple[float, float] | None,
+    neighbours: FloatArray | None = None,
 ) -> FilterResult:
     """One step of a filter with options (called by :meth:`SafetyFilterCore.step`)."""
     config = core.config
@@ -320,6 +326,11 @@ def filter_step(
     r = _finite2(u_ref)
     if r is None or not math.isfinite(pose_age_s):
         return stop_result(SolveStatus.INVALID_INPUT)
+    nb = np.zeros((0, len(NB)))
+    if config.neighbours and neighbours is not None:
+        nb = np.asarray(neighbours, dtype=float)[: config.max_neighbours]
+        if len(nb):
+            r = _side_preference(r, (x_m, y_m), nb, config)
     vb = params.v_max_mps
     lag = _lag_model(core)
     if config.braking and vb is not None:
@@ -345,6 +356,10 @@ def filter_step(
     if config.constraint == "local_beta":
         assert feats is not None
         beta = _local_beta_eps(feats, eps)
+    nb_gam = params.gamma - core.params.gamma  # the braking check's inner allowance
+    nb_rows, nb_bs, nb_active, nb_nc = _neighbour_rows(
+        nb, (x_m, y_m), pose_age_s, core, gamma_extra_m=nb_gam, margin_mps=0.0
+    )
 
     def first_pass() -> FilterResult:
         if config.constraint == "ball":
@@ -352,14 +367,22 @@ def filter_step(
             rows, bs, _, _ = _features_rows(
                 feats, x_m, y_m, eps, params, gamma_extra_m=0.0, margin_mps=0.0
             )
-            A, b = _prune(rows, bs, params.v_max_mps)
+            A, b = _prune(rows + nb_rows, bs + nb_bs, params.v_max_mps)
             return solve_halfplanes(r, A, b, params)._replace(h=h0)
+        if nb_active:  # the paper's constraint in its polygonal form, with the neighbours'
+            h = d0 - params.field_margin_m - params.gamma
+            g0 = (float(grad0[0]), float(grad0[1]))
+            brows, bbs = _beta_rows(g0, beta, params.alpha * (eps - h))
+            A, b = _prune(nb_rows + brows, nb_bs + bbs, params.v_max_mps)
+            return solve_halfplanes(r, A, b, params)._replace(h=h)
         p1 = dataclasses.replace(params, epsilon=eps, beta=beta)
         return solve(r, d0, grad0, p1)
 
     res1 = first_pass()
     if not inertia or res1.status in (SolveStatus.INVALID_INPUT, SolveStatus.SOLVER_ERROR):
-        return _braked(core, (x_m, y_m), res1, pose_age_s=pose_age_s, v_now=vn)
+        return _braked(
+            core, (x_m, y_m), res1, pose_age_s=pose_age_s, v_now=vn, neighbours=(nb, nb_nc)
+        )
     # Second pass: the inertia margins for a trust region around the plant velocity.
     u1 = (float(res1.u[0]), float(res1.u[1]))
     vmax_b = vb if vb is not None else 0.0
@@ -384,13 +407,20 @@ def filter_step(
     else:
         c = a * (eps - (h0 - e_m)) + mu
         rows, bs = _beta_rows((float(grad0[0]), float(grad0[1])), beta, c)
+    r2, b2, _, nc2 = _neighbour_rows(
+        nb, (x_m, y_m), pose_age_s, core, gamma_extra_m=nb_gam + e_m, margin_mps=mu
+    )
+    rows += r2
+    bs += b2
     if trust and vn is not None:
         tr, tb = _trust_rows(vn, w)
         rows += tr
         bs += tb
     A, b = _prune(rows, bs, params.v_max_mps)
     res2 = solve_halfplanes(r, A, b, params)._replace(h=h0)
-    return _braked(core, (x_m, y_m), res2, pose_age_s=pose_age_s, v_now=vn)
+    return _braked(
+        core, (x_m, y_m), res2, pose_age_s=pose_age_s, v_now=vn, neighbours=(nb, nb_nc or nc2)
+    )
 
 
 def _lag_model(core: StepState) -> LagModel:
@@ -404,11 +434,13 @@ def _braked(
     *,
     pose_age_s: float,
     v_now: tuple[float, float] | None,
+    neighbours: tuple[FloatArray, bool],
 ) -> FilterResult:
     """``res`` through the braking check (:mod:`robot.safety_filter.braking`) if it is on.
 
     The check's radius is ε + V·age whatever ``latency_aware`` says (the check
     is about the true position now). Without ``v_now`` it cannot run: ``res``.
+    ``neighbours``: the rows and whether a non-cooperative one constrained the step.
     """
     if not core.config.braking or v_now is None or core.field is None:
         return res
@@ -426,6 +458,9 @@ def _braked(
         v_now=v_now,
         model=_lag_model(core),
         certified_before=core.brake_certified,
+        neighbours=neighbours[0],
+        radius_m=core.config.radius,
+        non_cooperative_near=neighbours[1],
     )
     core.brake_certified = g.certified
     if g.scale == 1.0:
@@ -602,22 +637,154 @@ def gate(
     v_now: tuple[float, float],
     model: LagModel,
     certified_before: bool,
+    neighbours: FloatArray | None = None,
+    radius_m: float = 0.0,
+    non_cooperative_near: bool = False,
 ) -> Gate:
     """The compiled :func:`robot.safety_filter.variants.gate` (the same decisions, documented
-    there): every path sample of every candidate queried with ``field.query_many``."""
+    there): every path sample of every candidate queried with ``field.query_many``; a
+    candidate whose path does not clear the ``neighbours`` (:func:`_neighbours_clear`) is
+    skipped; nothing is certified with a non-cooperative neighbour near."""
+    nb = np.zeros((0, len(NB))) if neighbours is None else neighbours
     best: tuple[float, tuple[float, float], float] | None = None
     for s in (*SCALES, 0.0):
         cand = (s * float(u[0]), s * float(u[1]))
         if 0.0 < s < 1.0 and math.hypot(*cand) < 1e-6:
             continue
+        if len(nb) and not _neighbours_clear(
+            nb, xy_m, cand, v_now, eps_m=eps_m, radius_m=radius_m, model=model
+        ):
+            continue
         c, d_min = clearance_m(
             field, xy_m, cand, eps_m=eps_m, gamma_m=gamma_m, v_now=v_now, model=model
         )
         if c >= 0.0:
-            return Gate(cand, s, True)
+            return Gate(cand, s, not non_cooperative_near)
         if best is None or d_min > best[0] + 1e-9:
             best = (d_min, cand, s)
     if certified_before:
-        return Gate((0.0, 0.0), 0.0, True)
-    assert best is not None
+        return Gate((0.0, 0.0), 0.0, not non_cooperative_near)
+    if best is None:  # no candidate clears the neighbours: brake
+        return Gate((0.0, 0.0), 0.0, False)
     return Gate(best[1], best[2], False)
+
+
+# ---------------------------------------------------------------------------
+# Neighbours (docs/robust_constraint.md §10)
+
+#: A neighbour row's columns by name (robot.safety_filter.neighbours.NEIGHBOUR_COLUMNS).
+NB = {c: i for i, c in enumerate(NEIGHBOUR_COLUMNS)}
+
+
+def _neighbour_rows(
+    nb: FloatArray,
+    xy_m: tuple[float, float],
+    age_s: float,
+    core: StepState,
+    *,
+    gamma_extra_m: float,
+    margin_mps: float,
+) -> tuple[list[tuple[float, float]], list[float], int, bool]:
+    """Each neighbour's pair constraint over the ball of relative positions as a vertex cone
+    (:func:`_cone_rows`): (rows, b, neighbours with a row not implied by ‖u‖ ≤ V, whether a
+    non-cooperative one is among them)."""
+    config = core.config
+    v = float(config.v_max_mps or 0.0)
+    hold = config.horizon_s
+    rows: list[tuple[float, float]] = []
+    bs: list[float] = []
+    active = 0
+    nc = False
+    for row in nb:
+        rho = (
+            config.epsilon_m
+            + v * (max(0.0, age_s) + hold)
+            + row[NB["epsilon_m"]]
+            + row[NB["v_max_mps"]] * (max(0.0, row[NB["age_s"]]) + hold)
+        )
+        gam = config.radius + row[NB["radius_m"]] + gamma_extra_m
+        coop = row[NB["cooperative"]] != 0.0
+        a = K.neighbour_share * config.alpha_per_s if coop else config.alpha_per_s
+        mu = K.neighbour_share * margin_mps if coop else margin_mps + row[NB["v_max_mps"]]
+        p = np.array((row[NB["x_m"]], row[NB["y_m"]]))
+        r2, b2, _ = _cone_rows(p, xy_m[0], xy_m[1], float(rho), a=a, gam=gam, mu=mu, arcs=K.arcs)
+        if any(bv > -v * math.hypot(*rw) for rw, bv in zip(r2, b2, strict=True)):
+            active += 1
+            nc = nc or not coop
+        rows += r2
+        bs += b2
+    return rows, bs, active, nc
+
+
+def _side_preference(
+    r: tuple[float, float], xy_m: tuple[float, float], nb: FloatArray, config: FilterConfig
+) -> tuple[float, float]:
+    """u_ref turned clockwise by θ·w (the compiled ``side_preference``, documented there)."""
+    theta, reach = config.side_preference_rad, config.side_distance_m
+    speed = math.hypot(*r)
+    if theta <= 0.0 or speed <= 0.0:
+        return r
+    w = 0.0
+    for row in nb:
+        dx, dy = row[NB["x_m"]] - xy_m[0], row[NB["y_m"]] - xy_m[1]
+        dist = math.hypot(dx, dy)
+        if dist <= 0.0:
+            continue
+        sep = dist - config.radius - row[NB["radius_m"]]
+        if sep >= reach:
+            continue
+        c = (r[0] * dx + r[1] * dy) / (speed * dist)
+        if c > 0.0:
+            w = max(w, c * (1.0 - max(0.0, sep) / reach))
+    if w <= 0.0:
+        return r
+    cs, sn = math.cos(theta * w), math.sin(theta * w)
+    return (r[0] * cs + r[1] * sn, -r[0] * sn + r[1] * cs)
+
+
+def _neighbours_clear(
+    nb: FloatArray,
+    xy_m: tuple[float, float],
+    u: tuple[float, float],
+    v_now: tuple[float, float],
+    *,
+    eps_m: float,
+    radius_m: float,
+    model: LagModel,
+) -> bool:
+    """Whether the path of u (:func:`robot.safety_filter.braking.motion_path`: held samples,
+    then the braking segment, taken whole) keeps every point ``r_i + r_j + ε' + R_j + σ/2 +
+    A`` from each neighbour's x̂_j (R_j: a cooperative one's certified path from where it may
+    be, ε_j + V_j·age + path_j; a non-cooperative one's reach over the hold,
+    ε_j + V_j·(age + dt))."""
+    path, length, sigma = braking.motion_path(v_now, u, model)
+    vmax = max(math.hypot(*v_now), math.hypot(*u))
+    n1 = max(1, math.ceil(vmax * model.dt_s / braking.SPACING_M))
+    held = path[: n1 + 1]
+    gx, gy = v_now[0] - u[0], v_now[1] - u[1]
+    w0 = math.hypot(gx, gy)
+    ex, ey = (gx / w0, gy / w0) if w0 > 0.0 else (0.0, 0.0)
+    w1 = braking._gap(w0, model.dt_s, model.tau_s, model.accel_max_mps2)
+    v1 = (u[0] + ex * w1, u[1] + ey * w1)
+    s1 = math.hypot(*v1)
+    brake = braking.stopping_m(s1, model.tau_s, model.accel_max_mps2)
+    allow = 0.5 * sigma + K.allow_rel * length + K.allow_abs_m
+    for row in nb:
+        cx, cy = row[NB["x_m"]] - xy_m[0], row[NB["y_m"]] - xy_m[1]
+        age = max(0.0, row[NB["age_s"]])
+        if row[NB["cooperative"]] != 0.0:
+            hold = row[NB["v_max_mps"]] * age + row[NB["path_m"]]
+        else:
+            hold = row[NB["v_max_mps"]] * (age + model.dt_s)
+        need = radius_m + row[NB["radius_m"]] + eps_m + row[NB["epsilon_m"]] + hold + allow
+        if math.hypot(cx, cy) - length > need:
+            continue
+        if any(math.hypot(px - cx, py - cy) < need for px, py in held):
+            return False
+        if not (brake <= 0.0 or s1 == 0.0):
+            hx, hy = held[-1]
+            dx, dy = v1[0] / s1, v1[1] / s1
+            sp = min(brake, max(0.0, (cx - hx) * dx + (cy - hy) * dy))
+            if math.hypot(hx + dx * sp - cx, hy + dy * sp - cy) < need:
+                return False
+    return True

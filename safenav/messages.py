@@ -273,6 +273,7 @@ class FilterMode(StrEnum):
     STALE_VELOCITY = "stale_velocity"  # an option needs the measured velocity; none fresh: stop
     FILTERING = "filtering"  # normal operation
     INVALID = "invalid"  # non-finite input or solver failure: stop
+    STALE_NEIGHBOUR = "stale_neighbour"  # a robot of the fleet not heard (lately): stop
 
 
 class FilterStatus(Message):

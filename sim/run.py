@@ -42,20 +42,20 @@ from robot.path_follower.core import PathFollower
 from robot.safety_filter.build import build_filter
 from robot.safety_filter.config import FilterConfig
 from robot.safety_filter.core import SafetyFilterCore
+from robot.safety_filter.neighbours import NEIGHBOUR_COLUMNS
 from robot.safety_filter.rcbf import FilterResult
 from safenav.errors import ConfigError, SafenavError
 from safenav.field import DistanceField
 from services.planner.core import PlannerCore, PlannerParams
 from sim.error_models import OuFit, fit_error_model, make_error_model
+from sim.fleet_outcomes import Collision, DeadlockRule, DeadlockWatch, separations
 from sim.plant import make_plant
-from sim.scenario import (
-    Scenario,
-)
+from sim.scenario import RobotSpec, Scenario
 from sim.world import TimedZone, World, build_world, true_distance_at, zones_of
 
 log = logging.getLogger(__name__)
 FloatArray = NDArray[np.float64]
-Outcome = Literal["reached", "stuck", "violated"]
+Outcome = Literal["reached", "stuck", "violated", "deadlock"]
 
 
 @dataclass
@@ -420,4 +420,238 @@ def _result(
         labels=labels,
         uncertified_steps=uncertified[0],
         uncertified_span_s=uncertified[1],
+    )
+
+
+# ---------------------------------------------------------------------------
+# A fleet in one world
+
+
+@dataclass
+class FleetResult:
+    """One in-process fleet run: per robot its :class:`RunResult` (its outcome against the
+    map and zones; ``deadlock`` for the robots of a deadlocked group) and its least
+    separation from the others; the fleet's collisions (true positions) and outcome."""
+
+    outcome: str
+    robots: dict[str, RunResult]
+    radii: dict[str, float]
+    min_separation_m: dict[str, float]
+    collisions: list[Collision]
+    deadlock: list[str] | None
+    deadlock_t_s: float | None
+    aware: bool
+    time_s: float
+    #: When each robot reached its goal (s; None: it did not).
+    reached_t_s: dict[str, float | None]
+
+    @property
+    def makespan_s(self) -> float | None:
+        """When the last robot reached its goal (s); None unless all did."""
+        times = list(self.reached_t_s.values())
+        return None if any(t is None for t in times) else max(t for t in times if t is not None)
+
+    def summary(self) -> dict[str, Any]:
+        """The JSON-ready record: per robot (with ``min_separation_m``) and the fleet's."""
+        robots = []
+        for name, r in self.robots.items():
+            rec = r.summary()
+            rec["robot"] = name
+            rec["min_separation_m"] = round(self.min_separation_m[name], 6)
+            rec["radius_m"] = self.radii[name]
+            robots.append(rec)
+        return {
+            "outcome": self.outcome,
+            "awareness": self.aware,
+            "robots": robots,
+            "collisions": [c.record() for c in self.collisions],
+            "deadlock": (
+                None
+                if self.deadlock is None
+                else {"robots": self.deadlock, "t_s": round(self.deadlock_t_s or 0.0, 3)}
+            ),
+            "makespan_s": None if self.makespan_s is None else round(self.makespan_s, 3),
+            "time_s": round(self.time_s, 3),
+            "min_separation_m": round(min(self.min_separation_m.values()), 6),
+        }
+
+
+def fleet_outcome(
+    violated: bool, collisions: Sequence[Collision], deadlock: bool, outcomes: Sequence[str]
+) -> str:
+    """The fleet's outcome: ``violated`` (a robot's true h < 0, or a collision), else
+    ``deadlock``, else ``reached`` when every robot did, else ``stuck``."""
+    if violated or collisions:
+        return "violated"
+    if deadlock:
+        return "deadlock"
+    return "reached" if all(o == "reached" for o in outcomes) else "stuck"
+
+
+@dataclass
+class _Member:
+    """One robot of an in-process fleet: its task, its path following and filter, its error
+    model and body, its record."""
+
+    spec: RobotSpec
+    follower: PathFollower
+    core: SafetyFilterCore
+    config: FilterConfig
+    err: Any
+    plant: Any
+    trace: _Trace
+    path: FloatArray
+    done_t: float | None = None
+    u_ref: tuple[float, float] = (0.0, 0.0)
+    u: FloatArray = dc_field(default_factory=lambda: np.zeros(2))
+    slack: float = 0.0
+    uncertified: int | None = None
+    plans: list[tuple[float, FloatArray]] = dc_field(default_factory=list)
+
+
+def run_fleet(
+    prep: Prepared,
+    robots: Sequence[RobotSpec],
+    *,
+    filter_spec: FilterConfig | None = None,
+    aware: bool = True,
+    seed: int | None = None,
+    labels: dict[str, Any] | None = None,
+) -> FleetResult:
+    """``robots`` in one world: each its own path (planned from its start to its goal),
+    follower, filter, localization error (seeded per robot) and body on the scenario's
+    plant. Every filter period each robot announces itself (its estimate, ε, V, radius,
+    whether it cooperates, its path bound; the age is the pose latency) and every filter
+    gets the others' (``aware``: the ``neighbours`` option on for every cooperative
+    robot; off: nobody sees anybody). A robot at its goal stops and stays, an obstacle
+    to the others. The run ends when every robot has reached its goal, a group is
+    deadlocked (:class:`sim.fleet_outcomes.DeadlockWatch`) or ``max_time_s`` runs out."""
+    scn = prep.scenario
+    base = filter_spec or scn.filter
+    rs = scn.run
+    dt = 1.0 / rs.rate_hz
+    n_filter = _every(rs.rate_hz, base.rate_hz, "filter.rate_hz")
+    n_follow = _every(rs.rate_hz, scn.follower.rate_hz, "follower.rate_hz")
+    n_lat = round(rs.pose_latency_s * rs.rate_hz)
+    age_s = n_lat * dt
+    run_seed = rs.seed if seed is None else seed
+    zones = prep.zones
+    events = sorted({t for z in zones for t in (z.appear_s, z.expire_s) if t is not None})
+    active = active_indices(zones, 0.0)
+    n_max = math.ceil(rs.max_time_s / dt)
+    members: list[_Member] = []
+    for i, spec in enumerate(robots):
+        config = base.replace(neighbours=aware and spec.cooperative)
+        path = plan_path(prep, spec.start, spec.goal, [zones[k] for k in sorted(active)])
+        core = build_filter(config, scn.plant, prep.field_for(active))
+        err = make_error_model(scn, prep.error_fit, None)
+        err.reset(run_seed * 1000 + i)
+        plant = make_plant(scn.plant)
+        plant.reset(spec.start)
+        m = _Member(spec, PathFollower(path, scn.follower.params), core, config, err, plant,
+                    _Trace.empty(n_max + 1), path)  # fmt: skip
+        m.plans.append((0.0, path))
+        members.append(m)
+    names = [m.spec.name for m in members]
+    radii = {m.spec.name: m.config.radius for m in members}
+    width = len(NEIGHBOUR_COLUMNS)
+    board = np.zeros((len(members), width))  # every robot's announcement, one row each
+    paths = np.array([m.config.path_bound_m(scn.plant) for m in members])
+    watch = DeadlockWatch(names, radii, DeadlockRule(
+        rs.deadlock_speed_mps, rs.deadlock_window_s, rs.deadlock_link_m))  # fmt: skip
+    watch_every = max(1, round(0.1 * rs.rate_hz))
+    deadlock: list[str] | None = None
+    deadlock_t: float | None = None
+    ev = 0
+    k = 0
+    for k in range(n_max + 1):
+        t = k * dt
+        for m in members:
+            x = m.plant.position_m
+            ex, ey = m.err.sample(t, dt)
+            m.trace.t[k], m.trace.x[k] = t, x
+            m.trace.xh[k, 0], m.trace.xh[k, 1] = float(x[0]) + ex, float(x[1]) + ey
+            j = max(k - n_lat, 0)
+            xh = (float(m.trace.xh[j, 0]), float(m.trace.xh[j, 1]))
+            if m.done_t is None and m.follower.reached(*xh):
+                m.done_t = t
+        if all(m.done_t is not None for m in members) or k == n_max:
+            break
+        if k % watch_every == 0:
+            xy = np.array([m.plant.position_m for m in members])
+            group = watch.update(t, xy, [m.done_t is not None for m in members])
+            if group is not None:
+                deadlock, deadlock_t = group, t
+                break
+        while ev < len(events) and t >= events[ev] - 1e-12:
+            ev += 1
+            now = active_indices(zones, t)
+            if now != active:
+                active = now
+                for m in members:
+                    m.core.set_field(prep.field_for(active))
+        j = max(k - n_lat, 0)
+        if k % n_follow == 0:
+            for m in members:
+                if m.done_t is None:
+                    m.u_ref = m.follower.command(m.trace.xh[j, 0], m.trace.xh[j, 1], t)
+        if k % n_filter == 0:
+            for i, m in enumerate(members):
+                v = float(m.config.v_max_mps or 0.0)
+                board[i] = (m.trace.xh[j, 0], m.trace.xh[j, 1], m.config.epsilon_m, age_s, v,
+                            radii[m.spec.name], float(m.config.neighbours), paths[i])  # fmt: skip
+            for i, m in enumerate(members):
+                if m.done_t is not None:
+                    m.u = np.zeros(2)
+                    continue
+                xh = (float(m.trace.xh[j, 0]), float(m.trace.xh[j, 1]))
+                rows = None
+                if m.config.neighbours:
+                    others = np.delete(board, i, axis=0)
+                    dist = np.hypot(others[:, 0] - xh[0], others[:, 1] - xh[1])
+                    rows = others[np.argsort(dist, kind="stable")[: m.config.max_neighbours]]
+                vel = m.plant.velocity_mps
+                v_now = (float(vel[0]), float(vel[1]))
+                res = m.core.step(
+                    xh[0], xh[1], m.u_ref, pose_age_s=age_s, v_now=v_now, neighbours=rows
+                )
+                m.u, m.slack = res.u, float(res.slack)
+                if res.certified is not None:
+                    m.uncertified = (m.uncertified or 0) + (not res.certified)
+        for m in members:
+            m.trace.u_ref[k], m.trace.u[k], m.trace.slack[k] = m.u_ref, m.u, m.slack
+            m.plant.step(m.u, dt)
+    results: dict[str, RunResult] = {}
+    for m in members:
+        r = _result(
+            prep,
+            zones,
+            m.trace.head(k + 1),
+            m.config.gamma_m,
+            reached=m.done_t is not None,
+            plans=m.plans,
+            labels={**(labels or {}), "robot": m.spec.name},
+            uncertified=(m.uncertified, None),
+        )
+        if deadlock is not None and m.spec.name in deadlock and r.outcome == "stuck":
+            r.outcome = "deadlock"
+        if m.done_t is not None:
+            r.time_s = m.done_t
+        results[m.spec.name] = r
+    t_all = members[0].trace.t[: k + 1]
+    least, hits = separations(t_all, {m.spec.name: m.trace.x[: k + 1] for m in members}, radii)
+    outcomes = [r.outcome for r in results.values()]
+    return FleetResult(
+        outcome=fleet_outcome(
+            any(r.violated for r in results.values()), hits, deadlock is not None, outcomes
+        ),
+        robots=results,
+        radii=radii,
+        min_separation_m=least,
+        collisions=hits,
+        deadlock=deadlock,
+        deadlock_t_s=deadlock_t,
+        aware=aware,
+        time_s=float(t_all[-1]),
+        reached_t_s={m.spec.name: m.done_t for m in members},
     )

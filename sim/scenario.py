@@ -106,6 +106,12 @@ class RunSpec(_Model):
     pose_latency_s: NonNegFloat = 0.0
     replan_on_zones: bool = False
     replan_delay_s: NonNegFloat = 0.0
+    #: A fleet's ``deadlock`` (sim.fleet_outcomes): a group within ``deadlock_link_m`` (m,
+    #: separation) of which nobody got ``deadlock_speed_mps`` × ``deadlock_window_s`` from
+    #: where it was ``deadlock_window_s`` (s) ago, some away from their goals.
+    deadlock_speed_mps: PosFloat = 0.03
+    deadlock_window_s: PosFloat = 8.0
+    deadlock_link_m: PosFloat = 1.0
 
 
 class MonteCarloSpec(_Model):
@@ -148,6 +154,10 @@ class RobotSpec(_Model):
     name: Annotated[str, Field(pattern=r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")]
     start: tuple[Finite, Finite]
     goal: tuple[Finite, Finite]
+    #: Whether it runs the filter with its neighbours (takes its part of every pair's
+    #: constraint). False: it ignores the other robots (still the map), and they take the
+    #: whole constraint against it.
+    cooperative: bool = True
 
 
 class Scenario(_Model):

@@ -11,6 +11,7 @@ YAML (``--config FILE``), every key optional except where no scenario gives it::
     max_time_s: 120         # done (outcome "stuck") after this long, s
     watchdog_s: 0.25        # the plant stops when u_safe is older than this, s
     seed: 0                 # localization error seed
+    fleet: [r1, r2]         # the fleet: a robot done waits (standing) for the others
 
 :meth:`WorldConfig.from_scenario` takes ``run.rate_hz``, ``start``, ``goal``,
 ``follower.goal_tolerance_m``, ``filter.gamma_m``, ``run.max_time_s``,
@@ -44,6 +45,9 @@ class WorldConfig(NodeConfig):
     max_time_s: PosFloat = 120.0
     watchdog_s: PosFloat = 0.25
     seed: Annotated[int, Field(ge=0)] = 0
+    #: The robots of the fleet (the scenario's ``robots:`` names). A world whose robot is
+    #: done keeps it (standing, localized, announced) until every other one is done too.
+    fleet: tuple[str, ...] = ()
 
     @staticmethod
     def scenario_values(data: Mapping[str, Any], source: str | None = None) -> dict[str, Any]:
@@ -58,4 +62,5 @@ class WorldConfig(NodeConfig):
             "max_time_s": scn.run.max_time_s,
             "seed": scn.run.seed,
             "watchdog_s": scn.stack.watchdog_s,
+            "fleet": tuple(r.name for r in scn.robots),
         }

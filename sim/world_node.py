@@ -32,7 +32,11 @@ tick at time ``t`` (s since :meth:`WorldNode.start`):
 5. records ``(t, x, x̂, u)`` while not done, and the time each ``u_safe`` it took
    arrived (``cmd_rx_t_s``: the gaps the base saw between commands).
 
-After done the plant stays put (u = 0) and estimates keep flowing. A ``t0``
+After done the plant stays put (u = 0) and estimates keep flowing. In a fleet
+(``fleet``: the scenario's ``robots:``) a robot that is done is still there — standing
+at its goal, localized, announced by its filter, an obstacle to the others — so its
+world calls ``on_done`` (``--exit-on-done``: the process ends) only once every robot of
+the fleet has said it is done (their WorldStatus), or ``max_time_s`` + 10 s have passed. A ``t0``
 in the future holds the robot at its start until then: estimates flow (with
 the error's first sample), commands are taken but the plant does not move,
 and nothing is recorded, so the run starts at t = 0 with every service up, as
@@ -72,7 +76,7 @@ from safenav.messages import (
 from safenav.plantspec import SINGLE_INTEGRATOR, FirstOrderLagSpec, SingleIntegratorSpec
 from safenav.roster import Roster
 from safenav.runtime.node import NodeBase
-from safenav.topics import DEFAULT_ROBOT
+from safenav.topics import DEFAULT_ROBOT, Topics
 from sim.error_models import ErrorModel, make_error_model
 from sim.plant import advance, make_plant
 from sim.scenario import Scenario
@@ -148,6 +152,12 @@ class WorldNode(NodeBase):
         #: Arrival times (s since t0) of the commands taken while the run went on.
         self._cmd_rx: list[float] = []
         self._seq = 0
+        #: The other robots of the fleet, and those heard done.
+        self.fleet = tuple(r for r in config.fleet if r != self.topics.robot)
+        self.fleet_done: set[str] = set()
+        self._told_done = False
+        #: When the run was done (s since t0; NaN before).
+        self.done_t_s = math.nan
 
     @classmethod
     def from_scenario(
@@ -181,6 +191,8 @@ class WorldNode(NodeBase):
     def on_start(self) -> None:
         """Subscribe to u_safe, publish the first estimate, start the timers, declare liveliness."""
         self.subscribe(self.topics.cmd_safe, self._on_cmd)
+        if self.fleet:
+            self.subscribe(self.topics.readable(Topics.world_status), self._on_fleet_status)
         self._last_s = self._last_tick_s = self.clock.now()
         self.t0_s = self._last_s if self._t0_given is None else self._t0_given
         if math.isinf(self.t0_s):
@@ -254,7 +266,7 @@ class WorldNode(NodeBase):
             "done": self.done,
             "reached": self.reached,
             "violated": self.violated,
-            "time_s": round(self.t_s, 6),
+            "time_s": round(self.done_t_s if self.done else self.t_s, 6),
             "min_distance_m": None if not h else round(self.min_distance_m, 6),
             "min_true_h_m": None if not h else round(min(h), 6),
             "gamma_m": self.config.gamma_m,
@@ -316,6 +328,8 @@ class WorldNode(NodeBase):
                 )
             ),
         )
+        if self.done:
+            self._maybe_done()
         if self.done or self.t_s < 0.0:
             return  # before t0 the robot is held at its start (nothing to record)
         d = float(
@@ -369,6 +383,7 @@ class WorldNode(NodeBase):
 
     def _finish(self) -> None:
         self.done = True
+        self.done_t_s = self.t_s
         self.u_mps = np.zeros(2)
         log.info(
             "run done at t=%.2f s: %s (min distance %.4f m)",
@@ -377,8 +392,32 @@ class WorldNode(NodeBase):
             self.min_distance_m,
         )
         self.publish_status()
+        self._maybe_done()
+
+    def _maybe_done(self) -> None:
+        """Call ``on_done`` once: the run is done and so is every robot of the fleet (or the
+        time limit is 10 s behind)."""
+        if self._told_done or not self.done:
+            return
+        waiting = set(self.fleet) - self.fleet_done
+        if waiting and self.t_s < self.config.max_time_s + 10.0:
+            return
+        self._told_done = True
         if self.on_done is not None:
             self.on_done()
+
+    def _on_fleet_status(self, key: str, payload: bytes) -> None:
+        robot = self.topics.robot_of(key)
+        if robot is None or robot == self.topics.robot or robot not in self.fleet:
+            return
+        try:
+            msg = decode(payload, WorldStatus)
+        except MessageError:
+            self.counts["rejected"] += 1
+            return
+        if msg.done:
+            self.fleet_done.add(robot)
+            self._maybe_done()
 
     # --- inputs ---------------------------------------------------------------------
 

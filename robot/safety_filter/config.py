@@ -27,6 +27,7 @@ from typing import Annotated, Any, Literal, Self
 from pydantic import Field, model_validator
 
 from robot.safety_filter import braking
+from robot.safety_filter.neighbours import NEIGHBOUR_WIDTH
 from robot.safety_filter.options import (
     CONSTANTS,
     NOT_AN_OPTION,
@@ -38,6 +39,7 @@ from robot.safety_filter.options import (
     PackContext,
     Reach,
     ReachContext,
+    Rows,
     Stage,
 )
 from safenav.errors import ConfigError, RuleError
@@ -140,6 +142,16 @@ def _sampled_eps_m(c: ReachContext) -> float:
     return c.v_mps * float(c.config.horizon_s) if c.config.sampled_data else 0.0
 
 
+def _neighbour_stage(c: ReachContext, ball: Ball) -> Stage | None:
+    """With neighbour rows the paper's constraint runs in its polygonal form (16 directions,
+    docs/robust_constraint.md §5) whenever a neighbour is near: its threshold, 1 +
+    β/cos(π/16) in place of 1 + β. The neighbour rows read no field."""
+    cfg = c.config
+    if not cfg.neighbours or cfg.constraint == "ball":
+        return None
+    return _constraint_stage(c, ball, gamma_m=ball.gamma_in_m, margin_mps=0.0, polygonal=True)
+
+
 def _braking_gamma_m(c: ReachContext) -> float:
     """The inner filter's γ grows by what the braking check asks beyond γ + ε' + m_f."""
     return braking.inner_gamma_extra_m(c.v_mps, c.lag_model()) if c.config.braking else 0.0
@@ -239,6 +251,41 @@ class FilterConfig(NodeConfig):
             " u_safe is certified for 1/rate_hz + this, s",
         ),
     ] = 0.05
+    radius_m: Annotated[
+        PosFloat | None,
+        Option(
+            "the robot's footprint radius, m (None: gamma_m); announced, and kept from every"
+            " other robot's (the pair constraint: r_i + r_j)",
+        ),
+    ] = None
+    neighbours: Annotated[
+        bool,
+        Option(
+            "the other robots (their announcements) as obstacles under both robots' error"
+            " and the announcement's age; a cooperative pair shares the constraint",
+            off=False,
+            needs=Needs(v_max=True),
+            inputs=(Rows("neighbour", NEIGHBOUR_WIDTH, "max_neighbours"),),
+            reach=Reach(stage=_neighbour_stage),
+        ),
+    ] = False
+    max_neighbours: Annotated[
+        int,
+        Field(ge=1, le=64),
+        Option("most neighbours a step takes (the nearest), 1..64"),
+    ] = 16
+    side_preference_rad: Annotated[
+        float,
+        Field(ge=0.0, le=math.pi / 2, allow_inf_nan=False),
+        Option(
+            "turn u_ref to the right by up to this when it heads at a neighbour (breaks the"
+            " symmetry of head-on encounters; the constraint is unchanged), rad",
+        ),
+    ] = 0.6
+    side_distance_m: Annotated[
+        PosFloat,
+        Option("the side preference acts on neighbours closer than this (separation), m"),
+    ] = 2.0
 
     @property
     def horizon_s(self) -> float:
@@ -256,7 +303,26 @@ class FilterConfig(NodeConfig):
         if self.backend == "osqp" and self.constraint == "ball":
             msg = "osqp solves the beta constraints only; constraint ball needs backend exact"
             raise RuleError("backend", msg, self.backend)
+        if self.backend == "osqp" and self.neighbours:
+            msg = "osqp solves the beta constraints only; neighbours needs backend exact"
+            raise RuleError("backend", msg, self.backend)
         return self
+
+    @property
+    def radius(self) -> float:
+        """The robot's footprint radius (m): ``radius_m``, else γ (radius + margin)."""
+        return float(self.gamma_m if self.radius_m is None else self.radius_m)
+
+    def path_bound_m(self, plant: SingleIntegratorSpec | FirstOrderLagSpec) -> float:
+        """The farthest the robot may travel under one command (m): held for the horizon at
+        most V, then braked by the base (its deadline) over the plant's stopping distance;
+        ``math.inf`` without V. What it announces as ``path_m``."""
+        if self.v_max_mps is None:
+            return math.inf
+        v = float(self.v_max_mps)
+        tau = plant.tau_s if isinstance(plant, FirstOrderLagSpec) else 0.0
+        amax = plant.accel_max_mps2 if isinstance(plant, FirstOrderLagSpec) else None
+        return v * self.horizon_s + braking.stopping_m(v, tau, amax)
 
     @staticmethod
     def scenario_values(data: Mapping[str, Any], source: str | None = None) -> dict[str, Any]:
@@ -395,7 +461,16 @@ class SafetyFilterConfig(FilterConfig):
     check_stamps: Annotated[
         bool, Setting("also age inputs by their sender stamps (same host / shared clock only)")
     ] = False
+    neighbour_timeout_s: Annotated[
+        PosFloat, Setting("stop when another robot's announcement is older, s (neighbours)")
+    ] = _STACK.neighbour_timeout_s
+    announce_rate_hz: Annotated[
+        PosFloat, Setting("announce the robot to the fleet this often, Hz")
+    ] = 20.0
     plant: PlantSpec = SINGLE_INTEGRATOR
+    #: The robots of the fleet (a scenario's ``robots:`` names): with ``neighbours`` each other
+    #: one is a stop until heard.
+    fleet: tuple[str, ...] = ()
 
     @model_validator(mode="after")
     def _plant(self) -> Self:
@@ -428,5 +503,7 @@ class SafetyFilterConfig(FilterConfig):
             "pose_timeout_s": stack.pose_timeout_s,
             "ref_timeout_s": stack.ref_timeout_s,
             "velocity_timeout_s": stack.velocity_timeout_s,
+            "neighbour_timeout_s": stack.neighbour_timeout_s,
             "plant": plant.model_dump(),
+            "fleet": [str(r.get("name")) for r in data.get("robots") or [] if isinstance(r, dict)],
         }

@@ -19,6 +19,9 @@ import logging
 import math
 from typing import TYPE_CHECKING
 
+import numpy as np
+import numpy.typing as npt
+
 from robot.safety_filter.rcbf import FilterResult, SolveStatus, solve, stop_result
 from robot.safety_filter.variants import filter_step, rcbf_params
 from safenav.errors import FieldReachError
@@ -75,6 +78,11 @@ class SafetyFilterCore:
             lipschitz_defect_m=field.lipschitz_defect_m,
         )
 
+    def neighbour_joined(self) -> None:
+        """A robot was heard for the first time: the braking check never checked against it,
+        its certificate lapses (as with a new field)."""
+        self.brake_certified = False
+
     def set_field(self, field: DistanceField) -> None:
         """Swap in a new field whole, with the solver's margin for it (``field.margin``).
 
@@ -101,12 +109,16 @@ class SafetyFilterCore:
         u_ref: tuple[float, float],
         pose_age_s: float = 0.0,
         v_now: tuple[float, float] | None = None,
+        *,
+        neighbours: npt.NDArray[np.float64] | None = None,
     ) -> FilterResult:
         """Filter ``u_ref`` (m/s) at the estimate ``(x_m, y_m)`` (map frame, m).
 
         ``pose_age_s`` — age of the estimate (s; used by latency_aware);
         ``v_now`` — the plant's current velocity (m/s; used by the inertia
-        margin). Both are ignored by the paper's filter. Never raises.
+        margin); ``neighbours`` — the other robots' rows
+        (:class:`robot.safety_filter.neighbours.NeighbourTable`; used by the
+        ``neighbours`` option). All are ignored by the paper's filter. Never raises.
         """
         field = self.field
         if field is None or not (math.isfinite(x_m) and math.isfinite(y_m)):
@@ -115,7 +127,9 @@ class SafetyFilterCore:
             d, grad = field.query(x_m, y_m)
             return solve(u_ref, d, grad, self.params)
         try:
-            return filter_step(self, x_m, y_m, u_ref, pose_age_s=pose_age_s, v_now=v_now)
+            return filter_step(
+                self, x_m, y_m, u_ref, pose_age_s=pose_age_s, v_now=v_now, neighbours=neighbours
+            )
         except Exception:  # never raise on the hot path
             _log.exception("filter variant step failed")
             return stop_result(SolveStatus.SOLVER_ERROR)

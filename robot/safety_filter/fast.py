@@ -68,6 +68,7 @@ import numpy.typing as npt
 from numba.core.caching import FunctionCache
 
 from robot.safety_filter.config import DECLARED
+from robot.safety_filter.neighbours import NEIGHBOUR_COLUMNS
 from robot.safety_filter.result import SolveStatus
 from safenav.field.base import KERNEL_TABLES, KIND_OCCUPANCY, KIND_ZONE, META_COLS
 from safenav.field.codec import SEG_COLUMNS
@@ -164,11 +165,14 @@ CONSTRAINT, _ = _layout("Constraint", ((c, 1) for c in DECLARED.choices("constra
 META, _ = _layout("Meta", ((c, 1) for c in META_COLS))
 OFFS, _ = _layout("Offs", ((t, 1) for t in KERNEL_TABLES))
 SEG, _ = _layout("Seg", ((c, 1) for c in SEG_COLUMNS))
+#: A neighbour's row (robot.safety_filter.neighbours.NEIGHBOUR_COLUMNS), by name
+#: (row j of the rows at ``at`` of ``inp``: ``inp[at + j * NB_W + NB.x_m]``), and its width.
+NB, NB_W = _layout("Nb", ((c, 1) for c in NEIGHBOUR_COLUMNS))
 
 #: What the kernels freeze from other files (the layouts, the field kinds), for
 #: :class:`_LayoutCache`.
 LAYOUT_DIGEST = hashlib.sha256(
-    repr((ST, C, IN, OUT, CONSTRAINT, META, OFFS, SEG, KIND_OCCUPANCY, KIND_ZONE)).encode()
+    repr((ST, C, IN, OUT, CONSTRAINT, META, OFFS, SEG, NB, KIND_OCCUPANCY, KIND_ZONE)).encode()
 ).hexdigest()[:16]
 
 _INF = math.inf
@@ -1506,10 +1510,19 @@ def gate(
     allow_rel: float,
     allow_abs: float,
     d_start: float,
+    nb: FloatArray,
+    nb_at: int,
+    nb_n: int,
+    rself: float,
+    nb_nc: bool,
 ) -> tuple[float, float, float, bool]:
     """``variants.gate``: (u0, u1, scale, certified); scale −1 if a path is too long to sample.
 
-    ``d_start``: the field at x̂ (the first sample of every path).
+    ``d_start``: the field at x̂ (the first sample of every path). ``nb_n`` neighbour rows
+    at ``nb_at`` of ``nb`` (``rself`` this robot's radius): a candidate whose path does not
+    clear them (:func:`neighbours_clear`) is neither applied nor kept as the fallback; with
+    a non-cooperative neighbour near (``nb_nc``) nothing is certified (docs/robust_constraint.md
+    §10: no filter can keep a braking robot from one that drives at it).
     """
     have_best = False
     best_d = 0.0
@@ -1522,6 +1535,11 @@ def gate(
         c0 = s * u0
         c1 = s * u1
         if 0.0 < s < 1.0 and _pyhypot(c0, c1) < 1e-6:
+            continue
+        if nb_n > 0 and not neighbours_clear(
+            nb, nb_at, nb_n, x, y, c0, c1, vn0, vn1, eps, rself, dt, tau, amax, has_amax,
+            spacing, allow_rel, allow_abs,
+        ):  # fmt: skip
             continue
         mode = 1 if cert_before else (2 if have_best else 0)
         acc, known, d_min, sampled = _clearance(
@@ -1550,7 +1568,7 @@ def gate(
         if not sampled:
             return 0.0, 0.0, -1.0, False
         if acc:
-            return c0, c1, s, True
+            return c0, c1, s, not nb_nc
         if known and (not have_best or d_min > best_d + 1e-9):
             have_best = True
             best_d = d_min
@@ -1558,8 +1576,204 @@ def gate(
             best_c1 = c1
             best_s = s
     if cert_before:
-        return 0.0, 0.0, 0.0, True
+        return 0.0, 0.0, 0.0, not nb_nc
     return best_c0, best_c1, best_s, False
+
+
+# ---------------------------------------------------------------------------
+# Neighbours: the other robots' announcements (docs/robust_constraint.md §10)
+
+
+@_jit
+def neighbour_ball_m(
+    eps_self: float, v_self: float, age_self: float, hold: float, nb: FloatArray, o: int
+) -> float:
+    """ρ: the ball of the true relative position x_i − x_j about x̂_i − x̂_j over the held
+    period (m): both robots' ε, what each may have moved since its pose (V × age) and
+    what both may move while the command is held (V × H each); ``o``: the row's offset."""
+    rho: float = (
+        eps_self
+        + v_self * (_pmax(0.0, age_self) + hold)
+        + nb[o + NB.epsilon_m]
+        + nb[o + NB.v_max_mps] * (_pmax(0.0, nb[o + NB.age_s]) + hold)
+    )
+    return rho
+
+
+@_jit
+def neighbour_rows(
+    nb: FloatArray,
+    at: int,
+    n: int,
+    x: float,
+    y: float,
+    age_self: float,
+    cfg: FloatArray,
+    gamma_extra: float,
+    margin: float,
+    RA: FloatArray,
+    RB: FloatArray,
+    k: int,
+) -> tuple[int, int, bool]:
+    """The pair constraint of each neighbour j as half-planes appended at row k:
+    ``n(p)·u ≥ −s·a(‖p‖ − r_i − r_j − gamma_extra) + μ`` for every relative position p in
+    the ball of radius ρ (:func:`neighbour_ball_m`) about x̂_i − x̂_j — Lemma 2's vertex cone
+    with the vertex x̂_j. A cooperative j takes its part: s = ``neighbour_share``, μ =
+    s·``margin``; against a non-cooperative one s = 1 and μ = ``margin`` + V_j (it may move
+    at V_j towards the robot). Returns (rows, neighbours with a row not implied by
+    ‖u‖ ≤ V, whether a non-cooperative one is among them)."""
+    a = cfg[C.alpha_per_s]
+    vself = cfg[C.v_max_mps]
+    hold = cfg[C.period_s] + cfg[C.command_jitter_s]
+    rself = _own_radius(cfg)
+    share = cfg[C.neighbour_share]
+    arcs = int(cfg[C.arcs])
+    active = 0
+    nc_active = False
+    for j in range(n):
+        o = at + j * NB_W  # row j
+        rho = neighbour_ball_m(cfg[C.epsilon_m], vself, age_self, hold, nb, o)
+        gam = rself + nb[o + NB.radius_m] + gamma_extra
+        if nb[o + NB.cooperative] != 0.0:
+            aa = share * a
+            mu = share * margin
+        else:
+            aa = a
+            mu = margin + nb[o + NB.v_max_mps]
+        k0 = k
+        k = _cone_rows(nb[o + NB.x_m], nb[o + NB.y_m], x, y, rho, aa, gam, mu, arcs, RA, RB, k)
+        for i in range(k0, k):
+            if RB[i] > -vself * _pyhypot(RA[i, 0], RA[i, 1]):
+                active += 1
+                if nb[o + NB.cooperative] == 0.0:
+                    nc_active = True
+                break
+    return k, active, nc_active
+
+
+@_jit
+def _own_radius(cfg: FloatArray) -> float:
+    """This robot's footprint radius (m): ``radius_m``, else γ."""
+    r: float = cfg[C.gamma_m] if math.isnan(cfg[C.radius_m]) else cfg[C.radius_m]
+    return r
+
+
+@_jit
+def side_preference(
+    r0: float, r1: float, x: float, y: float, nb: FloatArray, at: int, n: int, cfg: FloatArray
+) -> tuple[float, float]:
+    """u_ref turned to the right (clockwise) by θ·w, w ∈ [0, 1] the largest over the
+    neighbours it heads at of cos(heading, bearing)·(1 − separation / side_distance_m),
+    θ = ``side_preference_rad``: both robots of a head-on encounter turn the same way. The
+    reference only: the constraint is the same."""
+    theta = cfg[C.side_preference_rad]
+    reach = cfg[C.side_distance_m]
+    speed = _pyhypot(r0, r1)
+    if theta <= 0.0 or speed <= 0.0:
+        return r0, r1
+    rself = _own_radius(cfg)
+    w = 0.0
+    for j in range(n):
+        o = at + j * NB_W  # row j
+        dx = nb[o + NB.x_m] - x
+        dy = nb[o + NB.y_m] - y
+        dist = _pyhypot(dx, dy)
+        if dist <= 0.0:
+            continue
+        sep = dist - rself - nb[o + NB.radius_m]
+        if sep >= reach:
+            continue
+        c = (r0 * dx + r1 * dy) / (speed * dist)
+        if c <= 0.0:
+            continue
+        wj = c * (1.0 - _pmax(0.0, sep) / reach)
+        w = _pmax(w, wj)
+    if w <= 0.0:
+        return r0, r1
+    cs = math.cos(theta * w)
+    sn = math.sin(theta * w)
+    return r0 * cs + r1 * sn, -r0 * sn + r1 * cs
+
+
+@_jit
+def neighbours_clear(
+    nb: FloatArray,
+    at: int,
+    n: int,
+    x: float,
+    y: float,
+    ux: float,
+    uy: float,
+    vx: float,
+    vy: float,
+    eps: float,
+    rself: float,
+    dt: float,
+    tau: float,
+    amax: float,
+    has_amax: bool,
+    spacing: float,
+    allow_rel: float,
+    allow_abs: float,
+) -> bool:
+    """The braking check's part for the neighbours (``variants`` and the oracle's
+    ``_neighbours_clear``): the path of u (held for dt, then braked; the samples of
+    :func:`_clearance`) keeps every point at least ``r_i + r_j + ε' + R_j + σ/2 + A`` from
+    x̂_j, R_j the ball that holds j: a cooperative j's certified path from where it may be
+    now (ε_j + V_j·age + path_j: it checks its own against this robot's), a
+    non-cooperative one's reach while the command is held (ε_j + V_j·(age + dt))."""
+    if n == 0:
+        return True
+    gx = vx - ux
+    gy = vy - uy
+    w0 = _pyhypot(gx, gy)
+    vmax = _pmax(_pyhypot(vx, vy), _pyhypot(ux, uy))
+    n1 = max(1, math.ceil(vmax * dt / spacing))
+    step_h = dt / n1
+    if w0 > 0.0:
+        ex = gx / w0
+        ey = gy / w0
+    else:
+        ex = 0.0
+        ey = 0.0
+    w1 = _gap(w0, dt, tau, amax, has_amax)
+    v1x = ux + ex * w1
+    v1y = uy + ey * w1
+    s1 = _pyhypot(v1x, v1y)
+    brake = _drift(s1, _INF, tau, amax, has_amax)
+    sigma = vmax * dt / n1
+    length = vmax * dt + brake
+    has_tail = not (brake <= 0.0 or s1 == 0.0)
+    e_end = _drift(w0, dt, tau, amax, has_amax)
+    hx = ux * dt + ex * e_end
+    hy = uy * dt + ey * e_end
+    if has_tail:
+        sigma = _pmax(sigma, brake / max(1, math.ceil(brake / spacing)))
+    allow = 0.5 * sigma + allow_rel * length + allow_abs
+    for j in range(n):
+        o = at + j * NB_W  # row j
+        cx = nb[o + NB.x_m] - x
+        cy = nb[o + NB.y_m] - y
+        if nb[o + NB.cooperative] != 0.0:
+            hold_j = nb[o + NB.v_max_mps] * _pmax(0.0, nb[o + NB.age_s]) + nb[o + NB.path_m]
+        else:
+            hold_j = nb[o + NB.v_max_mps] * (_pmax(0.0, nb[o + NB.age_s]) + dt)
+        need = rself + nb[o + NB.radius_m] + eps + nb[o + NB.epsilon_m] + hold_j + allow
+        if _pyhypot(cx, cy) - length > need:
+            continue  # the whole path lies within its length of x̂
+        for i in range(n1 + 1):
+            t = i * step_h if i < n1 else dt
+            e = _drift(w0, t, tau, amax, has_amax)
+            if _pyhypot(ux * t + ex * e - cx, uy * t + ey * e - cy) < need:
+                return False
+        if has_tail:
+            # the tail h + dir·s, s ∈ [0, brake]: its point nearest x̂_j
+            dirx = v1x / s1
+            diry = v1y / s1
+            sp = _pmin(brake, _pmax(0.0, (cx - hx) * dirx + (cy - hy) * diry))
+            if _pyhypot(hx + dirx * sp - cx, hy + diry * sp - cy) < need:
+                return False
+    return True
 
 
 # ---------------------------------------------------------------------------
@@ -1622,10 +1836,11 @@ def _solve_rows(
     return hp_solve(r0, r1, PA, PB, k, cfg[C.slack_weight], vmax, has_vmax, True, WI, NN, best)
 
 
-def workspace(n: int) -> tuple[FloatArray, IntArray]:
-    """Buffers of the step for ``n`` ball samples: (float64, int64) flat arrays."""
+def workspace(n: int, neighbours: int = 0) -> tuple[FloatArray, IntArray]:
+    """Buffers of the step for ``n`` ball samples and up to ``neighbours`` neighbour rows
+    (:data:`NEIGHBOUR_ROWS` half-planes each): (float64, int64) flat arrays."""
     n1 = n + 1
-    cap = row_cap(n)
+    cap = row_cap(n) + NEIGHBOUR_ROWS * neighbours
     wf = np.zeros(7 * (n1 + 1) + 2 * n1 + 3 * cap + 3 * cap + 5 * (cap + 1) + 5)
     wi = np.zeros(3 * n1 + 2 * cap, dtype=np.int64)
     return wf, wi
@@ -1634,6 +1849,10 @@ def workspace(n: int) -> tuple[FloatArray, IntArray]:
 def row_cap(n: int) -> int:
     """Most half-planes the step builds for n samples: edges, 8 per vertex, 16 + 8 more."""
     return 9 * (n + 1) + 64
+
+
+#: Most half-planes one neighbour adds (a cone of arcs + 1 rows, or 8 when the ball holds it).
+NEIGHBOUR_ROWS = 8
 
 
 @_jit
@@ -1652,7 +1871,7 @@ def _views(
     FloatArray,
 ]:
     n1 = n + 1
-    cap = 9 * n1 + 64
+    cap = (wi.shape[0] - 3 * n1) // 2  # the rows' room (workspace: samples and neighbours)
     o = 0
     F = wf[o : o + 7 * (n1 + 1)].reshape((7, n1 + 1))  # the samples, then a scratch column
     o += 7 * (n1 + 1)
@@ -1777,6 +1996,15 @@ def step(
     vmax = cfg[C.v_max_mps]
     out[OUT.certified] = -1.0
     out[OUT.brake_certified] = -1.0
+    nb_at = int(inp[IN.neighbour_at])
+    nb_n = 0
+    if cfg[C.neighbours] != 0.0:
+        nb_n = min(int(inp[IN.neighbour_count]), int(cfg[C.max_neighbours]))
+        if nb_n > 0:
+            r0, r1 = side_preference(r0, r1, x, y, inp, nb_at, nb_n, cfg)
+    nb_gam = cfg[C.gamma_in] - cfg[C.gamma_m]  # the braking check's inner allowance
+    nb_nc = False
+    nb_act = 0
     eps = cfg[C.epsilon_m]
     if cfg[C.latency_aware] != 0.0 and has_vb:
         eps += vb * _pmax(0.0, age)
@@ -1822,24 +2050,39 @@ def step(
         nrows, _ = _feature_rows(
             F, FI, V, m, nv, x, y, eps, alpha, gam + 0.0, 0.0, arcs, arcs_many, RA, RB
         )
+        nrows, _, nb_nc = neighbour_rows(
+            inp, nb_at, nb_n, x, y, age, cfg, nb_gam, 0.0, RA, RB, nrows
+        )
         st, u0, u1, slack, res = _solve_rows(nrows, r0, r1, cfg, RA, RB, PA, PB, WI, NN, best)
         h = h0
         mult = 0.0
     else:
-        st, u0, u1, slack, h, mult, res = solve_exact(
-            r0,
-            r1,
-            d0,
-            g0x,
-            g0y,
-            alpha,
-            fm,
-            cfg[C.gamma_in],
-            eps,
-            beta,
-            _INF if math.isnan(vmax) else vmax,
-            cfg[C.slack_weight],
+        nrows, nb_act, nb_nc = neighbour_rows(
+            inp, nb_at, nb_n, x, y, age, cfg, nb_gam, 0.0, RA, RB, 0
         )
+        if nb_act > 0:
+            # a neighbour constrains the step: the paper's constraint in its polygonal form
+            # (it implies the constraint, §5) with the neighbours' half-planes, together
+            h = d0 - fm - cfg[C.gamma_in]
+            c = alpha * (eps - h)
+            nrows = _beta_rows(g0x, g0y, beta, c, int(cfg[C.norm_sides]), RA, RB, nrows)
+            st, u0, u1, slack, res = _solve_rows(nrows, r0, r1, cfg, RA, RB, PA, PB, WI, NN, best)
+            mult = 0.0
+        else:
+            st, u0, u1, slack, h, mult, res = solve_exact(
+                r0,
+                r1,
+                d0,
+                g0x,
+                g0y,
+                alpha,
+                fm,
+                cfg[C.gamma_in],
+                eps,
+                beta,
+                _INF if math.isnan(vmax) else vmax,
+                cfg[C.slack_weight],
+            )
     if cfg[C.inertia] != 0.0 and st != ST.INVALID_INPUT and st != ST.SOLVER_ERROR:
         # second pass: the inertia margins for a trust region around the plant velocity
         vmax_b = vb if has_vb else 0.0
@@ -1863,6 +2106,10 @@ def step(
         else:
             c = alpha * (eps - (h0 - e_m)) + mu
             nrows = _beta_rows(g0x, g0y, beta, c, int(cfg[C.norm_sides]), RA, RB, 0)
+        nrows, _, nb_nc2 = neighbour_rows(
+            inp, nb_at, nb_n, x, y, age, cfg, nb_gam + e_m, mu, RA, RB, nrows
+        )
+        nb_nc = nb_nc or nb_nc2
         if trust:
             nrows = _trust_rows(vn0, vn1, w, trust_sides, RA, RB, nrows)
         st, u0, u1, slack, res = _solve_rows(nrows, r0, r1, cfg, RA, RB, PA, PB, WI, NN, best)
@@ -1894,6 +2141,11 @@ def step(
             cfg[C.allow_rel],
             cfg[C.allow_abs_m],
             d0,
+            inp,
+            nb_at,
+            nb_n,
+            _own_radius(cfg),
+            nb_nc,
         )
         if gs < 0.0:
             st = ST.SOLVER_ERROR

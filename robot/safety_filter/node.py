@@ -26,14 +26,27 @@ match wins (ages on the bus clock):
 3. an option reads the velocity and none came, or it is older than
    ``velocity_timeout_s`` → u = 0, mode ``stale_velocity`` (counted, logged
    at most once per 5 s);
-4. no reference, or its age > ``ref_timeout_s`` → the filter is applied to
+4. with ``neighbours`` (mutual awareness): a robot of the fleet (``fleet``, the
+   scenario's ``robots:``) not heard yet, or any robot heard whose last announcement
+   arrived more than ``neighbour_timeout_s`` ago → u = 0, mode ``stale_neighbour``
+   (counted, logged at most once per 5 s): what is not heard may be anywhere;
+5. no reference, or its age > ``ref_timeout_s`` → the filter is applied to
    u_ref = 0 and its result is sent (inside the margin a filtered zero
    backs the robot out), mode ``stale_ref``;
-5. otherwise u = filter(u_ref) at x̂ (with the pose's age and the measured
-   velocity), mode ``filtering``;
+6. otherwise u = filter(u_ref) at x̂ (with the pose's age, the measured velocity and
+   the other robots' announcements, aged: :mod:`robot.safety_filter.neighbours`),
+   mode ``filtering``;
 
 and a solver result with status invalid_input / solver_error / infeasible
 is replaced by u = 0, mode ``invalid``. Nothing unfiltered is ever sent.
+
+**Announcements.** Every 1 / ``announce_rate_hz`` (once it has a pose) the node puts
+its robot's :class:`~safenav.messages.Announcement` on ``Topics.announce``: the newest
+x̂ with its age, ε, V (``v_max_mps``; without one the messages' speed bound), its disc
+footprint (``radius_m``, else γ), ``cooperative`` = it runs with ``neighbours``, and
+``path_m`` (:meth:`FilterConfig.path_bound_m`). With ``neighbours`` it reads every
+robot's (``safenav/*/announce``); a robot heard for the first time voids the braking
+check's certificate (it never checked against it).
 
 Fields are swapped in whole or not at all: decode (checksum of the message),
 :meth:`DistanceField.from_bytes` (its own checksum), then one swap of the
@@ -65,12 +78,16 @@ from dataclasses import dataclass
 
 from robot.safety_filter.build import build_filter
 from robot.safety_filter.config import SafetyFilterConfig
+from robot.safety_filter.neighbours import Heard, NeighbourTable
 from robot.safety_filter.rcbf import FilterResult, SolveStatus
 from robot.safety_filter.warmup import warm_up
 from safenav.bus import Bus
 from safenav.errors import FieldFormatError, FieldReachError, MessageError
 from safenav.field import DistanceField
 from safenav.messages import (
+    MAX_SPEED_MPS,
+    Announcement,
+    DiscFootprint,
     FieldDeltaMsg,
     FieldMsg,
     FilterMode,
@@ -85,7 +102,7 @@ from safenav.ratelog import RateLimitedLog
 from safenav.roster import Roster
 from safenav.runtime.intake import Inbox, Intake, Offloader
 from safenav.runtime.node import NodeBase
-from safenav.topics import DEFAULT_ROBOT
+from safenav.topics import DEFAULT_ROBOT, Topics
 from safenav.versions import VersionGate
 
 log = logging.getLogger(__name__)
@@ -106,6 +123,8 @@ COUNT_NAMES = (
     "stale_velocity",
     "uncertified",
     "relaxed",
+    "stale_neighbour",
+    "announcements",
 )
 
 
@@ -171,6 +190,15 @@ class SafetyFilterNode(NodeBase):
         self.field_rx_s = -math.inf
         self._base_checksum: str | None = None
         self._pending_delta: bytes | None = None
+        #: The other robots' announcements (with ``neighbours``).
+        self.neighbours = NeighbourTable(
+            robot,
+            config.fleet,
+            timeout_s=config.neighbour_timeout_s,
+            capacity=config.max_neighbours,
+            check_stamps=config.check_stamps,
+        )
+        self._announce_seq = 0
         self.mode = FilterMode.NO_FIELD
         self.last_result: FilterResult | None = None
         self.last_command: VelocityCommand | None = None
@@ -195,6 +223,9 @@ class SafetyFilterNode(NodeBase):
         self.subscribe(t.cmd_ref, self._on_ref)
         if self.core.needs_velocity:
             self.subscribe(t.velocity, self._on_velocity)
+        if self.config.neighbours:
+            self.subscribe(t.readable(Topics.announce), self._on_announce)
+        self.every(1.0 / self.config.announce_rate_hz, self.announce)
         self.request_field()
         self.every(self.config.field_query_period_s, self._maybe_query)
         self._arm_heartbeat()
@@ -239,12 +270,19 @@ class SafetyFilterNode(NodeBase):
             if vel is None or not self.velocity.fresh(now):
                 return FilterMode.STALE_VELOCITY, None, (0.0, 0.0)
             v_now = (vel.vx_mps, vel.vy_mps)
+        rows = None
+        if self.config.neighbours:
+            if self.neighbours.missing(now):
+                return FilterMode.STALE_NEIGHBOUR, None, (0.0, 0.0)
+            rows = self.neighbours.rows[: self.neighbours.fill(now, pose.x_m, pose.y_m)]
         ref = self.ref.msg
         if ref is not None and self.ref.fresh(now):
             mode, u_ref = FilterMode.FILTERING, (ref.vx_mps, ref.vy_mps)
         else:
             mode, u_ref = FilterMode.STALE_REF, (0.0, 0.0)
-        res = self.core.step(pose.x_m, pose.y_m, u_ref, pose_age_s=pose_age, v_now=v_now)
+        res = self.core.step(
+            pose.x_m, pose.y_m, u_ref, pose_age_s=pose_age, v_now=v_now, neighbours=rows
+        )
         ux, uy = float(res.u[0]), float(res.u[1])
         if res.status in _BAD or not (math.isfinite(ux) and math.isfinite(uy)):
             return FilterMode.INVALID, res, (0.0, 0.0)
@@ -274,6 +312,14 @@ class SafetyFilterNode(NodeBase):
                 "stopping: the measured velocity (%s) is %s",
                 self.topics.velocity,
                 "missing" if age is None else f"{age:.3f} s old",
+            )
+        if mode is FilterMode.STALE_NEIGHBOUR:
+            self.counts["stale_neighbour"] += 1
+            self._ratelog.warning(
+                "neighbour",
+                "stopping: not heard (within %.2f s): %s",
+                self.neighbours.timeout_s,
+                ", ".join(self.neighbours.missing(now)),
             )
         self.mode, self.last_result = mode, res
         if mode is not FilterMode.FILTERING:
@@ -337,6 +383,57 @@ class SafetyFilterNode(NodeBase):
         """Publish :meth:`status` on ``Topics.filter_status``."""
         if not self._closed:
             self.bus.publish(self.topics.filter_status, encode(self.status()))
+
+    # --- the fleet --------------------------------------------------------------------
+
+    def announcement(self, now: float | None = None) -> Announcement | None:
+        """This robot's announcement at ``now`` (None before its first pose)."""
+        now = self.clock.now() if now is None else now
+        pose, age = self.pose.msg, self.pose.age_s(now)
+        if pose is None or age is None:
+            return None
+        cfg = self.config
+        v = cfg.v_max_mps if cfg.v_max_mps is not None else MAX_SPEED_MPS
+        self._announce_seq += 1
+        return Announcement(
+            x_m=pose.x_m,
+            y_m=pose.y_m,
+            frame=pose.frame,
+            epsilon_m=cfg.epsilon_m,
+            pose_age_s=max(0.0, age),
+            v_max_mps=v,
+            footprint=DiscFootprint(radius_m=cfg.radius),
+            cooperative=cfg.neighbours,
+            path_m=cfg.replace(v_max_mps=v).path_bound_m(cfg.plant),
+            seq=self._announce_seq,
+            stamp_s=now,
+        )
+
+    def announce(self) -> None:
+        """Put this robot's announcement on ``Topics.announce`` (nothing before a pose)."""
+        msg = None if self._closed else self.announcement()
+        if msg is not None:
+            self.bus.publish(self.topics.announce, encode(msg))
+            self.counts["announcements"] += 1
+
+    def _on_announce(self, key: str, payload: bytes) -> None:
+        robot = self.topics.robot_of(key)
+        if robot is None or robot == self.topics.robot:
+            return
+        msg = self.intake.decode(payload, Announcement, "announcement")
+        if msg is None:
+            return
+        if msg.frame != "map":
+            self.intake.reject("announcement", f"frame {msg.frame!r} is not 'map'")
+            return
+        held = self.neighbours.heard.get(robot)
+        now = self.clock.now()
+        if held is not None and msg.stamp_s <= held.stamp_s and now - held.rx_s <= 1.0:
+            self.counts["old"] += 1  # an older one (reordered, replayed): ignored
+            return
+        if self.neighbours.hear(robot, Heard.of(msg, now)):
+            log.info("heard %s (cooperative: %s)", robot, msg.cooperative)
+            self.core.neighbour_joined()
 
     # --- inputs ---------------------------------------------------------------------
 

@@ -255,6 +255,9 @@ class KernelConstants(NamedTuple):
     #: The braking gate's candidate fractions of the command, and how many there are.
     scales: tuple[float, ...] = braking.SCALES
     nscales: int = len(braking.SCALES)
+    #: A cooperative pair's split of its constraint: each robot enforces this part of α·h
+    #: (Wang, Ames & Egerstedt 2017), dimensionless.
+    neighbour_share: float = 0.5
 
 
 CONSTANTS = KernelConstants()

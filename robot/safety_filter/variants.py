@@ -60,6 +60,7 @@ import numpy.typing as npt
 from robot.safety_filter import fast
 from robot.safety_filter.braking import Gate, LagModel, inertia_drift_m
 from robot.safety_filter.config import DECLARED, FilterConfig
+from robot.safety_filter.neighbours import NEIGHBOUR_WIDTH
 from robot.safety_filter.options import CONSTANTS
 from robot.safety_filter.rcbf import (
     STATUS_BY_CODE,
@@ -264,6 +265,11 @@ def gate(
         CONSTANTS.allow_rel,
         CONSTANTS.allow_abs_m,
         field.query(float(xy_m[0]), float(xy_m[1]))[0],
+        _NO_ROWS,
+        0,
+        0,
+        0.0,
+        False,
     )
     if s < 0.0:
         raise FloatingPointError("braking check: path too long to sample")
@@ -271,6 +277,8 @@ def gate(
 
 
 _SCALES = np.array(CONSTANTS.scales, dtype=np.float64)
+#: No neighbour rows (the gate on its own).
+_NO_ROWS = np.zeros(0)
 
 
 # ---------------------------------------------------------------------------
@@ -331,7 +339,7 @@ class _KernelPlan:
         self.cfg = cfg
         n = config.ball_samples
         self.ring = np.ascontiguousarray(np.stack(_ring(n)))
-        self.wf, self.wi = fast.workspace(n)
+        self.wf, self.wi = fast.workspace(n, config.max_neighbours if config.neighbours else 0)
         length, rows_at = DECLARED.rows_layout(config, fast.INP_LEN)
         self.inp = np.zeros(length)
         for name, at in rows_at.items():
@@ -379,12 +387,15 @@ def filter_step(
     *,
     pose_age_s: float,
     v_now: tuple[float, float] | None,
+    neighbours: FloatArray | None = None,
 ) -> FilterResult:
     """One step of a filter with options (called by :meth:`SafetyFilterCore.step`).
 
-    Compiled (:func:`robot.safety_filter.fast.step`); the Python step it replaced
-    is :func:`oracle.safety_filter.filter_step` (the test oracle), whose decisions it
-    reproduces (tests/robot/safety_filter/test_fast.py).
+    ``neighbours``: the rows of the other robots (k × NEIGHBOUR_WIDTH,
+    :mod:`robot.safety_filter.neighbours`; at most ``max_neighbours`` are taken), read
+    with the ``neighbours`` option. Compiled (:func:`robot.safety_filter.fast.step`); the
+    Python step it replaced is :func:`oracle.safety_filter.filter_step` (the test oracle),
+    whose decisions it reproduces (tests/robot/safety_filter/test_fast.py).
     """
     field = core.field
     assert field is not None
@@ -406,6 +417,12 @@ def filter_step(
     m[_IN.lipschitz_defect_m] = tables.lipschitz_defect_m
     m[_IN.brake_certified] = core.brake_certified
     m[_IN.first_pass_given] = 0.0
+    k = 0
+    if neighbours is not None and plan.config.neighbours:
+        k = min(len(neighbours), plan.config.max_neighbours)
+        at = int(m[_IN.neighbour_at])  # the rows' offset (the plan put it there)
+        plan.inp[at : at + k * NEIGHBOUR_WIDTH] = neighbours[:k].ravel()
+    m[_IN.neighbour_count] = k
     if plan.python_first_pass:
         first = _first_pass_python(core, plan, (x_m, y_m), r, pose_age_s=pose_age_s)
         if first is not None:

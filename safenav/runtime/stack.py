@@ -28,6 +28,9 @@ class StackSpec(BaseModel):
     watchdog_s: PosFloat = 0.5
     #: The filter stops when the measured velocity it needs is older than this (s).
     velocity_timeout_s: PosFloat = 0.5
+    #: The filter stops when another robot's announcement is older than this (s; with
+    #: mutual awareness on: robot.safety_filter.neighbours).
+    neighbour_timeout_s: PosFloat = 1.0
     #: The planner's clearance from obstacles (m); None: the planner's own default.
     planner_inflation_m: PosFloat | None = None
 

@@ -31,6 +31,7 @@ from robot.safety_filter.braking import LagModel
 from robot.safety_filter.build import build_filter
 from robot.safety_filter.config import FilterConfig
 from robot.safety_filter.core import SafetyFilterCore
+from robot.safety_filter.neighbours import NEIGHBOUR_COLUMNS
 from robot.safety_filter.rcbf import FilterResult, RcbfParams, SolveStatus, solve_halfplanes
 from safenav.field import DistanceField
 from safenav.plantspec import FirstOrderLagSpec
@@ -148,7 +149,39 @@ CONFIGS: dict[str, tuple[dict[str, Any], float]] = {
         },
         0.95,
     ),
+    # the other robots as obstacles (rows of random neighbours at every step, _neighbours)
+    "beta+neighbours": ({"neighbours": True, "rate_hz": 10.0}, 0.95),
+    "ball+neighbours": ({"constraint": "ball", "neighbours": True, "rate_hz": 10.0}, 0.0),
+    "ball+braking+neighbours": (
+        {"constraint": "ball", "latency_aware": True, "braking": True, "neighbours": True, **LAG},
+        0.0,
+    ),
+    "sampled_data+neighbours": ({"sampled_data": True, "neighbours": True, **LAG}, 0.95),
 }
+
+
+def _neighbours(
+    rng: np.random.Generator, xy: tuple[float, float], u_ref: tuple[float, float]
+) -> np.ndarray:
+    """0–4 random neighbours' rows (NEIGHBOUR_COLUMNS) around x̂, some ahead of u_ref (the side
+    preference turns), cooperative or not, some whose ball holds x̂ (the cone's inside case)."""
+    k = int(rng.integers(0, 5))
+    rows = np.zeros((k, len(NEIGHBOUR_COLUMNS)))
+    heading = math.atan2(u_ref[1], u_ref[0])
+    for j in range(k):
+        ang = heading + float(rng.normal(0.0, 0.6)) if rng.random() < 0.5 else rng.uniform(0, 7)
+        dist = float(rng.uniform(0.4, 4.0))
+        rows[j] = (
+            xy[0] + dist * math.cos(ang),
+            xy[1] + dist * math.sin(ang),
+            float(rng.choice([0.0, 0.1, 0.25])),
+            float(rng.uniform(0.0, 0.3)),
+            float(rng.uniform(0.2, 0.8)),
+            float(rng.uniform(0.1, 0.4)),
+            float(rng.random() < 0.7),
+            float(rng.uniform(0.0, 0.6)),
+        )
+    return rows
 
 
 def _cores(
@@ -230,6 +263,7 @@ class Tally:
     certified: dict[str, int] = dataclasses.field(default_factory=dict)
     diffs: list[str] = dataclasses.field(default_factory=list)
     fast_better: int = 0
+    with_neighbours: int = 0
 
 
 def _better_relaxation(a: FilterResult, b: FilterResult, u_ref: tuple[float, float]) -> bool:
@@ -290,6 +324,8 @@ def _run(
         v_max = None if (config == "ball" and si % 2 == 1) else V_MAX
         fcore, rcore = _cores(fields[0], gamma, alpha, config, v_max)
         gen = _sequences(rng, fields, per_set, dt)
+        nb_rng = np.random.default_rng([seed, si])  # the old configs' sequences unchanged
+        with_nb = bool(CONFIGS[config][0].get("neighbours"))
         last_seq = -1
         applied: Any = None
         while True:
@@ -306,9 +342,15 @@ def _run(
                 tally.swaps += 1
                 for c in (fcore, rcore):
                     c.set_field(fields[fi])
-            a = fcore.step(x, y, u_ref, pose_age_s=age, v_now=v_now)
-            b = reference.step(rcore, x, y, u_ref, pose_age_s=age, v_now=v_now)
-            case = f"{name} field {fi} x̂=({x!r}, {y!r}) u_ref={u_ref!r} age={age!r} v_now={v_now!r}"
+            nb = _neighbours(nb_rng, (x, y), u_ref) if with_nb else None
+            a = fcore.step(x, y, u_ref, pose_age_s=age, v_now=v_now, neighbours=nb)
+            b = reference.step(rcore, x, y, u_ref, pose_age_s=age, v_now=v_now, neighbours=nb)
+            if nb is not None and len(nb):
+                tally.with_neighbours += 1
+            case = (
+                f"{name} field {fi} x̂=({x!r}, {y!r}) u_ref={u_ref!r} age={age!r} v_now={v_now!r}"
+                f" neighbours={None if nb is None else nb.tolist()!r}"
+            )
             _compare(config, (a, b), (fcore, rcore), tally, case, u_ref=u_ref)
             applied = (float(a.u[0]), float(a.u[1]))
     return tally
@@ -340,6 +382,10 @@ def field_sets() -> list[tuple[str, list[DistanceField], float, float]]:
         ("ball+latency+sampled", 2_000),
         ("beta+braking", 2_000),
         ("local_beta+all", 2_000),
+        ("beta+neighbours", 10_000),
+        ("ball+neighbours", 10_000),
+        ("ball+braking+neighbours", 10_000),
+        ("sampled_data+neighbours", 2_000),
     ],
 )
 def test_compiled_step_decides_as_todays_implementation(
@@ -352,6 +398,8 @@ def test_compiled_step_decides_as_todays_implementation(
     if "braking" in config:  # the check is exercised both ways
         assert tally.certified.get("True", 0) > 0
         assert tally.certified.get("False", 0) > 0
+    if "neighbours" in config:  # most steps had neighbours, and they changed commands
+        assert tally.with_neighbours >= 0.6 * tally.steps
 
 
 # ------------------------------------------------------- the pieces, one by one

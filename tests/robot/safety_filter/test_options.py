@@ -75,7 +75,11 @@ def test_every_option_has_kernel_slots_or_inputs_and_a_kernel_reads_each() -> No
     inputs_read = _kernel_reads("IN")
     for name, opt in DECLARED.options.items():
         slots = opt.slot_names(name)
-        inputs = [i.name for i in opt.inputs]
+        inputs = [  # a variable-count input is read through its count and offset
+            n
+            for i in opt.inputs
+            for n in ((f"{i.name}_count", f"{i.name}_at") if isinstance(i, Rows) else (i.name,))
+        ]
         assert slots or inputs, f"{name} reaches no kernel: no slot, no input"
         for slot in slots:
             assert slot in fast.C._fields, (name, slot)
