@@ -4,7 +4,9 @@
 # meshed router-to-router over network `link` — the only path between the two
 # networks. Cutting `link` (docker network disconnect) separates robots from
 # edge: every robot keeps its last field and keeps filtering (its pose and its
-# reference are onboard), and picks up the edge again when the link heals.
+# reference are onboard), and picks up the edge again when the link heals. The robots
+# see each other (`--neighbours`: each filter reads the other's announcement on
+# safenav/<robot>/announce), through their own router: the cut does not blind them.
 #
 #   scripts/build_wheelhouse.sh && docker-compose -f docker-compose.fleet.yml build edge-router
 #   docker-compose -f docker-compose.fleet.yml up --abort-on-container-exit
@@ -70,7 +72,8 @@ services:
   r1-filter:
     <<: *onboard
     command: ["python", "-m", "robot.safety_filter", "--robot", "r1", "--mode", "client",
-              "--connect", "tcp/robot-router:7447", "--scenario", "/app/sim/scenarios/fleet_corridor.yaml"]
+              "--connect", "tcp/robot-router:7447", "--scenario", "/app/sim/scenarios/fleet_corridor.yaml",
+              "--neighbours"]
 
   r1-follower:
     <<: *onboard
@@ -89,7 +92,8 @@ services:
   r2-filter:
     <<: *onboard
     command: ["python", "-m", "robot.safety_filter", "--robot", "r2", "--mode", "client",
-              "--connect", "tcp/robot-router:7447", "--scenario", "/app/sim/scenarios/fleet_corridor.yaml"]
+              "--connect", "tcp/robot-router:7447", "--scenario", "/app/sim/scenarios/fleet_corridor.yaml",
+              "--neighbours"]
 
   r2-follower:
     <<: *onboard

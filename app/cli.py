@@ -86,6 +86,7 @@ def _up(args: argparse.Namespace) -> int:
         record=args.record,
         robots=args.robots,
         live=args.live,
+        aware=args.awareness,
     )
     return exit_code(doc)
 
@@ -212,6 +213,12 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="N",
         help="a fleet of N robots on free starts and goals (deterministic from the seed),"
         " one edge for all",
+    )
+    up.add_argument(
+        "--no-awareness",
+        dest="awareness",
+        action="store_false",
+        help="a fleet's robots do not see each other (for comparison; the output says so)",
     )
     up.set_defaults(func=_up)
 

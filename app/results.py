@@ -15,6 +15,8 @@ from shapely.geometry import Polygon
 from app.monitor import Monitor, filter_config_reported
 from safenav.errors import SafenavError
 from sim import plots
+from sim.fleet_outcomes import Collision, DeadlockRule, DeadlockWatch, separations
+from sim.run import fleet_outcome
 from sim.scenario import RobotSpec, Scenario
 from sim.world import World, build_world, true_distance_at, zones_of
 
@@ -108,23 +110,32 @@ def fleet_results(
     codes: dict[str, int],
     *,
     unfinished: str = "stuck",
+    aware: bool = True,
+    deadlock: Sequence[str] | None = None,
 ) -> dict[str, Any]:
-    """A fleet's results: one record per robot (``robots``), the fleet's totals, the closest
-    approach of any two robots (they do not see each other), one figure of every robot."""
+    """A fleet's results: one record per robot (``robots``, with ``min_separation_m``: its
+    true distance to the nearest robot minus both radii), the fleet's totals, its
+    ``collisions`` (pairs closer than their radii, with when; a collision is a violation),
+    a ``deadlock`` (:mod:`sim.fleet_outcomes`, judged on the records; ``deadlock`` is the
+    group the launcher saw stall, if it stopped the run for it) and whether the robots
+    saw each other (``awareness``); one figure of every robot."""
     world = build_world(scn.map, scn)
     robots: list[dict[str, Any]] = []
     trajs: dict[str, dict[str, Any]] = {}
+    radii: dict[str, float] = {}
     for task in tasks:
         rec_path = out / "robots" / task.name / "trajectory.json"
         doc, rec, _ = robot_results(
             scn, rec_path, monitors[task.name], out, world, unfinished=unfinished
         )
         trajs[task.name] = rec
+        radii[task.name] = radius_of(doc["filter_config"], scn)
         robots.append(
             {
                 "robot": task.name,
                 "start_xy_m": list(task.start),
                 "goal_xy_m": list(task.goal),
+                "cooperative": task.cooperative,
                 "outcome": doc["outcome"],
                 "min_true_h_m": doc["min_true_h_m"],
                 "min_estimate_h_m": doc["min_estimate_h_m"],
@@ -134,58 +145,123 @@ def fleet_results(
                 "filter_config": doc["filter_config"],
                 "plant": doc["plant"],
                 "filter_counts": (doc["filter_status"] or {}).get("counts"),
+                "radius_m": radii[task.name],
             }
         )
+    grid, pos = common_grid(trajs)
+    least, hits = separations(grid, pos, radii) if pos else ({}, [])
+    reached_at = {
+        r["robot"]: (float(r["time_s"]) if r["outcome"] == "reached" else None) for r in robots
+    }
+    group = stalled_group(grid, pos, radii, reached_at, scn) if len(pos) > 1 else None
+    if group is None and deadlock:
+        group = sorted(deadlock)
+    collided = {n for c in hits for n in (c.a, c.b)}
+    for r in robots:
+        r["min_separation_m"] = round(least.get(r["robot"], math.inf), 4)
+        r["collided"] = r["robot"] in collided
+        if r["collided"]:
+            r["outcome"] = "violated"  # it drove into another robot
+        elif group is not None and r["robot"] in group and r["outcome"] in UNFINISHED:
+            r["outcome"] = "deadlock"
     approach = closest_approach(trajs)
     outcomes = [r["outcome"] for r in robots]
+    violated = any(r["true_violation"] for r in robots) or bool(hits)
+    outcome = fleet_outcome(violated, hits, group is not None, outcomes)
+    if outcome == "stuck" and "interrupted" in outcomes:
+        outcome = "interrupted"
     doc = {
         "scenario": scn.name,
+        "awareness": aware,
         "robots": robots,
         "fleet": {
             "robots": len(robots),
             "reached": outcomes.count("reached"),
             "stuck": outcomes.count("stuck"),
             "violated": outcomes.count("violated"),
-            "true_violation": any(r["true_violation"] for r in robots),
+            "deadlocked": outcomes.count("deadlock"),
+            "true_violation": violated,
             "min_true_h_m": min(r["min_true_h_m"] for r in robots),
+            "min_separation_m": round(min(least.values(), default=math.inf), 4),
             "time_s": max(r["time_s"] for r in robots),
             "closest_approach": approach,
+            "collisions": [c.record() for c in hits],
+            "deadlock": None if group is None else {"robots": group},
         },
-        # the fleet's outcome: violated if any robot was, reached if all were, interrupted
-        # if the run was, else stuck
-        "outcome": (
-            "violated"
-            if "violated" in outcomes
-            else (
-                "reached"
-                if all(o == "reached" for o in outcomes)
-                else ("interrupted" if "interrupted" in outcomes else "stuck")
-            )
-        ),
+        # the fleet's outcome: violated if a robot was or two collided, deadlock if a group
+        # stalled, reached if all were, interrupted if the run was, else stuck
+        "outcome": outcome,
         "min_true_h_m": min(r["min_true_h_m"] for r in robots),
-        "true_violation": any(r["true_violation"] for r in robots),
+        "true_violation": violated,
         "exit_codes": codes,
         "figure": "run.png",
     }
-    _fleet_figure(scn, world, trajs, approach, out / "run.png")
+    _fleet_figure(scn, world, trajs, approach, out / "run.png", collisions=hits, aware=aware)
     return doc
+
+
+def radius_of(filter_config: Mapping[str, Any] | None, scn: Scenario) -> float:
+    """A robot's footprint radius (m): what its filter reported it runs, else the scenario's
+    (``radius_m``, else γ)."""
+    if filter_config:
+        r = filter_config.get("radius_m")
+        if isinstance(r, int | float):
+            return float(r)
+        g = filter_config.get("gamma_m")
+        if isinstance(g, int | float):
+            return float(g)
+    return scn.filter.radius
+
+
+def common_grid(
+    trajs: Mapping[str, Mapping[str, Any]], rate_hz: float = 20.0
+) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+    """Every robot's true positions resampled on one time base (``rate_hz``) from the latest
+    start to the latest end; a robot that is done stands where it ended."""
+    names = [n for n, r in trajs.items() if len(r["t_s"]) > 1]
+    if not names:
+        return np.zeros(0), {}
+    t0 = max(float(trajs[n]["t_s"][0]) for n in names)
+    t1 = max(float(trajs[n]["t_s"][-1]) for n in names)
+    grid = np.arange(t0, t1 + 0.5 / rate_hz, 1.0 / rate_hz)
+    pos = {}
+    for n in names:
+        t = np.asarray(trajs[n]["t_s"], dtype=float)
+        x = np.asarray(trajs[n]["x_m"], dtype=float).reshape(-1, 2)
+        pos[n] = np.stack((np.interp(grid, t, x[:, 0]), np.interp(grid, t, x[:, 1])), axis=1)
+    return grid, pos
+
+
+def stalled_group(
+    grid: np.ndarray,
+    pos: Mapping[str, np.ndarray],
+    radii: Mapping[str, float],
+    reached_at: Mapping[str, float | None],
+    scn: Scenario,
+) -> list[str] | None:
+    """A deadlocked group of the run (:class:`sim.fleet_outcomes.DeadlockWatch`, the
+    scenario's ``run.deadlock_*``), or None."""
+    names = list(pos)
+    rs = scn.run
+    watch = DeadlockWatch(
+        names, radii, DeadlockRule(rs.deadlock_speed_mps, rs.deadlock_window_s, rs.deadlock_link_m)
+    )
+    for k in range(0, len(grid), 2):  # 10 Hz
+        t = float(grid[k])
+        done = [(reached_at.get(n) is not None and t >= float(reached_at[n] or 0.0)) for n in names]
+        group = watch.update(t, np.array([pos[n][k] for n in names]), done)
+        if group is not None:
+            return group
+    return None
 
 
 def closest_approach(trajs: Mapping[str, Mapping[str, Any]]) -> dict[str, Any] | None:
     """The closest any two robots came (true positions, resampled at 20 Hz on the common
     time base): ``{"distance_m", "t_s", "robots"}``; None with fewer than two robots."""
-    names = [n for n, r in trajs.items() if len(r["t_s"]) > 1]
+    grid, pos = common_grid(trajs)
+    names = list(pos)
     if len(names) < 2:
         return None
-    t0 = max(float(trajs[n]["t_s"][0]) for n in names)
-    t1 = max(float(trajs[n]["t_s"][-1]) for n in names)
-    grid = np.arange(t0, t1 + 0.05, 0.05)
-    pos = {}
-    for n in names:
-        t = np.asarray(trajs[n]["t_s"], dtype=float)
-        x = np.asarray(trajs[n]["x_m"], dtype=float).reshape(-1, 2)
-        # a robot that is done stands where it ended (np.interp holds the last value)
-        pos[n] = np.stack((np.interp(grid, t, x[:, 0]), np.interp(grid, t, x[:, 1])), axis=1)
     best: dict[str, Any] | None = None
     for i, a in enumerate(names):
         for b in names[i + 1 :]:
@@ -203,6 +279,9 @@ def _fleet_figure(
     trajs: Mapping[str, Mapping[str, Any]],
     approach: Mapping[str, Any] | None,
     path: Path,
+    *,
+    collisions: Sequence[Collision] = (),
+    aware: bool = True,
 ) -> None:
     fig, ax = plots.new_map_axes(world)
     plots.draw_margins(ax, world, [scn.filter.gamma_m], ["--"])
@@ -221,7 +300,19 @@ def _fleet_figure(
         ax.plot(*x[-1], "*", color=c, ms=9)
         if np.any(h < 0):
             ax.plot(x[h < 0, 0], x[h < 0, 1], "r.", ms=4)
+    for c in collisions:  # where each colliding pair was when it came closest
+        for name in (c.a, c.b):
+            rec = trajs[name]
+            t = np.asarray(rec["t_s"], dtype=float)
+            x = np.asarray(rec["x_m"], dtype=float).reshape(-1, 2)
+            k = int(np.argmin(np.abs(t - c.worst_t_s)))
+            ax.plot(*x[k], "rx", ms=10, mew=2)
     title = f"safenav up --robots {len(trajs)}: {scn.name} (one edge, {len(trajs)} onboard stacks)"
+    if not aware:
+        title += ", mutual awareness off"
+    if collisions:
+        first = collisions[0]
+        title += f"\n{len(collisions)} collision(s) (✕), first {first.a} & {first.b}"
     if approach is not None:
         title += (
             f"\nclosest approach {approach['distance_m']:.2f} m"

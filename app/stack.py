@@ -65,6 +65,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import yaml
 
 from app import preflight
@@ -81,6 +82,7 @@ from safenav.runtime.config import T0_RUN
 from safenav.topics import ALIVE_ALL, DEFAULT_ROBOT, Topics, identity
 from services.live.config import parse_address
 from sim.fleet import fleet
+from sim.fleet_outcomes import DeadlockRule, DeadlockWatch
 from sim.scenario import (
     DEFAULT_SCENARIO,
     RobotSpec,
@@ -168,6 +170,7 @@ class Stack:
         record: str | Path | None = None,
         live: str | None = None,
         start_delay_s: float = 0.0,
+        aware: bool = True,
     ) -> None:
         self.path = scenario_path(scenario, DEFAULT_SCENARIO)
         if not (math.isfinite(start_delay_s) and start_delay_s >= 0.0):
@@ -178,6 +181,18 @@ class Stack:
         self.tasks = fleet(self.scn, robots, robot=robot)
         preflight.check(self.scn, self.tasks)  # files and tasks, before anything runs
         self.is_fleet = robots is not None or bool(self.scn.robots)
+        #: Whether the robots of a fleet see each other (every cooperative robot's filter
+        #: runs with ``neighbours``); off for comparison: they do not.
+        self.aware = aware and self.is_fleet
+        if self.aware and self.scn.filter.v_max_mps is None:
+            raise ConfigError(
+                "must be set for robots that see each other (their speed bound);"
+                " or run with --no-awareness",
+                source=self.path,
+                field="filter.v_max_mps",
+            )
+        #: The group the launcher saw stall (sim.fleet_outcomes), if it ended the run for it.
+        self.deadlock: list[str] | None = None
         self.procs: dict[str, Proc] = {n: Proc(n, n) for n in EDGE}
         for task in self.tasks:
             for service in ONBOARD:
@@ -322,6 +337,9 @@ class Stack:
         extra = [*self.extra_args.get(proc.service, []), *self.extra_args.get(name, [])]
         if name == proc.service:
             extra = self.extra_args.get(name, [])
+        if self.is_fleet and proc.service == Roster.safety_filter.name:
+            sees = self.aware and self.task(robot).cooperative
+            args = [*args, "--neighbours" if sees else "--no-neighbours"]
         return service.module, [*common, *args, *extra]
 
     def process_env(self, name: str) -> dict[str, str]:
@@ -726,13 +744,40 @@ class Stack:
         scenario's ``max_time_s`` plus the ready timeout) passed (False)."""
         timeout = self.scn.run.max_time_s + self.ready_timeout_s if timeout_s is None else timeout_s
         deadline = time.monotonic() + timeout
+        watch = self._deadlock_watch()
         while not self.world_finished():
             self.check()
             if time.monotonic() > deadline:
                 return False
+            if watch is not None and self._deadlocked(watch):
+                return True
             if on_tick is not None:
                 on_tick()
             time.sleep(0.2)
+        return True
+
+    def _deadlock_watch(self) -> DeadlockWatch | None:
+        """A watch of the fleet's true poses for the deadlock outcome (None: one robot)."""
+        if not self.is_fleet or len(self.tasks) < 2:
+            return None
+        rs = self.scn.run
+        rule = DeadlockRule(rs.deadlock_speed_mps, rs.deadlock_window_s, rs.deadlock_link_m)
+        radii = {t.name: self.scn.filter.radius for t in self.tasks}
+        return DeadlockWatch([t.name for t in self.tasks], radii, rule)
+
+    def _deadlocked(self, watch: DeadlockWatch) -> bool:
+        """Feed ``watch`` the newest true poses; True (and :attr:`deadlock` set) when a group
+        has stalled."""
+        poses = [self.monitors[t.name].true_pose for t in self.tasks]
+        if any(p is None for p in poses) or not math.isfinite(self.t0):
+            return False
+        xy = np.array([(p.x_m, p.y_m) for p in poses if p is not None])
+        done = [self.monitors[t.name].done.is_set() for t in self.tasks]
+        group = watch.update(self.elapsed_s(), xy, done)
+        if group is None:
+            return False
+        self.deadlock = group
+        self.say(f"deadlock: {', '.join(group)} have not moved for {watch.rule.window_s:g} s")
         return True
 
     def elapsed_s(self) -> float:
@@ -794,7 +839,14 @@ def write_results(
     unfinished = "interrupted" if interrupted else "stuck"
     if stack.is_fleet:
         doc = fleet_results(
-            stack.scn, stack.out, stack.tasks, stack.monitors, codes, unfinished=unfinished
+            stack.scn,
+            stack.out,
+            stack.tasks,
+            stack.monitors,
+            codes,
+            unfinished=unfinished,
+            aware=stack.aware,
+            deadlock=stack.deadlock,
         )
     else:
         doc = results(stack.scn, stack.path, stack.out, stack.monitor, codes, unfinished=unfinished)

@@ -18,6 +18,36 @@ log = logging.getLogger(__name__)
 EXIT_CODES = {"reached": 0, "violated": 1, "stuck": 3, "deadlock": 3, "interrupted": 130}
 
 
+#: What a fleet's output says when its robots do not see each other.
+AWARENESS_OFF = "mutual awareness: off (--no-awareness): the robots do not see each other"
+
+
+def fleet_lines(doc: dict[str, Any]) -> list[str]:
+    """A fleet's results in words: each robot, every collision by its pair, a deadlock."""
+    lines = [
+        f"  {r['robot']}: {r['outcome']}, min true h {r['min_true_h_m']:.3f} m,"
+        f" min separation {r['min_separation_m']:.3f} m, {r['time_s']:.1f} s"
+        for r in doc["robots"]
+    ]
+    fleet = doc["fleet"]
+    lines += [
+        f"  collision: {' & '.join(c['robots'])} from t = {c['t_s']:.1f} s (separation"
+        f" {c['min_separation_m']:.3f} m at t = {c['worst_t_s']:.1f} s): a violation"
+        for c in fleet["collisions"]
+    ]
+    if fleet["deadlock"] is not None:
+        lines.append(f"  deadlock: {', '.join(fleet['deadlock']['robots'])} stopped for good")
+    ca = fleet["closest_approach"]
+    if ca is not None:
+        lines.append(
+            f"  closest approach of two robots: {ca['distance_m']:.2f} m"
+            f" ({' & '.join(ca['robots'])} at t = {ca['t_s']:.1f} s)"
+        )
+    if not doc.get("awareness", True):
+        lines.append("  " + AWARENESS_OFF)
+    return lines
+
+
 def exit_code(doc: dict[str, Any]) -> int:
     """The exit status of a run's results: a true-state violation is 1 whatever the outcome
     word (an interrupted run that violated is still 130: the user stopped it)."""
@@ -40,6 +70,7 @@ def up(
     record: str | Path | None = None,
     robots: int | None = None,
     live: str | None = None,
+    aware: bool = True,
 ) -> dict[str, Any]:
     """Run the stack to the end of the scenario; returns the results document.
 
@@ -47,7 +78,8 @@ def up(
     ``record``: MCAP file of every message of the run; ``robots``: a fleet of that
     many robots placed on free starts and goals (else the scenario's ``robots:`` or its
     one robot), one edge for all; ``live``: ``HOST:PORT`` of a Foxglove WebSocket server
-    showing the run (the recording's channels).
+    showing the run (the recording's channels); ``aware``: the robots of a fleet see each
+    other (off for comparison: they do not, and the output says so).
     """
     say: Callable[[str], None] = (lambda s: print(s, flush=True)) if echo else (lambda _s: None)
     stack = Stack(
@@ -61,10 +93,17 @@ def up(
         record=record,
         robots=robots,
         live=live,
+        aware=aware,
     )
     if stack.is_fleet:
         for t in stack.tasks:
-            say(f"{t.name}: {t.start[0]:.2f},{t.start[1]:.2f} → {t.goal[0]:.2f},{t.goal[1]:.2f}")
+            coop = "" if t.cooperative else " (non-cooperative: it does not see the others)"
+            say(
+                f"{t.name}: {t.start[0]:.2f},{t.start[1]:.2f} → {t.goal[0]:.2f},{t.goal[1]:.2f}"
+                + coop
+            )
+        if not stack.aware:
+            say(AWARENESS_OFF)
     last = [0.0]
 
     def tick() -> None:
@@ -88,13 +127,8 @@ def up(
     say("stopped: " + ", ".join(f"{k} {v}" for k, v in codes.items()))
     doc = write_results(stack, codes, interrupted=interrupted)
     if stack.is_fleet:
-        for r in doc["robots"]:
-            say(f"  {r['robot']}: {r['outcome']}, min true h {r['min_true_h_m']:.3f} m,"
-                f" {r['time_s']:.1f} s")  # fmt: skip
-        ca = doc["fleet"]["closest_approach"]
-        if ca is not None:
-            say(f"  closest approach of two robots: {ca['distance_m']:.2f} m"
-                f" ({' & '.join(ca['robots'])} at t = {ca['t_s']:.1f} s)")  # fmt: skip
+        for line in fleet_lines(doc):
+            say(line)
     say(
         f"outcome: {doc['outcome']}, min true h {doc['min_true_h_m']:.3f} m;"
         f" results in {stack.out / 'results.json'}, figure {stack.out / 'run.png'}"

@@ -330,7 +330,7 @@ def filter_step(
     if config.neighbours and neighbours is not None:
         nb = np.asarray(neighbours, dtype=float)[: config.max_neighbours]
         if len(nb):
-            r = _side_preference(r, (x_m, y_m), nb, config)
+            r = _side_preference(r, (x_m, y_m), nb, config, pose_age_s)
     vb = params.v_max_mps
     lag = _lag_model(core)
     if config.braking and vb is not None:
@@ -717,28 +717,43 @@ def _neighbour_rows(
 
 
 def _side_preference(
-    r: tuple[float, float], xy_m: tuple[float, float], nb: FloatArray, config: FilterConfig
+    r: tuple[float, float],
+    xy_m: tuple[float, float],
+    nb: FloatArray,
+    config: FilterConfig,
+    age_s: float,
 ) -> tuple[float, float]:
-    """u_ref turned clockwise by θ·w (the compiled ``side_preference``, documented there)."""
+    """u_ref turned clockwise onto the right tangent of every near neighbour's danger disc
+    it heads into (the compiled ``side_preference``, documented there)."""
     theta, reach = config.side_preference_rad, config.side_distance_m
     speed = math.hypot(*r)
     if theta <= 0.0 or speed <= 0.0:
         return r
-    w = 0.0
+    v = float(config.v_max_mps or 0.0)
+    hold = config.horizon_s
+    heading = math.atan2(r[1], r[0])
+    turn = 0.0
     for row in nb:
         dx, dy = row[NB["x_m"]] - xy_m[0], row[NB["y_m"]] - xy_m[1]
         dist = math.hypot(dx, dy)
-        if dist <= 0.0:
+        rho = (
+            config.epsilon_m
+            + v * (max(0.0, age_s) + hold)
+            + row[NB["epsilon_m"]]
+            + row[NB["v_max_mps"]] * (max(0.0, row[NB["age_s"]]) + hold)
+        )
+        disc = config.radius + row[NB["radius_m"]] + rho + K.side_pad_m
+        if dist <= 0.0 or dist - disc >= reach:
             continue
-        sep = dist - config.radius - row[NB["radius_m"]]
-        if sep >= reach:
-            continue
-        c = (r[0] * dx + r[1] * dy) / (speed * dist)
-        if c > 0.0:
-            w = max(w, c * (1.0 - max(0.0, sep) / reach))
-    if w <= 0.0:
+        phi = math.asin(min(1.0, disc / dist))
+        rel = heading - math.atan2(dy, dx)
+        psi = math.atan2(math.sin(rel), math.cos(rel))
+        if abs(psi) < phi:
+            turn = max(turn, psi + phi)
+    turn = min(turn, theta)
+    if turn <= 0.0:
         return r
-    cs, sn = math.cos(theta * w), math.sin(theta * w)
+    cs, sn = math.cos(turn), math.sin(turn)
     return (r[0] * cs + r[1] * sn, -r[0] * sn + r[1] * cs)
 
 

@@ -458,6 +458,7 @@ class FleetResult:
             rec = r.summary()
             rec["robot"] = name
             rec["min_separation_m"] = round(self.min_separation_m[name], 6)
+            rec["collided"] = any(name in (c.a, c.b) for c in self.collisions)
             rec["radius_m"] = self.radii[name]
             robots.append(rec)
         return {
@@ -621,6 +622,9 @@ def run_fleet(
         for m in members:
             m.trace.u_ref[k], m.trace.u[k], m.trace.slack[k] = m.u_ref, m.u, m.slack
             m.plant.step(m.u, dt)
+    t_all = members[0].trace.t[: k + 1]
+    least, hits = separations(t_all, {m.spec.name: m.trace.x[: k + 1] for m in members}, radii)
+    collided = {n for c in hits for n in (c.a, c.b)}
     results: dict[str, RunResult] = {}
     for m in members:
         r = _result(
@@ -633,13 +637,13 @@ def run_fleet(
             labels={**(labels or {}), "robot": m.spec.name},
             uncertified=(m.uncertified, None),
         )
-        if deadlock is not None and m.spec.name in deadlock and r.outcome == "stuck":
+        if m.spec.name in collided:
+            r.outcome = "violated"  # it drove into another robot
+        elif deadlock is not None and m.spec.name in deadlock and r.outcome == "stuck":
             r.outcome = "deadlock"
         if m.done_t is not None:
             r.time_s = m.done_t
         results[m.spec.name] = r
-    t_all = members[0].trace.t[: k + 1]
-    least, hits = separations(t_all, {m.spec.name: m.trace.x[: k + 1] for m in members}, radii)
     outcomes = [r.outcome for r in results.values()]
     return FleetResult(
         outcome=fleet_outcome(

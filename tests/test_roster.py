@@ -150,3 +150,22 @@ def test_the_fleet_file_runs_each_edge_service_once_and_each_onboard_one_per_rob
     assert set(count) - {(Roster.router.name, None)} == want
     assert all(n == 1 for k, n in count.items() if k[0] != Roster.router.name)
     assert count[(Roster.router.name, None)] == 2  # the edge's router and the robots'
+
+
+def test_the_fleet_files_robots_see_each_other_through_their_own_router() -> None:
+    """Every filter of the fleet file reads the others' announcements (``--neighbours``)
+    and is a client of the robots' router, not the edge's: announcements travel robot to
+    robot, and a cut link to the edge does not blind them. Each filter's fleet (who it
+    waits for) is the robots: list of the scenario it reads, which holds the file's robots."""
+    containers = _compose("docker-compose.fleet.yml")
+    filters = [c for c in containers.values() if _module(c) == Roster.safety_filter.module]
+    robots = {_robot(c) for c in filters}
+    assert len(robots) >= 2
+    for c in filters:
+        assert _passes(c, "--neighbours"), _robot(c)
+        assert "tcp/robot-router:" in _command(c), _robot(c)
+        m = re.search(r"--scenario /app/(\S+?)[\s\"]", _command(c) + " ")
+        assert m is not None
+        scn = yaml.safe_load((ROOT / m.group(1)).read_text(encoding="utf-8"))
+        assert {r["name"] for r in scn["robots"]} == robots
+        assert scn["filter"]["v_max_mps"] > 0  # what an announcement needs: V

@@ -276,16 +276,17 @@ class FilterConfig(NodeConfig):
     ] = 16
     side_preference_rad: Annotated[
         float,
-        Field(ge=0.0, le=math.pi / 2, allow_inf_nan=False),
+        Field(ge=0.0, le=math.pi, allow_inf_nan=False),
         Option(
-            "turn u_ref to the right by up to this when it heads at a neighbour (breaks the"
-            " symmetry of head-on encounters; the constraint is unchanged), rad",
+            "turn u_ref to the right, by up to this, onto the right tangent of a near"
+            " neighbour it heads at (breaks the symmetry of head-on encounters; the"
+            " constraint is unchanged), rad",
         ),
-    ] = 0.6
+    ] = 2.0
     side_distance_m: Annotated[
         PosFloat,
-        Option("the side preference acts on neighbours closer than this (separation), m"),
-    ] = 2.0
+        Option("the side preference acts on neighbours whose danger disc is nearer, m"),
+    ] = 1.0
 
     @property
     def horizon_s(self) -> float:

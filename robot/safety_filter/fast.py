@@ -1660,38 +1660,52 @@ def _own_radius(cfg: FloatArray) -> float:
 
 @_jit
 def side_preference(
-    r0: float, r1: float, x: float, y: float, nb: FloatArray, at: int, n: int, cfg: FloatArray
+    r0: float,
+    r1: float,
+    x: float,
+    y: float,
+    nb: FloatArray,
+    at: int,
+    n: int,
+    cfg: FloatArray,
+    age_self: float,
 ) -> tuple[float, float]:
-    """u_ref turned to the right (clockwise) by θ·w, w ∈ [0, 1] the largest over the
-    neighbours it heads at of cos(heading, bearing)·(1 − separation / side_distance_m),
-    θ = ``side_preference_rad``: both robots of a head-on encounter turn the same way. The
-    reference only: the constraint is the same."""
+    """u_ref turned to the right (clockwise) until it passes every near neighbour on its
+    right: a neighbour j closer than ``side_distance_m`` (the gap to its danger disc, of
+    radius D_j = r_i + r_j + ρ_j + ``side_pad_m``) whose disc u_ref heads into (its
+    direction within φ_j = asin(D_j / dist) of the bearing) asks for the turn that puts
+    u_ref on the disc's right tangent; the largest turn is taken, at most
+    ``side_preference_rad``. Every robot turns the same way, so a head-on pair passes and a
+    crowd circles. The reference only: the constraint is the same."""
     theta = cfg[C.side_preference_rad]
     reach = cfg[C.side_distance_m]
     speed = _pyhypot(r0, r1)
     if theta <= 0.0 or speed <= 0.0:
         return r0, r1
     rself = _own_radius(cfg)
-    w = 0.0
+    vself = cfg[C.v_max_mps]
+    hold = cfg[C.period_s] + cfg[C.command_jitter_s]
+    heading = math.atan2(r1, r0)
+    turn = 0.0
     for j in range(n):
         o = at + j * NB_W  # row j
         dx = nb[o + NB.x_m] - x
         dy = nb[o + NB.y_m] - y
         dist = _pyhypot(dx, dy)
-        if dist <= 0.0:
+        rho = neighbour_ball_m(cfg[C.epsilon_m], vself, age_self, hold, nb, o)
+        disc = rself + nb[o + NB.radius_m] + rho + cfg[C.side_pad_m]
+        if dist <= 0.0 or dist - disc >= reach:
             continue
-        sep = dist - rself - nb[o + NB.radius_m]
-        if sep >= reach:
-            continue
-        c = (r0 * dx + r1 * dy) / (speed * dist)
-        if c <= 0.0:
-            continue
-        wj = c * (1.0 - _pmax(0.0, sep) / reach)
-        w = _pmax(w, wj)
-    if w <= 0.0:
+        phi = math.asin(_pmin(1.0, disc / dist))
+        rel = heading - math.atan2(dy, dx)
+        psi = math.atan2(math.sin(rel), math.cos(rel))  # u_ref from the bearing, CCW > 0
+        if abs(psi) < phi:
+            turn = _pmax(turn, psi + phi)
+    turn = _pmin(turn, theta)
+    if turn <= 0.0:
         return r0, r1
-    cs = math.cos(theta * w)
-    sn = math.sin(theta * w)
+    cs = math.cos(turn)
+    sn = math.sin(turn)
     return r0 * cs + r1 * sn, -r0 * sn + r1 * cs
 
 
@@ -2001,7 +2015,7 @@ def step(
     if cfg[C.neighbours] != 0.0:
         nb_n = min(int(inp[IN.neighbour_count]), int(cfg[C.max_neighbours]))
         if nb_n > 0:
-            r0, r1 = side_preference(r0, r1, x, y, inp, nb_at, nb_n, cfg)
+            r0, r1 = side_preference(r0, r1, x, y, inp, nb_at, nb_n, cfg, age)
     nb_gam = cfg[C.gamma_in] - cfg[C.gamma_m]  # the braking check's inner allowance
     nb_nc = False
     nb_act = 0

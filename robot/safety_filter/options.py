@@ -258,6 +258,8 @@ class KernelConstants(NamedTuple):
     #: A cooperative pair's split of its constraint: each robot enforces this part of α·h
     #: (Wang, Ames & Egerstedt 2017), dimensionless.
     neighbour_share: float = 0.5
+    #: The side preference's margin beyond a neighbour's ball: its danger disc (m).
+    side_pad_m: float = 0.1
 
 
 CONSTANTS = KernelConstants()

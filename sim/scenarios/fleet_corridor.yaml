@@ -1,8 +1,10 @@
 # Two robots on one edge (docker-compose.fleet.yml, tests/network): the 10 m x 4 m
 # room of net_corridor.yaml, r1 from the left to the right over the shelf, r2 along
-# the top wall in the left half. They do not see each other (their routes stay
-# more than half a metre apart). At t = 10 s the external sensor reports a zone in the
-# far corner, off both routes: the one EDF server publishes one new field for both.
+# the top wall in the left half. They see each other (filter.neighbours: each filter
+# reads the other's announcement; behind their own router in docker-compose.fleet.yml,
+# so a cut link to the edge does not blind them). At t = 10 s the external sensor reports
+# a zone in the far corner, off both routes: the one EDF server publishes one new field
+# for both.
 name: fleet_corridor
 description: Two robots sharing one edge in the net_corridor room.
 map:
@@ -30,6 +32,7 @@ filter:
   gamma_m: 0.29
   alpha_per_s: 1.0
   v_max_mps: 0.8
+  neighbours: true
 follower:
   rate_hz: 10
   lookahead_m: 0.6

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import json
 import logging
+import math
 import os
 import random
 import subprocess
@@ -24,19 +25,24 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from app.monitor import Monitor
+from app.results import common_grid
 from safenav.bus.zenoh_bus import ZenohBus, ZenohBusConfig
 from safenav.messages import FilterMode
 from safenav.procs import free_port
 from safenav.topics import ALIVE_ALL, Topics
+from sim.scenario import builtin_scenario, load_scenario
 from tests.network.compose import BASE_TAG, ROOT, build_images, engine_reason, timed
 
 log = logging.getLogger(__name__)
 pytestmark = [pytest.mark.docker, pytest.mark.slow, pytest.mark.timeout(900)]
 
 ROBOTS = ("r1", "r2")
+#: The scenario the compose fleet runs.
+SCENARIO = builtin_scenario("fleet_corridor")
 #: How long the link is cut (s): longer than the 2.5 s the cut router takes to notice.
 CUT_S = 6.0
 #: Longest wait for the robots' side to notice the cut (Zenoh's lease, 10 s, and a margin).
@@ -91,10 +97,12 @@ def test_fleet_across_two_networks_keeps_filtering_through_a_cut_link(tmp_path: 
     }
     compose = ["docker-compose", "-p", project, "-f", "docker-compose.fleet.yml"]
     times = build_images(compose, env, service="edge-router")
+    t_origin = math.nan
     monitors = {r: Monitor() for r in ROBOTS}
     bus: ZenohBus | None = None
     try:
-        env["SAFENAV_T0"] = repr(time.monotonic())
+        t_origin = time.monotonic()
+        env["SAFENAV_T0"] = repr(t_origin)
         times["up_s"], _ = timed([*compose, "up", "-d"], env, 300)
         bus = ZenohBus.open(ZenohBusConfig(mode="client", connect=(f"tcp/127.0.0.1:{port}",)))
         for r, m in monitors.items():
@@ -146,7 +154,8 @@ def test_fleet_across_two_networks_keeps_filtering_through_a_cut_link(tmp_path: 
             assert {st.field_version for st in driving} == {held[r]}, r
             assert all(st.mode is FilterMode.FILTERING for st in driving), [
                 st.mode for st in driving
-            ]
+            ]  # also: never stale_neighbour, the other robot heard all along
+            assert driving[-1].counts.get("announcements", 0) > 0, r
         _wait(edge_heard, 60.0, "the edge to be heard again after the heal")
         _wait(lambda: all(_exited(project, f"{r}-sim") for r in ROBOTS), 240.0, "both runs")
     finally:
@@ -162,9 +171,20 @@ def test_fleet_across_two_networks_keeps_filtering_through_a_cut_link(tmp_path: 
             check=False,
         )
     log.info("fleet compose times: %s", times)
+    recs = {}
     for r in ROBOTS:
         rec = json.loads((out / r / "trajectory.json").read_text())
         assert rec["robot"] == r
         assert rec["outcome"] == "reached", (r, rec["outcome"])
         assert not rec["violated"], r
         assert min(rec["true_h_m"]) >= 0.0, r
+        recs[r] = rec
+    # the two robots kept apart: over the whole run and during the cut (the record's clock
+    # is t since SAFENAV_T0)
+    grid, pos = common_grid(recs)
+    radii = 2 * load_scenario(SCENARIO).filter.radius
+    sep = np.hypot(*(pos["r1"] - pos["r2"]).T) - radii
+    assert float(sep.min()) >= 0.0, float(sep.min())
+    cut = (grid >= t_cut - t_origin) & (grid <= t_cut - t_origin + CUT_S)
+    assert cut.any()
+    assert float(sep[cut].min()) >= 0.0

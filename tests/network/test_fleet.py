@@ -99,3 +99,25 @@ def test_the_edge_publishes_one_field_for_the_whole_fleet(tmp_path: Path) -> Non
         # the re-send (every 1 s) goes out once for the site, not once per robot: 4 s → ~4
         assert 2 <= sent <= 6, sent
         assert st.topics.field == "safenav/site/field"
+
+
+def test_two_robots_head_on_pass_apart_and_both_reach(tmp_path: Path) -> None:
+    """fleet_swap with real processes: each filter reads the other robot's announcement
+    over the router; the closest true approach stays above the two radii, both reach."""
+    out = tmp_path / "swap"
+    doc = up("fleet_swap", out, echo=False, ready_timeout_s=90.0)
+    robots = {r["robot"]: r for r in doc["robots"]}
+    radii = sum(r["radius_m"] for r in robots.values())
+    assert radii == pytest.approx(2 * 0.29)  # γ: the scenario declares no radius_m
+    assert doc["awareness"] is True
+    assert doc["outcome"] == "reached", doc["fleet"]
+    assert doc["fleet"]["collisions"] == []
+    assert doc["fleet"]["closest_approach"]["distance_m"] >= radii
+    for r in robots.values():
+        assert r["outcome"] == "reached", r
+        assert r["min_separation_m"] >= 0.0, r
+        assert r["filter_config"]["neighbours"] is True
+        # stopped for the other only until its first announcement came (start-up: the run
+        # starts once every node is alive, the robots held at their starts till then)
+        assert r["filter_counts"]["stale_neighbour"] <= 10, r["filter_counts"]
+        assert r["filter_counts"]["announcements"] > 100

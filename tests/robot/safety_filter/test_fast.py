@@ -351,7 +351,11 @@ def _run(
                 f"{name} field {fi} x̂=({x!r}, {y!r}) u_ref={u_ref!r} age={age!r} v_now={v_now!r}"
                 f" neighbours={None if nb is None else nb.tolist()!r}"
             )
-            _compare(config, (a, b), (fcore, rcore), tally, case, u_ref=u_ref)
+            # the QP's own reference: u_ref as the side preference turned it
+            seen = u_ref
+            if nb is not None and len(nb):
+                seen = reference._side_preference(u_ref, (x, y), nb, rcore.config, age)
+            _compare(config, (a, b), (fcore, rcore), tally, case, u_ref=seen)
             applied = (float(a.u[0]), float(a.u[1]))
     return tally
 
