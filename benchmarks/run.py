@@ -5,7 +5,15 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from benchmarks import bench_field, bench_filter, bench_fleet, bench_stack, bench_step, bench_zones
+from benchmarks import (
+    bench_field,
+    bench_filter,
+    bench_fleet,
+    bench_fleet_interaction,
+    bench_stack,
+    bench_step,
+    bench_zones,
+)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -19,6 +27,7 @@ def main(argv: list[str] | None = None) -> int:
         ("stack", bench_stack),
         ("zones", bench_zones),
         ("fleet", bench_fleet),
+        ("fleet_interaction", bench_fleet_interaction),
     ):
         print(f"\n=== {name} ===", flush=True)
         mod.main(["--out", str(args.out / f"{name}.json")])

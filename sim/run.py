@@ -33,7 +33,7 @@ import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from dataclasses import field as dc_field
-from typing import Any, Literal
+from typing import Any, Literal, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
@@ -510,6 +510,17 @@ class _Member:
     plans: list[tuple[float, FloatArray]] = dc_field(default_factory=list)
 
 
+class FleetController(Protocol):
+    """Another way of turning the fleet's references into commands, in place of the robots'
+    filters (a benchmark's reference tool: ORCA): called every filter period with what
+    the robots know — their estimates, their references (n × 2, map frame) — and their
+    bodies' velocities; returns the commands (n × 2, m/s)."""
+
+    def commands(
+        self, t_s: float, estimates: FloatArray, references: FloatArray, velocities: FloatArray
+    ) -> FloatArray: ...
+
+
 def run_fleet(
     prep: Prepared,
     robots: Sequence[RobotSpec],
@@ -518,6 +529,7 @@ def run_fleet(
     aware: bool = True,
     seed: int | None = None,
     labels: dict[str, Any] | None = None,
+    controller: FleetController | None = None,
 ) -> FleetResult:
     """``robots`` in one world: each its own path (planned from its start to its goal),
     follower, filter, localization error (seeded per robot) and body on the scenario's
@@ -526,7 +538,9 @@ def run_fleet(
     gets the others' (``aware``: the ``neighbours`` option on for every cooperative
     robot; off: nobody sees anybody). A robot at its goal stops and stays, an obstacle
     to the others. The run ends when every robot has reached its goal, a group is
-    deadlocked (:class:`sim.fleet_outcomes.DeadlockWatch`) or ``max_time_s`` runs out."""
+    deadlocked (:class:`sim.fleet_outcomes.DeadlockWatch`) or ``max_time_s`` runs out.
+    ``controller`` (:class:`FleetController`) replaces the filters, on the same starts,
+    goals, references, errors, bodies and time step."""
     scn = prep.scenario
     base = filter_spec or scn.filter
     rs = scn.run
@@ -596,7 +610,17 @@ def run_fleet(
             for m in members:
                 if m.done_t is None:
                     m.u_ref = m.follower.command(m.trace.xh[j, 0], m.trace.xh[j, 1], t)
-        if k % n_filter == 0:
+        if k % n_filter == 0 and controller is not None:
+            live = [i for i, m in enumerate(members) if m.done_t is None]
+            cmds = controller.commands(
+                t,
+                np.array([m.trace.xh[j] for m in members]),
+                np.array([m.u_ref if m.done_t is None else (0.0, 0.0) for m in members]),
+                np.array([m.plant.velocity_mps for m in members]),
+            )
+            for i, m in enumerate(members):
+                m.u = np.asarray(cmds[i], dtype=float) if i in live else np.zeros(2)
+        elif k % n_filter == 0:
             for i, m in enumerate(members):
                 v = float(m.config.v_max_mps or 0.0)
                 board[i] = (m.trace.xh[j, 0], m.trace.xh[j, 1], m.config.epsilon_m, age_s, v,
