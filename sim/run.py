@@ -444,6 +444,8 @@ class FleetResult:
     time_s: float
     #: When each robot reached its goal (s; None: it did not).
     reached_t_s: dict[str, float | None]
+    #: Each robot's task (start, goal, whether it cooperates).
+    tasks: dict[str, RobotSpec] = dc_field(default_factory=dict)
 
     @property
     def makespan_s(self) -> float | None:
@@ -457,6 +459,11 @@ class FleetResult:
         for name, r in self.robots.items():
             rec = r.summary()
             rec["robot"] = name
+            task = self.tasks.get(name)
+            if task is not None:
+                rec["start_xy_m"] = [round(v, 4) for v in task.start]
+                rec["goal_xy_m"] = [round(v, 4) for v in task.goal]
+                rec["cooperative"] = task.cooperative
             rec["min_separation_m"] = round(self.min_separation_m[name], 6)
             rec["collided"] = any(name in (c.a, c.b) for c in self.collisions)
             rec["radius_m"] = self.radii[name]
@@ -682,4 +689,5 @@ def run_fleet(
         aware=aware,
         time_s=float(t_all[-1]),
         reached_t_s={m.spec.name: m.done_t for m in members},
+        tasks={m.spec.name: m.spec for m in members},
     )

@@ -19,6 +19,11 @@ Files in ``--out``:
   the true state and of the estimate, distribution of the minimum true h
   (min / p5 / median), success rate (reached) and time to goal of the
   successful runs (median / p95); written atomically.
+
+A scenario with a ``robots:`` list runs its fleet in one world (:func:`run_fleet_one`:
+every robot's start and goal jittered, the robots seeing each other): a run is violated
+by a robot's true h < 0 or by a collision, ``time_s`` is the makespan, and the summary
+adds the runs with a collision, with a deadlock and the least separation.
 """
 
 from __future__ import annotations
@@ -45,8 +50,8 @@ from safenav.io import atomic_write_json
 from safenav.plantspec import FirstOrderLagSpec
 from sim.experiments.cluster import dask_executor, scenario_ref
 from sim.experiments.robot import CONFIGS, filter_for
-from sim.run import Prepared, Variation, plan_path, prepare, run
-from sim.scenario import ConstantBiasSpec, load_scenario, scenario_path
+from sim.run import Prepared, Variation, plan_path, prepare, run, run_fleet
+from sim.scenario import ConstantBiasSpec, RobotSpec, load_scenario, scenario_path
 from sim.world import TimedZone
 
 log = logging.getLogger(__name__)
@@ -110,11 +115,92 @@ def prepared_scenario(scenario: str) -> Prepared:
     return prep
 
 
+def vary_fleet(prep: Prepared, seed: int) -> list[RobotSpec]:
+    """The Monte Carlo variation of a fleet scenario's ``robots:`` for ``seed``: each robot's
+    start and goal jittered as one robot's are (MonteCarloSpec), a draw kept only if it stays
+    apart from the other robots' (twice the radius plus the clearance) and the planner joins
+    the two (else the scenario's)."""
+    scn = prep.scenario
+    mc = scn.monte_carlo
+    rng = np.random.default_rng([seed, 0xF1EE7])
+    apart = 2.0 * scn.filter.radius + mc.min_clearance_m
+    taken: list[tuple[float, float]] = []
+
+    def draw(centre: tuple[float, float], half_m: float) -> tuple[float, float]:
+        for _ in range(_MAX_DRAWS):
+            p = (
+                centre[0] + float(rng.uniform(-half_m, half_m)),
+                centre[1] + float(rng.uniform(-half_m, half_m)),
+            )
+            d = float(prep.world.true_distance(np.array([p[0]]), np.array([p[1]]))[0])
+            if d >= mc.min_clearance_m and all(math.dist(p, q) >= apart for q in taken):
+                taken.append(p)
+                return p
+        taken.append(centre)
+        return centre
+
+    out = []
+    for r in scn.robots:
+        for _ in range(20):  # a pair the planner can join, else the scenario's
+            mark = len(taken)
+            start, goal = draw(r.start, mc.start_jitter_m), draw(r.goal, mc.goal_jitter_m)
+            try:
+                plan_path(prep, start, goal)
+                break
+            except SafenavError:
+                del taken[mark:]
+        else:
+            start, goal = r.start, r.goal
+            taken.extend((start, goal))
+        out.append(r.model_copy(update={"start": start, "goal": goal}))
+    return out
+
+
+def run_fleet_one(prep: Prepared, config: str, seed: int) -> dict[str, Any]:
+    """One Monte Carlo run of a fleet scenario (its ``robots:``, the robots seeing each
+    other): the fleet's record, in the shape of one robot's (the worst robot's h, any
+    violation; ``time_s`` the makespan or the time run) plus ``collisions``,
+    ``min_separation_m``, ``deadlock`` and the robots' records."""
+    scn = prep.scenario
+    robots = vary_fleet(prep, seed)
+    t0 = time.perf_counter()
+    res = run_fleet(
+        prep,
+        robots,
+        filter_spec=filter_for(scn, config),
+        seed=seed,
+        labels={"scenario": scn.name, "config": config, "seed": seed},
+    )
+    doc = res.summary()
+    rs = list(res.robots.values())
+    return {
+        "scenario": scn.name,
+        "config": config,
+        "seed": seed,
+        "fleet": len(rs),
+        "outcome": res.outcome,
+        "true_violation": res.outcome == "violated",
+        "estimate_violation": any(r.min_estimate_h_m < 0 for r in rs),
+        "min_true_h_m": round(min(r.min_true_h_m for r in rs), 6),
+        "time_s": doc["makespan_s"] if doc["makespan_s"] is not None else doc["time_s"],
+        "max_slack": round(max(float(np.max(r.slack, initial=0.0)) for r in rs), 6),
+        "uncertified_steps": None,
+        "collisions": len(res.collisions),
+        "min_separation_m": doc["min_separation_m"],
+        "deadlock": res.deadlock is not None,
+        "robots": doc["robots"],
+        "wall_s": round(time.perf_counter() - t0, 3),
+    }
+
+
 def run_one(scenario: str, config: str, seed: int) -> dict[str, Any]:
     """One Monte Carlo run: the JSON record (worker entry point; ``scenario`` as
-    :func:`sim.experiments.cluster.scenario_ref` gives it)."""
+    :func:`sim.experiments.cluster.scenario_ref` gives it). A scenario with a ``robots:``
+    list of two or more runs its fleet (:func:`run_fleet_one`)."""
     prep = prepared_scenario(scenario)
     scn = prep.scenario
+    if len(scn.robots) >= 2:
+        return run_fleet_one(prep, config, seed)
     var = vary(prep, seed)
     t0 = time.perf_counter()
     res = run(
@@ -292,9 +378,25 @@ def summarize(records: Iterable[dict[str, Any]]) -> list[dict[str, Any]]:
                 "success_rate": round(sum(r["outcome"] == "reached" for r in rs) / n, 4),
                 "stuck_rate": round(sum(r["outcome"] == "stuck" for r in rs) / n, 4),
                 "time_to_goal_s": {"median": _pct(tg, 50), "p95": _pct(tg, 95)},
+                **_fleet_columns(rs),
             }
         )
     return rows
+
+
+def _fleet_columns(rs: list[dict[str, Any]]) -> dict[str, Any]:
+    """A fleet scenario's own columns: runs with a collision, with a deadlock, the least
+    separation of two robots (min / p5 / median); nothing for one robot."""
+    fleet = [r for r in rs if r.get("fleet")]
+    if not fleet:
+        return {}
+    sep = np.array([r["min_separation_m"] for r in fleet], dtype=float)
+    return {
+        "robots": max(int(r["fleet"]) for r in fleet),
+        "collision_runs": sum(r["collisions"] > 0 for r in fleet),
+        "deadlock_runs": sum(bool(r["deadlock"]) for r in fleet),
+        "min_separation_m": {"min": _pct(sep, 0), "p5": _pct(sep, 5), "median": _pct(sep, 50)},
+    }
 
 
 def _f(v: float | None, scale: float = 1.0, fmt: str = "8.1f") -> str:
@@ -331,6 +433,14 @@ def table(rows: list[dict[str, Any]]) -> str:
             f" {r.get('runs_with_slack', 0):5d} |"
             f" {_uncert(r):>15}"
         )
+        if "collision_runs" in r:  # a fleet: its collisions, deadlocks and separation
+            sep = r["min_separation_m"]
+            lines.append(
+                f"{'':14} | {'':21} | fleet of {r['robots']}: {r['collision_runs']} runs with a"
+                f" collision, {r['deadlock_runs']} deadlocked; least separation"
+                f" {_f(sep['min'], 1e3, '4.0f')} / p5 {_f(sep['p5'], 1e3, '4.0f')} / median"
+                f" {_f(sep['median'], 1e3, '4.0f')} mm"
+            )
     return "\n".join(lines)
 
 

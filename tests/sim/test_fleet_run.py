@@ -9,9 +9,10 @@ import numpy as np
 import pytest
 
 from app.up import EXIT_CODES, exit_code
+from sim.experiments.monte_carlo import prepared_scenario, run_one, summarize, vary_fleet
 from sim.fleet_outcomes import DeadlockRule, DeadlockWatch, separations
 from sim.run import prepare, run_fleet
-from sim.scenario import RobotSpec, Scenario, scenario_from_dict
+from sim.scenario import RobotSpec, Scenario, builtin_scenario, scenario_from_dict
 
 pytestmark = [pytest.mark.timeout(300)]
 
@@ -123,3 +124,19 @@ def test_a_deadlock_is_a_still_group_some_of_it_away_from_its_goal() -> None:
     assert run(moving, [False, False, False]) is None
     apart = lambda _t: [(0.0, 0.0), (2.0, 0.0), (9.0, 9.0)]  # noqa: E731
     assert run(apart, [False, False, False]) is None  # still, but nobody in anybody's way
+
+
+def test_a_monte_carlo_run_of_a_fleet_scenario_runs_its_fleet_per_seed() -> None:
+    scn = str(builtin_scenario("fleet_cross"))
+    a, b = (run_one(scn, "robust", s) for s in (0, 1))
+    assert a["fleet"] == 4
+    assert a["collisions"] == 0
+    assert a["outcome"] == "reached"
+    assert [r["start_xy_m"] for r in a["robots"]] != [r["start_xy_m"] for r in b["robots"]]
+    rows = summarize([a, b])
+    assert rows[0]["robots"] == 4
+    assert rows[0]["collision_runs"] == 0
+    assert rows[0]["deadlock_runs"] == 0
+    assert rows[0]["min_separation_m"]["min"] >= 0.0
+    prep = prepared_scenario(scn)
+    assert vary_fleet(prep, 3) == vary_fleet(prep, 3)  # deterministic per seed
