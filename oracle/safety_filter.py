@@ -63,6 +63,7 @@ def step(
     *,
     pose_age_s: float = 0.0,
     v_now: tuple[float, float] | None = None,
+    v_now_age_s: float = 0.0,
     neighbours: FloatArray | None = None,
 ) -> FilterResult:
     """``core.step`` (a core with options) through this module's :func:`filter_step`."""
@@ -70,7 +71,14 @@ def step(
         return stop_result(SolveStatus.INVALID_INPUT)
     try:
         return filter_step(
-            core, x_m, y_m, u_ref, pose_age_s=pose_age_s, v_now=v_now, neighbours=neighbours
+            core,
+            x_m,
+            y_m,
+            u_ref,
+            pose_age_s=pose_age_s,
+            v_now=v_now,
+            v_now_age_s=v_now_age_s,
+            neighbours=neighbours,
         )
     except Exception:  # never raise on the hot path
         _log.exception("filter variant step failed")
@@ -316,6 +324,7 @@ def filter_step(
     *,
     pose_age_s: float,
     v_now: tuple[float, float] | None,
+    v_now_age_s: float = 0.0,
     neighbours: FloatArray | None = None,
 ) -> FilterResult:
     """One step of a filter with options (called by :meth:`SafetyFilterCore.step`)."""
@@ -324,7 +333,7 @@ def filter_step(
     field = core.field
     assert field is not None
     r = _finite2(u_ref)
-    if r is None or not math.isfinite(pose_age_s):
+    if r is None or not math.isfinite(pose_age_s) or not math.isfinite(v_now_age_s):
         return stop_result(SolveStatus.INVALID_INPUT)
     nb = np.zeros((0, len(NB)))
     if config.neighbours and neighbours is not None:
@@ -333,15 +342,20 @@ def filter_step(
             r = _side_preference(r, (x_m, y_m), nb, config, pose_age_s)
     vb = params.v_max_mps
     lag = _lag_model(core)
+    holds = (config.sampled_data or config.braking) and vb is not None
+    latency = config.command_latency_s
+    switch = braking.switch_margin_m(vb, lag, latency, v_now_age_s) if holds and vb else 0.0
     if config.braking and vb is not None:
         # the inner filter keeps the estimate where the braking check can pass
-        extra = braking.inner_gamma_extra_m(vb, lag)
+        extra = braking.inner_gamma_extra_m(vb, lag) + braking.switch_margin_m(
+            vb, lag, latency, 0.0
+        )
         params = dataclasses.replace(params, gamma=params.gamma + extra)
     eps = params.epsilon
     if config.latency_aware and vb is not None:
         eps += vb * max(0.0, pose_age_s)
     if config.sampled_data and vb is not None:
-        eps += vb * lag.dt_s
+        eps += vb * lag.dt_s + switch
     inertia = config.sampled_data and core.plant.has_inertia
     vn = _finite2(v_now) if v_now is not None else None
 
@@ -381,7 +395,13 @@ def filter_step(
     res1 = first_pass()
     if not inertia or res1.status in (SolveStatus.INVALID_INPUT, SolveStatus.SOLVER_ERROR):
         return _braked(
-            core, (x_m, y_m), res1, pose_age_s=pose_age_s, v_now=vn, neighbours=(nb, nb_nc)
+            core,
+            (x_m, y_m),
+            res1,
+            pose_age_s=pose_age_s,
+            v_now=vn,
+            switch_m=switch,
+            neighbours=(nb, nb_nc),
         )
     # Second pass: the inertia margins for a trust region around the plant velocity.
     u1 = (float(res1.u[0]), float(res1.u[1]))
@@ -419,7 +439,13 @@ def filter_step(
     A, b = _prune(rows, bs, params.v_max_mps)
     res2 = solve_halfplanes(r, A, b, params)._replace(h=h0)
     return _braked(
-        core, (x_m, y_m), res2, pose_age_s=pose_age_s, v_now=vn, neighbours=(nb, nb_nc or nc2)
+        core,
+        (x_m, y_m),
+        res2,
+        pose_age_s=pose_age_s,
+        v_now=vn,
+        switch_m=switch,
+        neighbours=(nb, nb_nc or nc2),
     )
 
 
@@ -434,20 +460,22 @@ def _braked(
     *,
     pose_age_s: float,
     v_now: tuple[float, float] | None,
+    switch_m: float,
     neighbours: tuple[FloatArray, bool],
 ) -> FilterResult:
     """``res`` through the braking check (:mod:`robot.safety_filter.braking`) if it is on.
 
     The check's radius is ε + V·age whatever ``latency_aware`` says (the check
-    is about the true position now). Without ``v_now`` it cannot run: ``res``.
-    ``neighbours``: the rows and whether a non-cooperative one constrained the step.
+    is about the true position now), plus ``switch_m`` (a command begun late, from an
+    aged velocity: § 5c). Without ``v_now`` it cannot run: ``res``. ``neighbours``: the
+    rows and whether a non-cooperative one constrained the step.
     """
     if not core.config.braking or v_now is None or core.field is None:
         return res
     if res.status in (SolveStatus.INVALID_INPUT, SolveStatus.SOLVER_ERROR):
         return res
     vb = core.params.v_max_mps or 0.0
-    eps = core.params.epsilon + vb * max(0.0, pose_age_s)
+    eps = core.params.epsilon + vb * max(0.0, pose_age_s) + switch_m
     u = (float(res.u[0]), float(res.u[1]))
     g = gate(
         core.field,

@@ -12,16 +12,21 @@ a newer pose re-filters the held reference, at most ``refilter_max_hz``
 (default ``rate_hz``) times a second; and when nothing was published for one period
 (1 / ``rate_hz``) the heartbeat publishes, applying the stale-input rules.
 Every published command is filtered at the newest pose and carries its window
-(:class:`VelocityCommand`): ``start_by_s`` = its stamp + ``command_jitter_s``
+(:class:`VelocityCommand`): ``start_by_s`` = its stamp + ``command_latency_s``
 and ``deadline_s`` = its stamp + the horizon H = 1 / ``rate_hz`` +
 ``command_jitter_s``, the hold ``sampled_data`` and ``braking`` certify; the
 base brakes at the deadline, so a starved filter (or a lost command) never
-makes it hold a command longer than certified. A FilterStatus goes out at ``status_rate_hz`` on
-``Topics.filter_status``, with the filter configuration it runs
+makes it hold a command longer than certified; a command begun late (up to the
+latency) from a velocity measured a while ago is covered by the switch margin
+(docs/robust_constraint.md § 5c). A FilterStatus goes out at ``status_rate_hz``
+on ``Topics.filter_status``, with the filter configuration it runs
 (``config``: :meth:`FilterConfig.filter_values` plus the plant). Rules, first
 match wins (ages on the bus clock):
 
-1. no valid field yet → u = 0, mode ``no_field``;
+1. no valid field yet → u = 0, mode ``no_field``; a newer field refused because it
+   was built for a smaller reach than this filter reads (a misconfigured EDF server:
+   the field in use may lack what the newer one has) → u = 0, mode
+   ``field_refused``, until a field it can use arrives;
 2. no pose, or pose age > ``pose_timeout_s`` → u = 0, mode ``stale_pose``;
 3. an option reads the velocity and none came, or it is older than
    ``velocity_timeout_s`` → u = 0, mode ``stale_velocity`` (counted, logged
@@ -160,7 +165,12 @@ class SafetyFilterNode(NodeBase):
     ) -> None:
         super().__init__(bus, robot=robot)
         self.config = config
-        self.core = build_filter(config.filter, config.plant, max_pose_age_s=config.pose_timeout_s)
+        self.core = build_filter(
+            config.filter,
+            config.plant,
+            max_pose_age_s=config.pose_timeout_s,
+            max_velocity_age_s=config.velocity_timeout_s,
+        )
         self.pose: Inbox[Pose2D] = Inbox(config.pose_timeout_s, check_stamps=config.check_stamps)
         self.ref: Inbox[VelocityCommand] = Inbox(
             config.ref_timeout_s, check_stamps=config.check_stamps
@@ -174,9 +184,9 @@ class SafetyFilterNode(NodeBase):
             **{f"plant_{k}": v for k, v in config.plant.model_dump().items()},
         }
         self._period_s = 1.0 / config.rate_hz
-        #: Every u_safe's window: begun within the jitter, held until the horizon the step
+        #: Every u_safe's window: begun within the latency, held until the horizon the step
         #: certified (its period plus the jitter), then the base brakes.
-        self._jitter_s = config.command_jitter_s
+        self._latency_s = config.command_latency_s
         self._horizon_s = config.horizon_s
         self._refilter_s = 1.0 / (config.refilter_max_hz or config.rate_hz)
         self._published_s = -math.inf
@@ -188,6 +198,9 @@ class SafetyFilterNode(NodeBase):
         #: the held one's producer fell silent (safenav.versions).
         self.versions = VersionGate(config.field_origin_timeout_s)
         self.field_rx_s = -math.inf
+        #: (origin, version) of a newer field refused for its reach (None: none since the
+        #: field in use): the filter stops in mode field_refused until it can use one.
+        self._refused: tuple[str, int] | None = None
         self._base_checksum: str | None = None
         self._pending_delta: bytes | None = None
         #: The other robots' announcements (with ``neighbours``).
@@ -215,7 +228,7 @@ class SafetyFilterNode(NodeBase):
     def on_start(self) -> None:
         """Compile (or load) the step's kernels, subscribe, ask for the field, start the timers,
         declare liveliness."""
-        log.info("filter step compiled in %.2f s", warm_up())
+        log.info("filter step compiled in %.2f s", warm_up(self.config.filter))
         t = self.topics
         self.subscribe(t.field, self._on_field, history=True)
         self.subscribe(t.field_delta, self._on_delta, history=True)
@@ -260,16 +273,20 @@ class SafetyFilterNode(NodeBase):
         now = self.clock.now() if now is None else now
         if self.core.field is None:
             return FilterMode.NO_FIELD, None, (0.0, 0.0)
+        if self._refused is not None:
+            return FilterMode.FIELD_REFUSED, None, (0.0, 0.0)
         pose = self.pose.msg
         pose_age = self.pose.age_s(now)
         if pose is None or pose_age is None or pose_age > self.pose.timeout_s:
             return FilterMode.STALE_POSE, None, (0.0, 0.0)
         v_now: tuple[float, float] | None = None
+        v_now_age = 0.0
         if self.core.needs_velocity:
             vel = self.velocity.msg
-            if vel is None or not self.velocity.fresh(now):
+            age = self.velocity.age_s(now)
+            if vel is None or age is None or not self.velocity.fresh(now):
                 return FilterMode.STALE_VELOCITY, None, (0.0, 0.0)
-            v_now = (vel.vx_mps, vel.vy_mps)
+            v_now, v_now_age = (vel.vx_mps, vel.vy_mps), age
         rows = None
         if self.config.neighbours:
             if self.neighbours.missing(now):
@@ -281,7 +298,13 @@ class SafetyFilterNode(NodeBase):
         else:
             mode, u_ref = FilterMode.STALE_REF, (0.0, 0.0)
         res = self.core.step(
-            pose.x_m, pose.y_m, u_ref, pose_age_s=pose_age, v_now=v_now, neighbours=rows
+            pose.x_m,
+            pose.y_m,
+            u_ref,
+            pose_age_s=pose_age,
+            v_now=v_now,
+            v_now_age_s=v_now_age,
+            neighbours=rows,
         )
         ux, uy = float(res.u[0]), float(res.u[1])
         if res.status in _BAD or not (math.isfinite(ux) and math.isfinite(uy)):
@@ -335,7 +358,7 @@ class SafetyFilterNode(NodeBase):
             source=SERVICE,
             seq=self._seq,
             stamp_s=now,
-            start_by_s=now + self._jitter_s,
+            start_by_s=now + self._latency_s,
             deadline_s=now + self._horizon_s,
         )
         self.last_command = cmd
@@ -544,12 +567,16 @@ class SafetyFilterNode(NodeBase):
             # One swap: the field and the solver's margin for it, on the clock thread.
             self.core.set_field(field)
         except FieldReachError as exc:  # built for a smaller reach than this filter's
+            # A newer field exists that this filter cannot use: the one it holds may lack
+            # what the newer one has (a zone). Stop until a field it can use arrives.
+            self._refused = (msg.origin, msg.version)
             self._reject(kind, str(exc))
             return
         except Exception as exc:  # a field with an unusable margin
             self._reject(kind, f"unusable margin {field.margin!r}: {exc}")
             return
         gate.took(msg.origin, msg.version, now)
+        self._refused = None
         self.field_rx_s = now
         if isinstance(msg, FieldMsg):
             self.field_msg = msg
