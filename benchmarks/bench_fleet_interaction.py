@@ -389,34 +389,13 @@ def _figure(doc: dict[str, Any], trajs: dict[str, FleetResult], path: Path) -> N
             ax.legend(fontsize=7)
     ax = fig.add_subplot(gs[0, 3])
     ks = [s["k"] for s in doc["step"]]
-    ax.plot(
-        ks,
-        [s["ours_p50_us"] for s in doc["step"]],
-        "o-",
-        color="tab:blue",
-        label="safenav step p50",
-    )
-    ax.plot(
-        ks,
-        [s["ours_p99_us"] for s in doc["step"]],
-        "o--",
-        color="tab:blue",
-        label="safenav step p99",
-    )
-    ax.plot(
-        ks,
-        [s["orca_per_agent_p50_us"] for s in doc["step"]],
-        "s-",
-        color="tab:red",
-        label="ORCA per agent p50",
-    )
-    ax.plot(
-        ks,
-        [s["orca_per_agent_p99_us"] for s in doc["step"]],
-        "s--",
-        color="tab:red",
-        label="ORCA per agent p99",
-    )
+    for key, style, color, label in (
+        ("ours_p50_us", "o-", "tab:blue", "safenav step p50"),
+        ("ours_p99_us", "o--", "tab:blue", "safenav step p99"),
+        ("orca_per_agent_p50_us", "s-", "tab:red", "ORCA per agent p50"),
+        ("orca_per_agent_p99_us", "s--", "tab:red", "ORCA per agent p99"),
+    ):
+        ax.plot(ks, [s[key] for s in doc["step"]], style, color=color, label=label)
     ax.axhline(STEP_P99_US, color="0.5", ls=":", label="goal p99 100 µs (k = 20)")
     ax.set_xlabel("neighbours k")
     ax.set_ylabel("µs")

@@ -150,6 +150,21 @@ def _every(sim_rate: float, rate: float, name: str) -> int:
     return n
 
 
+def _grid(scn: Scenario, fspec: FilterConfig) -> tuple[float, int, int, int, float]:
+    """The loop's step grid: (the simulation step dt in s, the filter's and the follower's
+    periods in steps, the pose latency in steps and in s)."""
+    rs = scn.run
+    dt = 1.0 / rs.rate_hz
+    n_lat = round(rs.pose_latency_s * rs.rate_hz)
+    return (
+        dt,
+        _every(rs.rate_hz, fspec.rate_hz, "filter.rate_hz"),
+        _every(rs.rate_hz, scn.follower.rate_hz, "follower.rate_hz"),
+        n_lat,
+        n_lat * dt,
+    )
+
+
 @dataclass
 class Prepared:
     """The expensive, reusable part of a scenario: world geometry, fields, path, error fit.
@@ -287,11 +302,7 @@ def run(
     scn = prep.scenario
     fspec = filter_spec or scn.filter
     rs = scn.run
-    dt = 1.0 / rs.rate_hz
-    n_filter = _every(rs.rate_hz, fspec.rate_hz, "filter.rate_hz")
-    n_follow = _every(rs.rate_hz, scn.follower.rate_hz, "follower.rate_hz")
-    n_lat = round(rs.pose_latency_s * rs.rate_hz)
-    age_s = n_lat * dt
+    dt, n_filter, n_follow, n_lat, age_s = _grid(scn, fspec)
     path, start, zones = _varied(prep, variation, dt)
     events = sorted({t for z in zones for t in (z.appear_s, z.expire_s) if t is not None})
     follower = PathFollower(path, scn.follower.params)
@@ -551,11 +562,7 @@ def run_fleet(
     scn = prep.scenario
     base = filter_spec or scn.filter
     rs = scn.run
-    dt = 1.0 / rs.rate_hz
-    n_filter = _every(rs.rate_hz, base.rate_hz, "filter.rate_hz")
-    n_follow = _every(rs.rate_hz, scn.follower.rate_hz, "follower.rate_hz")
-    n_lat = round(rs.pose_latency_s * rs.rate_hz)
-    age_s = n_lat * dt
+    dt, n_filter, n_follow, n_lat, age_s = _grid(scn, base)
     run_seed = rs.seed if seed is None else seed
     zones = prep.zones
     events = sorted({t for z in zones for t in (z.appear_s, z.expire_s) if t is not None})

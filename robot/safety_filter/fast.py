@@ -1396,6 +1396,60 @@ def _gap(w0: float, t: float, tau: float, amax: float, has_amax: bool) -> float:
     return amax * tau * math.exp(-(t - t1) / tau)
 
 
+@_jit_inline
+def _path(
+    ux: float,
+    uy: float,
+    vx: float,
+    vy: float,
+    dt: float,
+    tau: float,
+    amax: float,
+    has_amax: bool,
+    spacing: float,
+) -> tuple[
+    float, float, float, float, int, float, float, float, float, float, int, float, float,
+    float, float,
+]:  # fmt: skip
+    """The path of u held for dt from v_now = (vx, vy), then braked (``braking.motion_path``):
+    (w0, the gap's direction ex, ey, the held part's top speed, its samples n1 and their
+    time step, the speed s1 at dt, the braking length, σ, the path's length, the braking
+    part's samples n2 (0: none), the held part's end hx, hy, the braking direction)."""
+    gx = vx - ux
+    gy = vy - uy
+    w0 = _pyhypot(gx, gy)
+    vmax = _pmax(_pyhypot(vx, vy), _pyhypot(ux, uy))
+    n1 = max(1, math.ceil(vmax * dt / spacing))
+    step_h = dt / n1
+    if w0 > 0.0:
+        ex = gx / w0
+        ey = gy / w0
+    else:
+        ex = 0.0
+        ey = 0.0
+    w1 = _gap(w0, dt, tau, amax, has_amax)
+    v1x = ux + ex * w1
+    v1y = uy + ey * w1
+    s1 = _pyhypot(v1x, v1y)
+    brake = _drift(s1, _INF, tau, amax, has_amax)
+    sigma = vmax * dt / n1
+    length = vmax * dt + brake
+    n2 = 0
+    hx = 0.0
+    hy = 0.0
+    dirx = 0.0
+    diry = 0.0
+    if not (brake <= 0.0 or s1 == 0.0):
+        n2 = max(1, math.ceil(brake / spacing))
+        sigma = _pmax(sigma, brake / n2)
+        e_end = _drift(w0, dt, tau, amax, has_amax)
+        hx = ux * dt + ex * e_end
+        hy = uy * dt + ey * e_end
+        dirx = v1x / s1
+        diry = v1y / s1
+    return w0, ex, ey, vmax, n1, step_h, s1, brake, sigma, length, n2, hx, hy, dirx, diry
+
+
 @_jit
 def _clearance(
     tb: Any,
@@ -1427,40 +1481,10 @@ def _clearance(
     field at x̂ (the first sample of every path), NaN if not known yet.
     """
     meta, offs, cells, codes, segs, ptr, idx = tb
-    gx = vx - ux
-    gy = vy - uy
-    w0 = _pyhypot(gx, gy)
-    vmax = _pmax(_pyhypot(vx, vy), _pyhypot(ux, uy))
-    n1 = max(1, math.ceil(vmax * dt / spacing))
-    step_h = dt / n1
-    if w0 > 0.0:
-        ex = gx / w0
-        ey = gy / w0
-    else:
-        ex = 0.0
-        ey = 0.0
-    w1 = _gap(w0, dt, tau, amax, has_amax)
-    v1x = ux + ex * w1
-    v1y = uy + ey * w1
-    s1 = _pyhypot(v1x, v1y)
-    brake = _drift(s1, _INF, tau, amax, has_amax)
-    sigma = vmax * dt / n1
-    length = vmax * dt + brake
-    n2 = 0
-    step_b = 0.0
-    hx = 0.0
-    hy = 0.0
-    dirx = 0.0
-    diry = 0.0
-    if not (brake <= 0.0 or s1 == 0.0):
-        n2 = max(1, math.ceil(brake / spacing))
-        step_b = brake / n2
-        sigma = _pmax(sigma, brake / n2)
-        e_end = _drift(w0, dt, tau, amax, has_amax)
-        hx = ux * dt + ex * e_end
-        hy = uy * dt + ey * e_end
-        dirx = v1x / s1
-        diry = v1y / s1
+    w0, ex, ey, vmax, n1, step_h, _, brake, sigma, length, n2, hx, hy, dirx, diry = _path(
+        ux, uy, vx, vy, dt, tau, amax, has_amax, spacing
+    )
+    step_b = brake / n2 if n2 > 0 else 0.0
     if not (vmax * dt / spacing <= _MAX_SAMPLES and brake / spacing <= _MAX_SAMPLES):
         return False, False, _NAN, False
     req = gamma + eps + fmargin + (0.5 * sigma + allow_rel * length + allow_abs)
@@ -1760,31 +1784,10 @@ def neighbours_clear(
     non-cooperative one's reach while the command is held (ε_j + V_j·(age + dt))."""
     if n == 0:
         return True
-    gx = vx - ux
-    gy = vy - uy
-    w0 = _pyhypot(gx, gy)
-    vmax = _pmax(_pyhypot(vx, vy), _pyhypot(ux, uy))
-    n1 = max(1, math.ceil(vmax * dt / spacing))
-    step_h = dt / n1
-    if w0 > 0.0:
-        ex = gx / w0
-        ey = gy / w0
-    else:
-        ex = 0.0
-        ey = 0.0
-    w1 = _gap(w0, dt, tau, amax, has_amax)
-    v1x = ux + ex * w1
-    v1y = uy + ey * w1
-    s1 = _pyhypot(v1x, v1y)
-    brake = _drift(s1, _INF, tau, amax, has_amax)
-    sigma = vmax * dt / n1
-    length = vmax * dt + brake
-    has_tail = not (brake <= 0.0 or s1 == 0.0)
-    e_end = _drift(w0, dt, tau, amax, has_amax)
-    hx = ux * dt + ex * e_end
-    hy = uy * dt + ey * e_end
-    if has_tail:
-        sigma = _pmax(sigma, brake / max(1, math.ceil(brake / spacing)))
+    w0, ex, ey, _, n1, step_h, _, brake, sigma, length, n2, hx, hy, dirx, diry = _path(
+        ux, uy, vx, vy, dt, tau, amax, has_amax, spacing
+    )
+    has_tail = n2 > 0
     allow = 0.5 * sigma + allow_rel * length + allow_abs
     for j in range(n):
         o = at + j * NB_W  # row j
@@ -1804,8 +1807,6 @@ def neighbours_clear(
                 return False
         if has_tail:
             # the tail h + dir·s, s ∈ [0, brake]: its point nearest x̂_j
-            dirx = v1x / s1
-            diry = v1y / s1
             sp = _pmin(brake, _pmax(0.0, (cx - hx) * dirx + (cy - hy) * diry))
             if _pyhypot(hx + dirx * sp - cx, hy + diry * sp - cy) < need:
                 return False

@@ -62,6 +62,27 @@ _MAX_DRAWS = 200
 Key = tuple[str, str, int]
 
 
+def _draw(
+    prep: Prepared,
+    rng: np.random.Generator,
+    centre: tuple[float, float],
+    half_m: float,
+    ok: Callable[[tuple[float, float]], bool] = lambda _p: True,
+) -> tuple[float, float]:
+    """A point uniform in the square of half-width ``half_m`` about ``centre``, at least the
+    scenario's ``min_clearance_m`` from every obstacle and ``ok`` (``centre`` after
+    :data:`_MAX_DRAWS` draws)."""
+    for _ in range(_MAX_DRAWS):
+        p = (
+            centre[0] + float(rng.uniform(-half_m, half_m)),
+            centre[1] + float(rng.uniform(-half_m, half_m)),
+        )
+        d = float(prep.world.true_distance(np.array([p[0]]), np.array([p[1]]))[0])
+        if d >= prep.scenario.monte_carlo.min_clearance_m and ok(p):
+            return p
+    return centre
+
+
 def vary(prep: Prepared, seed: int) -> Variation:
     """The Monte Carlo variation of ``prep.scenario`` for ``seed`` (see MonteCarloSpec)."""
     scn = prep.scenario
@@ -69,15 +90,7 @@ def vary(prep: Prepared, seed: int) -> Variation:
     rng = np.random.default_rng([seed, 0x5AFE])
 
     def draw(centre: tuple[float, float], half_m: float) -> tuple[float, float]:
-        for _ in range(_MAX_DRAWS):
-            p = (
-                centre[0] + float(rng.uniform(-half_m, half_m)),
-                centre[1] + float(rng.uniform(-half_m, half_m)),
-            )
-            d = float(prep.world.true_distance(np.array([p[0]]), np.array([p[1]]))[0])
-            if d >= mc.min_clearance_m:
-                return p
-        return centre
+        return _draw(prep, rng, centre, half_m)
 
     path = prep.path
     start = draw(scn.start, mc.start_jitter_m)
@@ -127,17 +140,9 @@ def vary_fleet(prep: Prepared, seed: int) -> list[RobotSpec]:
     taken: list[tuple[float, float]] = []
 
     def draw(centre: tuple[float, float], half_m: float) -> tuple[float, float]:
-        for _ in range(_MAX_DRAWS):
-            p = (
-                centre[0] + float(rng.uniform(-half_m, half_m)),
-                centre[1] + float(rng.uniform(-half_m, half_m)),
-            )
-            d = float(prep.world.true_distance(np.array([p[0]]), np.array([p[1]]))[0])
-            if d >= mc.min_clearance_m and all(math.dist(p, q) >= apart for q in taken):
-                taken.append(p)
-                return p
-        taken.append(centre)
-        return centre
+        p = _draw(prep, rng, centre, half_m, lambda p: all(math.dist(p, q) >= apart for q in taken))
+        taken.append(p)
+        return p
 
     out = []
     for r in scn.robots:
