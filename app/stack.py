@@ -71,6 +71,7 @@ import yaml
 from app import preflight
 from app.monitor import Monitor
 from app.results import fleet_results, results
+from robot.safety_filter.config import FilterConfig
 from safenav.bus import Closeable, FaultSpec, ZenohBus, ZenohBusConfig
 from safenav.bus.faults import ENV_VAR as FAULTS_ENV
 from safenav.errors import ConfigError, SafenavError
@@ -184,9 +185,6 @@ class Stack:
         #: The robots the stack drives (one, the scenario's ``robots:`` or ``robots`` placed).
         self.tasks = fleet(self.scn, robots, robot=robot)
         static = preflight.check(self.scn, self.tasks)  # files and tasks, before anything runs
-        #: The filters' reach on this map (m; inf without a speed bound): the EDF server
-        #: builds zone parts only within it (docs/design.md § 2), every filter checks it.
-        self.zone_reach_m = zone_reach_m(self.scn, static.field)
         self.is_fleet = robots is not None or bool(self.scn.robots)
         #: Whether the robots of a fleet see each other (every cooperative robot's filter
         #: runs with ``neighbours``); off for comparison: they do not.
@@ -198,6 +196,12 @@ class Stack:
                 source=self.path,
                 field="filter.v_max_mps",
             )
+        #: The filters' reach on this map (m; inf without a speed bound): the EDF server
+        #: builds zone parts only within it (docs/design.md § 2), every filter checks it —
+        #: the largest over the filters the robots run (seeing each other or not).
+        self.zone_reach_m = max(
+            zone_reach_m(self.scn, static.field, self.filter_of(t)) for t in self.tasks
+        )
         #: The group the launcher saw stall (sim.fleet_outcomes), if it ended the run for it.
         self.deadlock: list[str] | None = None
         self.procs: dict[str, Proc] = {n: Proc(n, n) for n in EDGE}
@@ -277,6 +281,13 @@ class Stack:
         data["robots"] = [t.model_dump() for t in self.tasks]
         atomic_write_text(self.run_path, yaml.safe_dump(data, sort_keys=False))
 
+    def filter_of(self, task: RobotSpec) -> FilterConfig:
+        """The filter ``task``'s robot runs: the scenario's, in a fleet seeing the others
+        when the robots see each other and it cooperates (its command line says so)."""
+        if not self.is_fleet:
+            return self.scn.filter
+        return self.scn.filter.replace(neighbours=self.aware and task.cooperative)
+
     def task(self, robot: str) -> RobotSpec:
         """The start and goal of ``robot``."""
         return next(t for t in self.tasks if t.name == robot)
@@ -348,7 +359,7 @@ class Stack:
         if name == proc.service:
             extra = self.extra_args.get(name, [])
         if self.is_fleet and proc.service == Roster.safety_filter.name:
-            sees = self.aware and self.task(robot).cooperative
+            sees = self.filter_of(self.task(robot)).neighbours
             args = [*args, "--neighbours" if sees else "--no-neighbours"]
         return service.module, [*common, *args, *extra]
 
@@ -839,11 +850,12 @@ def listens(host: str, port: int) -> bool:
     return False
 
 
-def zone_reach_m(scn: Scenario, field: DistanceField) -> float:
-    """The reach (m) of the filter every robot of ``scn`` runs, on ``field`` (the static
-    map's), with the node's timeouts: what the EDF server builds zone parts for. The
-    filter's own check (:meth:`SafetyFilterCore.set_field`) refuses a field built for less."""
-    return scn.filter.reach_m(
+def zone_reach_m(scn: Scenario, field: DistanceField, filt: FilterConfig | None = None) -> float:
+    """The reach (m) of the filter ``filt`` (default the scenario's, which every robot of
+    ``scn`` runs alone), on ``field`` (the static map's), with the node's timeouts: what the
+    EDF server builds zone parts for. The filter's own check
+    (:meth:`SafetyFilterCore.set_field`) refuses a field built for less."""
+    return (filt or scn.filter).reach_m(
         scn.plant,
         max_pose_age_s=scn.stack.pose_timeout_s,
         field_margin_m=field.margin,

@@ -13,7 +13,8 @@ from pathlib import Path
 
 import pytest
 
-from app.stack import Stack
+from app import preflight
+from app.stack import Stack, zone_reach_m
 from robot.safety_filter.config import SafetyFilterConfig
 from robot.safety_filter.node import SafetyFilterNode
 from safenav.bus import MemoryNetwork
@@ -70,3 +71,26 @@ def _raw(path: Path) -> dict[str, object]:
     data = yaml.safe_load(path.read_text())
     assert isinstance(data, dict)
     return data
+
+
+@pytest.mark.parametrize("aware", [True, False])
+def test_a_fleets_reach_is_that_of_the_filters_its_robots_run(aware: bool, tmp_path: Path) -> None:
+    """Robots that see each other run their filter with ``neighbours`` (the launcher passes
+    --neighbours), whose reach is larger (the paper's constraint in its polygonal form near
+    a neighbour): the EDF server's parts must be built for it, or every filter refuses the
+    zone and stops (a fleet run of net_corridor deadlocked so)."""
+    path = SCENARIO_DIR / "net_corridor.yaml"
+    stack = Stack(path, tmp_path, robots=3, aware=aware)
+    scn = load_scenario(path)
+    for task in stack.tasks:
+        args = stack.command(f"{task.name}/safety_filter")[1]
+        assert ("--neighbours" if aware else "--no-neighbours") in args
+        assert stack.filter_of(task).neighbours is aware
+    edf = stack.command("edf_server")[1]
+    reach = float(edf[edf.index("--zone-reach") + 1])
+    assert reach == stack.zone_reach_m
+    field = preflight.check(scn, []).field
+    seeing = zone_reach_m(scn, field, scn.filter.replace(neighbours=True))
+    alone = zone_reach_m(scn, field)
+    assert seeing > alone
+    assert reach == (seeing if aware else alone)
