@@ -396,11 +396,16 @@ class Stack:
         self.port = free_port()
         monitor_extra: dict[str, Any] = {}
         if self.cert_dir is not None:
-            from safenav.security.certs import init_certs, load_identity  # noqa: PLC0415
+            from safenav.security.certs import (  # noqa: PLC0415
+                fleet_identities,
+                init_certs,
+                load_identity,
+            )
             from safenav.security.zenoh_config import tls_entries  # noqa: PLC0415
 
-            if not (self.cert_dir / "ca.pem").is_file():
-                init_certs(self.cert_dir, hosts=("router",))
+            if not (self.cert_dir / "ca.pem").is_file():  # every robot's nodes their own
+                ids = fleet_identities([t.name for t in self.tasks])
+                init_certs(self.cert_dir, identities=ids, hosts=("router",))
                 self.say(f"created development certificates in {self.cert_dir}")
             monitor_extra = tls_entries(load_identity(self.cert_dir, Roster.launcher.name))
             self.endpoint = f"tls/127.0.0.1:{self.port}"
