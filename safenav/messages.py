@@ -302,6 +302,84 @@ class FilterStatus(Message):
     config: Annotated[dict[Name, ConfigValue], Field(max_length=64)] = Field(default_factory=dict)
 
 
+#: Another robot as a filter's step is given it (one row, by column: robot.safety_filter's
+#: neighbours and kernels read it by these names; a FilterStep carries the rows): its
+#: estimate (m, map frame), its ε (m), the announcement's age (s), its speed bound (m/s),
+#: its footprint's disc (m), 1 if it cooperates else 0, the longest path it may still
+#: travel under the command it holds (m).
+NEIGHBOUR_COLUMNS: Final = (
+    "x_m",
+    "y_m",
+    "epsilon_m",
+    "age_s",
+    "v_max_mps",
+    "radius_m",
+    "cooperative",
+    "path_m",
+)
+#: Numbers per neighbour row, and the most rows a FilterStep carries (a filter takes ≤ 64).
+NEIGHBOUR_ROW: Final = len(NEIGHBOUR_COLUMNS)
+MAX_NEIGHBOUR_ROWS: Final = 64
+
+
+class FilterStep(Message):
+    """What one step of the safety filter was given and gave: exactly the arguments of the
+    running filter's step, so that it can run again offline and give the same command
+    (``safenav replay`` of a recording of the stack).
+
+    Published by the safety filter right after each u_safe; ``command_seq`` is that
+    command's ``seq``, ``stamp_s`` the same instant (the command's ``stamp_s``). ``mode``
+    is the node's rule that applied. Where the step ran (``filtering``, ``stale_ref``,
+    ``invalid``): ``x_m``, ``y_m`` the estimate it used (map frame, m), ``pose_seq`` that
+    pose's ``seq``, ``pose_age_s`` its age (s, the node's clock), ``ref`` the reference it
+    was given (m/s, map frame; ``(0, 0)`` for ``stale_ref``), ``v_now`` the measured
+    velocity (m/s, map frame) where an option reads it and ``v_now_age_s`` its age (s);
+    None where no step ran (no field,
+    a stale pose or velocity: u = 0). ``field_version`` is the field in use and
+    ``field_swaps`` how many fields (whole or as zone deltas) the node had swapped in so
+    far: every swap resets the braking check's certificate, so a replay swaps the field
+    exactly where this count changes.
+    """
+
+    TAG: ClassVar[str] = "filter_step"
+    mode: FilterMode
+    command_seq: NonNegInt
+    x_m: Coord | None = None
+    y_m: Coord | None = None
+    pose_seq: NonNegInt | None = None
+    pose_age_s: NonNegFloat | None = None
+    ref: tuple[Speed, Speed] | None = None
+    v_now: tuple[Speed, Speed] | None = None
+    v_now_age_s: NonNegFloat | None = None
+    field_version: NonNegInt | None = None
+    field_swaps: NonNegInt = 0
+    #: The other robots' rows the step was given (its ``neighbours``, row after row of
+    #: :data:`NEIGHBOUR_ROW` numbers: robot.safety_filter.neighbours.NEIGHBOUR_COLUMNS);
+    #: None without the option or where no step ran.
+    neighbours: (
+        Annotated[list[Float], Field(max_length=MAX_NEIGHBOUR_ROWS * NEIGHBOUR_ROW)] | None
+    ) = None
+
+    @model_validator(mode="after")
+    def _check_step(self) -> Self:
+        ran = (self.x_m, self.y_m, self.pose_age_s, self.ref)
+        if any(v is None for v in ran) and any(v is not None for v in ran):
+            msg = "x_m, y_m, pose_age_s and ref come together (a step that ran) or not at all"
+            raise ValueError(msg)
+        if (self.v_now is None) != (self.v_now_age_s is None):
+            msg = "v_now and v_now_age_s come together"
+            raise ValueError(msg)
+        if self.neighbours is not None and len(self.neighbours) % NEIGHBOUR_ROW:
+            msg = f"neighbours holds whole rows of {NEIGHBOUR_ROW} numbers"
+            raise ValueError(msg)
+        return self
+
+    @property
+    def stepped(self) -> bool:
+        """Whether the filter's step ran (else the node sent u = 0 without it)."""
+        return self.ref is not None
+
+
 class Path(Message):
     """A planned path: ``poses`` as ``(x_m, y_m)`` points in ``frame``."""
 
@@ -707,6 +785,7 @@ _BODY_LIMITS: Final[dict[type[Message], _Limits]] = {
     FieldMsg: {**_DEFAULT_LIMITS, "max_bin_len": MAX_GRID_BYTES},
     FieldDeltaMsg: {**_DEFAULT_LIMITS, "max_bin_len": MAX_DELTA_BYTES},
     MapMsg: {**_DEFAULT_LIMITS, "max_bin_len": MAX_GRID_BYTES},
+    FilterStep: {**_DEFAULT_LIMITS, "max_array_len": MAX_NEIGHBOUR_ROWS * NEIGHBOUR_ROW},
 }
 
 

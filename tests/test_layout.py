@@ -4,8 +4,8 @@ Layers, top to bottom (docs/design.md, "Layout"): ``app`` (the ``safenav``
 command and the launcher) may import everything; ``sim`` (the simulator and
 experiments) imports ``robot``, ``services``, ``safenav``; ``services`` (the
 offloaded services) and ``robot`` (the onboard nodes) import only ``safenav``;
-``safenav`` (the core) imports none of them; the bag tool's replay and figure
-(``app.replay.core``, ``app.replay.figure``) import only ``robot`` and ``safenav``.
+``safenav`` (the core) imports none of them; the bag tool's modules (``app.replay.core``,
+``scancheck``, ``recorded``, ``figure``) import only ``robot``, ``safenav`` and each other.
 Every import counts — at module
 level, inside functions, under ``TYPE_CHECKING`` — and no two product modules
 may import each other, directly or around a cycle.
@@ -32,8 +32,10 @@ ALLOWED: dict[str, set[str]] = {
 #: replay and figure stand on the filter and the core alone — no simulator, no service,
 #: no launcher (its command line, ``app.replay.cli``, may resolve shipped scenarios).
 NARROWER: dict[str, tuple[str, ...]] = {
-    "app.replay.core": ("safenav", "robot"),
+    "app.replay.core": ("safenav", "robot", "app.replay.scancheck"),
+    "app.replay.scancheck": ("safenav", "robot"),
     "app.replay.figure": ("safenav", "robot", "app.replay.core"),
+    "app.replay.recorded": ("safenav", "robot", "app.replay.core"),
 }
 
 

@@ -14,6 +14,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from app.replay import recorded
 from app.replay.core import DEFAULT_FILTER, DEFAULT_POSE_TOPICS, ReplayOptions, replay
 from app.replay.figure import figure
 from robot.safety_filter.config import FilterConfig, SafetyFilterConfig
@@ -23,9 +24,27 @@ from safenav.plantspec import SINGLE_INTEGRATOR, FirstOrderLagSpec, SingleIntegr
 from safenav.runtime.config import add_flags, flag_values, load_yaml_mapping, model_flags
 
 
-def run(bag: str | Path, out: str | Path, opts: ReplayOptions | None = None) -> dict[str, Any]:
-    """Replay, write ``out/replay.json`` and ``out/replay.png``; return the JSON document."""
-    rep, occ = replay(bag, opts)
+def run(
+    bag: str | Path,
+    out: str | Path,
+    opts: ReplayOptions | None = None,
+    *,
+    robot: str | None = None,
+    recorded_filter: bool = True,
+) -> dict[str, Any]:
+    """Replay, write ``out/replay.json`` and ``out/replay.png``; return the JSON document.
+
+    A recording of the stack (:func:`app.replay.recorded.is_recording`) is replayed from its
+    own filter steps, with its recorded filter unless ``recorded_filter`` is False (then
+    ``opts``' filter: a what-if); ``robot`` picks one robot of a fleet's recording."""
+    opts = opts if opts is not None else ReplayOptions()
+    if recorded.is_recording(bag):
+        own = None if recorded_filter else (opts.filter, opts.plant)
+        rep, occ = recorded.replay_recording(
+            bag, robot=robot, filter_=own, threshold_mps=opts.threshold_mps
+        )
+    else:
+        rep, occ = replay(bag, opts)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     doc = rep.to_json()
@@ -54,6 +73,10 @@ _OPTION_FLAGS = (
      "poses than this fraction (default {})"),
     ("--max-in-obstacles", "max_in_obstacles", "refuse a map with more of the poses inside "
      "obstacles than this fraction (default {})"),
+    ("--min-scan-fit", "min_scan_fit", "refuse a map that fewer of the LaserScan endpoints lie "
+     "near (within --scan-tolerance of its obstacles), a fraction (default {})"),
+    ("--scan-tolerance", "scan_tolerance_m", "a scan endpoint fits within this distance of the "
+     "map's obstacles, m (default {})"),
 )  # fmt: skip
 
 
@@ -71,6 +94,14 @@ def build_parser() -> argparse.ArgumentParser:
         f"{', '.join(DEFAULT_POSE_TOPICS)})",
     )
     p.add_argument("--no-tf", action="store_true", help="ignore /tf: poses from --pose-topic only")
+    p.add_argument(
+        "--time",
+        dest="time_base",
+        choices=("header", "log"),
+        help="the one time base of the replay: the messages' header stamps or the bag's log"
+        " times (default: header stamps where every topic used has them on one clock, else"
+        " log times)",
+    )
     for flag, name, what in _OPTION_FLAGS:
         kind = type(_DEFAULT[name])
         metavar = flag[2:].upper().replace("-", "_")
@@ -83,6 +114,14 @@ def build_parser() -> argparse.ArgumentParser:
         "--config", help="the filter node's config YAML (robot.safety_filter.config): its filter"
     )
     src.add_argument("--scenario", help="a scenario (file or shipped name): its filter and plant")
+    p.add_argument(
+        "--robot",
+        help="a recording of a fleet (safenav up --record): the robot whose filter to replay",
+    )
+    p.add_argument(
+        "--scan-topic",
+        help="LaserScan topic of the map check (default: /scan, else the first LaserScan)",
+    )
     p.add_argument(
         "--odom-topic",
         help="Odometry topic of the base's velocity, when an option reads it (default: the first)",
@@ -110,6 +149,34 @@ def filter_from_args(
     return cfg, plant
 
 
+def _is_recording(bag: str) -> bool:
+    """Whether ``bag`` is a recording of the stack; False for a bag that cannot be read (the
+    replay then says what is wrong with it)."""
+    try:
+        return recorded.is_recording(bag)
+    except SafenavError:
+        return False
+
+
+def _map_line(doc: dict[str, Any]) -> str:
+    """``map: SOURCE — checked …: the figures``."""
+    mc = doc["map_check"]
+    if not mc.get("poses"):
+        return f"map: {doc['map']}"
+    head = "checked" if mc["checked"] else "not checked (--no-map-check)"
+    figs = [
+        f"{100 * mc['in_map_fraction']:.1f} % of the poses within its extent",
+        f"{100 * mc['in_obstacles_fraction']:.1f} % inside obstacles",
+    ]
+    if mc["scan"] is not None:
+        sc = mc["scan"]
+        figs.append(
+            f"scan fit {100 * sc['fit']:.1f} % ({sc['topic']}: {sc['endpoints']} endpoints of"
+            f" {sc['scans']} scans within {sc['tolerance_m']:g} m of its obstacles)"
+        )
+    return f"map: {doc['map']}, {head} ({mc['checked_with']}): {', '.join(figs)}"
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """``safenav replay BAG [--out DIR] [...]``; prints a summary, returns 0 (2 on error)."""
     args = build_parser().parse_args(list(argv) if argv is not None else None)
@@ -117,13 +184,17 @@ def main(argv: Sequence[str] | None = None) -> int:
     given |= {
         "pose_topic": args.pose_topic,
         "odom_topic": args.odom_topic,
+        "scan_topic": args.scan_topic,
         "map_yaml": Path(args.map_yaml) if args.map_yaml else None,
         "use_tf": False if args.no_tf else None,
         "check_map": False if args.no_map_check else None,
+        "time_base": args.time_base,
     }
     try:
         cfg, plant = filter_from_args(args)
-        if cfg.plant_options() and not (args.config or args.scenario):
+        given_filter = bool(args.config or args.scenario or flag_values(args, _FILTER_FLAGS))
+        own = _is_recording(args.bag)
+        if cfg.plant_options() and not (args.config or args.scenario) and not own:
             print(
                 f"safenav replay: note: {' / '.join(cfg.plant_options())} model the base's"
                 " dynamics; without --config or --scenario the base is the single integrator"
@@ -131,17 +202,29 @@ def main(argv: Sequence[str] | None = None) -> int:
         opts = ReplayOptions(
             filter=cfg, plant=plant, **{k: v for k, v in given.items() if v is not None}
         )
-        doc = run(args.bag, args.out, opts)
+        doc = run(args.bag, args.out, opts, robot=args.robot, recorded_filter=not given_filter)
     except SafenavError as exc:
         print(f"safenav replay: error: {' '.join(str(exc).split())}")
         return 2
     c = doc["counts"]
+    for note in doc["notes"]:
+        print(f"note: {note}")
     print(f"poses: {doc['pose_source']}; replayed: {doc['cmd_topic']} ({doc['cmd_source']})")
+    if own:
+        head = (
+            f"{c['commands']} filter steps, {c['filtered']} ran the filter, {c['no_pose']} stopped"
+            " before it (no field, a stale pose or velocity)"
+        )
+    else:
+        print(_map_line(doc))
+        head = (
+            f"{c['commands']} messages, {c['filtered']} filtered, {c['stale_pose']} with a stale"
+            f" pose, {c['no_pose']} without a pose"
+        )
     print(
-        f"{c['commands']} messages, {c['filtered']} filtered, {c['stale_pose']} with a stale pose,"
-        f" {c['no_pose']} without a pose; {c['changed']} changed"
-        f" ({100 * doc['changed_fraction']:.1f} %), max change {doc['max_change_mps']:.3f} m/s,"
-        f" min h(x̂) {doc['min_h_m'] if doc['min_h_m'] is None else round(doc['min_h_m'], 3)} m"
+        f"{head}; {c['changed']} changed ({100 * doc['changed_fraction']:.1f} %), max change"
+        f" {doc['max_change_mps']:.3f} m/s, min h(x̂)"
+        f" {doc['min_h_m'] if doc['min_h_m'] is None else round(doc['min_h_m'], 3)} m"
         f" -> {Path(args.out) / 'replay.json'}"
     )
     return 0

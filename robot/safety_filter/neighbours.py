@@ -27,27 +27,15 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from safenav.messages import Announcement
+from safenav.messages import NEIGHBOUR_COLUMNS, NEIGHBOUR_ROW, Announcement
 
 __all__ = ["NEIGHBOUR_COLUMNS", "NEIGHBOUR_WIDTH", "Heard", "NeighbourTable"]
 
 FloatArray = npt.NDArray[np.float64]
 
-#: A neighbour's row as the step reads it (``fast.NB`` by name): its estimate (m, map
-#: frame), its ε (m), the announcement's age (s), its speed bound (m/s), the radius of its
-#: footprint's disc (m), 1 if it cooperates else 0, the longest path it may still travel
-#: under the command it holds (m).
-NEIGHBOUR_COLUMNS = (
-    "x_m",
-    "y_m",
-    "epsilon_m",
-    "age_s",
-    "v_max_mps",
-    "radius_m",
-    "cooperative",
-    "path_m",
-)
-NEIGHBOUR_WIDTH = len(NEIGHBOUR_COLUMNS)
+#: A neighbour's row as the step reads it (``fast.NB`` by name): the columns of
+#: :data:`safenav.messages.NEIGHBOUR_COLUMNS` (one declaration: a FilterStep carries them).
+NEIGHBOUR_WIDTH = NEIGHBOUR_ROW
 
 
 @dataclass(frozen=True)

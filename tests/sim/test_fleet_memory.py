@@ -9,6 +9,7 @@ same run drives them through each other (the test can fail).
 from __future__ import annotations
 
 import math
+from pathlib import Path as FsPath
 from typing import Any
 
 import numpy as np
@@ -20,7 +21,12 @@ from robot.safety_filter.config import SafetyFilterConfig
 from robot.safety_filter.node import SafetyFilterNode
 from safenav.bus import MemoryNetwork
 from safenav.messages import FieldMsg, FilterMode, Path, TruePose, decode, encode
+from safenav.runtime.main import Node
 from safenav.topics import Topics
+from services.edf_server.config import EdfServerConfig
+from services.edf_server.node import EdfServerNode
+from services.recorder.core import McapRecorder
+from services.recorder.node import RecorderNode
 from sim.run import prepare
 from sim.scenario import Scenario, scenario_from_dict
 from sim.world_config import WorldConfig
@@ -64,13 +70,21 @@ def corridor(neighbours: bool) -> Scenario:
     )
 
 
-def _run(scn: Scenario) -> tuple[dict[str, WorldNode], dict[str, SafetyFilterNode], float]:
-    prep = prepare(scn)
+def _run(
+    scn: Scenario, record: FsPath | None = None
+) -> tuple[dict[str, WorldNode], dict[str, SafetyFilterNode], float]:
+    """The swap on the memory bus (the EDF server's field, fixed straight paths); with
+    ``record``, r1's keys and the site's recorded to that MCAP file as ``safenav up
+    --record`` does."""
     net = MemoryNetwork()
     clock = net.clock
-    site = Topics("r1")
-    field = encode(FieldMsg.from_data(1, prep.field.to_bytes(), seq=1))
-    net.bus("edf").declare_queryable(site.field_query, lambda _k, _p: field)
+    edge: list[Node] = [
+        EdfServerNode(net.bus("edf"), EdfServerConfig.from_dict({"map": scn.map.model_dump()}))
+    ]
+    if record is not None:
+        edge.insert(0, RecorderNode(net.bus("recorder"), McapRecorder(record), robot="r1"))
+    for n in edge:
+        n.start()
     planner = net.bus("planner")
     worlds: dict[str, WorldNode] = {}
     filters: dict[str, SafetyFilterNode] = {}
@@ -107,7 +121,7 @@ def _run(scn: Scenario) -> tuple[dict[str, WorldNode], dict[str, SafetyFilterNod
     a, b = (np.asarray(truth[r]) for r in ROBOTS)
     k = min(len(a), len(b))
     closest = float(np.min(np.hypot(a[:k, 1] - b[:k, 1], a[:k, 2] - b[:k, 2])))
-    for n in (*worlds.values(), *followers.values(), *filters.values()):
+    for n in (*worlds.values(), *followers.values(), *filters.values(), *reversed(edge)):
         n.close()
     return worlds, filters, closest
 
@@ -160,3 +174,24 @@ def test_a_robot_of_the_fleet_not_heard_is_a_stop() -> None:
     assert math.hypot(x - 1.0, y - 2.0) < 1e-9  # it never moved
     for n in nodes:
         n.close()
+
+
+@pytest.mark.timeout(300)
+def test_a_recorded_fleet_robots_steps_replay_with_the_neighbours_they_were_given(
+    tmp_path: FsPath,
+) -> None:
+    """r1's recording (``safenav up --record``'s channels): every step's FilterStep carries
+    the other robot's row as the step was given it, and the replay of the recording gives
+    the recorded u_safe (issue 24's round trip, with neighbours: without the rows the
+    commands near r2 differ: 94 of 599, measured)."""
+    from app.replay import cli, recorded
+
+    mcap = tmp_path / "swap.mcap"
+    _, filters, _ = _run(corridor(neighbours=True), record=mcap)
+    doc = cli.run(mcap, tmp_path / "replay")
+    r = doc["recorded"]
+    assert r["robot"] == "r1"
+    assert r["steps"] == filters["r1"].counts["commands"] > 200
+    assert r["paired"] == r["steps"]
+    assert r["differ"] == 0, r
+    assert r["max_abs_diff_mps"] <= recorded.MATCH_MPS
