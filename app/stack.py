@@ -65,11 +65,13 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import yaml
 
 from app import preflight
 from app.monitor import Monitor
 from app.results import fleet_results, results
+from robot.safety_filter.config import FilterConfig
 from safenav.bus import Closeable, FaultSpec, ZenohBus, ZenohBusConfig
 from safenav.bus.faults import ENV_VAR as FAULTS_ENV
 from safenav.errors import ConfigError, SafenavError
@@ -82,6 +84,7 @@ from safenav.runtime.config import T0_RUN
 from safenav.topics import ALIVE_ALL, DEFAULT_ROBOT, Topics, identity
 from services.live.config import parse_address
 from sim.fleet import fleet
+from sim.fleet_outcomes import DeadlockRule, DeadlockWatch
 from sim.scenario import (
     DEFAULT_SCENARIO,
     RobotSpec,
@@ -172,6 +175,7 @@ class Stack:
         record: str | Path | None = None,
         live: str | None = None,
         start_delay_s: float = 0.0,
+        aware: bool = True,
     ) -> None:
         self.path = scenario_path(scenario, DEFAULT_SCENARIO)
         if not (math.isfinite(start_delay_s) and start_delay_s >= 0.0):
@@ -181,10 +185,25 @@ class Stack:
         #: The robots the stack drives (one, the scenario's ``robots:`` or ``robots`` placed).
         self.tasks = fleet(self.scn, robots, robot=robot)
         static = preflight.check(self.scn, self.tasks)  # files and tasks, before anything runs
-        #: The filters' reach on this map (m; inf without a speed bound): the EDF server
-        #: builds zone parts only within it (docs/design.md § 2), every filter checks it.
-        self.zone_reach_m = zone_reach_m(self.scn, static.field)
         self.is_fleet = robots is not None or bool(self.scn.robots)
+        #: Whether the robots of a fleet see each other (every cooperative robot's filter
+        #: runs with ``neighbours``); off for comparison: they do not.
+        self.aware = aware and self.is_fleet
+        if self.aware and self.scn.filter.v_max_mps is None:
+            raise ConfigError(
+                "must be set for robots that see each other (their speed bound);"
+                " or run with --no-awareness",
+                source=self.path,
+                field="filter.v_max_mps",
+            )
+        #: The filters' reach on this map (m; inf without a speed bound): the EDF server
+        #: builds zone parts only within it (docs/design.md § 2), every filter checks it —
+        #: the largest over the filters the robots run (seeing each other or not).
+        self.zone_reach_m = max(
+            zone_reach_m(self.scn, static.field, self.filter_of(t)) for t in self.tasks
+        )
+        #: The group the launcher saw stall (sim.fleet_outcomes), if it ended the run for it.
+        self.deadlock: list[str] | None = None
         self.procs: dict[str, Proc] = {n: Proc(n, n) for n in EDGE}
         for task in self.tasks:
             for service in ONBOARD:
@@ -262,6 +281,13 @@ class Stack:
         data["robots"] = [t.model_dump() for t in self.tasks]
         atomic_write_text(self.run_path, yaml.safe_dump(data, sort_keys=False))
 
+    def filter_of(self, task: RobotSpec) -> FilterConfig:
+        """The filter ``task``'s robot runs: the scenario's, in a fleet seeing the others
+        when the robots see each other and it cooperates (its command line says so)."""
+        if not self.is_fleet:
+            return self.scn.filter
+        return self.scn.filter.replace(neighbours=self.aware and task.cooperative)
+
     def task(self, robot: str) -> RobotSpec:
         """The start and goal of ``robot``."""
         return next(t for t in self.tasks if t.name == robot)
@@ -332,6 +358,9 @@ class Stack:
         extra = [*self.extra_args.get(proc.service, []), *self.extra_args.get(name, [])]
         if name == proc.service:
             extra = self.extra_args.get(name, [])
+        if self.is_fleet and proc.service == Roster.safety_filter.name:
+            sees = self.filter_of(self.task(robot)).neighbours
+            args = [*args, "--neighbours" if sees else "--no-neighbours"]
         return service.module, [*common, *args, *extra]
 
     def process_env(self, name: str) -> dict[str, str]:
@@ -367,11 +396,16 @@ class Stack:
         self.port = free_port()
         monitor_extra: dict[str, Any] = {}
         if self.cert_dir is not None:
-            from safenav.security.certs import init_certs, load_identity  # noqa: PLC0415
+            from safenav.security.certs import (  # noqa: PLC0415
+                fleet_identities,
+                init_certs,
+                load_identity,
+            )
             from safenav.security.zenoh_config import tls_entries  # noqa: PLC0415
 
-            if not (self.cert_dir / "ca.pem").is_file():
-                init_certs(self.cert_dir, hosts=("router",))
+            if not (self.cert_dir / "ca.pem").is_file():  # every robot's nodes their own
+                ids = fleet_identities([t.name for t in self.tasks])
+                init_certs(self.cert_dir, identities=ids, hosts=("router",))
                 self.say(f"created development certificates in {self.cert_dir}")
             monitor_extra = tls_entries(load_identity(self.cert_dir, Roster.launcher.name))
             self.endpoint = f"tls/127.0.0.1:{self.port}"
@@ -742,13 +776,40 @@ class Stack:
         scenario's ``max_time_s`` plus the ready timeout) passed (False)."""
         timeout = self.scn.run.max_time_s + self.ready_timeout_s if timeout_s is None else timeout_s
         deadline = time.monotonic() + timeout
+        watch = self._deadlock_watch()
         while not self.world_finished():
             self.check()
             if time.monotonic() > deadline:
                 return False
+            if watch is not None and self._deadlocked(watch):
+                return True
             if on_tick is not None:
                 on_tick()
             time.sleep(0.2)
+        return True
+
+    def _deadlock_watch(self) -> DeadlockWatch | None:
+        """A watch of the fleet's true poses for the deadlock outcome (None: one robot)."""
+        if not self.is_fleet or len(self.tasks) < 2:
+            return None
+        rs = self.scn.run
+        rule = DeadlockRule(rs.deadlock_speed_mps, rs.deadlock_window_s, rs.deadlock_link_m)
+        radii = {t.name: self.scn.filter.radius for t in self.tasks}
+        return DeadlockWatch([t.name for t in self.tasks], radii, rule)
+
+    def _deadlocked(self, watch: DeadlockWatch) -> bool:
+        """Feed ``watch`` the newest true poses; True (and :attr:`deadlock` set) when a group
+        has stalled."""
+        poses = [self.monitors[t.name].true_pose for t in self.tasks]
+        if any(p is None for p in poses) or not math.isfinite(self.t0):
+            return False
+        xy = np.array([(p.x_m, p.y_m) for p in poses if p is not None])
+        done = [self.monitors[t.name].done.is_set() for t in self.tasks]
+        group = watch.update(self.elapsed_s(), xy, done)
+        if group is None:
+            return False
+        self.deadlock = group
+        self.say(f"deadlock: {', '.join(group)} have not moved for {watch.rule.window_s:g} s")
         return True
 
     def elapsed_s(self) -> float:
@@ -794,11 +855,12 @@ def listens(host: str, port: int) -> bool:
     return False
 
 
-def zone_reach_m(scn: Scenario, field: DistanceField) -> float:
-    """The reach (m) of the filter every robot of ``scn`` runs, on ``field`` (the static
-    map's), with the node's timeouts: what the EDF server builds zone parts for. The
-    filter's own check (:meth:`SafetyFilterCore.set_field`) refuses a field built for less."""
-    return scn.filter.reach_m(
+def zone_reach_m(scn: Scenario, field: DistanceField, filt: FilterConfig | None = None) -> float:
+    """The reach (m) of the filter ``filt`` (default the scenario's, which every robot of
+    ``scn`` runs alone), on ``field`` (the static map's), with the node's timeouts: what the
+    EDF server builds zone parts for. The filter's own check
+    (:meth:`SafetyFilterCore.set_field`) refuses a field built for less."""
+    return (filt or scn.filter).reach_m(
         scn.plant,
         max_pose_age_s=scn.stack.pose_timeout_s,
         field_margin_m=field.margin,
@@ -823,7 +885,14 @@ def write_results(
     unfinished = "interrupted" if interrupted else "stuck"
     if stack.is_fleet:
         doc = fleet_results(
-            stack.scn, stack.out, stack.tasks, stack.monitors, codes, unfinished=unfinished
+            stack.scn,
+            stack.out,
+            stack.tasks,
+            stack.monitors,
+            codes,
+            unfinished=unfinished,
+            aware=stack.aware,
+            deadlock=stack.deadlock,
         )
     else:
         doc = results(stack.scn, stack.path, stack.out, stack.monitor, codes, unfinished=unfinished)

@@ -51,6 +51,7 @@ from robot.safety_filter.rcbf import SolveStatus
 from safenav.errors import ConfigError, TrajectoryError
 from safenav.field import DistanceField
 from safenav.maps import OccupancyMap
+from safenav.messages import NEIGHBOUR_ROW
 from safenav.plantspec import FirstOrderLagSpec, SingleIntegratorSpec
 from safenav.ros2 import channels, convert
 from safenav.ros2.bag import Bag, BagMessage, open_bag
@@ -267,10 +268,12 @@ def _step(core: Any, s: Any, counts: dict[str, int]) -> tuple[tuple[float, float
     if core.needs_velocity and v_now is None:  # another filter than the recorded one
         counts["stale_velocity"] += 1
         return (0.0, 0.0), math.nan
+    rows = np.asarray(getattr(s, "neighbours", ()), dtype=float).reshape(-1, NEIGHBOUR_ROW)
     res = core.step(
         float(s.x_m), float(s.y_m), (float(s.ref_vx_mps), float(s.ref_vy_mps)),
         pose_age_s=float(s.pose_age_s), v_now=v_now,
         v_now_age_s=float(s.v_now_age_s) if s.has_v_now else 0.0,
+        neighbours=rows if len(rows) else None,
     )  # fmt: skip
     ux, uy = float(res.u[0]), float(res.u[1])
     h = float(res.h) if math.isfinite(res.h) else math.nan

@@ -19,6 +19,9 @@ import logging
 import math
 from typing import TYPE_CHECKING
 
+import numpy as np
+import numpy.typing as npt
+
 from robot.safety_filter.rcbf import FilterResult, SolveStatus, solve, stop_result
 from robot.safety_filter.variants import filter_step, rcbf_params
 from safenav.errors import FieldReachError
@@ -81,6 +84,11 @@ class SafetyFilterCore:
             max_velocity_age_s=self.max_velocity_age_s,
         )
 
+    def neighbour_joined(self) -> None:
+        """A robot was heard for the first time: the braking check never checked against it,
+        its certificate lapses (as with a new field)."""
+        self.brake_certified = False
+
     def set_field(self, field: DistanceField) -> None:
         """Swap in a new field whole, with the solver's margin for it (``field.margin``).
 
@@ -109,14 +117,16 @@ class SafetyFilterCore:
         v_now: tuple[float, float] | None = None,
         *,
         v_now_age_s: float = 0.0,
+        neighbours: npt.NDArray[np.float64] | None = None,
     ) -> FilterResult:
         """Filter ``u_ref`` (m/s) at the estimate ``(x_m, y_m)`` (map frame, m).
 
         ``pose_age_s`` — age of the estimate (s; used by latency_aware);
         ``v_now`` — the plant's measured velocity (m/s; used by the inertia
         margin and the braking check), ``v_now_age_s`` how old it is (s; 0: exact, as
-        in the in-process simulator). All are ignored by the paper's filter. Never
-        raises.
+        in the in-process simulator); ``neighbours`` — the other robots' rows
+        (:class:`robot.safety_filter.neighbours.NeighbourTable`; used by the
+        ``neighbours`` option). All are ignored by the paper's filter. Never raises.
         """
         field = self.field
         if field is None or not (math.isfinite(x_m) and math.isfinite(y_m)):
@@ -126,7 +136,14 @@ class SafetyFilterCore:
             return solve(u_ref, d, grad, self.params)
         try:
             return filter_step(
-                self, x_m, y_m, u_ref, pose_age_s=pose_age_s, v_now=v_now, v_now_age_s=v_now_age_s
+                self,
+                x_m,
+                y_m,
+                u_ref,
+                pose_age_s=pose_age_s,
+                v_now=v_now,
+                v_now_age_s=v_now_age_s,
+                neighbours=neighbours,
             )
         except Exception:  # never raise on the hot path
             _log.exception("filter variant step failed")

@@ -15,6 +15,7 @@ read it without plug-ins.
 safenav          ROS 2 type
 ===============  =============================================
 Pose2D           geometry_msgs/PoseWithCovarianceStamped
+Announcement     geometry_msgs/PoseWithCovarianceStamped (x̂, ε² on the diagonal)
 TruePose, Goal   geometry_msgs/PoseStamped
 VelocityCommand  geometry_msgs/TwistStamped (map frame)
 MeasuredVelocity geometry_msgs/TwistStamped (map frame)
@@ -89,6 +90,7 @@ from rosbags.typesys.store import Typestore
 
 from safenav.field import DistanceField
 from safenav.messages import (
+    Announcement,
     FieldDeltaMsg,
     FieldMsg,
     FilterMode,
@@ -138,6 +140,19 @@ def _pose2d(msg: Pose2D, ts: int, distro: str) -> RosOut:
     return [(t, cls(t, distro)(header=convert.header(ts, msg.frame, distro), pose=pwc))]
 
 
+def _announcement(msg: Announcement, ts: int, distro: str) -> RosOut:
+    """x̂ with ε² on the position's diagonal: the bound, in the field a viewer draws (not a
+    variance); the footprint and the rest are the message's own."""
+    cls = wire.msg_class
+    cov = np.zeros((6, 6))
+    cov[0, 0] = cov[1, 1] = msg.epsilon_m**2
+    pwc = cls("geometry_msgs/msg/PoseWithCovariance", distro)(
+        pose=convert.pose_msg(msg.x_m, msg.y_m, 0.0, distro), covariance=cov.ravel()
+    )
+    t = "geometry_msgs/msg/PoseWithCovarianceStamped"
+    return [(t, cls(t, distro)(header=convert.header(ts, msg.frame, distro), pose=pwc))]
+
+
 def _pose_stamped(msg: TruePose | Goal, ts: int, distro: str) -> RosOut:
     t = "geometry_msgs/msg/PoseStamped"
     pose = convert.pose_msg(msg.x_m, msg.y_m, msg.yaw_rad or 0.0, distro)
@@ -173,6 +188,7 @@ def _filter_step(msg: FilterStep, ts: int, distro: str) -> RosOut:
         v_now_age_s=nan if msg.v_now_age_s is None else float(msg.v_now_age_s),
         field_version=-1 if msg.field_version is None else msg.field_version,
         field_swaps=msg.field_swaps,
+        neighbours=np.asarray(msg.neighbours or [], dtype=np.float64),
     )
     return [(FILTER_STEP, obj)]
 
@@ -240,6 +256,7 @@ def _map(msg: MapMsg, ts: int, distro: str) -> RosOut:
 #: Every registered message has an entry (a test checks it).
 TO_ROS: Final[dict[type[Message], Callable[[Any, int, str], RosOut] | None]] = {
     Pose2D: _pose2d,
+    Announcement: _announcement,
     TruePose: _pose_stamped,
     Goal: _pose_stamped,
     VelocityCommand: _twist,
@@ -288,7 +305,8 @@ FILTER_STATE_MSG: Final = "".join(f"uint8 {m.name}={i}\n" for i, m in enumerate(
 )
 #: One filter step's exact inputs (:class:`~safenav.messages.FilterStep`): NaN (−1 for the
 #: seqs and ``field_version``) where the step did not run or an input is absent;
-#: ``stepped`` says whether it ran, ``has_v_now`` whether it was given a velocity.
+#: ``stepped`` says whether it ran, ``has_v_now`` whether it was given a velocity;
+#: ``neighbours`` the other robots' rows it was given, flat (8 numbers a row; empty: none).
 FILTER_STEP: Final = "safenav_msgs/msg/FilterStep"
 FILTER_STEP_MSG: Final = (
     "std_msgs/Header header\n"
@@ -307,6 +325,7 @@ FILTER_STEP_MSG: Final = (
     "float64 v_now_age_s\n"
     "int64 field_version\n"
     "uint64 field_swaps\n"
+    "float64[] neighbours\n"
 )
 #: A distance field as the stack sends it (recordings only: what a replay filters on):
 #: ``data`` is ``DistanceField.to_bytes()`` (safenav.field's checksummed wire format).

@@ -7,7 +7,7 @@ import json
 from pathlib import Path
 
 from app.monitor import Monitor
-from app.results import finite_min, least, metres, robot_results
+from app.results import finite_min, least_known, metres, robot_results
 from safenav.io import atomic_write_json
 from sim.scenario import load_scenario
 
@@ -31,7 +31,7 @@ def test_a_run_without_samples_has_unknown_minima_and_writes_valid_json(tmp_path
 def test_minima_ignore_what_was_not_measured() -> None:
     assert finite_min([float("nan"), 0.3, -0.1]) == -0.1
     assert finite_min([float("nan")]) is None
-    assert least([None, 0.2, 0.1]) == 0.1
-    assert least([None]) is None
+    assert least_known([None, 0.2, 0.1]) == 0.1
+    assert least_known([None]) is None
     assert metres(None) == "n/a"
     assert metres(0.1234) == "0.123 m"
