@@ -158,18 +158,20 @@ def markdown(rows: Sequence[dict[str, Any]]) -> str:
 
 def figure(records: Sequence[dict[str, Any]], path: Path, *, watchdog_s: float) -> Path:
     """Two panels: every run's minimum true h against the kinds that fired in it
-    (violations red, (Z)-excused ones orange), and every event's longest command gap
+    (violations red, (Z)-late ones purple, (Z)-excused ones orange), and every event's longest command gap
     against its kind (the world's drive watchdog dashed)."""
     cols = [*KINDS, NONE]
     rng = np.random.default_rng(0)  # horizontal jitter only
     fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(11, 8.5), constrained_layout=True)
-    n_viol = n_exc = 0
+    n_viol = n_exc = n_late = 0
     for r in records:
         if r.get("min_true_h_m") is None:
             continue
         kinds = fired_kinds(r) or [NONE]
         if excused(r):
             color, n_exc = "tab:orange", n_exc + 1
+        elif late(r):
+            color, n_late = "tab:purple", n_late + 1
         elif violated(r):
             color, n_viol = "tab:red", n_viol + 1
         else:
@@ -183,6 +185,8 @@ def figure(records: Sequence[dict[str, Any]], path: Path, *, watchdog_s: float) 
     ax1.set_ylabel("min over the run of true h(x) (mm)")
     ax1.plot([], [], "o", color="tab:blue", label="no violation")
     ax1.plot([], [], "o", color="tab:red", label=f"violation, (Z) held (runs: {n_viol})")
+    ax1.plot([], [], "o", color="tab:purple",
+             label=f"violation, (Z) held at the report, not at delivery (runs: {n_late})")  # fmt: skip
     ax1.plot([], [], "o", color="tab:orange", label=f"violation, (Z) broken (runs: {n_exc})")
     ax1.legend(fontsize=8, loc="best")
     ax1.set_title(
@@ -194,9 +198,8 @@ def figure(records: Sequence[dict[str, Any]], path: Path, *, watchdog_s: float) 
             if not e.get("fired") or not e.get("max_cmd_gap_s"):
                 continue  # no two commands overlap its window (e.g. the run had ended)
             x = cols.index(e["kind"]) + rng.uniform(-0.25, 0.25)
-            bad = violated(r) and not excused(r)
-            ax2.plot(x, e["max_cmd_gap_s"], "o", ms=4, alpha=0.7,
-                     color="tab:red" if bad else "0.35")  # fmt: skip
+            color = "tab:red" if unexcused(r) else ("tab:purple" if late(r) else "0.35")
+            ax2.plot(x, e["max_cmd_gap_s"], "o", ms=4, alpha=0.7, color=color)
     ax2.axhline(watchdog_s, color="k", ls="--", lw=0.9, label=f"drive watchdog {watchdog_s:g} s")
     ax2.set_xticks(range(len(cols)), cols)
     ax2.set_xlim(-0.6, len(cols) - 0.4)
@@ -207,7 +210,7 @@ def figure(records: Sequence[dict[str, Any]], path: Path, *, watchdog_s: float) 
     ax2.set_ylabel("longest command gap the world saw (s, log)")
     ax2.set_title(
         "per event, from its start to 2 s after its end (overlapping events share a gap;"
-        " red: in a run with a violation, (Z) held)",
+        " red / purple: in a run with a violation, (Z) held / late)",
         fontsize=10,
     )
     ax2.legend(fontsize=8, loc="upper right")
