@@ -158,8 +158,8 @@ def markdown(rows: Sequence[dict[str, Any]]) -> str:
 
 def figure(records: Sequence[dict[str, Any]], path: Path, *, watchdog_s: float) -> Path:
     """Two panels: every run's minimum true h against the kinds that fired in it
-    (violations red, (Z)-late ones purple, (Z)-excused ones orange), and every event's longest command gap
-    against its kind (the world's drive watchdog dashed)."""
+    (violations red, (Z)-late ones purple, (Z)-excused ones orange), and every event's
+    longest command gap against its kind (the world's drive watchdog dashed)."""
     cols = [*KINDS, NONE]
     rng = np.random.default_rng(0)  # horizontal jitter only
     fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(11, 8.5), constrained_layout=True)
@@ -185,8 +185,8 @@ def figure(records: Sequence[dict[str, Any]], path: Path, *, watchdog_s: float) 
     ax1.set_ylabel("min over the run of true h(x) (mm)")
     ax1.plot([], [], "o", color="tab:blue", label="no violation")
     ax1.plot([], [], "o", color="tab:red", label=f"violation, (Z) held (runs: {n_viol})")
-    ax1.plot([], [], "o", color="tab:purple",
-             label=f"violation, (Z) held at the report, not at delivery (runs: {n_late})")  # fmt: skip
+    late_label = f"violation, (Z) held at the report, not at delivery (runs: {n_late})"
+    ax1.plot([], [], "o", color="tab:purple", label=late_label)
     ax1.plot([], [], "o", color="tab:orange", label=f"violation, (Z) broken (runs: {n_exc})")
     ax1.legend(fontsize=8, loc="best")
     ax1.set_title(
