@@ -139,6 +139,12 @@ def _localization(args: argparse.Namespace) -> int:
     return localization_main(args.rest)
 
 
+def _warmup(_args: argparse.Namespace) -> int:
+    from robot.safety_filter.warmup import main as warmup_main
+
+    return warmup_main()
+
+
 def _replay(args: argparse.Namespace) -> int:
     from app.replay.cli import main as replay_main
 
@@ -293,6 +299,12 @@ def build_parser() -> argparse.ArgumentParser:
     )
     loc.add_argument("rest", nargs=argparse.REMAINDER, help="analyze --estimate F --reference F …")
     loc.set_defaults(func=_localization, parser=loc)
+
+    wu = sub.add_parser(
+        "warmup",
+        help="compile the filter's kernels into numba's cache (once after pip install)",
+    )
+    wu.set_defaults(func=_warmup, parser=wu)
 
     rp = sub.add_parser(
         "replay",

@@ -53,3 +53,8 @@ def test_the_top_level_help_says_what_the_command_does(
     out = capsys.readouterr().out
     assert "argument parsing only" not in out
     assert "Safe navigation of networked robots" in out
+
+
+def test_warmup_fills_the_kernel_cache_and_says_so(capsys: pytest.CaptureFixture[str]) -> None:
+    assert cli.main(["warmup"]) == 0
+    assert "filter kernels ready in" in capsys.readouterr().out
