@@ -1,6 +1,9 @@
 # Two robots on one edge (docker-compose.fleet.yml, tests/network): the 10 m x 4 m
 # room of net_corridor.yaml, r1 from the left to the right over the shelf, r2 along
-# the top wall in the left half. They see each other (filter.neighbours: each filter
+# the top wall in the left half, its goal clear of r1's passage over the shelf: r2 parked
+# there leaves the gap between it and the shelf's corner wider than the two robots' radii,
+# both ε and r1's γ (at (3.0, 3.1) it did not: r1 deadlocked behind a parked r2 in 3 of
+# 11 seeds, and in the compose fleet when r1 started late). They see each other (filter.neighbours: each filter
 # reads the other's announcement; behind their own router in docker-compose.fleet.yml,
 # so a cut link to the edge does not blind them). At t = 10 s the external sensor reports
 # a zone in the far corner, off both routes: the one EDF server publishes one new field
@@ -20,7 +23,7 @@ goal: [9.0, 1.2]
 path: null
 robots:
   - {name: r1, start: [1.0, 1.2], goal: [9.0, 1.2]}
-  - {name: r2, start: [0.7, 2.2], goal: [3.0, 3.1]}
+  - {name: r2, start: [0.7, 2.2], goal: [2.0, 3.1]}
 zones:
   - zone_id: pallet
     polygon: [[0.3, 0.2], [1.2, 0.2], [1.2, 0.6], [0.3, 0.6]]

@@ -140,3 +140,16 @@ def test_a_monte_carlo_run_of_a_fleet_scenario_runs_its_fleet_per_seed() -> None
     assert rows[0]["min_separation_m"]["min"] >= 0.0
     prep = prepared_scenario(scn)
     assert vary_fleet(prep, 3) == vary_fleet(prep, 3)  # deterministic per seed
+
+
+@pytest.mark.parametrize("seed", [3, 4, 11])
+def test_fleet_corridor_r2_parked_at_its_goal_leaves_r1_its_passage(seed: int) -> None:
+    """The compose fleet's scenario whatever the robots' start order: r2 already at its goal
+    (as when r1's processes start late) and r1 still passes over the shelf. The seeds are
+    those where r1 deadlocked behind r2 parked at the scenario's former goal (3.0, 3.1)."""
+    scn = prepared_scenario(builtin_scenario("fleet_corridor")).scenario
+    scn = scn.model_copy(update={"run": scn.run.model_copy(update={"rate_hz": 100})})
+    r1, r2 = scn.robots
+    parked = RobotSpec(name=r2.name, start=r2.goal, goal=r2.goal)
+    res = run_fleet(prepare(scn), [r1, parked], seed=seed)
+    assert res.outcome == "reached", {k: v.outcome for k, v in res.robots.items()}
