@@ -178,8 +178,9 @@ class _Session:
             while (left := t_end - time.monotonic()) > 0:
                 if t_stall is not None and time.monotonic() >= t_stall:
                     t_stall = None
+                    before = t_end - time.monotonic()  # the reading time left after the stall
                     await asyncio.sleep(stall_s)  # read nothing: the server's queue for us fills
-                    t_end += stall_s
+                    t_end = time.monotonic() + before  # however late the sleep ended
                     continue
                 wait = left if t_stall is None else max(0.0, t_stall - time.monotonic())
                 try:

@@ -110,7 +110,7 @@ def test_a_stalled_client_does_not_delay_the_filter(start_stack: StartStack) -> 
     url = _url(stack)
     stalled: list[client.Report] = []
     slow = threading.Thread(
-        target=lambda: stalled.append(client.watch(url, 1.0, stall_s=25.0)), daemon=True
+        target=lambda: stalled.append(client.watch(url, 2.0, stall_s=25.0)), daemon=True
     )
     slow.start()
     Net.wait_moving(stack)
@@ -126,12 +126,12 @@ def test_a_stalled_client_does_not_delay_the_filter(start_stack: StartStack) -> 
     statuses = Net.driving_statuses(stack, t_moving)
     assert statuses
     assert all(Net.filtering(s) for s in statuses), [s.mode.value for s in statuses]
-    end = stack.monitor.done_at
-    cmds = [t for t, _ in stack.monitor.since(stack.monitor.cmd_history, t_moving)]
-    cmds = [t for t in cmds if end is None or t < end]
-    gap = float(max(np.diff(cmds)))
-    assert gap < stack.scn.stack.watchdog_s, gap  # the drive never went silent
     rec = stack.record()
+    # the drive never went silent, as the base saw it (not as this test's process heard
+    # the commands: a loaded machine delays its callbacks, not the world's): no brake at
+    # a command's deadline, no watchdog stop
+    assert rec["counts"].get("deadline", 0) == 0, rec["counts"]
+    assert rec["counts"]["watchdog"] == 0, rec["counts"]
     Net.assert_safe(rec)
     assert rec["outcome"] == "reached"
 
