@@ -22,7 +22,7 @@ import itertools
 import logging
 import math
 from collections.abc import Sequence
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import numpy.typing as npt
@@ -42,6 +42,7 @@ from robot.safety_filter.rcbf import (
     stop_result,
 )
 from robot.safety_filter.variants import BallConstraints, StepState, _finite2, _ring
+from safenav.plantspec import SINGLE_INTEGRATOR
 
 if TYPE_CHECKING:
     from safenav.field import DistanceField
@@ -61,12 +62,18 @@ def step(
     *,
     pose_age_s: float = 0.0,
     v_now: tuple[float, float] | None = None,
+    yaw_rad: float = 0.0,
+    source_ages_s: tuple[float, ...] = (),
 ) -> FilterResult:
     """``core.step`` (a core with options) through this module's :func:`filter_step`."""
-    if core.field is None or not (math.isfinite(x_m) and math.isfinite(y_m)):
+    no_field = core.field is None and not core.config.sources
+    if no_field or not (math.isfinite(x_m) and math.isfinite(y_m)):
         return stop_result(SolveStatus.INVALID_INPUT)
     try:
-        return filter_step(core, x_m, y_m, u_ref, pose_age_s=pose_age_s, v_now=v_now)
+        return filter_step(
+            core, x_m, y_m, u_ref, pose_age_s=pose_age_s, v_now=v_now, yaw_rad=yaw_rad,
+            source_ages_s=source_ages_s,
+        )  # fmt: skip
     except Exception:  # never raise on the hot path
         _log.exception("filter variant step failed")
         return stop_result(SolveStatus.SOLVER_ERROR)
@@ -168,9 +175,10 @@ def _features_rows(
     *,
     gamma_extra_m: float,
     margin_mps: float,
+    footprint_gamma_m: float = 0.0,
 ) -> tuple[list[tuple[float, float]], list[float], int, int]:
     a = params.alpha
-    gam = params.gamma + params.field_margin_m + gamma_extra_m
+    gam = params.gamma + params.field_margin_m + footprint_gamma_m + gamma_extra_m
     # A point two samples saw with different gradients is a vertex (an edge-interior
     # point has one normal): its cone covers it and its samples' lines are no edges.
     edge = ~feats.corner
@@ -311,15 +319,20 @@ def filter_step(
     *,
     pose_age_s: float,
     v_now: tuple[float, float] | None,
+    yaw_rad: float = 0.0,
+    source_ages_s: tuple[float, ...] = (),
 ) -> FilterResult:
     """One step of a filter with options (called by :meth:`SafetyFilterCore.step`)."""
     config = core.config
     params = core.params
-    field = core.field
-    assert field is not None
+    field: Any = core.field if core.field is not None else _NoMap()
     r = _finite2(u_ref)
-    if r is None or not math.isfinite(pose_age_s):
+    if r is None or not math.isfinite(pose_age_s) or not math.isfinite(yaw_rad):
         return stop_result(SolveStatus.INVALID_INPUT)
+    obstacles = _obstacles(core, source_ages_s)
+    if obstacles is None:
+        return stop_result(SolveStatus.INVALID_INPUT)
+    slots = _slots(config)
     vb = params.v_max_mps
     lag = _lag_model(core)
     if config.braking and vb is not None:
@@ -333,33 +346,67 @@ def filter_step(
         eps += vb * lag.dt_s
     inertia = config.sampled_data and core.plant.has_inertia
     vn = _finite2(v_now) if v_now is not None else None
+    samples = config.footprint_shape.samples
+    multi = len(samples) > 1 and config.constraint == "beta"
+    fpg = slots["footprint_map_gamma_m"]
+    arm_max = slots["footprint_arm_m"]
+    chord = 2.0 * math.sin(0.5 * _fp_turn(config, pose_age_s))
 
     feats: _Features | None = None
-    if config.constraint != "beta":
+    if config.constraint != "beta" and not multi:
         feats = _Features(field, x_m, y_m, eps, config.ball_samples)
-    d0, grad0 = field.query(x_m, y_m)
-    if not math.isfinite(d0):
+    d0, grad0 = _fp_query(field, samples, x_m, y_m, yaw_rad)
+    if math.isnan(d0) or d0 == -math.inf:
         return stop_result(SolveStatus.INVALID_INPUT)
-    h0 = d0 - params.field_margin_m - core.params.gamma
+    h0 = d0 - params.field_margin_m - core.params.gamma - fpg
     beta = params.beta
     if config.constraint == "local_beta":
         assert feats is not None
         beta = _local_beta_eps(feats, eps)
+    eps_b, spin_b = eps, 0.0
+    if multi:
+        eps_b = eps + arm_max * chord
+        spin_b = config.yaw_rate_max_rps * arm_max
+    obs = _Obstacles(config, obstacles, yaw_rad)
+
+    def map_ball_rows(extra: float, mu: float) -> tuple[list[tuple[float, float]], list[float]]:
+        assert feats is not None
+        rows, bs, _, _ = _features_rows(
+            feats, x_m, y_m, eps, params, gamma_extra_m=extra, margin_mps=mu,
+            footprint_gamma_m=fpg,
+        )  # fmt: skip
+        return rows, bs
 
     def first_pass() -> FilterResult:
         if config.constraint == "ball":
-            assert feats is not None
-            rows, bs, _, _ = _features_rows(
-                feats, x_m, y_m, eps, params, gamma_extra_m=0.0, margin_mps=0.0
-            )
-            A, b = _prune(rows, bs, params.v_max_mps)
+            rows, bs = map_ball_rows(0.0, 0.0)
+            orows, obs_b = obs.rows(params.gamma, 0.0)
+            A, b = _prune(rows + orows, bs + obs_b, params.v_max_mps)
             return solve_halfplanes(r, A, b, params)._replace(h=h0)
-        p1 = dataclasses.replace(params, epsilon=eps, beta=beta)
+        gam = params.gamma + fpg
+        h = d0 - params.field_margin_m - gam
+        orows, obs_b = obs.rows(params.gamma, 0.0)
+        if orows and not _implied(orows, obs_b, params.v_max_mps):
+            rows, bs = [], []
+            if d0 != math.inf:
+                c = params.alpha * (eps_b - h) + spin_b
+                rows, bs = _beta_rows((float(grad0[0]), float(grad0[1])), beta, c)
+            A, b = _prune(rows + orows, bs + obs_b, params.v_max_mps)
+            return solve_halfplanes(r, A, b, params)._replace(h=h, multiplier=0.0)
+        if d0 == math.inf:
+            n0 = math.hypot(*r)
+            k = vb / n0 if (vb is not None and n0 > vb) else 1.0
+            return FilterResult(np.array((r[0] * k, r[1] * k)), 0.0, SolveStatus.OK, h, 0.0,
+                                math.inf)  # fmt: skip
+        p1 = dataclasses.replace(
+            params, gamma=gam, epsilon=eps_b + spin_b / params.alpha, beta=beta
+        )
         return solve(r, d0, grad0, p1)
 
     res1 = first_pass()
     if not inertia or res1.status in (SolveStatus.INVALID_INPUT, SolveStatus.SOLVER_ERROR):
-        return _braked(core, (x_m, y_m), res1, pose_age_s=pose_age_s, v_now=vn)
+        res = _braked(core, (x_m, y_m), res1, pose_age_s=pose_age_s, v_now=vn, obs=obs)
+        return obs.finish(res)
     # Second pass: the inertia margins for a trust region around the plant velocity.
     u1 = (float(res1.u[0]), float(res1.u[1]))
     vmax_b = vb if vb is not None else 0.0
@@ -377,20 +424,166 @@ def filter_step(
     a = params.alpha
     mu = a * e_m / (-math.expm1(-a * lag.dt_s))
     if config.constraint == "ball":
-        assert feats is not None
-        rows, bs, _, _ = _features_rows(
-            feats, x_m, y_m, eps, params, gamma_extra_m=e_m, margin_mps=mu
-        )
+        rows, bs = map_ball_rows(e_m, mu)
     else:
-        c = a * (eps - (h0 - e_m)) + mu
+        c = a * (eps_b - (h0 - e_m)) + mu + spin_b
         rows, bs = _beta_rows((float(grad0[0]), float(grad0[1])), beta, c)
+    orows, obs_b = obs.rows(params.gamma + e_m, mu)
+    rows += orows
+    bs += obs_b
     if trust and vn is not None:
         tr, tb = _trust_rows(vn, w)
         rows += tr
         bs += tb
     A, b = _prune(rows, bs, params.v_max_mps)
     res2 = solve_halfplanes(r, A, b, params)._replace(h=h0)
-    return _braked(core, (x_m, y_m), res2, pose_age_s=pose_age_s, v_now=vn)
+    res = _braked(core, (x_m, y_m), res2, pose_age_s=pose_age_s, v_now=vn, obs=obs)
+    return obs.finish(res)
+
+
+# ---------------------------------------------------------------------------
+# The footprint and the obstacle sources (docs/robust_constraint.md § 10)
+
+
+class _NoMap:
+    """A field with no obstacle at all: +inf everywhere (the sources alone)."""
+
+    margin = 0.0
+
+    def query(self, x: float, y: float) -> tuple[float, tuple[float, float]]:
+        if not (math.isfinite(x) and math.isfinite(y)):
+            return math.nan, (0.0, 0.0)
+        return math.inf, (1.0, 0.0)
+
+    def query_many(self, xs: Any, ys: Any) -> tuple[FloatArray, FloatArray, FloatArray]:
+        xs = np.asarray(xs, dtype=float)
+        d = np.where(np.isfinite(xs) & np.isfinite(np.asarray(ys, dtype=float)), np.inf, np.nan)
+        return d, np.ones_like(d), np.zeros_like(d)
+
+
+def _fp_turn(config: Any, age_s: float) -> float:
+    """How far the footprint may be turned from the estimate's yaw (rad)."""
+    t = 0.0
+    if config.latency_aware:
+        t += max(0.0, age_s)
+    if config.sampled_data:
+        t += 1.0 / config.rate_hz + config.command_jitter_s
+    return min(math.pi, config.yaw_epsilon_rad + config.yaw_rate_max_rps * t)
+
+
+def _fp_samples(
+    samples: FloatArray, x: float, y: float, yaw: float
+) -> list[tuple[float, float, float]]:
+    """The footprint's samples at the estimate (map frame) and their distance from the origin."""
+    c, s = math.cos(yaw), math.sin(yaw)
+    out = []
+    for b in samples:
+        bx, by = float(b[0]), float(b[1])
+        out.append((x + c * bx - s * by, y + s * bx + c * by, math.sqrt(bx * bx + by * by)))
+    return out
+
+
+def _fp_query(
+    field: Any, samples: FloatArray, x: float, y: float, yaw: float
+) -> tuple[float, tuple[float, float]]:
+    """The field at the footprint: the smallest distance over its samples (the first of
+    equals) and its gradient; x̂ itself for one sample."""
+    if len(samples) <= 1:
+        d, g = field.query(x, y)
+        return float(d), (float(g[0]), float(g[1]))
+    best: tuple[float, tuple[float, float]] | None = None
+    for cx, cy, _ in _fp_samples(samples, x, y, yaw):
+        d, g = field.query(cx, cy)
+        if best is None or d < best[0] or math.isnan(d):
+            best = (float(d), (float(g[0]), float(g[1])))
+            if math.isnan(d):
+                break
+    assert best is not None
+    return best
+
+
+def _obstacles(core: StepState, ages: tuple[float, ...]) -> list[list[float]] | None:
+    """Every source's rows with their age (one list per row), or None when one is missing."""
+    fields = core.local_fields
+    if len(ages) != len(fields):
+        return [] if not fields and not ages else None
+    out: list[list[float]] = []
+    for lf, age in zip(fields, ages, strict=True):
+        if lf is None or not math.isfinite(age):
+            return None
+        out.extend([float(v) for v in row[:4]] + [float(age)] for row in lf.rows)
+    return out
+
+
+def _implied(rows: list[tuple[float, float]], bs: list[float], v_max: float | None) -> bool:
+    """Every row implied by ‖u‖ ≤ V (what ``_prune`` drops)."""
+    assert v_max is not None
+    return all(b <= -v_max * math.hypot(r1, r2) for (r1, r2), b in zip(rows, bs, strict=True))
+
+
+class _Obstacles:
+    """The sources' rows of one step (§ 10): the constraint's, the braking check's, contact."""
+
+    def __init__(self, config: Any, rows: list[list[float]], yaw: float) -> None:
+        self.config = config
+        self.raw = rows
+        self.yaw = yaw
+        self.arm = _slots(config)["footprint_arm_m"]
+        self.contact = False
+        self.h = math.inf
+
+    def _terms(self, row: list[float], hold: float) -> tuple[float, float, float, float, float]:
+        cfg = self.config
+        dist, cx, cy, noise, age = row
+        t = max(0.0, age) + hold
+        spin = cfg.yaw_rate_max_rps
+        delta = noise + cfg.v_max_mps * t + self.arm * spin * t
+        ddir = delta + (max(dist, 0.0) + self.arm) * spin * t
+        if 0.0 < ddir < dist:
+            psi = math.asin(ddir / dist)
+        else:
+            psi = 0.0 if ddir <= 0.0 < dist else math.pi
+        th = min(math.pi, psi + cfg.yaw_epsilon_rad + math.pi / cfg.obstacle_sectors)
+        return dist, cx, cy, delta, th
+
+    def _away(self, cx: float, cy: float) -> tuple[float, float]:
+        c, s = math.cos(self.yaw), math.sin(self.yaw)
+        return (-(c * cx - s * cy), -(s * cx + c * cy))
+
+    def rows(self, gam: float, mu: float) -> tuple[list[tuple[float, float]], list[float]]:
+        """The constraint's rows with γ_f = ``gam`` and the margin ``mu``; notes contact."""
+        cfg = self.config
+        hold = 1.0 / cfg.rate_hz + cfg.command_jitter_s if cfg.sampled_data else 0.0
+        a, vb = cfg.alpha_per_s, cfg.v_max_mps
+        spin = cfg.yaw_rate_max_rps * self.arm
+        out_a: list[tuple[float, float]] = []
+        out_b: list[float] = []
+        for row in self.raw:
+            dist, cx, cy, delta, th = self._terms(row, hold)
+            clear = dist - delta
+            if clear <= 0.0:
+                self.contact = True
+            self.h = min(self.h, clear - cfg.gamma_m)
+            out_a.append(self._away(cx, cy))
+            out_b.append(-a * (clear - gam) + 2.0 * math.sin(0.5 * th) * vb + spin + mu)
+        return out_a, out_b
+
+    def gate_rows(self, offset: float) -> list[tuple[float, float, float, float]]:
+        """The braking check's rows (g, b, s): clearance ≥ b − s·ℓ + g·p − offset."""
+        out = []
+        for row in self.raw:
+            dist, cx, cy, delta, th = self._terms(row, 0.0)
+            gx, gy = self._away(cx, cy)
+            out.append((gx, gy, dist - delta + offset, 2.0 * math.sin(0.5 * th)))
+        return out
+
+    def finish(self, res: FilterResult) -> FilterResult:
+        """Contact stops; h is the smaller of the map's and the sources'."""
+        if not self.raw:
+            return res
+        if self.contact and res.status not in (SolveStatus.INVALID_INPUT, SolveStatus.SOLVER_ERROR):
+            res = res._replace(u=np.zeros(2), status=SolveStatus.ACTIVE, contact=True)
+        return res._replace(h=min(res.h, self.h))
 
 
 def _lag_model(core: StepState) -> LagModel:
@@ -404,28 +597,33 @@ def _braked(
     *,
     pose_age_s: float,
     v_now: tuple[float, float] | None,
+    obs: _Obstacles | None = None,
 ) -> FilterResult:
     """``res`` through the braking check (:mod:`robot.safety_filter.braking`) if it is on.
 
     The check's radius is ε + V·age whatever ``latency_aware`` says (the check
     is about the true position now). Without ``v_now`` it cannot run: ``res``.
     """
-    if not core.config.braking or v_now is None or core.field is None:
+    if not core.config.braking or v_now is None:
         return res
     if res.status in (SolveStatus.INVALID_INPUT, SolveStatus.SOLVER_ERROR):
         return res
     vb = core.params.v_max_mps or 0.0
     eps = core.params.epsilon + vb * max(0.0, pose_age_s)
     u = (float(res.u[0]), float(res.u[1]))
+    field: Any = core.field if core.field is not None else _NoMap()
+    extra = _slots(core.config)["footprint_gate_gamma_m"]
+    rows = obs.gate_rows(eps + field.margin + extra) if obs is not None and obs.raw else []
     g = gate(
-        core.field,
+        field,
         xy_m,
         u,
         eps_m=eps,
-        gamma_m=core.params.gamma,
+        gamma_m=core.params.gamma + extra,
         v_now=v_now,
         model=_lag_model(core),
         certified_before=core.brake_certified,
+        rows=rows,
     )
     core.brake_certified = g.certified
     if g.scale == 1.0:
@@ -602,17 +800,20 @@ def gate(
     v_now: tuple[float, float],
     model: LagModel,
     certified_before: bool,
+    rows: list[tuple[float, float, float, float]] | None = None,
 ) -> Gate:
     """The compiled :func:`robot.safety_filter.variants.gate` (the same decisions, documented
-    there): every path sample of every candidate queried with ``field.query_many``."""
+    there): every path sample of every candidate queried with ``field.query_many``; the
+    sources' ``rows`` (g, b, s) bound the field at a displacement p by ``b − s·ℓ + g·p``."""
     best: tuple[float, tuple[float, float], float] | None = None
     for s in (*SCALES, 0.0):
         cand = (s * float(u[0]), s * float(u[1]))
         if 0.0 < s < 1.0 and math.hypot(*cand) < 1e-6:
             continue
-        c, d_min = clearance_m(
-            field, xy_m, cand, eps_m=eps_m, gamma_m=gamma_m, v_now=v_now, model=model
-        )
+        c, d_min = _clearance(
+            field, xy_m, cand, eps_m=eps_m, gamma_m=gamma_m, v_now=v_now, model=model,
+            rows=rows or [],
+        )  # fmt: skip
         if c >= 0.0:
             return Gate(cand, s, True)
         if best is None or d_min > best[0] + 1e-9:
@@ -621,3 +822,42 @@ def gate(
         return Gate((0.0, 0.0), 0.0, True)
     assert best is not None
     return Gate(best[1], best[2], False)
+
+
+def _clearance(
+    field: Any,
+    xy_m: tuple[float, float],
+    u: tuple[float, float],
+    *,
+    eps_m: float,
+    gamma_m: float,
+    v_now: tuple[float, float],
+    model: LagModel,
+    rows: list[tuple[float, float, float, float]],
+) -> tuple[float, float]:
+    """:func:`robot.safety_filter.braking.clearance_m` with the sources' rows: the field at a
+    path sample is the smaller of the map's and every row's bound; +inf (no obstacle at all)
+    is clear."""
+    if not rows and core_field_is_map(field):
+        return clearance_m(field, xy_m, u, eps_m=eps_m, gamma_m=gamma_m, v_now=v_now, model=model)
+    path, length, sigma = braking.motion_path(v_now, u, model)
+    d, _, _ = field.query_many(xy_m[0] + path[:, 0], xy_m[1] + path[:, 1])
+    d = np.asarray(d, dtype=np.float64)
+    for gx, gy, b, s in rows:
+        d = np.minimum(d, (b - s * length) + gx * path[:, 0] + gy * path[:, 1])
+    if np.any(np.isnan(d) | (d == -math.inf)):
+        return -math.inf, -math.inf
+    d_min = float(np.min(d))
+    need = braking.required_m(eps_m, gamma_m, field.margin, sigma, length)
+    return d_min - need, d_min
+
+
+def core_field_is_map(field: Any) -> bool:
+    """Whether ``field`` is a map's field (not the empty one)."""
+    return not isinstance(field, _NoMap)
+
+
+def _slots(config: Any) -> dict[str, float]:
+    """The footprint's kernel slots of ``config`` (they do not depend on the plant)."""
+    values = dict(config.kernel_values(SINGLE_INTEGRATOR, 0.0))
+    return {k: float(v) for k, v in values.items() if k.startswith("footprint_")}

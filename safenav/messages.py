@@ -262,6 +262,8 @@ class FilterMode(StrEnum):
     STALE_VELOCITY = "stale_velocity"  # an option needs the measured velocity; none fresh: stop
     FILTERING = "filtering"  # normal operation
     INVALID = "invalid"  # non-finite input or solver failure: stop
+    STALE_SOURCE = "stale_source"  # an obstacle source older than its timeout (or none yet): stop
+    IN_CONTACT = "in_contact"  # a reading inside the footprint (or as close as its errors): stop
 
 
 class FilterStatus(Message):
@@ -271,7 +273,8 @@ class FilterStatus(Message):
     ``slack`` the relaxation δ ≥ 0 used; ages are receiver-side ages (s) of
     the last field, pose, reference and measured velocity, or None if never
     received. ``counts`` are cumulative event counters (e.g. ``commands``,
-    ``stops``, ``rejected``). ``config`` is the filter configuration the node
+    ``stops``, ``rejected``, ``stale_source``, ``contact``). ``source_ages_s`` the age of
+    each obstacle source's last reading. ``config`` is the filter configuration the node
     runs (the keys of ``robot.safety_filter.config.FilterConfig``, and the
     plant as ``plant_model``, ``plant_tau_s``, ``plant_accel_max_mps2``).
     """
@@ -285,6 +288,10 @@ class FilterStatus(Message):
     pose_age_s: NonNegFloat | None = None
     ref_age_s: NonNegFloat | None = None
     velocity_age_s: NonNegFloat | None = None
+    #: The age of each obstacle source's last reading (s), by source name.
+    source_ages_s: Annotated[dict[Name, NonNegFloat], Field(max_length=16)] = Field(
+        default_factory=dict
+    )
     counts: Annotated[dict[Name, NonNegInt], Field(max_length=64)] = Field(default_factory=dict)
     config: Annotated[dict[Name, ConfigValue], Field(max_length=64)] = Field(default_factory=dict)
 
@@ -512,6 +519,123 @@ class MapMsg(Message):
 _VALID_OCC: Final = bytes([*range(101), 0xFF])
 
 
+#: Most beams of one LaserScanMsg.
+MAX_SCAN_BEAMS: Final = 8192
+#: Most points of one PointCloudMsg.
+MAX_CLOUD_POINTS: Final = 200_000
+#: Largest side of a local grid (CostmapMsg, OccupancyGridMsg), cells.
+MAX_LOCAL_GRID_SIDE: Final = 1024
+
+Pose2DTuple = tuple[Float, Float, Float]
+"""A planar pose ``(x_m, y_m, yaw_rad)``."""
+
+
+class _ObstacleReading(Message):
+    """What every obstacle source's message says: which configured source it is (``source``,
+    the name in the filter's ``sources``), its frame, and when it was measured
+    (``stamp_s``, sender clock)."""
+
+    source: Name
+    frame: Name = "base_footprint"
+
+
+class LaserScanMsg(_ObstacleReading):
+    """A planar scan like ``sensor_msgs/LaserScan``, in the sensor's frame.
+
+    ``ranges`` are float32 little-endian, one per beam, beam i at ``angle_min_rad +
+    i·angle_increment_rad`` (counter-clockwise from the sensor's x axis); a range outside
+    ``[range_min_m, range_max_m]`` or not finite is no reading. ``mount`` is the sensor
+    frame's planar pose in the robot's base frame ``(x_m, y_m, yaw_rad)`` (its static TF).
+    """
+
+    TAG: ClassVar[str] = "laser_scan"
+    MAX_BYTES: ClassVar[int] = 4 * MAX_SCAN_BEAMS + 4096
+    frame: Name = "laser"
+    mount: Pose2DTuple = (0.0, 0.0, 0.0)
+    angle_min_rad: Float
+    angle_increment_rad: Float
+    range_min_m: NonNegFloat = 0.0
+    range_max_m: PosFloat
+    ranges: Annotated[bytes, Strict(), Field(min_length=4, max_length=4 * MAX_SCAN_BEAMS)]
+
+    @model_validator(mode="after")
+    def _check_scan(self) -> Self:
+        if len(self.ranges) % 4:
+            msg = f"ranges has {len(self.ranges)} bytes, not a whole number of float32"
+            raise ValueError(msg)
+        if self.angle_increment_rad == 0.0:
+            msg = "angle_increment_rad must not be 0"
+            raise ValueError(msg)
+        if not self.range_max_m > self.range_min_m:
+            msg = f"range_max_m ({self.range_max_m}) must exceed range_min_m"
+            raise ValueError(msg)
+        return self
+
+    @property
+    def beams(self) -> int:
+        return len(self.ranges) // 4
+
+
+class PointCloudMsg(_ObstacleReading):
+    """A point cloud like ``sensor_msgs/PointCloud2`` (fields x, y, z), in the robot's base
+    frame (``frame``; the sender applies the sensor's TF): ``points`` are float32
+    little-endian ``x, y, z`` triples (m). A point that is not finite is no reading."""
+
+    TAG: ClassVar[str] = "point_cloud"
+    MAX_BYTES: ClassVar[int] = 12 * MAX_CLOUD_POINTS + 4096
+    points: Annotated[bytes, Strict(), Field(max_length=12 * MAX_CLOUD_POINTS)]
+
+    @model_validator(mode="after")
+    def _check_points(self) -> Self:
+        if len(self.points) % 12:
+            msg = f"points has {len(self.points)} bytes, not a whole number of float32 x, y, z"
+            raise ValueError(msg)
+        return self
+
+
+class _LocalGrid(_ObstacleReading):
+    """A grid around the robot, in the robot's base frame: ``width × height`` cells of
+    ``resolution_m``, row-major, row 0 at ``origin`` (the base-frame pose of cell (0, 0)'s
+    corner)."""
+
+    MAX_BYTES: ClassVar[int] = MAX_LOCAL_GRID_SIDE**2 + 4096
+    width: Annotated[int, Strict(), Field(ge=1, le=MAX_LOCAL_GRID_SIDE)]
+    height: Annotated[int, Strict(), Field(ge=1, le=MAX_LOCAL_GRID_SIDE)]
+    resolution_m: PosFloat
+    origin: Pose2DTuple = (0.0, 0.0, 0.0)
+    data: Annotated[bytes, Strict(), Field(max_length=MAX_LOCAL_GRID_SIDE**2)]
+
+    @model_validator(mode="after")
+    def _check_cells(self) -> Self:
+        if len(self.data) != self.width * self.height:
+            n = self.width * self.height
+            msg = f"data has {len(self.data)} bytes, expected width*height = {n}"
+            raise ValueError(msg)
+        return self
+
+
+class CostmapMsg(_LocalGrid):
+    """A local costmap like ``nav2_msgs/Costmap``: cells are costs 0–255 (254 lethal, 253
+    inscribed, 255 no information)."""
+
+    TAG: ClassVar[str] = "costmap"
+
+
+class OccupancyGridMsg(_LocalGrid):
+    """A local occupancy grid like ``nav_msgs/OccupancyGrid`` around the robot: cells −1
+    (unknown) or 0–100 (occupancy %)."""
+
+    TAG: ClassVar[str] = "occupancy_grid"
+
+    @model_validator(mode="after")
+    def _check_occupancy(self) -> Self:
+        bad = self.data.translate(None, _VALID_OCC)
+        if bad:
+            msg = f"data has occupancy values outside -1..100 (first byte {bad[0]:#x})"
+            raise ValueError(msg)
+        return self
+
+
 class WorldStatus(Message):
     """The simulator's state: sim time ``t_s`` (s), whether the run is done, and why."""
 
@@ -601,6 +725,10 @@ _BODY_LIMITS: Final[dict[type[Message], _Limits]] = {
     FieldMsg: {**_DEFAULT_LIMITS, "max_bin_len": MAX_GRID_BYTES},
     FieldDeltaMsg: {**_DEFAULT_LIMITS, "max_bin_len": MAX_DELTA_BYTES},
     MapMsg: {**_DEFAULT_LIMITS, "max_bin_len": MAX_GRID_BYTES},
+    LaserScanMsg: {**_DEFAULT_LIMITS, "max_bin_len": 4 * MAX_SCAN_BEAMS},
+    PointCloudMsg: {**_DEFAULT_LIMITS, "max_bin_len": 12 * MAX_CLOUD_POINTS},
+    CostmapMsg: {**_DEFAULT_LIMITS, "max_bin_len": MAX_LOCAL_GRID_SIDE**2},
+    OccupancyGridMsg: {**_DEFAULT_LIMITS, "max_bin_len": MAX_LOCAL_GRID_SIDE**2},
 }
 
 

@@ -40,6 +40,10 @@ attribute              key                                    message
 ``field_delta``        ``safenav/<site>/field/delta``         ``FieldDeltaMsg`` (latched)
 ``field_query``        ``safenav/<site>/field/query``         queryable → ``FieldMsg``
 ``map``                ``safenav/<site>/map``                 ``MapMsg`` (latched)
+``scan``               ``safenav/<r>/obstacles/scan``         ``LaserScanMsg``
+``cloud``              ``safenav/<r>/obstacles/cloud``        ``PointCloudMsg``
+``costmap``            ``safenav/<r>/obstacles/costmap``      ``CostmapMsg``
+``occupancy_grid``     ``safenav/<r>/obstacles/occupancy``    ``OccupancyGridMsg``
 ``alive(service)``     ``safenav/<r>/alive/<service>``        liveliness token (onboard)
 ``site_alive(svc)``    ``safenav/<site>/alive/<service>``     liveliness token (edge)
 ``alive_any``          ``safenav/<r>/alive/*``                liveliness wildcard
@@ -57,14 +61,18 @@ from typing import Any, Final, Generic, Literal, TypeVar, overload
 
 from safenav.errors import ConfigError, MessageError
 from safenav.messages import (
+    CostmapMsg,
     FieldDeltaMsg,
     FieldMsg,
     FilterStatus,
     Goal,
+    LaserScanMsg,
     MapMsg,
     MeasuredVelocity,
     Message,
+    OccupancyGridMsg,
     Path,
+    PointCloudMsg,
     Pose2D,
     RunStart,
     TruePose,
@@ -228,6 +236,12 @@ class Topics:
         "site",
     )
     map = Topic("map", MapMsg, ("launcher",), ("planner",), "latched", "site")
+    # The robot's own obstacle sources, robot frame (safenav.sources): the simulator's lidar,
+    # or the ROS 2 adapter (no identity: not in the access policy) from the robot's topics.
+    scan = Topic("obstacles/scan", LaserScanMsg, ("sim",), ("safety_filter",))
+    cloud = Topic("obstacles/cloud", PointCloudMsg, (), ("safety_filter",))
+    costmap = Topic("obstacles/costmap", CostmapMsg, (), ("safety_filter",))
+    occupancy_grid = Topic("obstacles/occupancy", OccupancyGridMsg, (), ("safety_filter",))
 
     def __init__(self, robot: str = DEFAULT_ROBOT, *, site: str = DEFAULT_SITE) -> None:
         self.robot = validate_name(robot, what="robot")
@@ -297,6 +311,14 @@ class Topics:
         for v in vars(cls).values():
             if isinstance(v, Topic):
                 yield v
+
+    @classmethod
+    def carrying(cls, message: type[Message]) -> Topic[Any]:
+        """The one topic that carries ``message`` (KeyError: none, or more than one)."""
+        found = [t for t in cls.declared() if t.message is message and t.kind != "queryable"]
+        if len(found) != 1:
+            raise KeyError(f"{message.__name__} is carried by {len(found)} topics")
+        return found[0]
 
     @classmethod
     def topic_of(cls, key: str) -> Topic[Any] | None:

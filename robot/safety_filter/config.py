@@ -24,12 +24,13 @@ import math
 from collections.abc import Mapping
 from typing import Annotated, Any, Literal, Self
 
-from pydantic import Field, model_validator
+from pydantic import BeforeValidator, Field, model_validator
 
 from robot.safety_filter import braking
 from robot.safety_filter.options import (
     CONSTANTS,
     NOT_AN_OPTION,
+    REACH_ROUNDING_M,
     Ball,
     Declared,
     Input,
@@ -38,12 +39,15 @@ from robot.safety_filter.options import (
     PackContext,
     Reach,
     ReachContext,
+    Rows,
     Stage,
 )
 from safenav.errors import ConfigError, RuleError
+from safenav.footprint import Footprint, FootprintValue, footprint_of, parse_footprint
 from safenav.plantspec import SINGLE_INTEGRATOR, FirstOrderLagSpec, PlantSpec, SingleIntegratorSpec
 from safenav.runtime.config import NodeConfig, Setting, model_from_dict
 from safenav.runtime.stack import StackSpec
+from safenav.sources import AnySourceSpec
 
 PosFloat = Annotated[float, Field(gt=0.0, allow_inf_nan=False)]
 NonNegFloat = Annotated[float, Field(ge=0.0, allow_inf_nan=False)]
@@ -103,9 +107,9 @@ def _backend_stage(c: ReachContext, _ball: Ball) -> Stage | None:
     return Stage(math.inf, 0.0) if c.config.backend != "exact" else None
 
 
-def _inertia_stage(c: ReachContext, ball: Ball) -> Stage | None:
+def _inertia_stage(c: ReachContext, ball: Ball, extra_margin_mps: float = 0.0) -> Stage | None:
     """The inertia pass: the constraint with γ + E and μ, E and μ at their largest (the
-    trust region W ≤ ‖v_now‖ + V ≤ 2V)."""
+    trust region W ≤ ‖v_now‖ + V ≤ 2V); ``extra_margin_mps`` added to μ (a turning polygon)."""
     cfg = c.config
     if not (cfg.sampled_data and c.plant.has_inertia):
         return None
@@ -113,8 +117,10 @@ def _inertia_stage(c: ReachContext, ball: Ball) -> Stage | None:
     drift = braking.inertia_drift_m(2.0 * c.v_mps, lag.dt_s, lag.tau_s, lag.accel_max_mps2)
     e = drift * (1.0 + CONSTANTS.drift_rel) + CONSTANTS.drift_abs_m
     mu = a * e / (-math.expm1(-a * lag.dt_s))
-    gamma = (ball.gamma_in_m if cfg.constraint == "ball" else float(cfg.gamma_m)) + e
-    return _constraint_stage(c, ball, gamma_m=gamma, margin_mps=mu, polygonal=True)
+    base = ball.gamma_in_m if cfg.constraint == "ball" else float(cfg.gamma_m)
+    gamma = base + (0.0 if cfg.constraint == "ball" else _footprint_gamma_m(c)) + e
+    margin = mu + extra_margin_mps
+    return _constraint_stage(c, ball, gamma_m=gamma, margin_mps=margin, polygonal=True)
 
 
 def _gate_stage(c: ReachContext, _ball: Ball) -> Stage | None:
@@ -126,7 +132,8 @@ def _gate_stage(c: ReachContext, _ball: Ball) -> Stage | None:
     v, lag = c.v_mps, c.lag_model()
     path = v * lag.dt_s + braking.stopping_m(v, lag.tau_s, lag.accel_max_mps2)
     eps = float(cfg.epsilon_m) + v * c.max_pose_age_s
-    need = braking.required_m(eps, float(cfg.gamma_m), c.field_margin_m, CONSTANTS.spacing_m, path)
+    gamma = float(cfg.gamma_m) + _gate_gamma_extra_m(cfg)
+    need = braking.required_m(eps, gamma, c.field_margin_m, CONSTANTS.spacing_m, path)
     return Stage(need + path + c.lipschitz_defect_m, path)
 
 
@@ -143,6 +150,82 @@ def _sampled_eps_m(c: ReachContext) -> float:
 def _braking_gamma_m(c: ReachContext) -> float:
     """The inner filter's γ grows by what the braking check asks beyond γ + ε' + m_f."""
     return braking.inner_gamma_extra_m(c.v_mps, c.lag_model()) if c.config.braking else 0.0
+
+
+# --- The footprint and the obstacle sources (docs/robust_constraint.md § 10).
+
+
+def _footprint(cfg: Any) -> Footprint:
+    """The footprint of a config (the paper's point without one)."""
+    return footprint_of(cfg.footprint)
+
+
+def _arm_m(cfg: Any) -> float:
+    """How far a point of the footprint that matters is from the origin under rotation (m):
+    the polygon's r_max (its distances change as it turns), 0 for a point or a circle."""
+    fp = _footprint(cfg)
+    return fp.r_max_m if fp.is_polygon else 0.0
+
+
+def _map_samples(cfg: Any) -> bool:
+    """Whether the map is read at a polygon's samples: with the paper's constraint (one
+    query per sample). ``ball`` and ``local_beta`` read it at x̂ for the polygon's
+    circumscribed disc (a ball per sample would be hundreds of rows)."""
+    return _footprint(cfg).is_polygon and cfg.constraint == "beta"
+
+
+def _gate_gamma_extra_m(cfg: Any) -> float:
+    """What the braking check adds to γ for the footprint (m): the circle's radius, the
+    polygon's circumscribed radius about the origin (its disc holds it at every yaw)."""
+    return _footprint(cfg).r_max_m
+
+
+def _map_gamma_extra_m(cfg: Any) -> float:
+    """What the map constraint adds to γ at each footprint sample (m): a circle's radius, half
+    a polygon's largest sample gap; ball and local_beta: the polygon's circumscribed disc."""
+    fp = _footprint(cfg)
+    if fp.is_polygon and not _map_samples(cfg):
+        return fp.r_max_m
+    return fp.radius_m + 0.5 * fp.gap_m
+
+
+def _footprint_turn_rad(cfg: Any, age_s: float) -> float:
+    """How far the footprint may be turned from the estimate's yaw (rad): the yaw error, and
+    the yaw rate over the pose's age (latency_aware) and the hold (sampled_data)."""
+    t = (age_s if cfg.latency_aware else 0.0) + (cfg.horizon_s if cfg.sampled_data else 0.0)
+    return min(math.pi, float(cfg.yaw_epsilon_rad) + float(cfg.yaw_rate_max_rps) * t)
+
+
+def _footprint_eps_m(c: ReachContext) -> float:
+    """ε' grows by the chord a polygon's farthest sample moves when the footprint turns."""
+    fp = _footprint(c.config)
+    if not _map_samples(c.config):
+        return 0.0
+    return fp.r_max_m * 2.0 * math.sin(0.5 * _footprint_turn_rad(c.config, c.max_pose_age_s))
+
+
+def _footprint_gamma_m(c: ReachContext) -> float:
+    """γ grows by the circle's radius, or (at most) the polygon's r_max."""
+    fp = _footprint(c.config)
+    return fp.r_max_m if fp.is_polygon else fp.radius_m
+
+
+def _shape_stage(c: ReachContext, ball: Ball) -> Stage | None:
+    """A polygon footprint reads the map at samples up to r_max from x̂, with the rotation's
+    margin ω·r_max; sources turn beta's first pass into its polygonal form."""
+    cfg = c.config
+    arm = _arm_m(cfg) if _map_samples(cfg) else 0.0
+    if arm == 0.0 and not cfg.sources:
+        return None
+    margin = float(cfg.yaw_rate_max_rps) * arm
+    polygonal = bool(cfg.sources) and cfg.constraint == "beta"
+    stages = [
+        _constraint_stage(c, ball, gamma_m=ball.gamma_in_m, margin_mps=margin, polygonal=polygonal)
+    ]
+    inertia = _inertia_stage(c, ball, extra_margin_mps=margin)
+    if inertia is not None:
+        stages.append(inertia)
+    return Stage(max(s.threshold_m for s in stages) + arm, max(s.read_m for s in stages) + arm)
 
 
 #: What a first pass run outside the kernel gives it (``backend: osqp``), one input each.
@@ -240,6 +323,70 @@ class FilterConfig(NodeConfig):
         ),
     ] = 0.05
 
+    footprint: Annotated[
+        FootprintValue | None,
+        BeforeValidator(parse_footprint),
+        Option(
+            "the robot's footprint kept γ clear: a radius, m, or Nav2's polygon [[x, y], ...]"
+            " (robot frame, m); none: the paper's point robot, γ its whole size",
+            off=None,
+            slots={
+                "footprint_map_gamma_m": lambda c: _map_gamma_extra_m(c.config),
+                "footprint_gate_gamma_m": lambda c: _gate_gamma_extra_m(c.config),
+                "footprint_arm_m": lambda c: _arm_m(c.config),
+            },
+            inputs=(Rows("footprint_point", 2, "footprint_capacity"),),
+            reach=Reach(eps_m=_footprint_eps_m, gamma_m=_footprint_gamma_m, stage=_shape_stage),
+        ),
+    ] = None
+    yaw_epsilon_rad: Annotated[
+        float,
+        Field(ge=0.0, le=math.pi, allow_inf_nan=False),
+        Option("bound on the estimate's yaw error, rad (a polygon footprint, the sources)"),
+    ] = 0.05
+    yaw_rate_max_rps: Annotated[
+        NonNegFloat,
+        Option(
+            "bound on the base's yaw rate |ω| while a command is held and since a reading,"
+            " rad/s (the filter does not command ω: replay and the ROS 2 adapter clip it)"
+        ),
+    ] = 0.0
+    sources: Annotated[
+        list[AnySourceSpec],
+        Option(
+            "obstacle sources onboard, robot frame: [{name, kind: laser_scan | point_cloud |"
+            " costmap | occupancy_grid, timeout_s, noise_m, ...}]",
+            off=[],
+            needs=Needs(v_max=True),
+            slots={},
+            inputs=(Rows("obstacle", 5, "obstacle_capacity"),),
+        ),
+    ] = Field(default_factory=list)
+    obstacle_sectors: Annotated[
+        int,
+        Field(ge=8, le=1024),
+        Option(
+            "sectors of directions a source's local field keeps its nearest reading in, 8..1024",
+            slots={"sector_half_rad": lambda c: math.pi / float(c.config.obstacle_sectors)},
+        ),
+    ] = 64
+
+    @property
+    def footprint_shape(self) -> Footprint:
+        """The footprint (:mod:`safenav.footprint`; the paper's point without one)."""
+        return _footprint(self)
+
+    @property
+    def footprint_capacity(self) -> int:
+        """How many footprint samples the step is given (the origin alone for a point or a
+        circle)."""
+        return len(self.footprint_shape.samples)
+
+    @property
+    def obstacle_capacity(self) -> int:
+        """Most obstacle rows a step is given: a row per sector of every source."""
+        return self.obstacle_sectors * len(self.sources)
+
     @property
     def horizon_s(self) -> float:
         """How long every u_safe may be applied (s): the period plus the jitter. The options
@@ -256,7 +403,58 @@ class FilterConfig(NodeConfig):
         if self.backend == "osqp" and self.constraint == "ball":
             msg = "osqp solves the beta constraints only; constraint ball needs backend exact"
             raise RuleError("backend", msg, self.backend)
+        if self.backend == "osqp" and (self.sources or self.footprint_shape.is_polygon):
+            msg = "osqp solves one beta constraint; sources and a polygon need backend exact"
+            raise RuleError("backend", msg, self.backend)
+        names = [src.name for src in self.sources]
+        for i, name in enumerate(names):
+            if name in names[:i]:
+                raise RuleError(f"sources[{i}].name", "appears twice", name)
+        if (
+            self.braking
+            and self.sources
+            and self.footprint_shape.is_polygon
+            and self.yaw_rate_max_rps > 0.0
+        ):
+            msg = (
+                "the braking check against the sources' readings needs a polygon footprint"
+                " that does not turn (0): its braking path has no time bound"
+            )
+            raise RuleError("yaw_rate_max_rps", msg, self.yaw_rate_max_rps)
         return self
+
+    def source_reach_m(
+        self,
+        plant: SingleIntegratorSpec | FirstOrderLagSpec,
+        *,
+        noise_m: float,
+        timeout_s: float,
+    ) -> float:
+        """The footprint distance (m) beyond which no reading of a source whose error is at
+        most ``noise_m`` and whose age at most ``timeout_s`` can change a step
+        (docs/robust_constraint.md § 10): its row is implied by ‖u‖ ≤ V and every braking
+        path keeps clear of it. Readings farther than this are left out of the local field.
+        ``math.inf`` without V."""
+        if self.v_max_mps is None:
+            return math.inf
+        v, a = float(self.v_max_mps), float(self.alpha_per_s)
+        lag = PackContext(self, plant, 0.0).lag_model()
+        t = timeout_s + (self.horizon_s if self.sampled_data else 0.0)
+        delta = noise_m + v * t + _arm_m(self) * float(self.yaw_rate_max_rps) * t
+        e = mu = 0.0
+        if self.sampled_data and plant.has_inertia:
+            drift = braking.inertia_drift_m(2.0 * v, lag.dt_s, lag.tau_s, lag.accel_max_mps2)
+            e = drift * (1.0 + CONSTANTS.drift_rel) + CONSTANTS.drift_abs_m
+            mu = a * e / (-math.expm1(-a * lag.dt_s))
+        gamma_in = float(_gamma_in(PackContext(self, plant, 0.0)))
+        spin = float(self.yaw_rate_max_rps) * _arm_m(self)
+        rows = gamma_in + e + (3.0 * v + spin + mu) / a
+        gate = 0.0
+        if self.braking:
+            path = v * lag.dt_s + braking.stopping_m(v, lag.tau_s, lag.accel_max_mps2)
+            need = braking.required_m(0.0, float(self.gamma_m), 0.0, CONSTANTS.spacing_m, path)
+            gate = need + 3.0 * path
+        return delta + max(rows, gate) + REACH_ROUNDING_M
 
     @staticmethod
     def scenario_values(data: Mapping[str, Any], source: str | None = None) -> dict[str, Any]:
@@ -303,14 +501,19 @@ class FilterConfig(NodeConfig):
         return None
 
     def filter_values(self) -> dict[str, Any]:
-        """This model's own keys and values (what the node reports it runs)."""
-        return FilterConfig.model_validate(self.model_dump(include=_FILTER_KEYS)).model_dump()
+        """This model's own keys and values (what the node reports it runs), as scalars: the
+        footprint and the sources in words (``polygon of 4 vertices``, ``scan:laser_scan``)."""
+        own = FilterConfig.model_validate(self.model_dump(include=_FILTER_KEYS))
+        values = own.model_dump()
+        values["footprint"] = None if own.footprint is None else own.footprint_shape.describe()
+        values["sources"] = ",".join(f"{s.name}:{s.kind}" for s in own.sources)[:64] or None
+        return values
 
     def option_names(self) -> list[str]:
         """The options on, in words (``ball``, ``latency_aware``, ``braking``, …): a switch by
         its name, a choice by its value."""
         return [
-            n if isinstance(getattr(self, n), bool) else str(getattr(self, n))
+            str(getattr(self, n)) if isinstance(getattr(self, n), str) else n
             for n in DECLARED.options
             if self.is_on(n)
         ]

@@ -19,6 +19,7 @@ import logging
 import math
 from typing import TYPE_CHECKING
 
+from robot.safety_filter.local_field import LocalField
 from robot.safety_filter.rcbf import FilterResult, SolveStatus, solve, stop_result
 from robot.safety_filter.variants import filter_step, rcbf_params
 from safenav.errors import FieldReachError
@@ -62,8 +63,23 @@ class SafetyFilterCore:
         self.brake_certified = False
         #: The compiled step's buffers (robot.safety_filter.variants), made on first use.
         self.kernel_plan: object | None = None
+        #: The last local field of each obstacle source (config order; None: none yet).
+        self.local_fields: list[LocalField | None] = [None] * len(config.sources)
+        self._source_index = {s.name: i for i, s in enumerate(config.sources)}
         if field is not None:
             self.set_field(field)
+
+    def set_local_field(self, local: LocalField) -> None:
+        """Take a source's new local field (:class:`~robot.safety_filter.local_field.LocalField`,
+        built for this config's footprint and sectors). KeyError for a source the config does
+        not have; ValueError for one with more rows than the config's sectors."""
+        i = self._source_index[local.source]
+        if len(local.rows) > self.config.obstacle_sectors:
+            raise ValueError(
+                f"source {local.source}: {len(local.rows)} rows, more than the"
+                f" {self.config.obstacle_sectors} sectors of this filter"
+            )
+        self.local_fields[i] = local
 
     def reach_m(self, field: DistanceField) -> float:
         """This filter's reach on ``field`` (m, :meth:`FilterConfig.reach_m`): it reads no
@@ -101,21 +117,33 @@ class SafetyFilterCore:
         u_ref: tuple[float, float],
         pose_age_s: float = 0.0,
         v_now: tuple[float, float] | None = None,
+        *,
+        yaw_rad: float = 0.0,
+        source_ages_s: tuple[float, ...] = (),
     ) -> FilterResult:
         """Filter ``u_ref`` (m/s) at the estimate ``(x_m, y_m)`` (map frame, m).
 
         ``pose_age_s`` — age of the estimate (s; used by latency_aware);
         ``v_now`` — the plant's current velocity (m/s; used by the inertia
-        margin). Both are ignored by the paper's filter. Never raises.
+        margin). Both are ignored by the paper's filter. ``yaw_rad`` — the estimate's
+        yaw (a polygon footprint, the sources); ``source_ages_s`` — the age of each
+        source's local field (s, config order): a source without one, or without its
+        age, is a stop (invalid_input; the node stops before, in mode stale_source).
+        Without a field a filter with sources runs against them alone. Never raises.
         """
         field = self.field
-        if field is None or not (math.isfinite(x_m) and math.isfinite(y_m)):
+        no_field = field is None and not self.config.sources
+        if no_field or not (math.isfinite(x_m) and math.isfinite(y_m)):
             return stop_result(SolveStatus.INVALID_INPUT)
         if self.is_paper:
+            assert field is not None
             d, grad = field.query(x_m, y_m)
             return solve(u_ref, d, grad, self.params)
         try:
-            return filter_step(self, x_m, y_m, u_ref, pose_age_s=pose_age_s, v_now=v_now)
+            return filter_step(
+                self, x_m, y_m, u_ref, pose_age_s=pose_age_s, v_now=v_now, yaw_rad=yaw_rad,
+                source_ages_s=source_ages_s,
+            )  # fmt: skip
         except Exception:  # never raise on the hot path
             _log.exception("filter variant step failed")
             return stop_result(SolveStatus.SOLVER_ERROR)

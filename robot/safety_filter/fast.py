@@ -146,12 +146,13 @@ C, CFG_LEN = _layout("Cfg", DECLARED.cfg_entries())
 #: Offsets in ``inp`` by input name (``inp[IN.x_m]``); variable-length inputs follow INP_LEN.
 IN, INP_LEN = _layout("Inp", DECLARED.input_entries())
 #: Offsets in ``out`` by name; ``certified``: −1 None, 0 False, 1 True; ``brake_certified``:
-#: the core's new certificate, −1 unchanged.
+#: the core's new certificate, −1 unchanged; ``contact``: 1 when a source's reading is within
+#: its error of the footprint (the step stops).
 OUT, OUT_LEN = _layout(
     "Out",
     ((n, 1) for n in (
         "status", "u_x", "u_y", "slack", "h", "multiplier", "residual", "certified",
-        "brake_certified",
+        "brake_certified", "contact",
     )),
 )  # fmt: skip
 
@@ -1393,12 +1394,16 @@ def _clearance(
     mode: int,
     best_d: float,
     d_start: float,
+    G: FloatArray,
+    ng: int,
 ) -> tuple[bool, bool, float, bool]:
     """The check of u (``clearance_m``): (accepted, d_min known, d_min, path sampled).
 
     mode 0: the exact d_min of a refused u is needed; 1: only accepted or not;
     2: a refused u matters only if its d_min > best_d + 1e-9. ``d_start``: the
-    field at x̂ (the first sample of every path), NaN if not known yet.
+    field at x̂ (the first sample of every path), NaN if not known yet. ``G[:ng]``: the
+    sources' gate rows (:func:`_gate_obstacle_rows`), the field at a path sample p being
+    the smaller of the map's and ``min_j (b_j − s_j·ℓ + g_j·p)``.
     """
     meta, offs, cells, codes, segs, ptr, idx = tb
     gx = vx - ux
@@ -1438,6 +1443,9 @@ def _clearance(
     if not (vmax * dt / spacing <= _MAX_SAMPLES and brake / spacing <= _MAX_SAMPLES):
         return False, False, _NAN, False
     req = gamma + eps + fmargin + (0.5 * sigma + allow_rel * length + allow_abs)
+    na = _gate_active(G, ng, length, req)
+    if na > 0:
+        d_start = _pmin(d_start, _gate_at(G, na, 0.0, 0.0)) if d_start == d_start else d_start
     sig_eff = sigma * (1.0 + 1e-9) + 1e-15  # ≥ the arc between consecutive samples
     total = n1 + 1 + n2
     run_min = _INF
@@ -1461,7 +1469,9 @@ def _clearance(
                 px = hx + dirx * s
                 py = hy + diry * s
             d = _query(meta, offs, cells, codes, segs, ptr, idx, x + px, y + py)[0]
-        if not math.isfinite(d):
+            if na > 0:
+                d = _pmin(d, _gate_at(G, na, px, py))
+        if d != d or d == -_INF:
             return False, True, -_INF, True
         if j == 0:
             d_first = d
@@ -1472,6 +1482,8 @@ def _clearance(
             if mode == 1 or (mode == 2 and run_min <= best_d + 1e-9):
                 return False, False, run_min, True
         floor = run_min if failed else req  # what the samples not queried must be shown above
+        if d == _INF:
+            break  # no obstacle anywhere: the empty field and no source row within reach
         if j == 0:
             j = total - 1
         else:
@@ -1506,10 +1518,13 @@ def gate(
     allow_rel: float,
     allow_abs: float,
     d_start: float,
+    G: FloatArray,
+    ng: int,
 ) -> tuple[float, float, float, bool]:
     """``variants.gate``: (u0, u1, scale, certified); scale −1 if a path is too long to sample.
 
-    ``d_start``: the field at x̂ (the first sample of every path).
+    ``d_start``: the field at x̂ (the first sample of every path); ``G[:ng]`` the sources'
+    gate rows (:func:`_clearance`).
     """
     have_best = False
     best_d = 0.0
@@ -1546,6 +1561,8 @@ def gate(
             mode,
             best_d,
             d_start,
+            G,
+            ng,
         )
         if not sampled:
             return 0.0, 0.0, -1.0, False
@@ -1560,6 +1577,229 @@ def gate(
     if cert_before:
         return 0.0, 0.0, 0.0, True
     return best_c0, best_c1, best_s, False
+
+
+# ---------------------------------------------------------------------------
+# The footprint and the obstacle sources (docs/robust_constraint.md § 10)
+
+
+@_jit
+def _fp_count(inp: FloatArray) -> int:
+    """How many footprint samples the map is read at (1: x̂ itself)."""
+    return int(inp[IN.footprint_point_count])
+
+
+@_jit
+def _fp_sample(
+    inp: FloatArray, i: int, x: float, y: float, yaw: float
+) -> tuple[float, float, float]:
+    """Footprint sample i at the estimate, map frame, and its distance from the origin (m)."""
+    at = int(inp[IN.footprint_point_at]) + 2 * i
+    bx = inp[at]
+    by = inp[at + 1]
+    c = math.cos(yaw)
+    s = math.sin(yaw)
+    return x + c * bx - s * by, y + s * bx + c * by, math.sqrt(bx * bx + by * by)
+
+
+@_jit
+def _fp_turn(cfg: FloatArray, age: float) -> float:
+    """How far the footprint may be turned from the estimate's yaw (rad): the yaw error and
+    the yaw rate over the pose's age (latency_aware) and the hold (sampled_data)."""
+    t = 0.0
+    if cfg[C.latency_aware] != 0.0:
+        t += _pmax(0.0, age)
+    if cfg[C.sampled_data] != 0.0:
+        t += cfg[C.period_s] + cfg[C.command_jitter_s]
+    return _pmin(math.pi, cfg[C.yaw_epsilon_rad] + cfg[C.yaw_rate_max_rps] * t)
+
+
+@_jit
+def _fp_query(
+    tb: Any, inp: FloatArray, x: float, y: float, yaw: float, F: FloatArray, last: int
+) -> None:
+    """The map field at the footprint: into ``F[2:5, last]`` the smallest distance over the
+    samples and its gradient (the first of equals); x̂ itself for one sample."""
+    n = _fp_count(inp)
+    if n <= 1:
+        F[0, last] = x
+        F[1, last] = y
+        query_rows(tb, F, last, last + 1)
+        return
+    d = _INF
+    gx = 0.0
+    gy = 0.0
+    for i in range(n):
+        cx, cy, _ = _fp_sample(inp, i, x, y, yaw)
+        F[0, last] = cx
+        F[1, last] = cy
+        query_rows(tb, F, last, last + 1)
+        if i == 0 or F[2, last] < d or F[2, last] != F[2, last]:
+            d = F[2, last]
+            gx = F[3, last]
+            gy = F[4, last]
+            if d != d:
+                break
+    F[2, last] = d
+    F[3, last] = gx
+    F[4, last] = gy
+
+
+@_jit
+def _obstacle_terms(
+    cfg: FloatArray, inp: FloatArray, j: int, hold: float
+) -> tuple[float, float, float, float, float]:
+    """Obstacle row j's (D, cx, cy, δ, Θ): its footprint distance (m), sector direction
+    (robot frame), the distance allowance δ = σ + V·t + arm·ω·t (t its age plus ``hold``, m)
+    and the angle Θ its direction may be off by (rad); Θ = π when the direction is unknown."""
+    at = int(inp[IN.obstacle_at]) + 5 * j
+    dist = inp[at]
+    t = _pmax(0.0, inp[at + 4]) + hold
+    spin = cfg[C.yaw_rate_max_rps]
+    arm = cfg[C.footprint_arm_m]
+    delta = inp[at + 3] + cfg[C.v_max_mps] * t + arm * spin * t
+    ddir = delta + (_pmax(dist, 0.0) + arm) * spin * t
+    psi = math.asin(ddir / dist) if 0.0 < ddir < dist else (0.0 if ddir <= 0.0 < dist else math.pi)
+    th = _pmin(math.pi, psi + cfg[C.yaw_epsilon_rad] + cfg[C.sector_half_rad])
+    return dist, inp[at + 1], inp[at + 2], delta, th
+
+
+@_jit
+def _obstacle_rows(
+    cfg: FloatArray,
+    inp: FloatArray,
+    yaw: float,
+    gam: float,
+    mu: float,
+    RA: FloatArray,
+    RB: FloatArray,
+    k: int,
+) -> tuple[int, bool, float]:
+    """The sources' rows appended at row k: per sector ``m̂·u ≥ −a(D − δ − γ_f) + 2 sin(Θ/2)·V
+    + ω·arm + μ``, m̂ = −R(ψ̂)c its direction away from the reading, map frame (§ 10).
+    Returns (rows, contact: a reading within δ of the footprint, the smallest D − δ − γ)."""
+    hold = cfg[C.period_s] + cfg[C.command_jitter_s] if cfg[C.sampled_data] != 0.0 else 0.0
+    c = math.cos(yaw)
+    s = math.sin(yaw)
+    vb = cfg[C.v_max_mps]
+    a = cfg[C.alpha_per_s]
+    spin = cfg[C.yaw_rate_max_rps] * cfg[C.footprint_arm_m]
+    contact = False
+    hmin = _INF
+    for j in range(int(inp[IN.obstacle_count])):
+        dist, cx, cy, delta, th = _obstacle_terms(cfg, inp, j, hold)
+        clear = dist - delta
+        if clear <= 0.0:
+            contact = True
+        hmin = _pmin(hmin, clear - cfg[C.gamma_m])
+        RA[k, 0] = -(c * cx - s * cy)
+        RA[k, 1] = -(s * cx + c * cy)
+        RB[k] = -a * (clear - gam) + 2.0 * math.sin(0.5 * th) * vb + spin + mu
+        k += 1
+    return k, contact, hmin
+
+
+@_jit
+def _obstacles_implied(RA: FloatArray, RB: FloatArray, k0: int, k: int, vmax: float) -> bool:
+    """Whether every row in [k0, k) is implied by ‖u‖ ≤ V (``_prune`` drops it)."""
+    for i in range(k0, k):  # noqa: SIM110 (numba: a loop, not a generator)
+        if not RB[i] <= -vmax * _pyhypot(RA[i, 0], RA[i, 1]):
+            return False
+    return True
+
+
+@_jit
+def _gate_obstacle_rows(
+    cfg: FloatArray, inp: FloatArray, yaw: float, offset: float, G: FloatArray
+) -> int:
+    """The sources' rows of the braking check into ``G``: per sector (g, b, s) with the
+    reading's footprint clearance after a displacement p (map frame) at least
+    ``b − s·ℓ + g·p − offset`` for |p| ≤ ℓ (g = m̂, b = D − δ + offset, s = 2 sin(Θ/2));
+    ``offset`` = ε + m_f + the gate's γ extra, so that one requirement serves both fields."""
+    c = math.cos(yaw)
+    s = math.sin(yaw)
+    n = int(inp[IN.obstacle_count])
+    for j in range(n):
+        dist, cx, cy, delta, th = _obstacle_terms(cfg, inp, j, 0.0)
+        G[j, 0] = -(c * cx - s * cy)
+        G[j, 1] = -(s * cx + c * cy)
+        G[j, 2] = dist - delta + offset
+        G[j, 3] = 2.0 * math.sin(0.5 * th)
+    return n
+
+
+@_jit
+def _gate_active(G: FloatArray, ng: int, length: float, req: float) -> int:
+    """The rows that may fall below ``req`` on a path of length ℓ, compacted into
+    ``G[:, 4:7]`` as (g, b − s·ℓ); their count."""
+    na = 0
+    for j in range(ng):
+        b = G[j, 2] - G[j, 3] * length
+        if b - length <= req:
+            G[na, 4] = G[j, 0]
+            G[na, 5] = G[j, 1]
+            G[na, 6] = b
+            na += 1
+    return na
+
+
+@_jit
+def _gate_at(G: FloatArray, na: int, px: float, py: float) -> float:
+    """The sources' bound at the displacement (px, py): ``min_j b_j + g_j·p``."""
+    d = _INF
+    for t in range(na):
+        d = _pmin(d, G[t, 6] + G[t, 4] * px + G[t, 5] * py)
+    return d
+
+
+@_jit
+def _beta_first_pass(
+    r0: float,
+    r1: float,
+    d0: float,
+    g0x: float,
+    g0y: float,
+    cfg: FloatArray,
+    inp: FloatArray,
+    yaw: float,
+    eps: float,
+    spin: float,
+    beta: float,
+    fpg: float,
+    RA: FloatArray,
+    RB: FloatArray,
+    PA: FloatArray,
+    PB: FloatArray,
+    WI: IntArray,
+    NN: FloatArray,
+    best: FloatArray,
+) -> tuple[int, float, float, float, float, float, float]:
+    """The first pass of beta / local_beta: the paper's closed form, unless a source's row is
+    not implied by ‖u‖ ≤ V; then its polygonal form (``_beta_rows``) with the sources' rows,
+    solved as half-planes. No map (d = +inf): u_ref within V, or the sources' rows alone.
+    (status, u0, u1, slack, h, multiplier, residual); ``spin`` (m/s) joins ε as ``spin/a``."""
+    alpha = cfg[C.alpha_per_s]
+    vmax = cfg[C.v_max_mps]
+    gam = cfg[C.gamma_in] + fpg
+    h = d0 - cfg[C.field_margin_m] - gam
+    nob = int(inp[IN.obstacle_count])
+    kb = int(cfg[C.norm_sides]) if d0 != _INF else 0
+    if nob > 0:
+        k, _, _ = _obstacle_rows(cfg, inp, yaw, cfg[C.gamma_in], 0.0, RA, RB, kb)
+        if not _obstacles_implied(RA, RB, kb, k, vmax):
+            if kb > 0:
+                c = alpha * (eps - h) + spin
+                _beta_rows(g0x, g0y, beta, c, kb, RA, RB, 0)
+            st, u0, u1, slack, res = _solve_rows(k, r0, r1, cfg, RA, RB, PA, PB, WI, NN, best)
+            return st, u0, u1, slack, h, 0.0, res
+    if d0 == _INF:
+        n0 = _pyhypot(r0, r1)
+        scale = vmax / n0 if (vmax == vmax and n0 > vmax) else 1.0
+        return ST.OK, r0 * scale, r1 * scale, 0.0, h, 0.0, _INF  # as solve_exact: OK, in V
+    return solve_exact(
+        r0, r1, d0, g0x, g0y, alpha, cfg[C.field_margin_m], gam, eps + spin / alpha, beta,
+        _INF if math.isnan(vmax) else vmax, cfg[C.slack_weight],
+    )  # fmt: skip
 
 
 # ---------------------------------------------------------------------------
@@ -1622,18 +1862,21 @@ def _solve_rows(
     return hp_solve(r0, r1, PA, PB, k, cfg[C.slack_weight], vmax, has_vmax, True, WI, NN, best)
 
 
-def workspace(n: int) -> tuple[FloatArray, IntArray]:
-    """Buffers of the step for ``n`` ball samples: (float64, int64) flat arrays."""
+def workspace(n: int, extra: int = 0) -> tuple[FloatArray, IntArray]:
+    """Buffers of the step for ``n`` ball samples and ``extra`` rows more (the obstacles'):
+    (float64, int64) flat arrays; :func:`_views` reads the row capacity back from the length
+    of the second."""
     n1 = n + 1
-    cap = row_cap(n)
-    wf = np.zeros(7 * (n1 + 1) + 2 * n1 + 3 * cap + 3 * cap + 5 * (cap + 1) + 5)
+    cap = row_cap(n, extra)
+    wf = np.zeros(7 * (n1 + 1) + 2 * n1 + 3 * cap + 3 * cap + 5 * (cap + 1) + 5 + 7 * cap)
     wi = np.zeros(3 * n1 + 2 * cap, dtype=np.int64)
     return wf, wi
 
 
-def row_cap(n: int) -> int:
-    """Most half-planes the step builds for n samples: edges, 8 per vertex, 16 + 8 more."""
-    return 9 * (n + 1) + 64
+def row_cap(n: int, extra: int = 0) -> int:
+    """Most half-planes the step builds for n samples: edges, 8 per vertex, 16 + 8 more, and
+    ``extra`` (the obstacle rows, and beta's polygonal rows beside them)."""
+    return 9 * (n + 1) + 64 + extra
 
 
 @_jit
@@ -1652,7 +1895,7 @@ def _views(
     FloatArray,
 ]:
     n1 = n + 1
-    cap = 9 * n1 + 64
+    cap = (wi.shape[0] - 3 * n1) // 2
     o = 0
     F = wf[o : o + 7 * (n1 + 1)].reshape((7, n1 + 1))  # the samples, then a scratch column
     o += 7 * (n1 + 1)
@@ -1672,6 +1915,15 @@ def _views(
     FI = wi[0 : 3 * n1].reshape((3, n1))
     WI = wi[3 * n1 : 3 * n1 + 2 * cap].reshape((2, cap))
     return F, FI, V, RA, RB, PA, PB, WI, NN, best
+
+
+@_jit
+def _gate_view(wf: FloatArray, wi: IntArray, n: int) -> FloatArray:
+    """The sources' braking-check rows (cap × 7), after :func:`_views`' buffers."""
+    n1 = n + 1
+    cap = (wi.shape[0] - 3 * n1) // 2
+    o = 7 * (n1 + 1) + 2 * n1 + 6 * cap + 5 * (cap + 1) + 5
+    return wf[o : o + 7 * cap].reshape((cap, 7))
 
 
 @_jit
@@ -1760,6 +2012,11 @@ def step(
     constraint = int(cfg[C.constraint])
     x = inp[IN.x_m]
     y = inp[IN.y_m]
+    yaw = inp[IN.yaw_rad]
+    # a polygon footprint: the map read at its samples (ball, local_beta: its circumscribed
+    # disc at x̂, γ + r_max in footprint_map_gamma_m)
+    multi = _fp_count(inp) > 1 and constraint == CONSTRAINT.beta
+    fpg = cfg[C.footprint_map_gamma_m]
     r0 = inp[IN.u_ref_x]
     r1 = inp[IN.u_ref_y]
     age = inp[IN.pose_age_s]
@@ -1774,9 +2031,9 @@ def step(
     tau = cfg[C.lag_tau_s]
     amax = cfg[C.accel_max_mps2]
     has_amax = not math.isnan(amax)
-    vmax = cfg[C.v_max_mps]
     out[OUT.certified] = -1.0
     out[OUT.brake_certified] = -1.0
+    out[OUT.contact] = 0.0
     eps = cfg[C.epsilon_m]
     if cfg[C.latency_aware] != 0.0 and has_vb:
         eps += vb * _pmax(0.0, age)
@@ -1784,16 +2041,14 @@ def step(
         eps += vb * dt
     m = 0
     nv = 0
-    if constraint != CONSTRAINT.beta:
+    if constraint != CONSTRAINT.beta and not multi:
         m, nv = _features(tb, x, y, eps, n, ring, cfg[C.tol_g], cfg[C.tol_p_m], F, FI, V)
     last = F.shape[1] - 1  # the scratch column
-    F[0, last] = x
-    F[1, last] = y
-    query_rows(tb, F, last, last + 1)
+    _fp_query(tb, inp, x, y, yaw, F, last)
     d0 = F[2, last]
     g0x = F[3, last]
     g0y = F[4, last]
-    if not math.isfinite(d0):
+    if d0 != d0 or d0 == -_INF:  # +inf: no map (the sources alone)
         out[OUT.status] = ST.INVALID_INPUT
         out[OUT.u_x] = 0.0
         out[OUT.u_y] = 0.0
@@ -1802,13 +2057,22 @@ def step(
         out[OUT.multiplier] = 0.0
         out[OUT.residual] = _NAN
         return
-    h0 = d0 - fm - cfg[C.gamma_m]
+    h0 = d0 - fm - cfg[C.gamma_m] - fpg
     beta = cfg[C.beta]
     if constraint == CONSTRAINT.local_beta:
         beta = _local_beta(F, FI, V, m, nv, eps)
     arcs = int(cfg[C.arcs])
     arcs_many = int(cfg[C.arcs_many])
-    gam = cfg[C.gamma_in] + fm
+    gam = cfg[C.gamma_in] + fm + fpg
+    # beta's ε and margin at a polygon: its farthest sample's chord, and ω·r_max
+    eps_b = eps
+    spin_b = 0.0
+    if multi:
+        eps_b = eps + cfg[C.footprint_arm_m] * 2.0 * math.sin(0.5 * _fp_turn(cfg, age))
+        spin_b = cfg[C.yaw_rate_max_rps] * cfg[C.footprint_arm_m]
+    nob = int(inp[IN.obstacle_count])
+    contact = False
+    h_src = _INF
     # first pass
     if inp[IN.first_pass_given] != 0.0:
         st = int(inp[IN.first_pass_status])
@@ -1822,24 +2086,20 @@ def step(
         nrows, _ = _feature_rows(
             F, FI, V, m, nv, x, y, eps, alpha, gam + 0.0, 0.0, arcs, arcs_many, RA, RB
         )
+        if nob > 0:
+            nrows, contact, h_src = _obstacle_rows(
+                cfg, inp, yaw, cfg[C.gamma_in], 0.0, RA, RB, nrows
+            )
         st, u0, u1, slack, res = _solve_rows(nrows, r0, r1, cfg, RA, RB, PA, PB, WI, NN, best)
         h = h0
         mult = 0.0
     else:
-        st, u0, u1, slack, h, mult, res = solve_exact(
-            r0,
-            r1,
-            d0,
-            g0x,
-            g0y,
-            alpha,
-            fm,
-            cfg[C.gamma_in],
-            eps,
-            beta,
-            _INF if math.isnan(vmax) else vmax,
-            cfg[C.slack_weight],
-        )
+        st, u0, u1, slack, h, mult, res = _beta_first_pass(
+            r0, r1, d0, g0x, g0y, cfg, inp, yaw, eps_b, spin_b, beta, fpg, RA, RB, PA, PB, WI,
+            NN, best,
+        )  # fmt: skip
+        if nob > 0:
+            _, contact, h_src = _obstacle_rows(cfg, inp, yaw, cfg[C.gamma_in], 0.0, RA, RB, 0)
     if cfg[C.inertia] != 0.0 and st != ST.INVALID_INPUT and st != ST.SOLVER_ERROR:
         # second pass: the inertia margins for a trust region around the plant velocity
         vmax_b = vb if has_vb else 0.0
@@ -1861,8 +2121,10 @@ def step(
                 F, FI, V, m, nv, x, y, eps, alpha, gam + e_m, mu, arcs, arcs_many, RA, RB
             )
         else:
-            c = alpha * (eps - (h0 - e_m)) + mu
+            c = alpha * (eps_b - (h0 - e_m)) + mu + spin_b
             nrows = _beta_rows(g0x, g0y, beta, c, int(cfg[C.norm_sides]), RA, RB, 0)
+        if nob > 0:
+            nrows, _, _ = _obstacle_rows(cfg, inp, yaw, cfg[C.gamma_in] + e_m, mu, RA, RB, nrows)
         if trust:
             nrows = _trust_rows(vn0, vn1, w, trust_sides, RA, RB, nrows)
         st, u0, u1, slack, res = _solve_rows(nrows, r0, r1, cfg, RA, RB, PA, PB, WI, NN, best)
@@ -1872,6 +2134,9 @@ def step(
         vbg = vb if has_vb else 0.0
         eps_g = cfg[C.epsilon_m] + vbg * _pmax(0.0, age)
         ns = int(cfg[C.nscales])
+        G = _gate_view(wf, wi, n)
+        gx_extra = cfg[C.footprint_gate_gamma_m]
+        ng = _gate_obstacle_rows(cfg, inp, yaw, eps_g + fm + gx_extra, G) if nob > 0 else 0
         gu0, gu1, gs, gc = gate(
             tb,
             inp[IN.lipschitz_defect_m],
@@ -1881,7 +2146,7 @@ def step(
             u0,
             u1,
             eps_g,
-            cfg[C.gamma_m],
+            cfg[C.gamma_m] + gx_extra,
             vn0,
             vn1,
             dt,
@@ -1893,7 +2158,9 @@ def step(
             cfg[C.spacing_m],
             cfg[C.allow_rel],
             cfg[C.allow_abs_m],
-            d0,
+            _NAN if _fp_count(inp) > 1 else d0,  # a polygon's d0 is not the field at x̂
+            G,
+            ng,
         )
         if gs < 0.0:
             st = ST.SOLVER_ERROR
@@ -1904,12 +2171,18 @@ def step(
             u0 = gu0
             u1 = gu1
             st = ST.ACTIVE
+    if contact and st != ST.INVALID_INPUT and st != ST.SOLVER_ERROR:
+        u0 = 0.0  # a reading within its error of the footprint: stop (mode in_contact)
+        u1 = 0.0
+        st = ST.ACTIVE
+        out[OUT.contact] = 1.0
     if st == ST.INVALID_INPUT or st == ST.SOLVER_ERROR:
         u0 = 0.0
         u1 = 0.0
         slack = 0.0
         mult = 0.0
         res = _NAN
+    h = _pmin(h, h_src)
     out[OUT.status] = st
     out[OUT.u_x] = u0
     out[OUT.u_y] = u1

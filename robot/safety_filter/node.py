@@ -26,11 +26,19 @@ match wins (ages on the bus clock):
 3. an option reads the velocity and none came, or it is older than
    ``velocity_timeout_s`` → u = 0, mode ``stale_velocity`` (counted, logged
    at most once per 5 s);
+3b. an obstacle source of the config's ``sources`` has no reading yet, or its reading is
+   older than its ``timeout_s`` → u = 0, mode ``stale_source`` (counted, logged at most once
+   per 5 s; collision_monitor's ``source_timeout``). Each source's messages come on its
+   kind's topic (``Topics.scan``, ``cloud``, ``costmap``, ``occupancy_grid``; the message
+   names its source) and become a local field at arrival
+   (:class:`robot.safety_filter.sources.SourceInputs`);
 4. no reference, or its age > ``ref_timeout_s`` → the filter is applied to
    u_ref = 0 and its result is sent (inside the margin a filtered zero
    backs the robot out), mode ``stale_ref``;
-5. otherwise u = filter(u_ref) at x̂ (with the pose's age and the measured
-   velocity), mode ``filtering``;
+5. otherwise u = filter(u_ref) at x̂ (with the pose's age and yaw, the measured
+   velocity and the sources' local fields with their ages), mode ``filtering``; a reading
+   within its error of the footprint stops the robot, mode ``in_contact`` (counted,
+   logged);
 
 and a solver result with status invalid_input / solver_error / infeasible
 is replaced by u = 0, mode ``invalid``. Nothing unfiltered is ever sent.
@@ -66,6 +74,7 @@ from dataclasses import dataclass
 from robot.safety_filter.build import build_filter
 from robot.safety_filter.config import SafetyFilterConfig
 from robot.safety_filter.rcbf import FilterResult, SolveStatus
+from robot.safety_filter.sources import SourceInputs
 from robot.safety_filter.warmup import warm_up
 from safenav.bus import Bus
 from safenav.errors import FieldFormatError, FieldReachError, MessageError
@@ -76,6 +85,7 @@ from safenav.messages import (
     FilterMode,
     FilterStatus,
     MeasuredVelocity,
+    Message,
     Pose2D,
     VelocityCommand,
     decode,
@@ -85,7 +95,8 @@ from safenav.ratelog import RateLimitedLog
 from safenav.roster import Roster
 from safenav.runtime.intake import Inbox, Intake, Offloader
 from safenav.runtime.node import NodeBase
-from safenav.topics import DEFAULT_ROBOT
+from safenav.sources import KINDS
+from safenav.topics import DEFAULT_ROBOT, Topics
 from safenav.versions import VersionGate
 
 log = logging.getLogger(__name__)
@@ -106,6 +117,8 @@ COUNT_NAMES = (
     "stale_velocity",
     "uncertified",
     "relaxed",
+    "stale_source",
+    "contact",
 )
 
 
@@ -149,6 +162,8 @@ class SafetyFilterNode(NodeBase):
         self.velocity: Inbox[MeasuredVelocity] = Inbox(
             config.velocity_timeout_s, check_stamps=config.check_stamps
         )
+        #: The obstacle sources' last readings as local fields (none without ``sources``).
+        self.sources = SourceInputs(config.filter, config.plant, check_stamps=config.check_stamps)
         #: What the node runs, as it reports it (FilterStatus.config).
         self.running_config: dict[str, bool | int | float | str | None] = {
             **config.filter.filter_values(),
@@ -195,6 +210,9 @@ class SafetyFilterNode(NodeBase):
         self.subscribe(t.cmd_ref, self._on_ref)
         if self.core.needs_velocity:
             self.subscribe(t.velocity, self._on_velocity)
+        for kind in sorted({s.kind for s in self.sources.specs}):
+            topic = Topics.carrying(KINDS[kind].MESSAGE)
+            self.subscribe(getattr(t, topic.name), self._on_source)
         self.request_field()
         self.every(self.config.field_query_period_s, self._maybe_query)
         self._arm_heartbeat()
@@ -239,15 +257,25 @@ class SafetyFilterNode(NodeBase):
             if vel is None or not self.velocity.fresh(now):
                 return FilterMode.STALE_VELOCITY, None, (0.0, 0.0)
             v_now = (vel.vx_mps, vel.vy_mps)
+        ages: tuple[float, ...] = ()
+        if self.sources:
+            if self.sources.stale(now) is not None:
+                return FilterMode.STALE_SOURCE, None, (0.0, 0.0)
+            ages = self.sources.ages(now)
         ref = self.ref.msg
         if ref is not None and self.ref.fresh(now):
             mode, u_ref = FilterMode.FILTERING, (ref.vx_mps, ref.vy_mps)
         else:
             mode, u_ref = FilterMode.STALE_REF, (0.0, 0.0)
-        res = self.core.step(pose.x_m, pose.y_m, u_ref, pose_age_s=pose_age, v_now=v_now)
+        res = self.core.step(
+            pose.x_m, pose.y_m, u_ref, pose_age_s=pose_age, v_now=v_now, yaw_rad=pose.yaw_rad,
+            source_ages_s=ages,
+        )  # fmt: skip
         ux, uy = float(res.u[0]), float(res.u[1])
         if res.status in _BAD or not (math.isfinite(ux) and math.isfinite(uy)):
             return FilterMode.INVALID, res, (0.0, 0.0)
+        if res.contact:
+            return FilterMode.IN_CONTACT, res, (0.0, 0.0)
         return mode, res, (ux, uy)
 
     def tick(self) -> None:
@@ -266,6 +294,23 @@ class SafetyFilterNode(NodeBase):
         mode, res, (ux, uy) = self.compute(now)
         if mode != self.mode:
             log.info("filter mode %s -> %s", self.mode.value, mode.value)
+        if mode is FilterMode.STALE_SOURCE:
+            self.counts["stale_source"] += 1
+            name = self.sources.stale(now)
+            age = None if name is None else self.sources.ages_by_name(now).get(name)
+            self._ratelog.warning(
+                "source",
+                "stopping: obstacle source %s is %s",
+                name,
+                "silent (no reading yet)" if age is None else f"{age:.3f} s old",
+            )
+        if mode is FilterMode.IN_CONTACT:
+            self.counts["contact"] += 1
+            self._ratelog.warning(
+                "contact",
+                "stopping: a reading within its error of the footprint (in contact: %s)",
+                ", ".join(self.sources.in_contact()) or "a reading at the footprint's edge",
+            )
         if mode is FilterMode.STALE_VELOCITY:
             self.counts["stale_velocity"] += 1
             age = self.velocity.age_s(self.clock.now())
@@ -327,6 +372,7 @@ class SafetyFilterNode(NodeBase):
             pose_age_s=self.pose.age_s(now),
             ref_age_s=self.ref.age_s(now),
             velocity_age_s=self.velocity.age_s(now),
+            source_ages_s=self.sources.ages_by_name(now),
             counts=dict(self.counts),
             config=self.running_config,
             seq=self._status_seq,
@@ -358,6 +404,27 @@ class SafetyFilterNode(NodeBase):
         msg = self.intake.decode(payload, VelocityCommand, "u_ref")
         if msg is not None and self.intake.offer(self.ref, msg, self.clock.now()):
             self.tick()  # filter on arrival
+
+    def _on_source(self, key: str, payload: bytes) -> None:
+        """A source's reading: its local field, held with its arrival time (robot frame)."""
+        decl = Topics.topic_of(key)
+        if decl is None:
+            return
+        msg: Message | None = self.intake.decode(payload, decl.message, "source")
+        if msg is None:
+            return
+        name = getattr(msg, "source", "")
+        if self.sources.spec(name) is None:
+            return  # a source this filter is not configured for
+        try:
+            lf = self.sources.offer(msg, self.clock.now())
+        except (TypeError, ValueError) as exc:
+            self._reject("source", f"{name}: {exc}")
+            return
+        if lf is None:
+            self.counts["old"] += 1
+            return
+        self.core.set_local_field(lf)
 
     def _on_velocity(self, _key: str, payload: bytes) -> None:
         msg = self.intake.decode(payload, MeasuredVelocity, "velocity")

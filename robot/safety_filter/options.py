@@ -263,6 +263,7 @@ CONSTANTS = KernelConstants()
 STEP_INPUTS: tuple[Input | Rows, ...] = (
     Input("x_m"),
     Input("y_m"),
+    Input("yaw_rad"),
     Input("u_ref_x"),
     Input("u_ref_y"),
     Input("pose_age_s"),

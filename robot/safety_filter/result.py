@@ -43,7 +43,9 @@ class FilterResult(NamedTuple):
     εL_α + α(h)`` without the slack (m/s, the smallest for several
     barriers): the robust constraint holds iff ``residual + slack ≥ 0``;
     ``certified`` — with the braking check (robot/safety_filter/braking.py):
-    whether the applied u is covered by its theorem (None without the check).
+    whether the applied u is covered by its theorem (None without the check);
+    ``contact`` — an obstacle source's reading is within its error of the footprint: the
+    step stopped (docs/robust_constraint.md § 10).
     """
 
     u: npt.NDArray[np.float64]
@@ -53,6 +55,7 @@ class FilterResult(NamedTuple):
     multiplier: float
     residual: float
     certified: bool | None = None
+    contact: bool = False
 
 
 def stop_result(status: SolveStatus, h: float = math.nan, slack: float = 0.0) -> FilterResult:

@@ -52,7 +52,7 @@ import functools
 import logging
 import math
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Protocol, cast
+from typing import TYPE_CHECKING, Any, Protocol, cast
 
 import numpy as np
 import numpy.typing as npt
@@ -60,6 +60,7 @@ import numpy.typing as npt
 from robot.safety_filter import fast
 from robot.safety_filter.braking import Gate, LagModel, inertia_drift_m
 from robot.safety_filter.config import DECLARED, FilterConfig
+from robot.safety_filter.local_field import ROW_WIDTH, LocalField
 from robot.safety_filter.options import CONSTANTS
 from robot.safety_filter.rcbf import (
     STATUS_BY_CODE,
@@ -69,6 +70,8 @@ from robot.safety_filter.rcbf import (
     solve,
     stop_result,
 )
+from safenav.field.base import KERNEL_TABLES, KIND_ZONE, META_COLS
+from safenav.field.codec import SEG_COLUMNS
 
 if TYPE_CHECKING:
     from typing_extensions import Buffer
@@ -137,6 +140,8 @@ class StepState(Protocol):
     brake_certified: bool
     #: The compiled step's buffers for this config, plant and field margin (built on first use).
     kernel_plan: object | None
+    #: The last local field of each configured source (None: none yet), in config order.
+    local_fields: list[LocalField | None]
 
 
 # ---------------------------------------------------------------------------
@@ -264,6 +269,8 @@ def gate(
         CONSTANTS.allow_rel,
         CONSTANTS.allow_abs_m,
         field.query(float(xy_m[0]), float(xy_m[1]))[0],
+        _NO_GATE_ROWS,
+        0,
     )
     if s < 0.0:
         raise FloatingPointError("braking check: path too long to sample")
@@ -271,6 +278,29 @@ def gate(
 
 
 _SCALES = np.array(CONSTANTS.scales, dtype=np.float64)
+_NO_GATE_ROWS = np.zeros((0, 7))
+
+
+@functools.cache
+def no_map_tables() -> Any:
+    """The kernel tables of a field with no obstacle at all (+inf everywhere): one zone-kind
+    child over the whole plane whose one cell has no candidate. The step runs on it when it
+    has no map (the sources alone, replay without a map or a pose)."""
+    row = {
+        "kind": KIND_ZONE, "x0": -1e9, "y0": -1e9, "inv_r": 0.5e-9, "r": 2e9, "nx": 1, "ny": 1,
+        "nxv": 2, "xmin": -1e9, "ymin": -1e9, "xmax": 1e9, "ymax": 1e9, "diag": 2e9 * math.sqrt(2),
+    }  # fmt: skip
+    meta = np.array([[row[c] for c in META_COLS]], dtype=np.float64)
+    offs = np.zeros((1, len(KERNEL_TABLES)), dtype=np.int64)
+    return (
+        meta,
+        offs,
+        np.zeros(0, dtype=np.uint8),
+        np.zeros(0, dtype=np.int64),
+        np.zeros((0, len(SEG_COLUMNS))),
+        np.zeros(2, dtype=np.int64),
+        np.zeros(0, dtype=np.int32),
+    )
 
 
 # ---------------------------------------------------------------------------
@@ -302,6 +332,7 @@ class _KernelPlan:
         "config",
         "inp",
         "inputs",
+        "obstacles_at",
         "out",
         "outputs",
         "params",
@@ -331,11 +362,18 @@ class _KernelPlan:
         self.cfg = cfg
         n = config.ball_samples
         self.ring = np.ascontiguousarray(np.stack(_ring(n)))
-        self.wf, self.wi = fast.workspace(n)
+        samples = config.footprint_shape.samples
+        self.wf, self.wi = fast.workspace(n, config.obstacle_capacity + CONSTANTS.norm_sides)
         length, rows_at = DECLARED.rows_layout(config, fast.INP_LEN)
         self.inp = np.zeros(length)
         for name, at in rows_at.items():
             self.inp[getattr(_IN, name)] = at
+        # the footprint's samples (robot frame), the same at every step
+        at = int(self.inp[_IN.footprint_point_at])
+        self.inp[at : at + samples.size] = samples.ravel()
+        self.inp[_IN.footprint_point_count] = len(samples)
+        #: Where the obstacle rows start in ``inp``.
+        self.obstacles_at = int(self.inp[_IN.obstacle_at])
         self.out = np.zeros(fast.OUT_LEN)
         #: ``inp`` and ``out`` as flat views of floats (a set or get by index is ~30 ns).
         self.inputs = cast("memoryview[float]", memoryview(cast("Buffer", self.inp)))
@@ -379,38 +417,52 @@ def filter_step(
     *,
     pose_age_s: float,
     v_now: tuple[float, float] | None,
+    yaw_rad: float = 0.0,
+    source_ages_s: tuple[float, ...] = (),
 ) -> FilterResult:
     """One step of a filter with options (called by :meth:`SafetyFilterCore.step`).
+
+    ``yaw_rad``: the estimate's yaw (a polygon footprint, the sources' directions);
+    ``source_ages_s``: the age of each source's local field (s, config order; every source
+    must have one: the caller stops before the step otherwise). Without a map field the
+    step runs against the sources alone (:func:`no_map_tables`).
 
     Compiled (:func:`robot.safety_filter.fast.step`); the Python step it replaced
     is :func:`oracle.safety_filter.filter_step` (the test oracle), whose decisions it
     reproduces (tests/robot/safety_filter/test_fast.py).
     """
     field = core.field
-    assert field is not None
     r = _finite2(u_ref)
-    if r is None or not math.isfinite(pose_age_s):
+    if r is None or not math.isfinite(pose_age_s) or not math.isfinite(yaw_rad):
         return stop_result(SolveStatus.INVALID_INPUT)
     vn = _finite2(v_now) if v_now is not None else None
     plan = _kernel_plan(core)
-    tables = field.kernel_tables()
+    arrays: Any
+    if field is None:
+        arrays, lip = no_map_tables(), 0.0
+    else:
+        tables = field.kernel_tables()
+        arrays, lip = tables.arrays, tables.lipschitz_defect_m
     m = plan.inputs
+    if not _fill_obstacles(core, plan, source_ages_s):
+        return stop_result(SolveStatus.INVALID_INPUT)
     m[_IN.x_m] = x_m
     m[_IN.y_m] = y_m
+    m[_IN.yaw_rad] = yaw_rad
     m[_IN.u_ref_x] = r[0]
     m[_IN.u_ref_y] = r[1]
     m[_IN.pose_age_s] = pose_age_s
     m[_IN.v_now_x] = vn[0] if vn is not None else 0.0
     m[_IN.v_now_y] = vn[1] if vn is not None else 0.0
     m[_IN.has_v_now] = vn is not None
-    m[_IN.lipschitz_defect_m] = tables.lipschitz_defect_m
+    m[_IN.lipschitz_defect_m] = lip
     m[_IN.brake_certified] = core.brake_certified
     m[_IN.first_pass_given] = 0.0
     if plan.python_first_pass:
         first = _first_pass_python(core, plan, (x_m, y_m), r, pose_age_s=pose_age_s)
         if first is not None:
             return first
-    fast.step(tables.arrays, plan.cfg, plan.inp, plan.ring, plan.wf, plan.wi, plan.out)
+    fast.step(arrays, plan.cfg, plan.inp, plan.ring, plan.wf, plan.wi, plan.out)
     o = plan.outputs
     brake = o[_OUT.brake_certified]
     if brake >= 0.0:
@@ -424,7 +476,29 @@ def filter_step(
         o[_OUT.multiplier],
         o[_OUT.residual],
         None if cert < 0.0 else cert == 1.0,
+        o[_OUT.contact] == 1.0,
     )
+
+
+def _fill_obstacles(core: StepState, plan: _KernelPlan, ages: tuple[float, ...]) -> bool:
+    """Every source's local field into the step's obstacle rows, with its age; False when a
+    source has none or its age is missing or not finite (the step must not run)."""
+    fields = core.local_fields
+    if len(ages) != len(fields):
+        return not fields and not ages
+    at = plan.obstacles_at
+    n = 0
+    inp = plan.inp
+    for lf, age in zip(fields, ages, strict=True):
+        if lf is None or not math.isfinite(age):
+            return False
+        k = len(lf.rows)
+        block = inp[at + ROW_WIDTH * n : at + ROW_WIDTH * (n + k)].reshape(k, ROW_WIDTH)
+        block[:] = lf.rows
+        block[:, ROW_WIDTH - 1] = age
+        n += k
+    plan.inputs[_IN.obstacle_count] = n
+    return True
 
 
 def _first_pass_python(

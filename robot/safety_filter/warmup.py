@@ -27,9 +27,11 @@ from shapely.geometry import box
 from robot.safety_filter import braking, fast, variants
 from robot.safety_filter.build import build_filter
 from robot.safety_filter.config import DECLARED, FilterConfig
+from robot.safety_filter.local_field import LocalField
 from robot.safety_filter.rcbf import RcbfParams, solve, solve_halfplanes
 from safenav.field import DistanceField
 from safenav.plantspec import FirstOrderLagSpec
+from safenav.sources import Reading
 
 log = logging.getLogger(__name__)
 
@@ -102,6 +104,20 @@ def _exercise() -> None:
         core = build_filter(config.replace(constraint=constraint), lag, field)
         for xy in ((1.0, 0.25), (0.2, 0.2), (1.5, 1.5)):
             core.step(xy[0], xy[1], (0.4, -0.1), pose_age_s=0.05, v_now=(0.1, 0.0))
+    # a polygon footprint and an obstacle source (its local field, then the step with it)
+    shaped = config.replace(
+        footprint=[[0.2, 0.15], [0.2, -0.15], [-0.2, -0.15], [-0.2, 0.15]],
+        sources=[{"name": "scan", "kind": "laser_scan"}],
+    )
+    scan = Reading(np.array([[0.6, 0.1], [0.1, 0.0]]), 0.02, 0.0)
+    for constraint in DECLARED.choices("constraint"):
+        core = build_filter(shaped.replace(constraint=constraint), lag, field)
+        local = LocalField.build(
+            "scan", scan, shaped.footprint_shape, sectors=shaped.obstacle_sectors, reach_m=3.0
+        )
+        core.set_local_field(local)
+        core.step(1.0, 0.25, (0.4, -0.1), pose_age_s=0.05, v_now=(0.1, 0.0), yaw_rad=0.3,
+                  source_ages_s=(0.05,))  # fmt: skip
     solve((0.4, -0.1), 0.3, (1.0, 0.0), params)  # the paper's filter
     variants.ball_constraints(field, 1.0, 0.25, 0.1, params)
     variants.local_beta(field, 1.0, 0.25, 0.1)

@@ -23,6 +23,10 @@ WorldStatus      diagnostic_msgs/DiagnosticArray
 Path             nav_msgs/Path
 ZoneList         geometry_msgs/PolygonStamped, one per zone
 MapMsg           nav_msgs/OccupancyGrid
+LaserScanMsg     sensor_msgs/LaserScan (its sensor frame)
+PointCloudMsg    sensor_msgs/PointCloud2 (x, y, z float32; base frame)
+CostmapMsg       nav2_msgs/Costmap (base frame; the type registered from its definition)
+OccupancyGridMsg nav_msgs/OccupancyGrid (base frame)
 ===============  =============================================
 
 Distance fields (``FieldMsg``, ``FieldDeltaMsg``) have no ROS form of their own
@@ -76,14 +80,18 @@ from rosbags.typesys.store import Typestore
 
 from safenav.field import DistanceField
 from safenav.messages import (
+    CostmapMsg,
     FieldDeltaMsg,
     FieldMsg,
     FilterMode,
     FilterStatus,
     Goal,
+    LaserScanMsg,
     MapMsg,
     MeasuredVelocity,
     Message,
+    OccupancyGridMsg,
+    PointCloudMsg,
     Pose2D,
     RunStart,
     TruePose,
@@ -196,6 +204,91 @@ def _map(msg: MapMsg, ts: int, distro: str) -> RosOut:
     return [(t, cls(t, distro)(header=convert.header(ts, msg.frame, distro), info=info, data=data))]
 
 
+def _laser_scan(msg: LaserScanMsg, ts: int, distro: str) -> RosOut:
+    ranges = np.frombuffer(msg.ranges, dtype="<f4").astype(np.float32)
+    t = "sensor_msgs/msg/LaserScan"
+    return [
+        (
+            t,
+            wire.msg_class(t, distro)(
+                header=convert.header(ts, msg.frame, distro),
+                angle_min=msg.angle_min_rad,
+                angle_max=msg.angle_min_rad + msg.angle_increment_rad * (len(ranges) - 1),
+                angle_increment=msg.angle_increment_rad,
+                time_increment=0.0,
+                scan_time=0.0,
+                range_min=msg.range_min_m,
+                range_max=msg.range_max_m,
+                ranges=ranges,
+                intensities=np.zeros(0, dtype=np.float32),
+            ),
+        )
+    ]
+
+
+def _point_cloud(msg: PointCloudMsg, ts: int, distro: str) -> RosOut:
+    cls = wire.msg_class
+    field = cls("sensor_msgs/msg/PointField", distro)
+    n = len(msg.points) // 12
+    t = "sensor_msgs/msg/PointCloud2"
+    return [
+        (
+            t,
+            cls(t, distro)(
+                header=convert.header(ts, msg.frame, distro),
+                height=1,
+                width=n,
+                fields=[
+                    field(name=c, offset=4 * i, datatype=7, count=1) for i, c in enumerate("xyz")
+                ],
+                is_bigendian=False,
+                point_step=12,
+                row_step=12 * n,
+                data=np.frombuffer(msg.points, dtype=np.uint8).copy(),
+                is_dense=False,
+            ),
+        )
+    ]
+
+
+def _costmap(msg: CostmapMsg, ts: int, distro: str) -> RosOut:
+    cls = wire.msg_class
+    typestore(distro)  # nav2_msgs registered
+    stamp = convert.header(ts, "", distro).stamp
+    meta = cls(COSTMAP_META, distro)(
+        map_load_time=stamp,
+        update_time=stamp,
+        layer=msg.source,
+        resolution=msg.resolution_m,
+        size_x=msg.width,
+        size_y=msg.height,
+        origin=convert.pose_msg(msg.origin[0], msg.origin[1], msg.origin[2], distro),
+    )
+    data = np.frombuffer(msg.data, dtype=np.uint8).copy()
+    return [
+        (
+            COSTMAP,
+            cls(COSTMAP, distro)(
+                header=convert.header(ts, msg.frame, distro), metadata=meta, data=data
+            ),
+        )
+    ]
+
+
+def _local_grid(msg: OccupancyGridMsg, ts: int, distro: str) -> RosOut:
+    cls = wire.msg_class
+    info = cls("nav_msgs/msg/MapMetaData", distro)(
+        map_load_time=convert.header(ts, "", distro).stamp,
+        resolution=msg.resolution_m,
+        width=msg.width,
+        height=msg.height,
+        origin=convert.pose_msg(msg.origin[0], msg.origin[1], msg.origin[2], distro),
+    )
+    t = "nav_msgs/msg/OccupancyGrid"
+    data = np.frombuffer(msg.data, dtype=np.int8).copy()
+    return [(t, cls(t, distro)(header=convert.header(ts, msg.frame, distro), info=info, data=data))]
+
+
 #: The ROS 2 form of each safenav message (None: not recorded): the one lookup table.
 #: Every registered message has an entry (a test checks it).
 TO_ROS: Final[dict[type[Message], Callable[[Any, int, str], RosOut] | None]] = {
@@ -209,6 +302,10 @@ TO_ROS: Final[dict[type[Message], Callable[[Any, int, str], RosOut] | None]] = {
     PathMsg: _path,
     ZoneList: _zones,
     MapMsg: _map,
+    LaserScanMsg: _laser_scan,
+    PointCloudMsg: _point_cloud,
+    CostmapMsg: _costmap,
+    OccupancyGridMsg: _local_grid,
     FieldMsg: None,  # distance fields are the project's own: counted, not written
     FieldDeltaMsg: None,
     RunStart: None,  # the run's time origin: the stack's own bookkeeping
@@ -245,7 +342,22 @@ FILTER_STATE_MSG: Final = "".join(f"uint8 {m.name}={i}\n" for i, m in enumerate(
     "uint64 stops\n"
     "uint64 rejected\n"
 )
-_OWN_TYPES: Final = {FILTER_STATE: FILTER_STATE_MSG}
+#: Nav2's costmap (not in the distributions' typestores): its definitions, as nav2_msgs has them.
+COSTMAP: Final = "nav2_msgs/msg/Costmap"
+COSTMAP_META: Final = "nav2_msgs/msg/CostmapMetaData"
+NAV2_TYPES: Final = {
+    COSTMAP_META: (
+        "builtin_interfaces/Time map_load_time\n"
+        "builtin_interfaces/Time update_time\n"
+        "string layer\n"
+        "float32 resolution\n"
+        "uint32 size_x\n"
+        "uint32 size_y\n"
+        "geometry_msgs/Pose origin\n"
+    ),
+    COSTMAP: "std_msgs/Header header\nnav2_msgs/CostmapMetaData metadata\nuint8[] data\n",
+}
+_OWN_TYPES: Final = {FILTER_STATE: FILTER_STATE_MSG, **NAV2_TYPES}
 _REGISTER = threading.Lock()
 
 

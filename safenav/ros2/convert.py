@@ -30,6 +30,8 @@ _LEVEL = {
     FilterMode.NO_FIELD: DIAG_ERROR,
     FilterMode.STALE_POSE: DIAG_ERROR,
     FilterMode.INVALID: DIAG_ERROR,
+    FilterMode.STALE_SOURCE: DIAG_ERROR,
+    FilterMode.IN_CONTACT: DIAG_ERROR,
 }
 
 

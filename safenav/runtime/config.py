@@ -203,8 +203,8 @@ class Setting:
     doc: str
 
 
-#: How a flag's text is read.
-FlagKind = Literal["float", "int", "bool", "choice"]
+#: How a flag's text is read (``yaml``: a list or a mapping, in YAML's flow form).
+FlagKind = Literal["float", "int", "bool", "choice", "yaml"]
 
 
 class Flag(NamedTuple):
@@ -244,7 +244,11 @@ def model_flags(cls: type[BaseModel]) -> tuple[Flag, ...]:
 
 def _flag_kind(annotation: Any) -> tuple[FlagKind, tuple[str, ...]]:
     args = [a for a in typing.get_args(annotation) if a is not type(None)]
-    base = args[0] if typing.get_origin(annotation) in (typing.Union, types.UnionType) else None
+    union = typing.get_origin(annotation) in (typing.Union, types.UnionType)
+    members = args if union else [annotation]
+    if any(m in _COLLECTIONS or typing.get_origin(m) in _COLLECTIONS for m in members):
+        return "yaml", ()
+    base = args[0] if union else None
     t = annotation if base is None else base
     if typing.get_origin(t) is Literal:
         return "choice", tuple(str(a) for a in typing.get_args(t))
@@ -253,6 +257,9 @@ def _flag_kind(annotation: Any) -> tuple[FlagKind, tuple[str, ...]]:
     if t is int:
         return "int", ()
     return "float", ()
+
+
+_COLLECTIONS = (list, tuple, dict)
 
 
 def _as_flag(f: Flag | tuple[str, str, str, str]) -> Flag:
@@ -316,6 +323,8 @@ def flag_values(
             out[f.field] = text
         elif f.kind == "int":
             out[f.field] = parse_int(text, f.flag)
+        elif f.kind == "yaml":
+            out[f.field] = parse_yaml(text, f.flag)
         else:
             out[f.field] = parse_float(text, f.flag)
     return out
@@ -351,6 +360,16 @@ def parse_float(text: str | None, name: str) -> float | None:
     if not math.isfinite(value):
         raise ConfigError("must be finite", field=name, value=text)
     return value
+
+
+def parse_yaml(text: str, name: str) -> Any:
+    """A CLI value in YAML's flow form (``0.2``, ``[[0.2, 0.1], ...]``, ``[{name: scan}]``);
+    ConfigError names the option."""
+    try:
+        return yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        msg = f"must be YAML (a number, [a, list] or {{a: mapping}}): {exc}".replace("\n", " ")
+        raise ConfigError(msg, field=name, value=text) from None
 
 
 def parse_int(text: str, name: str) -> int:

@@ -14,6 +14,7 @@ from __future__ import annotations
 import math
 import os
 import random
+import struct
 from collections.abc import Iterator
 from typing import Any
 
@@ -22,15 +23,19 @@ from shapely.geometry import box
 
 from safenav.field import DistanceField
 from safenav.messages import (
+    CostmapMsg,
     FieldDeltaMsg,
     FieldMsg,
     FilterMode,
     FilterStatus,
     Goal,
+    LaserScanMsg,
     MapMsg,
     MeasuredVelocity,
     Message,
+    OccupancyGridMsg,
     Path,
+    PointCloudMsg,
     Pose2D,
     RunStart,
     TruePose,
@@ -65,7 +70,19 @@ def seeds() -> list[Message]:
         MapMsg(width=4, height=2, resolution_m=0.05, data=bytes([0, 100, 255, 0, 0, 0, 50, 0])),
         WorldStatus(t_s=3.0, min_distance_m=0.5, seq=9),
         RunStart(t0_s=1234.5, seq=1),
-    ]
+        LaserScanMsg(
+            source="scan", angle_min_rad=-3.14, angle_increment_rad=0.0175, range_max_m=8.0,
+            ranges=struct.pack("<4f", 1.0, math.inf, 0.3, 7.5), mount=(0.1, 0.0, 0.0), seq=2,
+            stamp_s=1.0,
+        ),
+        PointCloudMsg(source="depth", points=struct.pack("<6f", 1, 0, 0.2, 2, 1, 0.1), seq=1),
+        CostmapMsg(
+            source="local", width=3, height=2, resolution_m=0.05, origin=(-0.075, -0.05, 0.0),
+            data=bytes([0, 254, 255, 253, 0, 99]),
+        ),
+        OccupancyGridMsg(source="grid", width=2, height=2, resolution_m=0.1,
+                         data=bytes([0, 100, 255, 50])),
+    ]  # fmt: skip
 
 
 HOSTILE: list[Any] = [

@@ -64,7 +64,8 @@ def test_one_table_declares_every_topic_its_message_and_its_users() -> None:
         assert key == f"safenav/{ns}/{spec.suffix}"
         assert key.message is spec.message
         assert spec.message in REGISTRY.values()  # every topic carries a registered message
-        assert spec.publishers
+        # a topic only the ROS 2 adapter (no identity, not in the policy) publishes names none
+        assert spec.publishers or spec.name in {"cloud", "costmap", "occupancy_grid"}
         for who in (*spec.publishers, *spec.subscribers):
             assert who in POLICY, (spec.name, who)  # the access policy comes from the table
     assert set(TO_ROS) == set(REGISTRY.values())  # every message has its ROS form (or None)

@@ -15,6 +15,7 @@ be the same. No tolerance is loosened: a difference fails the test.
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import math
 from collections.abc import Iterator
 from typing import Any
@@ -550,3 +551,152 @@ def test_nearly_parallel_normals_are_one_half_plane() -> None:
     e = reference.step(ref, x, y, u_ref, pose_age_s=0.12, v_now=(0.02, -0.06))
     assert a.status is e.status is SolveStatus.RELAXED
     assert np.max(np.abs(a.u - e.u)) <= TOL_U
+
+
+# ------------------------------------------- the footprint and the obstacle sources
+
+#: A TurtleBot 4's footprint (33 cm × 30 cm), and a turned hexagon that is not symmetric.
+TB4 = [[0.165, 0.15], [0.165, -0.15], [-0.165, -0.15], [-0.165, 0.15]]
+HEX = [[0.3, 0.0], [0.12, 0.22], [-0.2, 0.18], [-0.25, -0.05], [-0.1, -0.24], [0.15, -0.2]]
+SCAN = {"name": "scan", "kind": "laser_scan", "noise_m": 0.02, "timeout_s": 0.5}
+GRID = {"name": "grid", "kind": "costmap", "timeout_s": 0.5}
+
+SHAPED: dict[str, dict[str, Any]] = {
+    # name: FilterConfig fields (+ the plant), β 0.95 unless said
+    "beta+polygon": {"footprint": TB4, "yaw_rate_max_rps": 0.5, "latency_aware": True},
+    "ball+polygon": {"constraint": "ball", "beta": 0.0, "footprint": HEX},
+    "local_beta+circle+scan": {"constraint": "local_beta", "footprint": 0.2, "sources": [SCAN]},
+    "beta+scan": {"sources": [SCAN], "yaw_rate_max_rps": 0.8},
+    "ball+polygon+scan+grid": {
+        "constraint": "ball", "beta": 0.0, "footprint": TB4, "sources": [SCAN, GRID],
+        "yaw_rate_max_rps": 0.3,
+    },
+    "ball+braking+scan": {
+        "constraint": "ball", "beta": 0.0, "latency_aware": True, "braking": True,
+        "sources": [SCAN], **LAG,
+    },
+    "beta+braking+polygon+scan": {
+        "latency_aware": True, "braking": True, "footprint": TB4, "sources": [SCAN], **LAG,
+    },
+    "sampled+polygon+scan": {"sampled_data": True, "footprint": HEX, "sources": [SCAN], **LAG},
+    "ball+sampled+scan": {
+        "constraint": "ball", "beta": 0.0, "sampled_data": True, "sources": [SCAN], **LAG,
+    },
+}  # fmt: skip
+
+
+def _shaped_cores(
+    field: DistanceField | None, gamma: float, alpha: float, config: str
+) -> tuple[SafetyFilterCore, SafetyFilterCore]:
+    changes = dict(SHAPED[config])
+    plant = changes.pop("plant", None)
+    changes.setdefault("beta", 0.95)
+    cfg = FilterConfig(epsilon_m=0.2, gamma_m=gamma, alpha_per_s=alpha, v_max_mps=V_MAX, **changes)
+    args = (cfg,) if plant is None else (cfg, plant)
+    return build_filter(*args, field=field), build_filter(*args, field=field)
+
+
+def _readings(
+    rng: np.random.Generator, xy: tuple[float, float], yaw: float, obstacles: Any
+) -> tuple[np.ndarray[Any, Any], float]:
+    """What a source sees of ``obstacles`` (shapely, map frame) from the true pose: points
+    on their boundaries within 3 m, in the robot frame, with noise; and the noise bound."""
+    noise = 0.02
+    pts = []
+    for g in (p for o in obstacles for p in getattr(o, "geoms", [o])):
+        ring = np.asarray(g.exterior.coords)
+        for a, b in itertools.pairwise(ring):
+            k = max(2, int(np.hypot(*(b - a)) / 0.04))
+            t = rng.uniform(0.0, 1.0, k)
+            pts.append(a + t[:, None] * (b - a))
+    p = np.concatenate(pts) - np.asarray(xy)
+    c, s = math.cos(-yaw), math.sin(-yaw)
+    body = np.stack((c * p[:, 0] - s * p[:, 1], s * p[:, 0] + c * p[:, 1]), axis=1)
+    body = body[np.hypot(body[:, 0], body[:, 1]) < 3.0]
+    body += rng.uniform(-1.0, 1.0, body.shape) * noise / math.sqrt(2.0)
+    return body, noise
+
+
+def _run_shaped(config: str, n_steps: int, seed: int) -> Tally:
+    """Sequences on random worlds (a map field, or none: the sources alone), the robot turned
+    at random, each step with new readings of unmapped obstacles around it."""
+    from robot.safety_filter.local_field import LocalField
+    from safenav.sources import Reading
+
+    rng = np.random.default_rng(seed)
+    tally = Tally()
+    sets = _random_fields(seed)[:2]
+    per_set = n_steps // (len(sets) + int(bool(SHAPED[config].get("sources"))))
+    dt = 1.0 / SHAPED[config].get("rate_hz", 10.0)
+    with_sources = bool(SHAPED[config].get("sources"))
+    for si in range(len(sets) + int(with_sources)):
+        no_map = si == len(sets)  # the sources alone
+        name, fields, gamma, alpha = sets[0] if no_map else sets[si]
+        field = None if no_map else fields[0]
+        fcore, rcore = _shaped_cores(field, gamma, alpha, config)
+        cfg = fcore.config
+        n_src = len(cfg.sources)
+        gen = _sequences(rng, fields, per_set, dt)
+        last_seq = -1
+        applied: Any = None
+        yaw = 0.0
+        obstacles: list[Any] = []
+        while True:
+            try:
+                seq, _fi, (x, y), u_ref, age, v_now = gen.send(applied)
+            except StopIteration:
+                break
+            if seq != last_seq:
+                last_seq = seq
+                tally.sequences += 1
+                yaw = float(rng.uniform(-math.pi, math.pi))
+                around = _random_polygons(rng, (x - 2.0, y - 2.0, x + 2.0, y + 2.0))
+                clear = [o for o in around if o.distance(shapely.Point(x, y)) > 0.3]
+                obstacles = (around if rng.random() < 0.2 else clear or around)[:3]
+                for c in (fcore, rcore):
+                    if field is not None:
+                        c.set_field(field)
+                    else:
+                        c.brake_certified = False
+            yaw += float(rng.normal(0.0, 0.05))
+            ages = []
+            for src in cfg.sources:
+                pts, noise = _readings(rng, (x, y), yaw, obstacles)
+                reach = cfg.source_reach_m(fcore.plant, noise_m=noise, timeout_s=src.timeout_s)
+                lf = LocalField.build(
+                    src.name, Reading(pts, noise, 0.0), cfg.footprint_shape,
+                    sectors=cfg.obstacle_sectors, reach_m=reach,
+                )  # fmt: skip
+                for c in (fcore, rcore):
+                    c.set_local_field(lf)
+                ages.append(float(rng.uniform(0.0, src.timeout_s)))
+            assert len(ages) == n_src
+            kw = {"pose_age_s": age, "v_now": v_now, "yaw_rad": yaw, "source_ages_s": tuple(ages)}
+            a = fcore.step(x, y, u_ref, **kw)
+            b = reference.step(rcore, x, y, u_ref, **kw)
+            case = f"{name}{' (no map)' if no_map else ''} x̂=({x!r}, {y!r}) yaw={yaw!r} {kw}"
+            _compare(config, (a, b), (fcore, rcore), tally, case, u_ref=u_ref)
+            if a.contact != b.contact or not _same_h(a.h, b.h):
+                tally.diffs.append(f"{config}: contact/h {case}\n  fast {a}\n  ref  {b}")
+            tally.statuses["contact"] = tally.statuses.get("contact", 0) + int(a.contact)
+            applied = (float(a.u[0]), float(a.u[1]))
+    return tally
+
+
+def _same_h(a: float, b: float) -> bool:
+    return (math.isnan(a) and math.isnan(b)) or a == b or abs(a - b) <= 1e-12
+
+
+@pytest.mark.parametrize("config", list(SHAPED))
+def test_compiled_step_with_a_footprint_and_sources_decides_as_the_oracle(config: str) -> None:
+    tally = _run_shaped(config, 600, seed=sum(map(ord, config)))
+    _report(config, tally)
+    assert tally.steps >= 550
+    assert not tally.diffs, "\n".join(tally.diffs[:10])
+    statuses = tally.statuses
+    assert statuses.get("ACTIVE", 0) > 30  # the constraints bind
+    if SHAPED[config].get("sources"):
+        assert statuses.get("contact", 0) > 0  # readings within their error of the footprint
+    if SHAPED[config].get("braking"):
+        assert tally.certified.get("True", 0) > 0
+        assert tally.certified.get("False", 0) > 0

@@ -58,6 +58,10 @@ def _another(name: str) -> Any:
     """A valid value of option ``name`` other than BASE's."""
     info = FilterConfig.model_fields[name]
     value = getattr(BASE, name)
+    if name == "sources":
+        return [{"name": "scan", "kind": "laser_scan"}]
+    if name == "footprint":
+        return 0.2  # a radius (m)
     ann = info.annotation
     if typing.get_origin(ann) is Literal:
         choices = typing.get_args(ann)
@@ -80,20 +84,25 @@ def test_every_option_has_kernel_slots_or_inputs_and_a_kernel_reads_each() -> No
         for slot in slots:
             assert slot in fast.C._fields, (name, slot)
             assert slot in slots_read, f"{name}: no kernel reads cfg[C.{slot}]"
-        for inp in inputs:
-            assert inp in fast.IN._fields, (name, inp)
-            assert inp in inputs_read, f"{name}: no kernel reads inp[IN.{inp}]"
+        for i in opt.inputs:
+            # a variable count of rows is read through its count and its offset
+            names = (f"{i.name}_count", f"{i.name}_at") if isinstance(i, Rows) else (i.name,)
+            for inp in names:
+                assert inp in fast.IN._fields, (name, inp)
+                assert inp in inputs_read, f"{name}: no kernel reads inp[IN.{inp}]"
     # the slots that are no option's, the constants and every step input are read too
     assert set(fast.C._fields) <= slots_read
     assert set(fast.IN._fields) <= inputs_read
 
 
 def test_the_step_fills_every_input_by_name() -> None:
-    filled = {
-        n
-        for f in (variants.filter_step, variants._first_pass_python)
-        for n in _reads(f.__code__, "_IN")
-    }
+    fillers = (
+        variants.filter_step,
+        variants._first_pass_python,
+        variants._fill_obstacles,
+        variants._KernelPlan.__init__,
+    )
+    filled = {n for f in fillers for n in _reads(f.__code__, "_IN")}
     assert set(fast.IN._fields) <= filled
 
 
@@ -107,7 +116,9 @@ def test_an_options_value_changes_what_the_kernel_is_given(name: str) -> None:
     changed = [s for s in opt.slot_names(name) if not _same(a[s], b[s])]
     if opt.slots == {}:  # read outside the kernel's cfg: the step's plan differs
         plans = [variants._KernelPlan(c, LAG, variants.rcbf_params(c)) for c in (BASE, other)]
-        assert plans[0].python_first_pass != plans[1].python_first_pass, name
+        first = plans[0].python_first_pass != plans[1].python_first_pass
+        rows = len(plans[0].inp) != len(plans[1].inp)  # room for a variable count of rows
+        assert first or rows, name
     else:
         assert changed, f"{name}: {getattr(BASE, name)!r} → {_another(name)!r} changes no slot"
 
@@ -144,6 +155,7 @@ def _flag(name: str) -> tuple[str, list[str], Any]:
 @pytest.mark.parametrize("name", list(DECLARED.options))
 def test_every_option_has_a_flag_of_the_node_and_of_replay_that_sets_it(name: str) -> None:
     flag, argv, value = _flag(name)
+    value = getattr(BASE.replace(**{name: value}), name)  # as the config holds it
     base = ["--v-max", "0.5"] if name != "v_max_mps" else []
     node = node_cli.load_config(node_cli.build_parser().parse_args([*base, *argv]))
     assert getattr(node, name) == value, flag
