@@ -45,13 +45,16 @@ from robot.safety_filter.core import SafetyFilterCore
 from robot.safety_filter.rcbf import FilterResult
 from safenav.errors import ConfigError, SafenavError
 from safenav.field import DistanceField
+from safenav.footprint import Footprint, PointFootprint
 from services.planner.core import PlannerCore, PlannerParams
 from sim.error_models import OuFit, fit_error_model, make_error_model
+from sim.obstacles import Obstacle, obstacles_of, true_clearance
 from sim.plant import make_plant
 from sim.scenario import (
     Scenario,
 )
-from sim.world import TimedZone, World, build_world, true_distance_at, zones_of
+from sim.sensing import Senses
+from sim.world import TimedZone, World, build_world, zones_of
 
 log = logging.getLogger(__name__)
 FloatArray = NDArray[np.float64]
@@ -87,6 +90,11 @@ class RunResult:
     uncertified_steps: int | None = None
     #: Times (s) of the first and the last of those steps.
     uncertified_span_s: tuple[float, float] | None = None
+    #: The smallest true h against the unmapped obstacles alone (m; None: the scenario has
+    #: none), and filter steps stopped for a stale source or for contact.
+    min_obstacle_h_m: float | None = None
+    source_stops: int = 0
+    contact_stops: int = 0
 
     def summary(self) -> dict[str, Any]:
         """The JSON-ready record (no per-step arrays)."""
@@ -102,6 +110,14 @@ class RunResult:
             "time_s": round(self.time_s, 4),
             "path_length_m": round(self.path_length_m, 4),
             "max_slack": round(float(np.max(self.slack, initial=0.0)), 6),
+            "min_obstacle_h_m": (
+                None if self.min_obstacle_h_m is None else round(self.min_obstacle_h_m, 6)
+            ),
+            "obstacle_violation": bool(
+                self.min_obstacle_h_m is not None and self.min_obstacle_h_m < 0.0
+            ),
+            "source_stops": self.source_stops,
+            "contact_stops": self.contact_stops,
             "uncertified_steps": self.uncertified_steps,
             "uncertified_span_s": (
                 None
@@ -122,20 +138,30 @@ class RunResult:
         }
 
 
-StepFn = Callable[[float, float, tuple[float, float], float, tuple[float, float]], FilterResult]
+StepFn = Callable[..., FilterResult]
 
 
 def make_filter_core(
     scn: Scenario, fspec: FilterConfig, field_: DistanceField
 ) -> tuple[SafetyFilterCore, StepFn]:
     """The onboard filter for ``fspec`` on the scenario's plant (:func:`build_filter`) and a
-    step function ``(x̂, ŷ, u_ref, pose_age_s, v_now) -> FilterResult``."""
+    step function ``(x̂, ŷ, u_ref, pose_age_s, v_now, *, yaw_rad=0, source_ages_s=()) ->
+    FilterResult``."""
     core = build_filter(fspec, scn.plant, field_)
 
     def step(
-        x: float, y: float, u: tuple[float, float], age: float, v: tuple[float, float]
+        x: float,
+        y: float,
+        u: tuple[float, float],
+        age: float,
+        v: tuple[float, float],
+        *,
+        yaw_rad: float = 0.0,
+        source_ages_s: tuple[float, ...] = (),
     ) -> FilterResult:
-        return core.step(x, y, u, pose_age_s=age, v_now=v)
+        return core.step(
+            x, y, u, pose_age_s=age, v_now=v, yaw_rad=yaw_rad, source_ages_s=source_ages_s
+        )
 
     return core, step
 
@@ -166,6 +192,8 @@ class Prepared:
     zone_fields: dict[frozenset[int], DistanceField] = dc_field(default_factory=dict)
     error_fit: OuFit | None = None
     planner: PlannerCore | None = None
+    #: The unmapped obstacles (the truth and the lidar have them; the field does not).
+    obstacles: list[Obstacle] = dc_field(default_factory=list)
 
     def field_for(self, active: frozenset[int]) -> DistanceField:
         """The field of the map ∪ the zones ``active`` (built on first use, then cached)."""
@@ -212,6 +240,7 @@ def prepare(scn: Scenario) -> Prepared:
     world = build_world(scn.map, scn)
     field_ = world.build_field()
     prep = Prepared(scn, world, field_, np.zeros((0, 2)), zones_of(scn))
+    prep.obstacles = obstacles_of(scn)
     prep.zone_fields[frozenset()] = field_
     for t in sorted({0.0, *(z.appear_s for z in prep.zones)}):
         prep.field_for(active_indices(prep.zones, t))
@@ -301,6 +330,8 @@ def run(
     err.reset(rs.seed if seed is None else seed)
     plant = make_plant(scn.plant)
     plant.reset(start)
+    senses = Senses(scn, prep.world, prep.obstacles, core, rs.seed if seed is None else seed)
+    stops = {"source": 0, "contact": 0}
 
     n_max = math.ceil(rs.max_time_s / dt)
     tr = _Trace.empty(n_max + 1)
@@ -353,10 +384,18 @@ def run(
                 plans.append((t, new))
         if k % n_follow == 0:
             u_ref = follower.command(xh[0], xh[1], t)
-        if k % n_filter == 0:
+        senses.sense(t, float(x[0]), float(x[1]))
+        if k % n_filter == 0 and senses.stale(t):
+            stops["source"] += 1  # a silent or stale source: stop (the node's rule)
+            u, slack = np.zeros(2), 0.0
+        elif k % n_filter == 0:
             v = plant.velocity_mps
-            res = fstep(xh[0], xh[1], u_ref, age_s, (float(v[0]), float(v[1])))
+            res = fstep(
+                xh[0], xh[1], u_ref, age_s, (float(v[0]), float(v[1])),
+                yaw_rad=senses.yaw_estimate_rad, source_ages_s=senses.ages(t),
+            )  # fmt: skip
             u, slack = res.u, float(res.slack)
+            stops["contact"] += res.contact
             if res.certified is not None:
                 uncertified = (uncertified or 0) + (not res.certified)
                 if not res.certified:
@@ -365,11 +404,13 @@ def run(
         plant.step(u, dt)
         if progress is not None and k % 1000 == 0:
             progress(t)
-    return _result(
+    result = _result(
         prep, zones, tr.head(k + 1), fspec.gamma_m, reached=reached, plans=plans,
         labels={**(labels or {}), "replans": len(plans) - 1},
-        uncertified=(uncertified, unc_span),
+        uncertified=(uncertified, unc_span), footprint=fspec.footprint_shape,
     )  # fmt: skip
+    result.source_stops, result.contact_stops = stops["source"], stops["contact"]
+    return result
 
 
 def _result(
@@ -382,10 +423,22 @@ def _result(
     plans: list[tuple[float, FloatArray]],
     labels: dict[str, Any],
     uncertified: tuple[int | None, tuple[float, float] | None],
+    footprint: Footprint | None = None,
 ) -> RunResult:
-    """The run's result: the outcome against the exact truth (map ∪ zones active at t)."""
-    h_true = true_distance_at(prep.world, zones, tr.t, tr.x[:, 0], tr.x[:, 1]) - gamma
-    h_est = true_distance_at(prep.world, zones, tr.t, tr.xh[:, 0], tr.xh[:, 1]) - gamma
+    """The run's result: the outcome against the exact truth (map ∪ zones active at t ∪ the
+    unmapped obstacles where they are at t, from the footprint at the true pose)."""
+    fp = footprint if footprint is not None else PointFootprint()
+    yaw = prep.scenario.run.yaw_rad
+    d, d_obs = true_clearance(
+        prep.world, zones, prep.obstacles, fp, tr.t, tr.x[:, 0], tr.x[:, 1], yaw
+    )
+    h_true = d - gamma
+    h_est = (
+        true_clearance(prep.world, zones, prep.obstacles, fp, tr.t, tr.xh[:, 0], tr.xh[:, 1], yaw)[
+            0
+        ]
+        - gamma
+    )
     violated = bool(np.any(h_true < 0))
 
     def first_below(h: FloatArray, P: FloatArray) -> tuple[float, float, float] | None:
@@ -420,4 +473,5 @@ def _result(
         labels=labels,
         uncertified_steps=uncertified[0],
         uncertified_span_s=uncertified[1],
+        min_obstacle_h_m=float(np.min(d_obs) - gamma) if prep.obstacles else None,
     )

@@ -106,6 +106,10 @@ class RunSpec(_Model):
     pose_latency_s: NonNegFloat = 0.0
     replan_on_zones: bool = False
     replan_delay_s: NonNegFloat = 0.0
+    #: The base's yaw (rad, map frame; the simulated base is holonomic and keeps it), and the
+    #: estimate's constant yaw error (rad): what a footprint polygon and the sources turn by.
+    yaw_rad: Finite = 0.0
+    yaw_error_rad: Finite = 0.0
 
 
 class MonteCarloSpec(_Model):
@@ -133,6 +137,67 @@ class MonteCarloSpec(_Model):
         if v[1] < v[0]:
             raise ValueError(f"needs (low, high) with low <= high: {v}")
         return v
+
+
+class ObstacleSpec(_Model):
+    """A thing that is not in the map: the truth (and the simulated lidar) has it; the map, the
+    planner and the EDF server do not. A ``polygon`` (map frame) or a ``circle`` ``[x, y, r]``;
+    with a ``path`` it moves: its shape is where it is at the path's first point, and from
+    ``start_s`` it follows the path at ``speed_mps``, standing ``dwell_s`` at each of its
+    inner points (``repeat``: ``stop`` at the end, ``loop`` back to the start,
+    ``back_and_forth``)."""
+
+    obstacle_id: Annotated[str, Field(pattern=r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")]
+    polygon: list[tuple[Finite, Finite]] | None = None
+    circle: tuple[Finite, Finite, PosFloat] | None = None
+    path: list[tuple[Finite, Finite]] | None = None
+    speed_mps: NonNegFloat = 0.0
+    start_s: NonNegFloat = 0.0
+    dwell_s: NonNegFloat = 0.0
+    repeat: Literal["stop", "loop", "back_and_forth"] = "stop"
+
+    @model_validator(mode="after")
+    def _shape(self) -> ObstacleSpec:
+        if (self.polygon is None) == (self.circle is None):
+            raise ValueError("needs exactly one of polygon and circle")
+        if self.polygon is not None:
+            from safenav.messages import polygon_problem  # noqa: PLC0415 (shapely)
+
+            problem = polygon_problem(self.polygon)
+            if problem is not None:
+                raise RuleError("polygon", problem, self.polygon)
+        if self.path is not None:
+            if len(self.path) < 2:
+                raise RuleError("path", "needs at least 2 points", self.path)
+            if not self.speed_mps > 0.0:
+                raise RuleError("speed_mps", "must be > 0 m/s for an obstacle with a path", 0.0)
+        return self
+
+
+class LidarSpec(_Model):
+    """The simulated 2D lidar (sim/lidar.py): ``beams`` rays over [angle_min_rad,
+    angle_max_rad) at ``rate_hz``, cast from ``mount`` (x, y, yaw in the base frame) against
+    the true world — the map and the ``obstacles``; forbidden zones are flat, a lidar does not
+    see them. Ranges within [range_min_m, range_max_m], each off by a uniform error of at
+    most ``noise_m``; published as the filter's source ``source`` (a ``laser_scan``)."""
+
+    source: Annotated[str, Field(pattern=r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")] = "scan"
+    rate_hz: PosFloat = 10.0
+    beams: Annotated[int, Field(ge=4, le=8192)] = 360
+    angle_min_rad: Finite = -math.pi
+    angle_max_rad: Finite = math.pi
+    range_min_m: NonNegFloat = 0.12
+    range_max_m: PosFloat = 8.0
+    noise_m: NonNegFloat = 0.01
+    mount: tuple[Finite, Finite, Finite] = (0.0, 0.0, 0.0)
+
+    @model_validator(mode="after")
+    def _ranges(self) -> LidarSpec:
+        if not self.range_max_m > self.range_min_m:
+            raise RuleError("range_max_m", "must exceed range_min_m", self.range_max_m)
+        if not self.angle_max_rad > self.angle_min_rad:
+            raise RuleError("angle_max_rad", "must exceed angle_min_rad", self.angle_max_rad)
+        return self
 
 
 class SweepSpec(_Model):
@@ -163,6 +228,10 @@ class Scenario(_Model):
     run: RunSpec = RunSpec()
     sweep: SweepSpec = SweepSpec()
     zones: list[Zone] = Field(default_factory=list)
+    #: Obstacles that are not in the map (the truth has them; see ObstacleSpec).
+    obstacles: list[ObstacleSpec] = Field(default_factory=list)
+    #: The simulated lidar (none: no scans).
+    lidar: LidarSpec | None = None
     #: A fleet on one edge (``safenav up``): per robot a name, start and goal. Empty: one
     #: robot (``--robot``, default r1) from ``start`` to ``goal``.
     robots: list[RobotSpec] = Field(default_factory=list)
@@ -199,6 +268,39 @@ class Scenario(_Model):
                 raise RuleError(f"zones[{i}].appear_s", "must be >= 0 s", z.appear_s)
             zones.append(z if z.appear_s is not None else z.model_copy(update={"appear_s": 0.0}))
         object.__setattr__(self, "zones", zones)
+        return self
+
+    @model_validator(mode="after")
+    def _lidar_is_a_source(self) -> Scenario:
+        """A lidar feeds a laser_scan source of the filter's, whose noise bound covers its
+        errors; the estimate's yaw error is within the filter's bound."""
+        if abs(self.run.yaw_error_rad) > self.filter.yaw_epsilon_rad:
+            raise RuleError(
+                "run.yaw_error_rad",
+                f"exceeds the filter's yaw_epsilon_rad ({self.filter.yaw_epsilon_rad})",
+                self.run.yaw_error_rad,
+            )
+        lidar = self.lidar
+        for i, s in enumerate(self.filter.sources):
+            if lidar is None or s.name != lidar.source:
+                raise RuleError(
+                    f"filter.sources[{i}]",
+                    "the simulator feeds only its lidar (lidar.source, a laser_scan)",
+                    s.name,
+                )
+        if lidar is None:
+            return self
+        src = next((s for s in self.filter.sources if s.name == lidar.source), None)
+        if src is None:
+            return self  # scans go out; this filter does not read them (a comparison run)
+        if src.kind != "laser_scan":
+            raise RuleError("lidar.source", f"is the filter's {src.kind} source", lidar.source)
+        if lidar.noise_m > src.noise_m:
+            raise RuleError(
+                "lidar.noise_m",
+                f"exceeds the bound of the filter's source {src.name} (noise_m {src.noise_m})",
+                lidar.noise_m,
+            )
         return self
 
     @model_validator(mode="after")

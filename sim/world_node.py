@@ -22,9 +22,16 @@ tick at time ``t`` (s since :meth:`WorldNode.start`):
    ``Topics.pose_estimate``, ``x`` (TruePose) on ``Topics.pose_true`` and the
    plant's velocity (MeasuredVelocity, map frame: the base's odometry) on
    ``Topics.velocity``;
-4. evaluates the truth: ``d(x)`` against the exact world geometry and the
+3b. with a ``lidar:`` section, scans the true world from the true pose at the lidar's
+   rate (the map and the unmapped ``obstacles`` where they are then; zones are flat:
+   :mod:`sim.lidar`) and publishes each scan (LaserScanMsg) on ``Topics.scan``, for the
+   filter's source of that name; the estimate's yaw is the base's (``run.yaw_rad``, kept)
+   off by ``run.yaw_error_rad``;
+4. evaluates the truth: ``d`` from the robot's footprint at its true pose (the filter's
+   ``footprint``: a point without one) to the exact world geometry, the
    forbidden zones active at ``t`` (the scenario's timeline, in the same time
-   base as the external sensor when both get the same ``--t0``), ``h = d − γ``;
+   base as the external sensor when both get the same ``--t0``) and the unmapped
+   obstacles where they are at ``t`` (:func:`sim.obstacles.true_clearance`), ``h = d − γ``;
    the run is *violated* once ``h < 0``; *reached* when ``‖x̂ − goal‖ ≤``
    ``goal_tolerance_m``; done when reached or ``max_time_s`` elapsed. The
    outcome (same words as :mod:`sim.run`): ``violated`` (wins), ``reached``,
@@ -59,6 +66,7 @@ import numpy as np
 
 from safenav.bus import Bus
 from safenav.errors import MessageError
+from safenav.footprint import Footprint, PointFootprint
 from safenav.io import atomic_write_json
 from safenav.messages import (
     MeasuredVelocity,
@@ -74,9 +82,11 @@ from safenav.roster import Roster
 from safenav.runtime.node import NodeBase
 from safenav.topics import DEFAULT_ROBOT
 from sim.error_models import ErrorModel, make_error_model
+from sim.lidar import Lidar
+from sim.obstacles import Obstacle, obstacles_of, true_clearance
 from sim.plant import advance, make_plant
-from sim.scenario import Scenario
-from sim.world import TimedZone, World, build_world, true_distance_at, zones_of
+from sim.scenario import LidarSpec, Scenario
+from sim.world import TimedZone, World, build_world, zones_of
 from sim.world_config import WorldConfig
 
 log = logging.getLogger(__name__)
@@ -108,9 +118,23 @@ class WorldNode(NodeBase):
         zones: list[TimedZone] | None = None,
         t0_s: float | None = None,
         plant: SingleIntegratorSpec | FirstOrderLagSpec = SINGLE_INTEGRATOR,
+        obstacles: list[Obstacle] | None = None,
+        lidar: LidarSpec | None = None,
+        footprint: Footprint | None = None,
+        yaw_rad: float = 0.0,
+        yaw_error_rad: float = 0.0,
     ) -> None:
         super().__init__(bus, robot=robot)
         self.zones = list(zones or [])
+        #: The unmapped obstacles, the robot's footprint (the truth's) and its lidar.
+        self.obstacles = list(obstacles or [])
+        self.footprint = footprint if footprint is not None else PointFootprint()
+        self.yaw_rad, self.yaw_estimate_rad = yaw_rad, yaw_rad + yaw_error_rad
+        self.lidar = (
+            None if lidar is None else Lidar(lidar, world.obstacles, self.obstacles, config.seed)
+        )
+        self._scan_due_s = -math.inf
+        self.min_obstacle_distance_m = math.inf
         self._t0_given = t0_s
         self.config = config
         self.world = world
@@ -174,6 +198,11 @@ class WorldNode(NodeBase):
             zones=zones_of(scn),
             t0_s=t0_s,
             plant=scn.plant,
+            obstacles=obstacles_of(scn),
+            lidar=scn.lidar,
+            footprint=scn.filter.footprint_shape,
+            yaw_rad=scn.run.yaw_rad,
+            yaw_error_rad=scn.run.yaw_error_rad,
         )
 
     # --- lifecycle ------------------------------------------------------------------
@@ -257,6 +286,11 @@ class WorldNode(NodeBase):
             "time_s": round(self.t_s, 6),
             "min_distance_m": None if not h else round(self.min_distance_m, 6),
             "min_true_h_m": None if not h else round(min(h), 6),
+            "min_obstacle_h_m": (
+                None
+                if not h or not self.obstacles
+                else round(self.min_obstacle_distance_m - self.config.gamma_m, 6)
+            ),
             "gamma_m": self.config.gamma_m,
             "rate_hz": self.config.rate_hz,
             "plant": self.plant_spec.model_dump(),
@@ -298,11 +332,17 @@ class WorldNode(NodeBase):
         self._seq += 1
         self.bus.publish(
             self.topics.pose_estimate,
-            encode(Pose2D(x_m=xh[0], y_m=xh[1], seq=self._seq, stamp_s=now)),
+            encode(
+                Pose2D(
+                    x_m=xh[0], y_m=xh[1], yaw_rad=self.yaw_estimate_rad, seq=self._seq, stamp_s=now
+                )
+            ),
         )
         self.bus.publish(
-            self.topics.pose_true, encode(TruePose(x_m=x, y_m=y, seq=self._seq, stamp_s=now))
+            self.topics.pose_true,
+            encode(TruePose(x_m=x, y_m=y, yaw_rad=self.yaw_rad, seq=self._seq, stamp_s=now)),
         )
+        self._scan(now, x, y)
         v = self.plant.velocity_mps
         self.bus.publish(
             self.topics.velocity,
@@ -318,11 +358,12 @@ class WorldNode(NodeBase):
         )
         if self.done or self.t_s < 0.0:
             return  # before t0 the robot is held at its start (nothing to record)
-        d = float(
-            true_distance_at(
-                self.world, self.zones, np.array([self.t_s]), np.array([x]), np.array([y])
-            )[0]
-        )
+        dist, d_obs = true_clearance(
+            self.world, self.zones, self.obstacles, self.footprint, np.array([self.t_s]),
+            np.array([x]), np.array([y]), self.yaw_rad,
+        )  # fmt: skip
+        d = float(dist[0])
+        self.min_obstacle_distance_m = min(self.min_obstacle_distance_m, float(d_obs[0]))
         h = d - self.config.gamma_m
         self.min_distance_m = min(self.min_distance_m, d)
         if h < 0.0 and not self.violated:
@@ -340,6 +381,17 @@ class WorldNode(NodeBase):
             self.reached = True
         if self.reached or self.t_s >= self.config.max_time_s - 1e-9:
             self._finish()
+
+    def _scan(self, now: float, x: float, y: float) -> None:
+        """Publish a lidar scan from the true pose when one is due (run time; before t0 the
+        robot stands at its start and the scans see it there)."""
+        if self.lidar is None or now < self._scan_due_s:
+            return
+        nxt = self._scan_due_s + self.lidar.period_s
+        self._scan_due_s = nxt if nxt > now else now + self.lidar.period_s  # fell behind
+        t = self.t_s if math.isfinite(self.t_s) else 0.0
+        msg = self.lidar.scan(max(t, 0.0), x, y, self.yaw_rad, stamp_s=now)
+        self.bus.publish(self.topics.scan, encode(msg))
 
     def _integrate(self, now: float) -> None:
         """Move the plant to ``now`` with the velocity held since the last change (ZOH) up
