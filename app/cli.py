@@ -37,7 +37,7 @@ def _experiment(args: argparse.Namespace) -> int:
         raise SafenavError(f"{args.name} takes one scenario (got {len(args.scenario)})")
     args.scenario = args.scenario[0] if args.scenario else None
     if args.runs is None:
-        args.runs = 200
+        args.runs = 50 if args.name == "unmapped" else 200
     if args.name == "beta-sweep":
         from sim.experiments import beta_sweep
 
@@ -59,6 +59,17 @@ def _experiment(args: argparse.Namespace) -> int:
             configs=args.configs,
             start_delay_s=args.start_delay,
             workers=args.workers,
+        )
+        return 0
+    if args.name == "unmapped":
+        from sim.experiments import unmapped
+
+        unmapped.main(
+            args.scenario,
+            Path(args.out),
+            runs=args.runs,
+            workers=args.workers,
+            configs=args.configs,
         )
         return 0
     if args.name == "monte-carlo":
@@ -115,7 +126,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     ex = sub.add_parser("experiment", help="reproduce one of the paper's experiments")
     ex.add_argument(
-        "name", choices=["beta-sweep", "robot", "monte-carlo", "chaos"], help="which experiment"
+        "name",
+        choices=["beta-sweep", "robot", "monte-carlo", "chaos", "unmapped"],
+        help="which experiment",
     )
     ex.add_argument(
         "scenario", nargs="*", default=[], help="scenario YAML or shipped name (chaos: several)"
@@ -129,7 +142,8 @@ def build_parser() -> argparse.ArgumentParser:
         "--runs",
         type=int,
         default=None,
-        help="seeds per configuration (monte-carlo, default 200) or per scenario (chaos, 34)",
+        help="seeds per configuration (monte-carlo, default 200; unmapped, 50) or per scenario"
+        " (chaos, 34)",
     )
     ex.add_argument("--workers", type=int, default=2, help="worker processes (monte-carlo)")
     ex.add_argument(

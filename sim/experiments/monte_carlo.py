@@ -289,12 +289,27 @@ def summarize(records: Iterable[dict[str, Any]]) -> list[dict[str, Any]]:
                     "p5": _pct(h, 5),
                     "median": _pct(h, 50),
                 },
+                **_obstacle_columns(rs),
                 "success_rate": round(sum(r["outcome"] == "reached" for r in rs) / n, 4),
                 "stuck_rate": round(sum(r["outcome"] == "stuck" for r in rs) / n, 4),
                 "time_to_goal_s": {"median": _pct(tg, 50), "p95": _pct(tg, 95)},
             }
         )
     return rows
+
+
+def _obstacle_columns(rs: list[dict[str, Any]]) -> dict[str, Any]:
+    """Against the unmapped obstacles (a scenario's ``obstacles``), when the runs have them:
+    runs that violated, and the distribution of the smallest true h against them."""
+    h = np.array([r["min_obstacle_h_m"] for r in rs if r.get("min_obstacle_h_m") is not None])
+    if h.size == 0:
+        return {}
+    return {
+        "obstacle_violation_runs": sum(bool(r.get("obstacle_violation")) for r in rs),
+        "min_obstacle_h_m": {"min": _pct(h, 0), "p5": _pct(h, 5), "median": _pct(h, 50)},
+        "source_stop_runs": sum((r.get("source_stops") or 0) > 0 for r in rs),
+        "contact_runs": sum((r.get("contact_stops") or 0) > 0 for r in rs),
+    }
 
 
 def _f(v: float | None, scale: float = 1.0, fmt: str = "8.1f") -> str:

@@ -63,7 +63,29 @@ CONFIGS: dict[str, dict[str, Any]] = {
         "latency_aware": True,
         "braking": True,
     },
+    # the unmapped-obstacles campaign: the paper's nominal and robust filters and the
+    # certified one (latency + braking), each on the map alone and with the lidar's scan
+    # (``sources: lidar``: the scenario's lidar as the filter's laser_scan source)
+    "certified": {
+        "epsilon_m": PAPER_EPSILON_M,
+        "beta": PAPER_BETA,
+        "latency_aware": True,
+        "braking": True,
+    },
+    "nominal+scan": {"epsilon_m": 0.0, "beta": 0.0, "sources": "lidar"},
+    "robust+scan": {"epsilon_m": PAPER_EPSILON_M, "beta": PAPER_BETA, "sources": "lidar"},
+    "certified+scan": {
+        "epsilon_m": PAPER_EPSILON_M,
+        "beta": PAPER_BETA,
+        "latency_aware": True,
+        "braking": True,
+        "sources": "lidar",
+    },
 }
+#: The configurations of ``safenav experiment unmapped`` (sim/experiments/unmapped.py).
+UNMAPPED_CONFIGS = (
+    "nominal", "nominal+scan", "robust", "robust+scan", "certified", "certified+scan"
+)  # fmt: skip
 ROBOT_CONFIGS = ("nominal", "robust")
 
 
@@ -81,10 +103,30 @@ def filter_for(scn: Scenario, name: str) -> FilterConfig:
     if name not in CONFIGS:
         raise ConfigError(f"unknown configuration; known: {', '.join(CONFIGS)}", value=name)
     changes = dict(CONFIGS[name])
+    # a configuration reads the robot's scan only when it says so (``sources: lidar``)
+    changes["sources"] = lidar_sources(scn) if changes.get("sources") == "lidar" else []
     timed = any(changes.get(k) for k in V_MAX_OPTIONS)
     if timed and scn.filter.v_max_mps is None:
         changes["v_max_mps"] = SPEED_BOUND_FACTOR * scn.follower.speed_mps
     return scn.filter.replace(**changes)
+
+
+def lidar_sources(scn: Scenario) -> list[dict[str, Any]]:
+    """The filter's source for the scenario's lidar: the scenario filter's own ``laser_scan``
+    source of that name if it has one, else one whose noise bound is twice the lidar's and
+    whose timeout is three scan periods."""
+    lidar = scn.lidar
+    if lidar is None:
+        raise ConfigError(f"{scn.name}: a '+scan' configuration needs a lidar section")
+    own = [s.model_dump() for s in scn.filter.sources if s.name == lidar.source]
+    return own or [
+        {
+            "name": lidar.source,
+            "kind": "laser_scan",
+            "noise_m": max(2.0 * lidar.noise_m, 0.005),
+            "timeout_s": 3.0 / lidar.rate_hz,
+        }
+    ]
 
 
 def run_configs(
