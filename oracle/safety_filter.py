@@ -561,7 +561,7 @@ class _Obstacles:
         for row in self.raw:
             dist, cx, cy, delta, th = self._terms(row, hold)
             clear = dist - delta
-            if clear <= 0.0:
+            if th >= math.pi:
                 self.contact = True
             self.h = min(self.h, clear - cfg.gamma_m)
             out_a.append(self._away(cx, cy))

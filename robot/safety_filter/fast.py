@@ -1651,7 +1651,8 @@ def _obstacle_terms(
 ) -> tuple[float, float, float, float, float]:
     """Obstacle row j's (D, cx, cy, δ, Θ): its footprint distance (m), sector direction
     (robot frame), the distance allowance δ = σ + V·t + arm·ω·t (t its age plus ``hold``, m)
-    and the angle Θ its direction may be off by (rad); Θ = π when the direction is unknown."""
+    and the angle Θ its direction may be off by (rad); Θ = π when the direction is unknown:
+    the reading may be touching the footprint, on any side (contact)."""
     at = int(inp[IN.obstacle_at]) + 5 * j
     dist = inp[at]
     t = _pmax(0.0, inp[at + 4]) + hold
@@ -1677,7 +1678,8 @@ def _obstacle_rows(
 ) -> tuple[int, bool, float]:
     """The sources' rows appended at row k: per sector ``m̂·u ≥ −a(D − δ − γ_f) + 2 sin(Θ/2)·V
     + ω·arm + μ``, m̂ = −R(ψ̂)c its direction away from the reading, map frame (§ 10).
-    Returns (rows, contact: a reading within δ of the footprint, the smallest D − δ − γ)."""
+    Returns (rows, contact: a reading within its error of the footprint — its direction
+    unknown —, the smallest D − δ − γ)."""
     hold = cfg[C.period_s] + cfg[C.command_jitter_s] if cfg[C.sampled_data] != 0.0 else 0.0
     c = math.cos(yaw)
     s = math.sin(yaw)
@@ -1689,8 +1691,8 @@ def _obstacle_rows(
     for j in range(int(inp[IN.obstacle_count])):
         dist, cx, cy, delta, th = _obstacle_terms(cfg, inp, j, hold)
         clear = dist - delta
-        if clear <= 0.0:
-            contact = True
+        if th >= math.pi:
+            contact = True  # within its error of the footprint: the direction is unknown
         hmin = _pmin(hmin, clear - cfg[C.gamma_m])
         RA[k, 0] = -(c * cx - s * cy)
         RA[k, 1] = -(s * cx + c * cy)
