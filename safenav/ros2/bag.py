@@ -46,6 +46,8 @@ class Bag:
     topics: dict[str, str]
     counts: dict[str, int]
     bare_mcap: bool
+    #: The log time of the bag's first message (ns; 0 when the bag does not say).
+    start_ns: int = 0
 
     def describe(self) -> str:
         """``/odom (nav_msgs/msg/Odometry, 2639), …`` for every topic, sorted."""
@@ -75,7 +77,7 @@ def open_bag(path: str | Path) -> Bag:
         raise TrajectoryError(f"{p}: no such bag file or folder")
     if p.is_file() and p.suffix == ".mcap":
         topics, counts = _mcap_topics(p)
-        return Bag(p, topics, counts, bare_mcap=True)
+        return Bag(p, topics, counts, bare_mcap=True, start_ns=_mcap_start_ns(p))
     bag_path = p.parent if p.is_file() and p.suffix == ".db3" else p
     from rosbags.highlevel import AnyReader, AnyReaderError  # noqa: PLC0415
 
@@ -85,9 +87,10 @@ def open_bag(path: str | Path) -> Bag:
             n: Counter[str] = Counter()
             for c in reader.connections:
                 n[c.topic] += c.msgcount
+            start = int(reader.start_time) if reader.connections else 0
     except (AnyReaderError, OSError, ValueError) as exc:
         raise TrajectoryError(f"{p}: not a readable ROS bag: {exc}") from None
-    return Bag(bag_path, topics, dict(n), bare_mcap=False)
+    return Bag(bag_path, topics, dict(n), bare_mcap=False, start_ns=start)
 
 
 def _mcap_reader(fh: Any, p: Path) -> Any:
@@ -128,6 +131,45 @@ def _mcap_topics(p: Path) -> tuple[dict[str, str], dict[str, int]]:
         raise TrajectoryError(f"{p}: not a readable MCAP file: {exc}") from None
 
 
+def _mcap_start_ns(p: Path) -> int:
+    """The log time of an MCAP file's first message (its summary's, else scanned; ns)."""
+    try:
+        with p.open("rb") as fh:
+            reader = _mcap_reader(fh, p)
+            summary = reader.get_summary()
+            if summary is not None and summary.statistics is not None:
+                return int(summary.statistics.message_start_time)
+            return min((int(m.log_time) for _s, _c, m in reader.iter_messages()), default=0)
+    except TrajectoryError:
+        raise
+    except Exception:  # the topics' scan reports an unreadable file
+        return 0
+
+
+def register_schema(store: Any, name: str, text: str) -> None:
+    """Register the types of a ``ros2msg`` schema (a type's definition, then each dependency
+    after a line of ``=`` and ``MSG: pkg/Type``) that ``store`` does not know: what a bag
+    written by ``ros2 bag record`` carries for types of no distribution (``nav2_msgs``)."""
+    from rosbags.typesys import get_types_from_msg  # noqa: PLC0415
+
+    parts = [p.strip("\n") for p in text.split("=" * 80)]
+    types: dict[str, Any] = {}
+    for i, part in enumerate(parts):
+        lines = part.strip().splitlines()
+        if i == 0:
+            typ, body = name, part
+        elif lines and lines[0].startswith("MSG: "):
+            typ, body = lines[0][5:].strip(), "\n".join(lines[1:])
+        else:
+            continue
+        if "/msg/" not in typ:
+            typ = typ.replace("/", "/msg/", 1)
+        if typ not in store.types:
+            types.update(get_types_from_msg(body, typ))
+    if types:
+        store.register(types)
+
+
 def _mcap_messages(p: Path, wanted: set[str]) -> Iterator[BagMessage]:
     store = wire.typestore("jazzy")
     with p.open("rb") as fh:
@@ -137,6 +179,14 @@ def _mcap_messages(p: Path, wanted: set[str]) -> Iterator[BagMessage]:
                 topics=sorted(wanted), log_time_order=True
             ):
                 name = schema.name if schema is not None else ""
+                if schema is not None and name not in store.types and schema.encoding == "ros2msg":
+                    try:  # a type of no distribution: from the file's own definition
+                        register_schema(store, name, schema.data.decode("utf-8"))
+                    except Exception as exc:
+                        raise TrajectoryError(
+                            f"{p}: topic {channel.topic}: its definition of {name} does not"
+                            f" parse: {exc}"
+                        ) from None
                 if channel.message_encoding != "cdr" or name not in store.types:
                     raise TrajectoryError(
                         f"{p}: topic {channel.topic}: cannot decode {name or 'no schema'} "
