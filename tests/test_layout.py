@@ -34,6 +34,9 @@ ALLOWED: dict[str, set[str]] = {
 NARROWER: dict[str, tuple[str, ...]] = {
     "app.replay.core": ("safenav", "robot"),
     "app.replay.figure": ("safenav", "robot", "app.replay.core"),
+    "app.replay.sources": ("safenav", "robot", "app.replay.core"),
+    "app.replay.score": ("safenav", "robot", "app.replay.core", "app.replay.sources"),
+    "app.replay.source_figure": ("safenav", "robot", "app.replay.core", "app.replay.sources"),
 }
 
 

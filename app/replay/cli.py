@@ -16,11 +16,50 @@ from typing import Any
 
 from app.replay.core import DEFAULT_FILTER, DEFAULT_POSE_TOPICS, ReplayOptions, replay
 from app.replay.figure import figure
+from app.replay.score import score
+from app.replay.score import table as score_table
+from app.replay.source_figure import figure as source_figure
+from app.replay.sources import replay_sources
 from robot.safety_filter.config import FilterConfig, SafetyFilterConfig
 from safenav.errors import SafenavError
-from safenav.io import atomic_write_json
+from safenav.io import atomic_write_json, atomic_write_text
 from safenav.plantspec import SINGLE_INTEGRATOR, FirstOrderLagSpec, SingleIntegratorSpec
 from safenav.runtime.config import add_flags, flag_values, load_yaml_mapping, model_flags
+
+
+def run_sources(
+    bag: str | Path,
+    out: str | Path,
+    opts: ReplayOptions,
+    topics: list[str],
+    window_s: tuple[float, float] | None,
+) -> dict[str, Any]:
+    """Replay against the bag's obstacle topics (:mod:`app.replay.sources`), score it when the
+    obstacle window is known (``window_s``, or the bag folder's ``expected.yaml``), write
+    ``out/replay.json``, ``out/replay.csv`` and ``out/replay.png``; return the JSON document."""
+    rep, _occ = replay_sources(bag, opts, topics)
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    doc = rep.to_json()
+    if window_s is None:
+        window_s = expected_window(Path(bag))
+    if window_s is not None:
+        doc["score"] = score(rep.rows, window_s)
+    atomic_write_json(out / "replay.json", doc)
+    atomic_write_text(out / "replay.csv", rep.csv_text())
+    source_figure(rep, out / "replay.png", window_s)
+    return doc
+
+
+def expected_window(bag: Path) -> tuple[float, float] | None:
+    """The obstacle window a bag folder's ``expected.yaml`` gives (the synthetic one's)."""
+    p = (bag if bag.is_dir() else bag.parent) / "expected.yaml"
+    if not p.is_file():
+        return None
+    w = load_yaml_mapping(p).get("obstacle_window_s")
+    if not (isinstance(w, list) and len(w) == 2):
+        raise SafenavError(f"{p}: obstacle_window_s must be [t_on, t_off]")
+    return float(w[0]), float(w[1])
 
 
 def run(bag: str | Path, out: str | Path, opts: ReplayOptions | None = None) -> dict[str, Any]:
@@ -78,6 +117,25 @@ def build_parser() -> argparse.ArgumentParser:
             flag, dest=name, type=kind, metavar=metavar, help=what.format(_DEFAULT[name])
         )
     p.add_argument("--no-map-check", action="store_true", help="replay even on a map that fails")
+    p.add_argument(
+        "--obstacle-topic",
+        action="append",
+        default=[],
+        metavar="TOPIC",
+        help="a LaserScan, PointCloud2, nav2_msgs/Costmap or OccupancyGrid topic of the bag:"
+        " one of the filter's obstacle sources (repeat for several); without a map or a pose"
+        " the filter runs against them alone, in the robot's frame; writes replay.csv too",
+    )
+    p.add_argument(
+        "--expect-stop",
+        nargs=2,
+        type=float,
+        default=None,
+        metavar=("T_ON", "T_OFF"),
+        help="with --obstacle-topic: score the replay as collision_monitor's tests do, the"
+        " obstacle present from T_ON to T_OFF (s since the bag's first message; default the"
+        " bag folder's expected.yaml, if any)",
+    )
     src = p.add_mutually_exclusive_group()
     src.add_argument(
         "--config", help="the filter node's config YAML (robot.safety_filter.config): its filter"
@@ -131,6 +189,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         opts = ReplayOptions(
             filter=cfg, plant=plant, **{k: v for k, v in given.items() if v is not None}
         )
+        if args.obstacle_topic:
+            window = (
+                None if args.expect_stop is None else (args.expect_stop[0], args.expect_stop[1])
+            )
+            doc = run_sources(args.bag, args.out, opts, args.obstacle_topic, window)
+            return _print_sources(doc, Path(args.out))
         doc = run(args.bag, args.out, opts)
     except SafenavError as exc:
         print(f"safenav replay: error: {' '.join(str(exc).split())}")
@@ -144,4 +208,18 @@ def main(argv: Sequence[str] | None = None) -> int:
         f" min h(x̂) {doc['min_h_m'] if doc['min_h_m'] is None else round(doc['min_h_m'], 3)} m"
         f" -> {Path(args.out) / 'replay.json'}"
     )
+    return 0
+
+
+def _print_sources(doc: dict[str, Any], out: Path) -> int:
+    srcs = ", ".join(f"{s['topic']} ({s['kind']}, {s['messages']})" for s in doc["sources"])
+    print(
+        f"replayed {doc['cmd_topic']} against {srcs} in the {doc['frame']} frame; V {doc['v_max']}"
+    )
+    modes = ", ".join(f"{k} {v}" for k, v in sorted(doc["modes"].items()))
+    print(f"{doc['counts']['filtered']} commands: {modes} -> {out / 'replay.csv'}")
+    if "score" in doc:
+        print(score_table(doc["score"]))
+        print("passed" if doc["score"]["passed"] else "FAILED")
+        return 0 if doc["score"]["passed"] else 1
     return 0
