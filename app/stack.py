@@ -65,14 +65,17 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import yaml
 
 from app import preflight
 from app.monitor import Monitor
 from app.results import fleet_results, results
+from robot.safety_filter.config import FilterConfig
 from safenav.bus import Closeable, FaultSpec, ZenohBus, ZenohBusConfig
 from safenav.bus.faults import ENV_VAR as FAULTS_ENV
 from safenav.errors import ConfigError, SafenavError
+from safenav.field import DistanceField
 from safenav.io import atomic_write_json, atomic_write_text
 from safenav.messages import RunStart, encode
 from safenav.procs import Child, ProcessGroup, free_port, wait_port
@@ -81,6 +84,7 @@ from safenav.runtime.config import T0_RUN
 from safenav.topics import ALIVE_ALL, DEFAULT_ROBOT, Topics, identity
 from services.live.config import parse_address
 from sim.fleet import fleet
+from sim.fleet_outcomes import DeadlockRule, DeadlockWatch
 from sim.scenario import (
     DEFAULT_SCENARIO,
     RobotSpec,
@@ -102,6 +106,9 @@ LIVE = Roster.live.name
 STACK_FILE = "stack.json"
 #: What a process's log says while it compiles its kernels (robot.safety_filter.warmup).
 START_NOTICE = "compiling the filter"
+#: How much longer the launcher waits for a process that says it is compiling (s): twice
+#: the cold compile measured on a loaded 2-core machine (95 s).
+COMPILE_GRACE_S = 200.0
 #: How long after every service is alive the run starts (s): time for RunStart to reach
 #: every node before its t0 (a latched sample, a few ms on loopback).
 RUN_START_MARGIN_S = 0.5
@@ -168,6 +175,7 @@ class Stack:
         record: str | Path | None = None,
         live: str | None = None,
         start_delay_s: float = 0.0,
+        aware: bool = True,
     ) -> None:
         self.path = scenario_path(scenario, DEFAULT_SCENARIO)
         if not (math.isfinite(start_delay_s) and start_delay_s >= 0.0):
@@ -176,8 +184,26 @@ class Stack:
         self.scn = load_scenario(self.path)  # fails before anything runs
         #: The robots the stack drives (one, the scenario's ``robots:`` or ``robots`` placed).
         self.tasks = fleet(self.scn, robots, robot=robot)
-        preflight.check(self.scn, self.tasks)  # files and tasks, before anything runs
+        static = preflight.check(self.scn, self.tasks)  # files and tasks, before anything runs
         self.is_fleet = robots is not None or bool(self.scn.robots)
+        #: Whether the robots of a fleet see each other (every cooperative robot's filter
+        #: runs with ``neighbours``); off for comparison: they do not.
+        self.aware = aware and self.is_fleet
+        if self.aware and self.scn.filter.v_max_mps is None:
+            raise ConfigError(
+                "must be set for robots that see each other (their speed bound);"
+                " or run with --no-awareness",
+                source=self.path,
+                field="filter.v_max_mps",
+            )
+        #: The filters' reach on this map (m; inf without a speed bound): the EDF server
+        #: builds zone parts only within it (docs/design.md § 2), every filter checks it —
+        #: the largest over the filters the robots run (seeing each other or not).
+        self.zone_reach_m = max(
+            zone_reach_m(self.scn, static.field, self.filter_of(t)) for t in self.tasks
+        )
+        #: The group the launcher saw stall (sim.fleet_outcomes), if it ended the run for it.
+        self.deadlock: list[str] | None = None
         self.procs: dict[str, Proc] = {n: Proc(n, n) for n in EDGE}
         for task in self.tasks:
             for service in ONBOARD:
@@ -200,6 +226,9 @@ class Stack:
         #: The scenario file the processes read (a fleet's copy holds its robots: list).
         self.run_path = self.out / "scenario.yaml" if self.is_fleet else self.path
         self.extra_args = {k: list(v) for k, v in (extra_args or {}).items()}
+        if math.isfinite(self.zone_reach_m):
+            reach = ["--zone-reach", repr(self.zone_reach_m)]
+            self.extra_args["edf_server"] = reach + self.extra_args.get("edf_server", [])
         self.env = dict(env or {})
         self.service_env = {k: dict(v) for k, v in (service_env or {}).items()}
         self.robot = self.tasks[0].name
@@ -251,6 +280,13 @@ class Stack:
         absolute_paths(self.scn, data)
         data["robots"] = [t.model_dump() for t in self.tasks]
         atomic_write_text(self.run_path, yaml.safe_dump(data, sort_keys=False))
+
+    def filter_of(self, task: RobotSpec) -> FilterConfig:
+        """The filter ``task``'s robot runs: the scenario's, in a fleet seeing the others
+        when the robots see each other and it cooperates (its command line says so)."""
+        if not self.is_fleet:
+            return self.scn.filter
+        return self.scn.filter.replace(neighbours=self.aware and task.cooperative)
 
     def task(self, robot: str) -> RobotSpec:
         """The start and goal of ``robot``."""
@@ -322,6 +358,9 @@ class Stack:
         extra = [*self.extra_args.get(proc.service, []), *self.extra_args.get(name, [])]
         if name == proc.service:
             extra = self.extra_args.get(name, [])
+        if self.is_fleet and proc.service == Roster.safety_filter.name:
+            sees = self.filter_of(self.task(robot)).neighbours
+            args = [*args, "--neighbours" if sees else "--no-neighbours"]
         return service.module, [*common, *args, *extra]
 
     def process_env(self, name: str) -> dict[str, str]:
@@ -357,11 +396,16 @@ class Stack:
         self.port = free_port()
         monitor_extra: dict[str, Any] = {}
         if self.cert_dir is not None:
-            from safenav.security.certs import init_certs, load_identity  # noqa: PLC0415
+            from safenav.security.certs import (  # noqa: PLC0415
+                fleet_identities,
+                init_certs,
+                load_identity,
+            )
             from safenav.security.zenoh_config import tls_entries  # noqa: PLC0415
 
-            if not (self.cert_dir / "ca.pem").is_file():
-                init_certs(self.cert_dir, hosts=("router",))
+            if not (self.cert_dir / "ca.pem").is_file():  # every robot's nodes their own
+                ids = fleet_identities([t.name for t in self.tasks])
+                init_certs(self.cert_dir, identities=ids, hosts=("router",))
                 self.say(f"created development certificates in {self.cert_dir}")
             monitor_extra = tls_entries(load_identity(self.cert_dir, Roster.launcher.name))
             self.endpoint = f"tls/127.0.0.1:{self.port}"
@@ -501,7 +545,8 @@ class Stack:
         cancel: threading.Event | None = None,
     ) -> None:
         """Wait until every service in ``names`` is alive; SafenavError on timeout or exit,
-        when the stack stops meanwhile, or when ``cancel`` is set."""
+        when the stack stops meanwhile, or when ``cancel`` is set. A process that says it is
+        compiling its kernels (:data:`START_NOTICE`) gets :data:`COMPILE_GRACE_S` more."""
         want = set(names)
         deadline = time.monotonic() + timeout_s
         seen: set[str] = set()
@@ -514,7 +559,9 @@ class Stack:
             seen = now_seen
             if want <= seen:
                 return
-            self._relay_start_notices(want - seen, told)
+            if self._relay_start_notices(want - seen, told):
+                deadline += COMPILE_GRACE_S
+                timeout_s += COMPILE_GRACE_S
             for c in self.group.dead():
                 if c.name in want or c.name == ROUTER:
                     raise SafenavError(
@@ -524,9 +571,11 @@ class Stack:
             time.sleep(0.2)
         raise SafenavError(f"not alive after {timeout_s:g} s: {', '.join(sorted(want - seen))}")
 
-    def _relay_start_notices(self, waiting: set[str], told: set[str]) -> None:
+    def _relay_start_notices(self, waiting: set[str], told: set[str]) -> int:
         """Say once what a process still starting up says it is doing (the filter compiling
-        its kernels on a first run), so a long start-up is not a silent one."""
+        its kernels on a first run), so a long start-up is not a silent one; how many new
+        notices there were."""
+        before = len(told)
         for c in self.group.children:
             if c.name not in waiting or c.name in told:
                 continue
@@ -539,6 +588,7 @@ class Stack:
                     told.add(c.name)
                     self.say(f"  {c.name}: {line[line.index(START_NOTICE) :]}")
                     break
+        return len(told) - before
 
     # --- faults: kill and restart -------------------------------------------------
 
@@ -726,13 +776,40 @@ class Stack:
         scenario's ``max_time_s`` plus the ready timeout) passed (False)."""
         timeout = self.scn.run.max_time_s + self.ready_timeout_s if timeout_s is None else timeout_s
         deadline = time.monotonic() + timeout
+        watch = self._deadlock_watch()
         while not self.world_finished():
             self.check()
             if time.monotonic() > deadline:
                 return False
+            if watch is not None and self._deadlocked(watch):
+                return True
             if on_tick is not None:
                 on_tick()
             time.sleep(0.2)
+        return True
+
+    def _deadlock_watch(self) -> DeadlockWatch | None:
+        """A watch of the fleet's true poses for the deadlock outcome (None: one robot)."""
+        if not self.is_fleet or len(self.tasks) < 2:
+            return None
+        rs = self.scn.run
+        rule = DeadlockRule(rs.deadlock_speed_mps, rs.deadlock_window_s, rs.deadlock_link_m)
+        radii = {t.name: self.scn.filter.radius for t in self.tasks}
+        return DeadlockWatch([t.name for t in self.tasks], radii, rule)
+
+    def _deadlocked(self, watch: DeadlockWatch) -> bool:
+        """Feed ``watch`` the newest true poses; True (and :attr:`deadlock` set) when a group
+        has stalled."""
+        poses = [self.monitors[t.name].true_pose for t in self.tasks]
+        if any(p is None for p in poses) or not math.isfinite(self.t0):
+            return False
+        xy = np.array([(p.x_m, p.y_m) for p in poses if p is not None])
+        done = [self.monitors[t.name].done.is_set() for t in self.tasks]
+        group = watch.update(self.elapsed_s(), xy, done)
+        if group is None:
+            return False
+        self.deadlock = group
+        self.say(f"deadlock: {', '.join(group)} have not moved for {watch.rule.window_s:g} s")
         return True
 
     def elapsed_s(self) -> float:
@@ -778,6 +855,20 @@ def listens(host: str, port: int) -> bool:
     return False
 
 
+def zone_reach_m(scn: Scenario, field: DistanceField, filt: FilterConfig | None = None) -> float:
+    """The reach (m) of the filter ``filt`` (default the scenario's, which every robot of
+    ``scn`` runs alone), on ``field`` (the static map's), with the node's timeouts: what the
+    EDF server builds zone parts for. The filter's own check
+    (:meth:`SafetyFilterCore.set_field`) refuses a field built for less."""
+    return (filt or scn.filter).reach_m(
+        scn.plant,
+        max_pose_age_s=scn.stack.pose_timeout_s,
+        field_margin_m=field.margin,
+        lipschitz_defect_m=field.lipschitz_defect_m,
+        max_velocity_age_s=scn.stack.velocity_timeout_s,
+    )
+
+
 def read_record(path: Path, out: Path) -> dict[str, Any]:
     """A world's record (``trajectory.json``); SafenavError naming the logs if it is missing."""
     if not path.is_file():
@@ -794,7 +885,14 @@ def write_results(
     unfinished = "interrupted" if interrupted else "stuck"
     if stack.is_fleet:
         doc = fleet_results(
-            stack.scn, stack.out, stack.tasks, stack.monitors, codes, unfinished=unfinished
+            stack.scn,
+            stack.out,
+            stack.tasks,
+            stack.monitors,
+            codes,
+            unfinished=unfinished,
+            aware=stack.aware,
+            deadlock=stack.deadlock,
         )
     else:
         doc = results(stack.scn, stack.path, stack.out, stack.monitor, codes, unfinished=unfinished)

@@ -16,7 +16,7 @@ the largest gap :attr:`Footprint.gap_m`), and the radius of the smallest disc ab
 origin that holds it (:attr:`Footprint.r_max_m`). A non-convex polygon is replaced by
 its convex hull for the constraint (the hull holds the polygon, so every distance to
 the hull is at most the distance to the polygon: conservative,
-docs/robust_constraint.md § 10); the simulator's truth uses the polygon itself.
+docs/robust_constraint.md § 11); the simulator's truth uses the polygon itself.
 """
 
 from __future__ import annotations

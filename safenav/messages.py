@@ -38,7 +38,17 @@ import math
 import re
 from collections.abc import Callable
 from enum import StrEnum
-from typing import Annotated, Any, ClassVar, Final, Self, TypedDict, TypeVar, overload
+from typing import (
+    Annotated,
+    Any,
+    ClassVar,
+    Final,
+    Literal,
+    Self,
+    TypedDict,
+    TypeVar,
+    overload,
+)
 
 import msgpack
 from pydantic import (
@@ -46,6 +56,7 @@ from pydantic import (
     BaseModel,
     ConfigDict,
     Field,
+    SerializeAsAny,
     Strict,
     ValidationError,
     ValidationInfo,
@@ -257,6 +268,7 @@ class FilterMode(StrEnum):
     """What the safety filter did with the last command."""
 
     NO_FIELD = "no_field"  # no valid distance field yet: stop
+    FIELD_REFUSED = "field_refused"  # a newer field was built for too small a reach: stop
     STALE_POSE = "stale_pose"  # pose older than its timeout: stop
     STALE_REF = "stale_ref"  # reference older than its timeout: stop
     STALE_VELOCITY = "stale_velocity"  # an option needs the measured velocity; none fresh: stop
@@ -264,6 +276,7 @@ class FilterMode(StrEnum):
     INVALID = "invalid"  # non-finite input or solver failure: stop
     STALE_SOURCE = "stale_source"  # an obstacle source older than its timeout (or none yet): stop
     IN_CONTACT = "in_contact"  # a reading inside the footprint (or as close as its errors): stop
+    STALE_NEIGHBOUR = "stale_neighbour"  # a robot of the fleet not heard (lately): stop
 
 
 class FilterStatus(Message):
@@ -294,6 +307,84 @@ class FilterStatus(Message):
     )
     counts: Annotated[dict[Name, NonNegInt], Field(max_length=64)] = Field(default_factory=dict)
     config: Annotated[dict[Name, ConfigValue], Field(max_length=64)] = Field(default_factory=dict)
+
+
+#: Another robot as a filter's step is given it (one row, by column: robot.safety_filter's
+#: neighbours and kernels read it by these names; a FilterStep carries the rows): its
+#: estimate (m, map frame), its ε (m), the announcement's age (s), its speed bound (m/s),
+#: its footprint's disc (m), 1 if it cooperates else 0, the longest path it may still
+#: travel under the command it holds (m).
+NEIGHBOUR_COLUMNS: Final = (
+    "x_m",
+    "y_m",
+    "epsilon_m",
+    "age_s",
+    "v_max_mps",
+    "radius_m",
+    "cooperative",
+    "path_m",
+)
+#: Numbers per neighbour row, and the most rows a FilterStep carries (a filter takes ≤ 64).
+NEIGHBOUR_ROW: Final = len(NEIGHBOUR_COLUMNS)
+MAX_NEIGHBOUR_ROWS: Final = 64
+
+
+class FilterStep(Message):
+    """What one step of the safety filter was given and gave: exactly the arguments of the
+    running filter's step, so that it can run again offline and give the same command
+    (``safenav replay`` of a recording of the stack).
+
+    Published by the safety filter right after each u_safe; ``command_seq`` is that
+    command's ``seq``, ``stamp_s`` the same instant (the command's ``stamp_s``). ``mode``
+    is the node's rule that applied. Where the step ran (``filtering``, ``stale_ref``,
+    ``invalid``): ``x_m``, ``y_m`` the estimate it used (map frame, m), ``pose_seq`` that
+    pose's ``seq``, ``pose_age_s`` its age (s, the node's clock), ``ref`` the reference it
+    was given (m/s, map frame; ``(0, 0)`` for ``stale_ref``), ``v_now`` the measured
+    velocity (m/s, map frame) where an option reads it and ``v_now_age_s`` its age (s);
+    None where no step ran (no field,
+    a stale pose or velocity: u = 0). ``field_version`` is the field in use and
+    ``field_swaps`` how many fields (whole or as zone deltas) the node had swapped in so
+    far: every swap resets the braking check's certificate, so a replay swaps the field
+    exactly where this count changes.
+    """
+
+    TAG: ClassVar[str] = "filter_step"
+    mode: FilterMode
+    command_seq: NonNegInt
+    x_m: Coord | None = None
+    y_m: Coord | None = None
+    pose_seq: NonNegInt | None = None
+    pose_age_s: NonNegFloat | None = None
+    ref: tuple[Speed, Speed] | None = None
+    v_now: tuple[Speed, Speed] | None = None
+    v_now_age_s: NonNegFloat | None = None
+    field_version: NonNegInt | None = None
+    field_swaps: NonNegInt = 0
+    #: The other robots' rows the step was given (its ``neighbours``, row after row of
+    #: :data:`NEIGHBOUR_ROW` numbers: robot.safety_filter.neighbours.NEIGHBOUR_COLUMNS);
+    #: None without the option or where no step ran.
+    neighbours: (
+        Annotated[list[Float], Field(max_length=MAX_NEIGHBOUR_ROWS * NEIGHBOUR_ROW)] | None
+    ) = None
+
+    @model_validator(mode="after")
+    def _check_step(self) -> Self:
+        ran = (self.x_m, self.y_m, self.pose_age_s, self.ref)
+        if any(v is None for v in ran) and any(v is not None for v in ran):
+            msg = "x_m, y_m, pose_age_s and ref come together (a step that ran) or not at all"
+            raise ValueError(msg)
+        if (self.v_now is None) != (self.v_now_age_s is None):
+            msg = "v_now and v_now_age_s come together"
+            raise ValueError(msg)
+        if self.neighbours is not None and len(self.neighbours) % NEIGHBOUR_ROW:
+            msg = f"neighbours holds whole rows of {NEIGHBOUR_ROW} numbers"
+            raise ValueError(msg)
+        return self
+
+    @property
+    def stepped(self) -> bool:
+        """Whether the filter's step ran (else the node sent u = 0 without it)."""
+        return self.ref is not None
 
 
 class Path(Message):
@@ -658,6 +749,99 @@ class RunStart(Message):
     t0_s: Float
 
 
+#: Largest footprint radius a robot may announce, m.
+MAX_FOOTPRINT_M: Final = 100.0
+#: Largest localization error bound a robot may announce, m.
+MAX_EPSILON_M: Final = 100.0
+#: Every footprint kind by its ``kind``; a class with a ``KIND`` registers itself when defined.
+FOOTPRINTS: Final[dict[str, type[Footprint]]] = {}
+
+
+class Footprint(BaseModel):
+    """A robot's footprint about its pose (map frame), one class per kind (``kind`` on the
+    wire). A kind registers itself (``KIND``) and says the radius of the disc about the pose
+    that holds it (:meth:`bounding_radius_m`): what the robots' pair constraint uses, sound
+    for every kind. The disc is the only kind so far; a polygon adds a class here and no
+    new message."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    #: Wire value of ``kind`` of the concrete class; unique.
+    KIND: ClassVar[str] = ""
+    kind: Annotated[str, Strict()]
+
+    @classmethod
+    def __pydantic_init_subclass__(cls, **kwargs: Any) -> None:
+        super().__pydantic_init_subclass__(**kwargs)
+        if cls.KIND:
+            if cls.KIND in FOOTPRINTS:
+                msg = f"footprint kind {cls.KIND!r} of {cls.__name__} is taken"
+                raise TypeError(msg)
+            FOOTPRINTS[cls.KIND] = cls
+
+    def bounding_radius_m(self) -> float:
+        """The radius (m) of the smallest disc about the pose that holds the footprint."""
+        raise NotImplementedError
+
+    @classmethod
+    def parse(cls, value: object) -> Footprint:
+        """A footprint from its wire form (``{"kind": …, …}``) or itself; ValueError names an
+        unknown kind."""
+        if isinstance(value, Footprint):
+            return value
+        if not isinstance(value, dict):
+            msg = f"a footprint is a map with a kind, got {type(value).__name__}"
+            raise ValueError(msg)
+        kind = value.get("kind")
+        if not isinstance(kind, str) or kind not in FOOTPRINTS:
+            msg = f"unknown footprint kind {str(kind)[:32]!r}; known: {', '.join(FOOTPRINTS)}"
+            raise ValueError(msg)
+        return FOOTPRINTS[kind].model_validate(value)
+
+
+class DiscFootprint(Footprint):
+    """A disc of ``radius_m`` about the pose."""
+
+    KIND: ClassVar[str] = "disc"
+    kind: Literal["disc"] = "disc"
+    radius_m: Annotated[float, Strict(), AllowInfNan(False), Field(gt=0.0, le=MAX_FOOTPRINT_M)]
+
+    def bounding_radius_m(self) -> float:
+        return float(self.radius_m)
+
+
+class Announcement(Message):
+    """A robot tells the fleet where it is and how it may move (``safenav/<robot>/announce``;
+    the robot is the key's, which only its filter may put).
+
+    ``x_m, y_m``: its pose estimate x̂ (``frame``), true within ``epsilon_m`` (m) when it was
+    taken, ``pose_age_s`` (s) before the announcement was sent; ``v_max_mps``: its speed
+    bound (m/s); ``footprint``: its shape about the pose (:class:`Footprint`, a kind);
+    ``cooperative``: it runs the safety filter with its neighbours and takes its part of
+    every pair's constraint (docs/robust_constraint.md §10); ``path_m``: the farthest it may
+    still travel under the command it holds (hold at most its horizon, then brake), m. A
+    receiver ages it by its own clock from its arrival (and with shared clocks by
+    ``stamp_s``): the robot may have moved ``v_max_mps`` × that age since.
+    """
+
+    TAG: ClassVar[str] = "announcement"
+    MAX_BYTES: ClassVar[int] = 64 * 1024
+    x_m: Coord
+    y_m: Coord
+    frame: Name = "map"
+    epsilon_m: Annotated[float, Strict(), AllowInfNan(False), Field(ge=0.0, le=MAX_EPSILON_M)]
+    pose_age_s: NonNegFloat = 0.0
+    v_max_mps: Annotated[float, Strict(), AllowInfNan(False), Field(gt=0.0, le=MAX_SPEED_MPS)]
+    footprint: SerializeAsAny[Footprint]
+    cooperative: Annotated[bool, Strict()] = False
+    path_m: NonNegFloat = 0.0
+
+    @field_validator("footprint", mode="before")
+    @classmethod
+    def _footprint(cls, v: object) -> Footprint:
+        return Footprint.parse(v)
+
+
 M = TypeVar("M", bound=Message)
 
 
@@ -729,6 +913,7 @@ _BODY_LIMITS: Final[dict[type[Message], _Limits]] = {
     PointCloudMsg: {**_DEFAULT_LIMITS, "max_bin_len": 12 * MAX_CLOUD_POINTS},
     CostmapMsg: {**_DEFAULT_LIMITS, "max_bin_len": MAX_LOCAL_GRID_SIDE**2},
     OccupancyGridMsg: {**_DEFAULT_LIMITS, "max_bin_len": MAX_LOCAL_GRID_SIDE**2},
+    FilterStep: {**_DEFAULT_LIMITS, "max_array_len": MAX_NEIGHBOUR_ROWS * NEIGHBOUR_ROW},
 }
 
 

@@ -23,7 +23,7 @@ kind                safenav message               ROS 2
                                                   occupancy ≥ ``occupied_threshold``)
 ==================  ============================  ======================================
 
-A reading's error (docs/robust_constraint.md § 10): every true obstacle point the source
+A reading's error (docs/robust_constraint.md § 11): every true obstacle point the source
 reports is within ``noise_m`` of a reported point, plus what its representation adds (a
 grid cell's obstacle may be anywhere in the cell: the half-diagonal ``r/√2`` of its
 centre, :attr:`Reading.noise_m`). Points are relative to the robot's *true* pose at

@@ -31,9 +31,11 @@ attribute              key                                    message
 ``cmd_safe``           ``safenav/<r>/cmd_vel/safe``           ``VelocityCommand``
 ``velocity``           ``safenav/<r>/velocity/measured``      ``MeasuredVelocity``
 ``filter_status``      ``safenav/<r>/filter/status``          ``FilterStatus``
+``filter_step``        ``safenav/<r>/filter/step``            ``FilterStep`` (replay)
 ``path``               ``safenav/<r>/path``                   ``Path`` (latched)
 ``goal``               ``safenav/<r>/goal``                   ``Goal`` (latched)
-``world_status``       ``safenav/<r>/sim/status``             ``WorldStatus``
+``world_status``       ``safenav/<r>/sim/status``             ``WorldStatus`` (fleet)
+``announce``           ``safenav/<r>/announce``               ``Announcement`` (fleet)
 ``run_start``          ``safenav/<site>/run/start``           ``RunStart`` (latched)
 ``zones``              ``safenav/<site>/zones``               ``ZoneList`` (latched)
 ``field``              ``safenav/<site>/field``               ``FieldMsg`` (latched)
@@ -61,10 +63,12 @@ from typing import Any, Final, Generic, Literal, TypeVar, overload
 
 from safenav.errors import ConfigError, MessageError
 from safenav.messages import (
+    Announcement,
     CostmapMsg,
     FieldDeltaMsg,
     FieldMsg,
     FilterStatus,
+    FilterStep,
     Goal,
     LaserScanMsg,
     MapMsg,
@@ -164,6 +168,10 @@ class Topic(Generic[M]):
     subscribers: tuple[str, ...]
     kind: Literal["topic", "latched", "queryable"] = "topic"
     scope: Literal["robot", "site"] = "robot"
+    #: Whose copies a subscriber reads: its own robot's (``own``), or every robot's of the
+    #: site (``fleet``: ``safenav/*/<suffix>``, e.g. the robots' announcements). A
+    #: publisher always puts its own robot's only.
+    readers: Literal["own", "fleet"] = "own"
     name: str = ""
 
     def __set_name__(self, owner: type, name: str) -> None:
@@ -197,9 +205,15 @@ class Topics:
     cmd_safe = Topic("cmd_vel/safe", VelocityCommand, ("safety_filter",), ("sim", "launcher"))
     velocity = Topic("velocity/measured", MeasuredVelocity, ("sim",), ("safety_filter",))
     filter_status = Topic("filter/status", FilterStatus, ("safety_filter",), ("launcher",))
+    #: Each step's exact inputs, for replaying a recording (recorded and seen live only).
+    filter_step = Topic("filter/step", FilterStep, ("safety_filter",), ())
     path = Topic("path", Path, ("planner",), ("path_follower", "launcher"), "latched")
     goal = Topic("goal", Goal, ("launcher",), ("planner",), "latched")
-    world_status = Topic("sim/status", WorldStatus, ("sim",), ("launcher",))
+    world_status = Topic("sim/status", WorldStatus, ("sim",), ("launcher", "sim"), readers="fleet")
+    announce = Topic(
+        "announce", Announcement, ("safety_filter",), ("safety_filter", "launcher"),
+        readers="fleet",
+    )  # fmt: skip
     run_start = Topic(
         "run/start",
         RunStart,
@@ -293,6 +307,13 @@ class Topics:
         if len(parts) < 3 or parts[0] != PREFIX or parts[1] == self.site:
             return None
         return parts[1] if NAME_RE.fullmatch(parts[1]) else None
+
+    def readable(self, topic: Topic[Any]) -> str:
+        """What a subscriber of ``topic`` on this robot subscribes to: its own key, or every
+        robot's (``safenav/*/<suffix>``) for a ``fleet`` topic."""
+        if topic.readers == "fleet":
+            return self.every_robot(topic)
+        return str(topic.__get__(self))
 
     def every_robot(self, topic: Topic[Any]) -> str:
         """The key expression of ``topic`` on every robot: ``safenav/*/<suffix>``."""

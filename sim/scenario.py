@@ -25,6 +25,7 @@ from pydantic import BaseModel, ConfigDict, Field, field_validator, model_valida
 from robot.path_follower.config import FollowerConfig
 from robot.safety_filter.config import FilterConfig
 from safenav.errors import ConfigError, RuleError
+from safenav.io import yaml_problem
 from safenav.mapspec import MapSpec
 from safenav.messages import Zone
 from safenav.plantspec import SINGLE_INTEGRATOR, PlantSpec
@@ -110,6 +111,12 @@ class RunSpec(_Model):
     #: estimate's constant yaw error (rad): what a footprint polygon and the sources turn by.
     yaw_rad: Finite = 0.0
     yaw_error_rad: Finite = 0.0
+    #: A fleet's ``deadlock`` (sim.fleet_outcomes): a group within ``deadlock_link_m`` (m,
+    #: separation) of which nobody got ``deadlock_speed_mps`` × ``deadlock_window_s`` from
+    #: where it was ``deadlock_window_s`` (s) ago, some away from their goals.
+    deadlock_speed_mps: PosFloat = 0.03
+    deadlock_window_s: PosFloat = 8.0
+    deadlock_link_m: PosFloat = 1.0
 
 
 class MonteCarloSpec(_Model):
@@ -213,6 +220,10 @@ class RobotSpec(_Model):
     name: Annotated[str, Field(pattern=r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")]
     start: tuple[Finite, Finite]
     goal: tuple[Finite, Finite]
+    #: Whether it runs the filter with its neighbours (takes its part of every pair's
+    #: constraint). False: it ignores the other robots (still the map), and they take the
+    #: whole constraint against it.
+    cooperative: bool = True
 
 
 class Scenario(_Model):
@@ -335,7 +346,7 @@ def load_scenario(path: str | Path) -> Scenario:
     try:
         data = yaml.safe_load(p.read_text(encoding="utf-8"))
     except yaml.YAMLError as exc:
-        raise ConfigError(f"not valid YAML: {exc}", source=p) from None
+        raise ConfigError(f"not valid YAML at {yaml_problem(exc)}", source=p) from None
     return scenario_from_dict(data, source=p)
 
 

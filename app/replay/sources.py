@@ -42,7 +42,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from app.replay import core as replay_core
+import app.replay.core as replay_core
 from app.replay.core import CMD_TYPES, ODOM_TYPE, TF_TYPE, ReplayOptions
 from robot.safety_filter.build import build_filter
 from robot.safety_filter.local_field import LocalField
@@ -318,7 +318,8 @@ class _PoseLookup:
         self.times = [t for t, _ in rec.poses]
 
     def at(self, msg: Any, log_s: float) -> tuple[tuple[float, float, float], float] | None:
-        t = replay_core._msg_time(msg, round(log_s * 1e9))
+        tb = self.rec.time_base  # the command on the replay's time base (app.replay.core)
+        t = log_s if tb is None else tb.time(round(log_s * 1e9), msg)
         pose, _how, age = replay_core._pose_at(self.rec, t, self.opts, self.times)
         return None if pose is None else (pose, age)
 

@@ -27,6 +27,7 @@ from typing import Annotated, Any, Literal, Self
 from pydantic import BeforeValidator, Field, model_validator
 
 from robot.safety_filter import braking
+from robot.safety_filter.neighbours import NEIGHBOUR_WIDTH
 from robot.safety_filter.options import (
     CONSTANTS,
     NOT_AN_OPTION,
@@ -63,11 +64,23 @@ def _inertia(c: PackContext) -> float:
     return float(bool(c.config.sampled_data and c.plant.has_inertia))
 
 
+def _switch_m(cfg: Any, lag: braking.LagModel, velocity_age_s: float) -> float:
+    """What a command begun up to ``command_latency_s`` late, from a velocity measured
+    ``velocity_age_s`` before, can add to the true path (m; § 5c, Lemma 6): 0 unless an
+    option models holding (sampled_data, braking)."""
+    if not (cfg.sampled_data or cfg.braking) or cfg.v_max_mps is None:
+        return 0.0
+    return braking.switch_margin_m(cfg.v_max_mps, lag, cfg.command_latency_s, velocity_age_s)
+
+
 def _gamma_in(c: PackContext) -> float:
-    """γ of the inner filter (m): γ, plus what the braking check asks beyond it."""
+    """γ of the inner filter (m): γ, plus what the braking check asks beyond it (with a
+    command begun late from a fresh velocity)."""
     cfg = c.config
     if cfg.braking and cfg.v_max_mps is not None:
-        return float(cfg.gamma_m + braking.inner_gamma_extra_m(cfg.v_max_mps, c.lag_model()))
+        lag = c.lag_model()
+        extra = braking.inner_gamma_extra_m(cfg.v_max_mps, lag) + _switch_m(cfg, lag, 0.0)
+        return float(cfg.gamma_m + extra)
     return float(cfg.gamma_m)
 
 
@@ -131,7 +144,7 @@ def _gate_stage(c: ReachContext, _ball: Ball) -> Stage | None:
         return None
     v, lag = c.v_mps, c.lag_model()
     path = v * lag.dt_s + braking.stopping_m(v, lag.tau_s, lag.accel_max_mps2)
-    eps = float(cfg.epsilon_m) + v * c.max_pose_age_s
+    eps = float(cfg.epsilon_m) + v * c.max_pose_age_s + _switch_m(cfg, lag, c.max_velocity_age_s)
     gamma = float(cfg.gamma_m) + _gate_gamma_extra_m(cfg)
     need = braking.required_m(eps, gamma, c.field_margin_m, CONSTANTS.spacing_m, path)
     return Stage(need + path + c.lipschitz_defect_m, path)
@@ -143,8 +156,21 @@ def _latency_eps_m(c: ReachContext) -> float:
 
 
 def _sampled_eps_m(c: ReachContext) -> float:
-    """ε' += V·H (the horizon)."""
-    return c.v_mps * float(c.config.horizon_s) if c.config.sampled_data else 0.0
+    """ε' += V·H (the horizon), and the late begin's margin at the oldest velocity."""
+    if not c.config.sampled_data:
+        return 0.0
+    lag = c.lag_model()
+    return c.v_mps * float(c.config.horizon_s) + _switch_m(c.config, lag, c.max_velocity_age_s)
+
+
+def _neighbour_stage(c: ReachContext, ball: Ball) -> Stage | None:
+    """With neighbour rows the paper's constraint runs in its polygonal form (16 directions,
+    docs/robust_constraint.md §5) whenever a neighbour is near: its threshold, 1 +
+    β/cos(π/16) in place of 1 + β. The neighbour rows read no field."""
+    cfg = c.config
+    if not cfg.neighbours or cfg.constraint == "ball":
+        return None
+    return _constraint_stage(c, ball, gamma_m=ball.gamma_in_m, margin_mps=0.0, polygonal=True)
 
 
 def _braking_gamma_m(c: ReachContext) -> float:
@@ -152,7 +178,7 @@ def _braking_gamma_m(c: ReachContext) -> float:
     return braking.inner_gamma_extra_m(c.v_mps, c.lag_model()) if c.config.braking else 0.0
 
 
-# --- The footprint and the obstacle sources (docs/robust_constraint.md § 10).
+# --- The footprint and the obstacle sources (docs/robust_constraint.md § 11).
 
 
 def _footprint(cfg: Any) -> Footprint:
@@ -318,10 +344,53 @@ class FilterConfig(NodeConfig):
     command_jitter_s: Annotated[
         NonNegFloat,
         Option(
-            "how late a command may begin, and the horizon's extra over the period: every"
-            " u_safe is certified for 1/rate_hz + this, s",
+            "the horizon's extra over the period: every u_safe is certified for, and the base"
+            " applies it until, 1/rate_hz + this, s",
         ),
     ] = 0.05
+    command_latency_s: Annotated[
+        NonNegFloat,
+        Option(
+            "how late after its stamp the base may begin a command (later: dropped, the"
+            " previous one runs out); sampled_data and braking cover a begin that late, s",
+        ),
+    ] = 0.02
+    radius_m: Annotated[
+        PosFloat | None,
+        Option(
+            "the robot's footprint radius, m (None: gamma_m); announced, and kept from every"
+            " other robot's (the pair constraint: r_i + r_j)",
+        ),
+    ] = None
+    neighbours: Annotated[
+        bool,
+        Option(
+            "the other robots (their announcements) as obstacles under both robots' error"
+            " and the announcement's age; a cooperative pair shares the constraint",
+            off=False,
+            needs=Needs(v_max=True),
+            inputs=(Rows("neighbour", NEIGHBOUR_WIDTH, "max_neighbours"),),
+            reach=Reach(stage=_neighbour_stage),
+        ),
+    ] = False
+    max_neighbours: Annotated[
+        int,
+        Field(ge=1, le=64),
+        Option("most neighbours a step takes (the nearest), 1..64"),
+    ] = 16
+    side_preference_rad: Annotated[
+        float,
+        Field(ge=0.0, le=math.pi, allow_inf_nan=False),
+        Option(
+            "turn u_ref to the right, by up to this, onto the right tangent of a near"
+            " neighbour it heads at (breaks the symmetry of head-on encounters; the"
+            " constraint is unchanged), rad",
+        ),
+    ] = 2.0
+    side_distance_m: Annotated[
+        PosFloat,
+        Option("the side preference acts on neighbours whose danger disc is nearer, m"),
+    ] = 1.0
 
     footprint: Annotated[
         FootprintValue | None,
@@ -400,6 +469,9 @@ class FilterConfig(NodeConfig):
         if timed and self.v_max_mps is None:
             msg = f"must be set (the speed bound V) when {' / '.join(timed)} is on"
             raise RuleError("v_max_mps", msg, None)
+        if self.command_latency_s > self.horizon_s:
+            msg = f"must be at most the horizon 1/rate_hz + command_jitter_s = {self.horizon_s:g} s"
+            raise RuleError("command_latency_s", msg, self.command_latency_s)
         if self.backend == "osqp" and self.constraint == "ball":
             msg = "osqp solves the beta constraints only; constraint ball needs backend exact"
             raise RuleError("backend", msg, self.backend)
@@ -421,6 +493,13 @@ class FilterConfig(NodeConfig):
                 " that does not turn (0): its braking path has no time bound"
             )
             raise RuleError("yaw_rate_max_rps", msg, self.yaw_rate_max_rps)
+        if self.backend == "osqp" and self.neighbours:
+            msg = "osqp solves the beta constraints only; neighbours needs backend exact"
+            raise RuleError("backend", msg, self.backend)
+        fp = self.footprint_shape
+        if self.radius_m is not None and self.footprint is not None and self.radius_m < fp.r_max_m:
+            msg = f"smaller than the footprint's circumscribed radius {fp.r_max_m:g} m"
+            raise RuleError("radius_m", msg, self.radius_m)
         return self
 
     def source_reach_m(
@@ -432,7 +511,7 @@ class FilterConfig(NodeConfig):
     ) -> float:
         """The footprint distance (m) beyond which no reading of a source whose error is at
         most ``noise_m`` and whose age at most ``timeout_s`` can change a step
-        (docs/robust_constraint.md § 10): its row is implied by ‖u‖ ≤ V and every braking
+        (docs/robust_constraint.md § 11): its row is implied by ‖u‖ ≤ V and every braking
         path keeps clear of it. Readings farther than this are left out of the local field.
         ``math.inf`` without V."""
         if self.v_max_mps is None:
@@ -455,6 +534,29 @@ class FilterConfig(NodeConfig):
             need = braking.required_m(0.0, float(self.gamma_m), 0.0, CONSTANTS.spacing_m, path)
             gate = need + 3.0 * path
         return delta + max(rows, gate) + REACH_ROUNDING_M
+
+    @property
+    def radius(self) -> float:
+        """The robot's radius against the other robots (m): ``radius_m``; else, with a
+        ``footprint``, its circumscribed radius about the pose (a polygon's r_max: its disc
+        holds it at every yaw, docs/robust_constraint.md § 11) plus γ; else γ (the paper's
+        radius + margin)."""
+        if self.radius_m is not None:
+            return float(self.radius_m)
+        if self.footprint is None:
+            return float(self.gamma_m)
+        return float(self.gamma_m) + self.footprint_shape.r_max_m
+
+    def path_bound_m(self, plant: SingleIntegratorSpec | FirstOrderLagSpec) -> float:
+        """The farthest the robot may travel under one command (m): held for the horizon at
+        most V, then braked by the base (its deadline) over the plant's stopping distance;
+        ``math.inf`` without V. What it announces as ``path_m``."""
+        if self.v_max_mps is None:
+            return math.inf
+        v = float(self.v_max_mps)
+        tau = plant.tau_s if isinstance(plant, FirstOrderLagSpec) else 0.0
+        amax = plant.accel_max_mps2 if isinstance(plant, FirstOrderLagSpec) else None
+        return v * self.horizon_s + braking.stopping_m(v, tau, amax)
 
     @staticmethod
     def scenario_values(data: Mapping[str, Any], source: str | None = None) -> dict[str, Any]:
@@ -530,13 +632,16 @@ class FilterConfig(NodeConfig):
         max_pose_age_s: float,
         field_margin_m: float,
         lipschitz_defect_m: float,
+        max_velocity_age_s: float | None = None,
     ) -> float:
         """The filter's reach (m; docs/robust_constraint.md §9): on two fields that agree, bit
         for bit, wherever either is at most this distance (and are both beyond it
         elsewhere), its command, status, slack and certificate are the same at every
-        estimate, for poses at most ``max_pose_age_s`` old and ‖v_now‖ ≤ V, on a field with
+        estimate, for poses at most ``max_pose_age_s`` old, measured velocities at most
+        ``max_velocity_age_s`` old (default: as the pose) and ‖v_now‖ ≤ V, on a field with
         this margin and Lipschitz defect. ``math.inf`` without ``v_max_mps``."""
-        ctx = ReachContext(self, plant, max_pose_age_s, field_margin_m, lipschitz_defect_m)
+        vel_age = max_pose_age_s if max_velocity_age_s is None else max_velocity_age_s
+        ctx = ReachContext(self, plant, max_pose_age_s, field_margin_m, lipschitz_defect_m, vel_age)
         return DECLARED.reach_m(ctx)
 
     def kernel_values(
@@ -598,7 +703,16 @@ class SafetyFilterConfig(FilterConfig):
     check_stamps: Annotated[
         bool, Setting("also age inputs by their sender stamps (same host / shared clock only)")
     ] = False
+    neighbour_timeout_s: Annotated[
+        PosFloat, Setting("stop when another robot's announcement is older, s (neighbours)")
+    ] = _STACK.neighbour_timeout_s
+    announce_rate_hz: Annotated[
+        PosFloat, Setting("announce the robot to the fleet this often, Hz")
+    ] = 20.0
     plant: PlantSpec = SINGLE_INTEGRATOR
+    #: The robots of the fleet (a scenario's ``robots:`` names): with ``neighbours`` each other
+    #: one is a stop until heard.
+    fleet: tuple[str, ...] = ()
 
     @model_validator(mode="after")
     def _plant(self) -> Self:
@@ -631,5 +745,7 @@ class SafetyFilterConfig(FilterConfig):
             "pose_timeout_s": stack.pose_timeout_s,
             "ref_timeout_s": stack.ref_timeout_s,
             "velocity_timeout_s": stack.velocity_timeout_s,
+            "neighbour_timeout_s": stack.neighbour_timeout_s,
             "plant": plant.model_dump(),
+            "fleet": [str(r.get("name")) for r in data.get("robots") or [] if isinstance(r, dict)],
         }

@@ -19,6 +19,9 @@ import logging
 import math
 from typing import TYPE_CHECKING
 
+import numpy as np
+import numpy.typing as npt
+
 from robot.safety_filter.local_field import LocalField
 from robot.safety_filter.rcbf import FilterResult, SolveStatus, solve, stop_result
 from robot.safety_filter.variants import filter_step, rcbf_params
@@ -48,11 +51,16 @@ class SafetyFilterCore:
         field: DistanceField | None = None,
         *,
         max_pose_age_s: float = math.inf,
+        max_velocity_age_s: float | None = None,
     ) -> None:
         self.config = config
         self.plant = plant
         #: The oldest pose a step is given (s; the node's pose timeout): the reach's age.
         self.max_pose_age_s = max_pose_age_s
+        #: The oldest measured velocity a step is given (s; the node's velocity timeout).
+        self.max_velocity_age_s = (
+            max_pose_age_s if max_velocity_age_s is None else max_velocity_age_s
+        )
         self.params = rcbf_params(config, 0.0)
         #: Every option off: the paper's filter (one query, the closed form).
         self.is_paper = config.is_paper
@@ -89,7 +97,13 @@ class SafetyFilterCore:
             max_pose_age_s=self.max_pose_age_s,
             field_margin_m=field.margin,
             lipschitz_defect_m=field.lipschitz_defect_m,
+            max_velocity_age_s=self.max_velocity_age_s,
         )
+
+    def neighbour_joined(self) -> None:
+        """A robot was heard for the first time: the braking check never checked against it,
+        its certificate lapses (as with a new field)."""
+        self.brake_certified = False
 
     def set_field(self, field: DistanceField) -> None:
         """Swap in a new field whole, with the solver's margin for it (``field.margin``).
@@ -118,16 +132,21 @@ class SafetyFilterCore:
         pose_age_s: float = 0.0,
         v_now: tuple[float, float] | None = None,
         *,
+        v_now_age_s: float = 0.0,
+        neighbours: npt.NDArray[np.float64] | None = None,
         yaw_rad: float = 0.0,
         source_ages_s: tuple[float, ...] = (),
     ) -> FilterResult:
         """Filter ``u_ref`` (m/s) at the estimate ``(x_m, y_m)`` (map frame, m).
 
         ``pose_age_s`` — age of the estimate (s; used by latency_aware);
-        ``v_now`` — the plant's current velocity (m/s; used by the inertia
-        margin). Both are ignored by the paper's filter. ``yaw_rad`` — the estimate's
-        yaw (a polygon footprint, the sources); ``source_ages_s`` — the age of each
-        source's local field (s, config order): a source without one, or without its
+        ``v_now`` — the plant's measured velocity (m/s; used by the inertia
+        margin and the braking check), ``v_now_age_s`` how old it is (s; 0: exact, as
+        in the in-process simulator); ``neighbours`` — the other robots' rows
+        (:class:`robot.safety_filter.neighbours.NeighbourTable`; used by the
+        ``neighbours`` option). All are ignored by the paper's filter. ``yaw_rad`` — the
+        estimate's yaw (a polygon footprint, the sources); ``source_ages_s`` — the age of
+        each source's local field (s, config order): a source without one, or without its
         age, is a stop (invalid_input; the node stops before, in mode stale_source).
         Without a field a filter with sources runs against them alone. Never raises.
         """
@@ -141,9 +160,17 @@ class SafetyFilterCore:
             return solve(u_ref, d, grad, self.params)
         try:
             return filter_step(
-                self, x_m, y_m, u_ref, pose_age_s=pose_age_s, v_now=v_now, yaw_rad=yaw_rad,
+                self,
+                x_m,
+                y_m,
+                u_ref,
+                pose_age_s=pose_age_s,
+                v_now=v_now,
+                v_now_age_s=v_now_age_s,
+                neighbours=neighbours,
+                yaw_rad=yaw_rad,
                 source_ages_s=source_ages_s,
-            )  # fmt: skip
+            )
         except Exception:  # never raise on the hot path
             _log.exception("filter variant step failed")
             return stop_result(SolveStatus.SOLVER_ERROR)

@@ -68,6 +68,7 @@ import numpy.typing as npt
 from numba.core.caching import FunctionCache
 
 from robot.safety_filter.config import DECLARED
+from robot.safety_filter.neighbours import NEIGHBOUR_COLUMNS
 from robot.safety_filter.result import SolveStatus
 from safenav.field.base import KERNEL_TABLES, KIND_OCCUPANCY, KIND_ZONE, META_COLS
 from safenav.field.codec import SEG_COLUMNS
@@ -165,11 +166,14 @@ CONSTRAINT, _ = _layout("Constraint", ((c, 1) for c in DECLARED.choices("constra
 META, _ = _layout("Meta", ((c, 1) for c in META_COLS))
 OFFS, _ = _layout("Offs", ((t, 1) for t in KERNEL_TABLES))
 SEG, _ = _layout("Seg", ((c, 1) for c in SEG_COLUMNS))
+#: A neighbour's row (robot.safety_filter.neighbours.NEIGHBOUR_COLUMNS), by name
+#: (row j of the rows at ``at`` of ``inp``: ``inp[at + j * NB_W + NB.x_m]``), and its width.
+NB, NB_W = _layout("Nb", ((c, 1) for c in NEIGHBOUR_COLUMNS))
 
 #: What the kernels freeze from other files (the layouts, the field kinds), for
 #: :class:`_LayoutCache`.
 LAYOUT_DIGEST = hashlib.sha256(
-    repr((ST, C, IN, OUT, CONSTRAINT, META, OFFS, SEG, KIND_OCCUPANCY, KIND_ZONE)).encode()
+    repr((ST, C, IN, OUT, CONSTRAINT, META, OFFS, SEG, NB, KIND_OCCUPANCY, KIND_ZONE)).encode()
 ).hexdigest()[:16]
 
 _INF = math.inf
@@ -1337,6 +1341,28 @@ def hp_solve(
 
 
 @_jit
+def _switch_margin(
+    v: float, dt: float, tau: float, amax: float, has_amax: bool, delay: float, age: float
+) -> float:
+    """``braking.switch_margin_m`` (docs/robust_constraint.md § 5c, Lemma 6)."""
+    v = _pmax(0.0, v)
+    delay = _pmax(0.0, delay)
+    age = _pmax(0.0, age)
+    tau = _pmax(0.0, tau)
+    if tau == 0.0 and not has_amax:
+        return 2.0 * v * delay
+    a_v = amax if has_amax else _INF
+    if tau > 0.0:
+        a_v = _pmin(a_v, 2.0 * v / tau)
+    span = dt + tau
+    if has_amax:
+        span += v / amax
+    e_age = _pmin(2.0 * v, a_v * age)
+    e_delay = _pmin(2.0 * v, 2.0 * a_v * delay)
+    return (e_age + e_delay) * span + _pmin(2.0 * v * delay, a_v * delay * delay)
+
+
+@_jit
 def _drift(w0: float, dt: float, tau: float, amax: float, has_amax: bool) -> float:
     """``braking.inertia_drift_m``."""
     w = _pmax(0.0, w0)
@@ -1369,6 +1395,60 @@ def _gap(w0: float, t: float, tau: float, amax: float, has_amax: bool) -> float:
     if t <= t1:
         return w0 - amax * t
     return amax * tau * math.exp(-(t - t1) / tau)
+
+
+@_jit_inline
+def _path(
+    ux: float,
+    uy: float,
+    vx: float,
+    vy: float,
+    dt: float,
+    tau: float,
+    amax: float,
+    has_amax: bool,
+    spacing: float,
+) -> tuple[
+    float, float, float, float, int, float, float, float, float, float, int, float, float,
+    float, float,
+]:  # fmt: skip
+    """The path of u held for dt from v_now = (vx, vy), then braked (``braking.motion_path``):
+    (w0, the gap's direction ex, ey, the held part's top speed, its samples n1 and their
+    time step, the speed s1 at dt, the braking length, σ, the path's length, the braking
+    part's samples n2 (0: none), the held part's end hx, hy, the braking direction)."""
+    gx = vx - ux
+    gy = vy - uy
+    w0 = _pyhypot(gx, gy)
+    vmax = _pmax(_pyhypot(vx, vy), _pyhypot(ux, uy))
+    n1 = max(1, math.ceil(vmax * dt / spacing))
+    step_h = dt / n1
+    if w0 > 0.0:
+        ex = gx / w0
+        ey = gy / w0
+    else:
+        ex = 0.0
+        ey = 0.0
+    w1 = _gap(w0, dt, tau, amax, has_amax)
+    v1x = ux + ex * w1
+    v1y = uy + ey * w1
+    s1 = _pyhypot(v1x, v1y)
+    brake = _drift(s1, _INF, tau, amax, has_amax)
+    sigma = vmax * dt / n1
+    length = vmax * dt + brake
+    n2 = 0
+    hx = 0.0
+    hy = 0.0
+    dirx = 0.0
+    diry = 0.0
+    if not (brake <= 0.0 or s1 == 0.0):
+        n2 = max(1, math.ceil(brake / spacing))
+        sigma = _pmax(sigma, brake / n2)
+        e_end = _drift(w0, dt, tau, amax, has_amax)
+        hx = ux * dt + ex * e_end
+        hy = uy * dt + ey * e_end
+        dirx = v1x / s1
+        diry = v1y / s1
+    return w0, ex, ey, vmax, n1, step_h, s1, brake, sigma, length, n2, hx, hy, dirx, diry
 
 
 @_jit
@@ -1406,40 +1486,10 @@ def _clearance(
     the smaller of the map's and ``min_j (b_j − s_j·ℓ + g_j·p)``.
     """
     meta, offs, cells, codes, segs, ptr, idx = tb
-    gx = vx - ux
-    gy = vy - uy
-    w0 = _pyhypot(gx, gy)
-    vmax = _pmax(_pyhypot(vx, vy), _pyhypot(ux, uy))
-    n1 = max(1, math.ceil(vmax * dt / spacing))
-    step_h = dt / n1
-    if w0 > 0.0:
-        ex = gx / w0
-        ey = gy / w0
-    else:
-        ex = 0.0
-        ey = 0.0
-    w1 = _gap(w0, dt, tau, amax, has_amax)
-    v1x = ux + ex * w1
-    v1y = uy + ey * w1
-    s1 = _pyhypot(v1x, v1y)
-    brake = _drift(s1, _INF, tau, amax, has_amax)
-    sigma = vmax * dt / n1
-    length = vmax * dt + brake
-    n2 = 0
-    step_b = 0.0
-    hx = 0.0
-    hy = 0.0
-    dirx = 0.0
-    diry = 0.0
-    if not (brake <= 0.0 or s1 == 0.0):
-        n2 = max(1, math.ceil(brake / spacing))
-        step_b = brake / n2
-        sigma = _pmax(sigma, brake / n2)
-        e_end = _drift(w0, dt, tau, amax, has_amax)
-        hx = ux * dt + ex * e_end
-        hy = uy * dt + ey * e_end
-        dirx = v1x / s1
-        diry = v1y / s1
+    w0, ex, ey, vmax, n1, step_h, _, brake, sigma, length, n2, hx, hy, dirx, diry = _path(
+        ux, uy, vx, vy, dt, tau, amax, has_amax, spacing
+    )
+    step_b = brake / n2 if n2 > 0 else 0.0
     if not (vmax * dt / spacing <= _MAX_SAMPLES and brake / spacing <= _MAX_SAMPLES):
         return False, False, _NAN, False
     req = gamma + eps + fmargin + (0.5 * sigma + allow_rel * length + allow_abs)
@@ -1520,11 +1570,20 @@ def gate(
     d_start: float,
     G: FloatArray,
     ng: int,
+    nb: FloatArray,
+    nb_at: int,
+    nb_n: int,
+    rself: float,
+    nb_nc: bool,
 ) -> tuple[float, float, float, bool]:
     """``variants.gate``: (u0, u1, scale, certified); scale −1 if a path is too long to sample.
 
     ``d_start``: the field at x̂ (the first sample of every path); ``G[:ng]`` the sources'
-    gate rows (:func:`_clearance`).
+    gate rows (:func:`_clearance`). ``nb_n`` neighbour rows at ``nb_at`` of ``nb`` (``rself``
+    this robot's radius): a candidate whose path does not clear them
+    (:func:`neighbours_clear`) is neither applied nor kept as the fallback; with a
+    non-cooperative neighbour near (``nb_nc``) nothing is certified (docs/robust_constraint.md
+    §10: no filter can keep a braking robot from one that drives at it).
     """
     have_best = False
     best_d = 0.0
@@ -1537,6 +1596,11 @@ def gate(
         c0 = s * u0
         c1 = s * u1
         if 0.0 < s < 1.0 and _pyhypot(c0, c1) < 1e-6:
+            continue
+        if nb_n > 0 and not neighbours_clear(
+            nb, nb_at, nb_n, x, y, c0, c1, vn0, vn1, eps, rself, dt, tau, amax, has_amax,
+            spacing, allow_rel, allow_abs,
+        ):  # fmt: skip
             continue
         mode = 1 if cert_before else (2 if have_best else 0)
         acc, known, d_min, sampled = _clearance(
@@ -1567,7 +1631,7 @@ def gate(
         if not sampled:
             return 0.0, 0.0, -1.0, False
         if acc:
-            return c0, c1, s, True
+            return c0, c1, s, not nb_nc
         if known and (not have_best or d_min > best_d + 1e-9):
             have_best = True
             best_d = d_min
@@ -1575,12 +1639,12 @@ def gate(
             best_c1 = c1
             best_s = s
     if cert_before:
-        return 0.0, 0.0, 0.0, True
+        return 0.0, 0.0, 0.0, not nb_nc
     return best_c0, best_c1, best_s, False
 
 
 # ---------------------------------------------------------------------------
-# The footprint and the obstacle sources (docs/robust_constraint.md § 10)
+# The footprint and the obstacle sources (docs/robust_constraint.md § 11)
 
 
 @_jit
@@ -1677,7 +1741,7 @@ def _obstacle_rows(
     k: int,
 ) -> tuple[int, bool, float]:
     """The sources' rows appended at row k: per sector ``m̂·u ≥ −a(D − δ − γ_f) + 2 sin(Θ/2)·V
-    + ω·arm + μ``, m̂ = −R(ψ̂)c its direction away from the reading, map frame (§ 10).
+    + ω·arm + μ``, m̂ = −R(ψ̂)c its direction away from the reading, map frame (§ 11).
     Returns (rows, contact: a reading within its error of the footprint — its direction
     unknown —, the smallest D − δ − γ)."""
     hold = cfg[C.period_s] + cfg[C.command_jitter_s] if cfg[C.sampled_data] != 0.0 else 0.0
@@ -1775,23 +1839,29 @@ def _beta_first_pass(
     WI: IntArray,
     NN: FloatArray,
     best: FloatArray,
+    k0: int,
 ) -> tuple[int, float, float, float, float, float, float]:
-    """The first pass of beta / local_beta: the paper's closed form, unless a source's row is
-    not implied by ‖u‖ ≤ V; then its polygonal form (``_beta_rows``) with the sources' rows,
-    solved as half-planes. No map (d = +inf): u_ref within V, or the sources' rows alone.
-    (status, u0, u1, slack, h, multiplier, residual); ``spin`` (m/s) joins ε as ``spin/a``."""
+    """The first pass of beta / local_beta: the paper's closed form, unless a neighbour
+    constrains the step (``k0`` > 0: its rows in ``RA[:k0]``) or a source's row is not
+    implied by ‖u‖ ≤ V; then its polygonal form (``_beta_rows``) with the neighbours' and
+    the sources' rows, solved as half-planes. No map (d = +inf): u_ref within V, or those
+    rows alone. (status, u0, u1, slack, h, multiplier, residual); ``spin`` (m/s) joins ε as
+    ``spin/a``."""
     alpha = cfg[C.alpha_per_s]
     vmax = cfg[C.v_max_mps]
     gam = cfg[C.gamma_in] + fpg
     h = d0 - cfg[C.field_margin_m] - gam
     nob = int(inp[IN.obstacle_count])
     kb = int(cfg[C.norm_sides]) if d0 != _INF else 0
-    if nob > 0:
-        k, _, _ = _obstacle_rows(cfg, inp, yaw, cfg[C.gamma_in], 0.0, RA, RB, kb)
-        if not _obstacles_implied(RA, RB, kb, k, vmax):
+    if nob > 0 or k0 > 0:
+        start = k0 + kb  # the neighbours' rows, beta's, then the sources'
+        k = start
+        if nob > 0:
+            k, _, _ = _obstacle_rows(cfg, inp, yaw, cfg[C.gamma_in], 0.0, RA, RB, start)
+        if k0 > 0 or not _obstacles_implied(RA, RB, start, k, vmax):
             if kb > 0:
                 c = alpha * (eps - h) + spin
-                _beta_rows(g0x, g0y, beta, c, kb, RA, RB, 0)
+                _beta_rows(g0x, g0y, beta, c, kb, RA, RB, k0)
             st, u0, u1, slack, res = _solve_rows(k, r0, r1, cfg, RA, RB, PA, PB, WI, NN, best)
             return st, u0, u1, slack, h, 0.0, res
     if d0 == _INF:
@@ -1802,6 +1872,195 @@ def _beta_first_pass(
         r0, r1, d0, g0x, g0y, alpha, cfg[C.field_margin_m], gam, eps + spin / alpha, beta,
         _INF if math.isnan(vmax) else vmax, cfg[C.slack_weight],
     )  # fmt: skip
+
+
+# Neighbours: the other robots' announcements (docs/robust_constraint.md §10)
+
+
+@_jit
+def neighbour_ball_m(
+    eps_self: float, v_self: float, age_self: float, hold: float, nb: FloatArray, o: int
+) -> float:
+    """ρ: the ball of the true relative position x_i − x_j about x̂_i − x̂_j over the held
+    period (m): both robots' ε, what each may have moved since its pose (V × age) and
+    what both may move while the command is held (V × H each); ``o``: the row's offset."""
+    rho: float = (
+        eps_self
+        + v_self * (_pmax(0.0, age_self) + hold)
+        + nb[o + NB.epsilon_m]
+        + nb[o + NB.v_max_mps] * (_pmax(0.0, nb[o + NB.age_s]) + hold)
+    )
+    return rho
+
+
+@_jit
+def neighbour_rows(
+    nb: FloatArray,
+    at: int,
+    n: int,
+    x: float,
+    y: float,
+    age_self: float,
+    cfg: FloatArray,
+    gamma_extra: float,
+    margin: float,
+    RA: FloatArray,
+    RB: FloatArray,
+    k: int,
+) -> tuple[int, int, bool]:
+    """The pair constraint of each neighbour j as half-planes appended at row k:
+    ``n(p)·u ≥ −s·a(‖p‖ − r_i − r_j − gamma_extra) + μ`` for every relative position p in
+    the ball of radius ρ (:func:`neighbour_ball_m`) about x̂_i − x̂_j — Lemma 2's vertex cone
+    with the vertex x̂_j. A cooperative j takes its part: s = ``neighbour_share``, μ =
+    s·``margin``; against a non-cooperative one s = 1 and μ = ``margin`` + V_j (it may move
+    at V_j towards the robot). Returns (rows, neighbours with a row not implied by
+    ‖u‖ ≤ V, whether a non-cooperative one is among them)."""
+    a = cfg[C.alpha_per_s]
+    vself = cfg[C.v_max_mps]
+    hold = cfg[C.period_s] + cfg[C.command_jitter_s]
+    rself = _own_radius(cfg)
+    share = cfg[C.neighbour_share]
+    arcs = int(cfg[C.arcs])
+    active = 0
+    nc_active = False
+    for j in range(n):
+        o = at + j * NB_W  # row j
+        rho = neighbour_ball_m(cfg[C.epsilon_m], vself, age_self, hold, nb, o)
+        gam = rself + nb[o + NB.radius_m] + gamma_extra
+        if nb[o + NB.cooperative] != 0.0:
+            aa = share * a
+            mu = share * margin
+        else:
+            aa = a
+            mu = margin + nb[o + NB.v_max_mps]
+        k0 = k
+        k = _cone_rows(nb[o + NB.x_m], nb[o + NB.y_m], x, y, rho, aa, gam, mu, arcs, RA, RB, k)
+        for i in range(k0, k):
+            if RB[i] > -vself * _pyhypot(RA[i, 0], RA[i, 1]):
+                active += 1
+                if nb[o + NB.cooperative] == 0.0:
+                    nc_active = True
+                break
+    return k, active, nc_active
+
+
+@_jit
+def _own_radius(cfg: FloatArray) -> float:
+    """This robot's radius against the other robots (m): ``radius_m``, else γ plus its
+    footprint's circumscribed radius (0 for the paper's point; ``FilterConfig.radius``)."""
+    r: float = cfg[C.radius_m]
+    if math.isnan(r):
+        r = cfg[C.gamma_m] + cfg[C.footprint_gate_gamma_m]
+    return r
+
+
+@_jit
+def side_preference(
+    r0: float,
+    r1: float,
+    x: float,
+    y: float,
+    nb: FloatArray,
+    at: int,
+    n: int,
+    cfg: FloatArray,
+    age_self: float,
+) -> tuple[float, float]:
+    """u_ref turned to the right (clockwise) until it passes every near neighbour on its
+    right: a neighbour j closer than ``side_distance_m`` (the gap to its danger disc, of
+    radius D_j = r_i + r_j + ρ_j + ``side_pad_m``) whose disc u_ref heads into (its
+    direction within φ_j = asin(D_j / dist) of the bearing) asks for the turn that puts
+    u_ref on the disc's right tangent; the largest turn is taken, at most
+    ``side_preference_rad``. Every robot turns the same way, so a head-on pair passes and a
+    crowd circles. The reference only: the constraint is the same."""
+    theta = cfg[C.side_preference_rad]
+    reach = cfg[C.side_distance_m]
+    speed = _pyhypot(r0, r1)
+    if theta <= 0.0 or speed <= 0.0:
+        return r0, r1
+    rself = _own_radius(cfg)
+    vself = cfg[C.v_max_mps]
+    hold = cfg[C.period_s] + cfg[C.command_jitter_s]
+    heading = math.atan2(r1, r0)
+    turn = 0.0
+    for j in range(n):
+        o = at + j * NB_W  # row j
+        dx = nb[o + NB.x_m] - x
+        dy = nb[o + NB.y_m] - y
+        dist = _pyhypot(dx, dy)
+        rho = neighbour_ball_m(cfg[C.epsilon_m], vself, age_self, hold, nb, o)
+        disc = rself + nb[o + NB.radius_m] + rho + cfg[C.side_pad_m]
+        if dist <= 0.0 or dist - disc >= reach:
+            continue
+        phi = math.asin(_pmin(1.0, disc / dist))
+        rel = heading - math.atan2(dy, dx)
+        psi = math.atan2(math.sin(rel), math.cos(rel))  # u_ref from the bearing, CCW > 0
+        if abs(psi) < phi:
+            turn = _pmax(turn, psi + phi)
+    turn = _pmin(turn, theta)
+    if turn <= 0.0:
+        return r0, r1
+    cs = math.cos(turn)
+    sn = math.sin(turn)
+    return r0 * cs + r1 * sn, -r0 * sn + r1 * cs
+
+
+@_jit
+def neighbours_clear(
+    nb: FloatArray,
+    at: int,
+    n: int,
+    x: float,
+    y: float,
+    ux: float,
+    uy: float,
+    vx: float,
+    vy: float,
+    eps: float,
+    rself: float,
+    dt: float,
+    tau: float,
+    amax: float,
+    has_amax: bool,
+    spacing: float,
+    allow_rel: float,
+    allow_abs: float,
+) -> bool:
+    """The braking check's part for the neighbours (``variants`` and the oracle's
+    ``_neighbours_clear``): the path of u (held for dt, then braked; the samples of
+    :func:`_clearance`) keeps every point at least ``r_i + r_j + ε' + R_j + σ/2 + A`` from
+    x̂_j, R_j the ball that holds j: a cooperative j's certified path from where it may be
+    now (ε_j + V_j·age + path_j: it checks its own against this robot's), a
+    non-cooperative one's reach while the command is held (ε_j + V_j·(age + dt))."""
+    if n == 0:
+        return True
+    w0, ex, ey, _, n1, step_h, _, brake, sigma, length, n2, hx, hy, dirx, diry = _path(
+        ux, uy, vx, vy, dt, tau, amax, has_amax, spacing
+    )
+    has_tail = n2 > 0
+    allow = 0.5 * sigma + allow_rel * length + allow_abs
+    for j in range(n):
+        o = at + j * NB_W  # row j
+        cx = nb[o + NB.x_m] - x
+        cy = nb[o + NB.y_m] - y
+        if nb[o + NB.cooperative] != 0.0:
+            hold_j = nb[o + NB.v_max_mps] * _pmax(0.0, nb[o + NB.age_s]) + nb[o + NB.path_m]
+        else:
+            hold_j = nb[o + NB.v_max_mps] * (_pmax(0.0, nb[o + NB.age_s]) + dt)
+        need = rself + nb[o + NB.radius_m] + eps + nb[o + NB.epsilon_m] + hold_j + allow
+        if _pyhypot(cx, cy) - length > need:
+            continue  # the whole path lies within its length of x̂
+        for i in range(n1 + 1):
+            t = i * step_h if i < n1 else dt
+            e = _drift(w0, t, tau, amax, has_amax)
+            if _pyhypot(ux * t + ex * e - cx, uy * t + ey * e - cy) < need:
+                return False
+        if has_tail:
+            # the tail h + dir·s, s ∈ [0, brake]: its point nearest x̂_j
+            sp = _pmin(brake, _pmax(0.0, (cx - hx) * dirx + (cy - hy) * diry))
+            if _pyhypot(hx + dirx * sp - cx, hy + diry * sp - cy) < need:
+                return False
+    return True
 
 
 # ---------------------------------------------------------------------------
@@ -1864,12 +2123,13 @@ def _solve_rows(
     return hp_solve(r0, r1, PA, PB, k, cfg[C.slack_weight], vmax, has_vmax, True, WI, NN, best)
 
 
-def workspace(n: int, extra: int = 0) -> tuple[FloatArray, IntArray]:
-    """Buffers of the step for ``n`` ball samples and ``extra`` rows more (the obstacles'):
-    (float64, int64) flat arrays; :func:`_views` reads the row capacity back from the length
-    of the second."""
+def workspace(n: int, extra: int = 0, neighbours: int = 0) -> tuple[FloatArray, IntArray]:
+    """Buffers of the step for ``n`` ball samples, ``extra`` rows more (the obstacles') and up
+    to ``neighbours`` neighbour rows (:data:`NEIGHBOUR_ROWS` half-planes each): (float64,
+    int64) flat arrays; :func:`_views` reads the row capacity back from the length of the
+    second."""
     n1 = n + 1
-    cap = row_cap(n, extra)
+    cap = row_cap(n, extra) + NEIGHBOUR_ROWS * neighbours
     wf = np.zeros(7 * (n1 + 1) + 2 * n1 + 3 * cap + 3 * cap + 5 * (cap + 1) + 5 + 7 * cap)
     wi = np.zeros(3 * n1 + 2 * cap, dtype=np.int64)
     return wf, wi
@@ -1879,6 +2139,10 @@ def row_cap(n: int, extra: int = 0) -> int:
     """Most half-planes the step builds for n samples: edges, 8 per vertex, 16 + 8 more, and
     ``extra`` (the obstacle rows, and beta's polygonal rows beside them)."""
     return 9 * (n + 1) + 64 + extra
+
+
+#: Most half-planes one neighbour adds (a cone of arcs + 1 rows, or 8 when the ball holds it).
+NEIGHBOUR_ROWS = 8
 
 
 @_jit
@@ -1897,7 +2161,7 @@ def _views(
     FloatArray,
 ]:
     n1 = n + 1
-    cap = (wi.shape[0] - 3 * n1) // 2
+    cap = (wi.shape[0] - 3 * n1) // 2  # the rows' room (workspace: samples and neighbours)
     o = 0
     F = wf[o : o + 7 * (n1 + 1)].reshape((7, n1 + 1))  # the samples, then a scratch column
     o += 7 * (n1 + 1)
@@ -2036,11 +2300,26 @@ def step(
     out[OUT.certified] = -1.0
     out[OUT.brake_certified] = -1.0
     out[OUT.contact] = 0.0
+    nb_at = int(inp[IN.neighbour_at])
+    nb_n = 0
+    if cfg[C.neighbours] != 0.0:
+        nb_n = min(int(inp[IN.neighbour_count]), int(cfg[C.max_neighbours]))
+        if nb_n > 0:
+            r0, r1 = side_preference(r0, r1, x, y, inp, nb_at, nb_n, cfg, age)
+    nb_gam = cfg[C.gamma_in] - cfg[C.gamma_m]  # the braking check's inner allowance
+    nb_nc = False
+    nb_act = 0
+    # a command begun up to command_latency_s late, from a velocity v_now_age_s old (§ 5c)
+    switch = 0.0
+    if has_vb and (cfg[C.sampled_data] != 0.0 or cfg[C.braking] != 0.0):
+        switch = _switch_margin(
+            vb, dt, tau, amax, has_amax, cfg[C.command_latency_s], inp[IN.v_now_age_s]
+        )
     eps = cfg[C.epsilon_m]
     if cfg[C.latency_aware] != 0.0 and has_vb:
         eps += vb * _pmax(0.0, age)
     if cfg[C.sampled_data] != 0.0 and has_vb:
-        eps += vb * dt
+        eps += vb * dt + switch
     m = 0
     nv = 0
     if constraint != CONSTRAINT.beta and not multi:
@@ -2092,13 +2371,21 @@ def step(
             nrows, contact, h_src = _obstacle_rows(
                 cfg, inp, yaw, cfg[C.gamma_in], 0.0, RA, RB, nrows
             )
+        nrows, _, nb_nc = neighbour_rows(
+            inp, nb_at, nb_n, x, y, age, cfg, nb_gam, 0.0, RA, RB, nrows
+        )
         st, u0, u1, slack, res = _solve_rows(nrows, r0, r1, cfg, RA, RB, PA, PB, WI, NN, best)
         h = h0
         mult = 0.0
     else:
+        nrows, nb_act, nb_nc = neighbour_rows(
+            inp, nb_at, nb_n, x, y, age, cfg, nb_gam, 0.0, RA, RB, 0
+        )
+        # a neighbour that constrains the step: the paper's constraint in its polygonal form
+        # (it implies the constraint, §5) with the neighbours' half-planes, together
         st, u0, u1, slack, h, mult, res = _beta_first_pass(
             r0, r1, d0, g0x, g0y, cfg, inp, yaw, eps_b, spin_b, beta, fpg, RA, RB, PA, PB, WI,
-            NN, best,
+            NN, best, nrows if nb_act > 0 else 0,
         )  # fmt: skip
         if nob > 0:
             _, contact, h_src = _obstacle_rows(cfg, inp, yaw, cfg[C.gamma_in], 0.0, RA, RB, 0)
@@ -2127,6 +2414,10 @@ def step(
             nrows = _beta_rows(g0x, g0y, beta, c, int(cfg[C.norm_sides]), RA, RB, 0)
         if nob > 0:
             nrows, _, _ = _obstacle_rows(cfg, inp, yaw, cfg[C.gamma_in] + e_m, mu, RA, RB, nrows)
+        nrows, _, nb_nc2 = neighbour_rows(
+            inp, nb_at, nb_n, x, y, age, cfg, nb_gam + e_m, mu, RA, RB, nrows
+        )
+        nb_nc = nb_nc or nb_nc2
         if trust:
             nrows = _trust_rows(vn0, vn1, w, trust_sides, RA, RB, nrows)
         st, u0, u1, slack, res = _solve_rows(nrows, r0, r1, cfg, RA, RB, PA, PB, WI, NN, best)
@@ -2134,7 +2425,7 @@ def step(
         mult = 0.0
     if cfg[C.braking] != 0.0 and has_vn and st != ST.INVALID_INPUT and st != ST.SOLVER_ERROR:
         vbg = vb if has_vb else 0.0
-        eps_g = cfg[C.epsilon_m] + vbg * _pmax(0.0, age)
+        eps_g = cfg[C.epsilon_m] + vbg * _pmax(0.0, age) + switch
         ns = int(cfg[C.nscales])
         G = _gate_view(wf, wi, n)
         gx_extra = cfg[C.footprint_gate_gamma_m]
@@ -2163,6 +2454,11 @@ def step(
             _NAN if _fp_count(inp) > 1 else d0,  # a polygon's d0 is not the field at x̂
             G,
             ng,
+            inp,
+            nb_at,
+            nb_n,
+            _own_radius(cfg),
+            nb_nc,
         )
         if gs < 0.0:
             st = ST.SOLVER_ERROR

@@ -1,6 +1,6 @@
 r"""A source's local field: its readings, robot frame, to the rows the filter's step reads.
 
-The local field of a reading (docs/robust_constraint.md § 10) keeps, for each of S
+The local field of a reading (docs/robust_constraint.md § 11) keeps, for each of S
 sectors of directions (``obstacle_sectors``), the nearest reading whose *footprint
 normal* falls in the sector: for a reading p outside the footprint's convex set K, its
 distance ``D_p = d_K(p)`` and its normal ``n(p) = (p − π_K(p)) / D_p`` (π_K the nearest
@@ -13,7 +13,7 @@ bound σ (m) and its age (s; set at each step). As a field it is
 a minimum of affine functions with unit normals, hence 1-Lipschitz, and a lower bound on
 the footprint distance of every reading of sector k after the robot moved by z, up to the
 sector's half-width (``d_K(p − z) ≥ D_p − n(p)·z`` since K lies in the half-plane behind
-π_K(p) with normal n(p)); the step adds the margins (§ 10) and combines it with the map
+π_K(p) with normal n(p)); the step adds the margins (§ 11) and combines it with the map
 field (their minimum: every constraint of both is enforced).
 
 A reading inside K (``D ≤ 0``) is contact: it is binned by its bearing with its D ≤ 0,

@@ -12,16 +12,24 @@ a newer pose re-filters the held reference, at most ``refilter_max_hz``
 (default ``rate_hz``) times a second; and when nothing was published for one period
 (1 / ``rate_hz``) the heartbeat publishes, applying the stale-input rules.
 Every published command is filtered at the newest pose and carries its window
-(:class:`VelocityCommand`): ``start_by_s`` = its stamp + ``command_jitter_s``
+(:class:`VelocityCommand`): ``start_by_s`` = its stamp + ``command_latency_s``
 and ``deadline_s`` = its stamp + the horizon H = 1 / ``rate_hz`` +
 ``command_jitter_s``, the hold ``sampled_data`` and ``braking`` certify; the
 base brakes at the deadline, so a starved filter (or a lost command) never
-makes it hold a command longer than certified. A FilterStatus goes out at ``status_rate_hz`` on
-``Topics.filter_status``, with the filter configuration it runs
+makes it hold a command longer than certified; a command begun late (up to the
+latency) from a velocity measured a while ago is covered by the switch margin
+(docs/robust_constraint.md § 5c). After each command a :class:`FilterStep` on
+``Topics.filter_step`` reports the step's exact inputs (pose and its age, u_ref, the
+measured velocity and its age, the field version and swaps), so that a recording
+replays exactly (``safenav replay``). A FilterStatus goes out at ``status_rate_hz``
+on ``Topics.filter_status``, with the filter configuration it runs
 (``config``: :meth:`FilterConfig.filter_values` plus the plant). Rules, first
 match wins (ages on the bus clock):
 
-1. no valid field yet → u = 0, mode ``no_field``;
+1. no valid field yet → u = 0, mode ``no_field``; a newer field refused because it
+   was built for a smaller reach than this filter reads (a misconfigured EDF server:
+   the field in use may lack what the newer one has) → u = 0, mode
+   ``field_refused``, until a field it can use arrives;
 2. no pose, or pose age > ``pose_timeout_s`` → u = 0, mode ``stale_pose``;
 3. an option reads the velocity and none came, or it is older than
    ``velocity_timeout_s`` → u = 0, mode ``stale_velocity`` (counted, logged
@@ -32,16 +40,28 @@ match wins (ages on the bus clock):
    kind's topic (``Topics.scan``, ``cloud``, ``costmap``, ``occupancy_grid``; the message
    names its source) and become a local field at arrival
    (:class:`robot.safety_filter.sources.SourceInputs`);
-4. no reference, or its age > ``ref_timeout_s`` → the filter is applied to
+4. with ``neighbours`` (mutual awareness): a robot of the fleet (``fleet``, the
+   scenario's ``robots:``) not heard yet, or any robot heard whose last announcement
+   arrived more than ``neighbour_timeout_s`` ago → u = 0, mode ``stale_neighbour``
+   (counted, logged at most once per 5 s): what is not heard may be anywhere;
+5. no reference, or its age > ``ref_timeout_s`` → the filter is applied to
    u_ref = 0 and its result is sent (inside the margin a filtered zero
    backs the robot out), mode ``stale_ref``;
-5. otherwise u = filter(u_ref) at x̂ (with the pose's age and yaw, the measured
-   velocity and the sources' local fields with their ages), mode ``filtering``; a reading
-   within its error of the footprint stops the robot, mode ``in_contact`` (counted,
-   logged);
+6. otherwise u = filter(u_ref) at x̂ (with the pose's age and yaw, the measured velocity,
+   the sources' local fields with their ages and the other robots' announcements, aged:
+   :mod:`robot.safety_filter.neighbours`), mode ``filtering``; a reading within its error
+   of the footprint stops the robot, mode ``in_contact`` (counted, logged);
 
 and a solver result with status invalid_input / solver_error / infeasible
 is replaced by u = 0, mode ``invalid``. Nothing unfiltered is ever sent.
+
+**Announcements.** Every 1 / ``announce_rate_hz`` (once it has a pose) the node puts
+its robot's :class:`~safenav.messages.Announcement` on ``Topics.announce``: the newest
+x̂ with its age, ε, V (``v_max_mps``; without one the messages' speed bound), its disc
+footprint (``radius_m``, else γ), ``cooperative`` = it runs with ``neighbours``, and
+``path_m`` (:meth:`FilterConfig.path_bound_m`). With ``neighbours`` it reads every
+robot's (``safenav/*/announce``); a robot heard for the first time voids the braking
+check's certificate (it never checked against it).
 
 Fields are swapped in whole or not at all: decode (checksum of the message),
 :meth:`DistanceField.from_bytes` (its own checksum), then one swap of the
@@ -73,6 +93,7 @@ from dataclasses import dataclass
 
 from robot.safety_filter.build import build_filter
 from robot.safety_filter.config import SafetyFilterConfig
+from robot.safety_filter.neighbours import Heard, NeighbourTable
 from robot.safety_filter.rcbf import FilterResult, SolveStatus
 from robot.safety_filter.sources import SourceInputs
 from robot.safety_filter.warmup import warm_up
@@ -80,10 +101,14 @@ from safenav.bus import Bus
 from safenav.errors import FieldFormatError, FieldReachError, MessageError
 from safenav.field import DistanceField
 from safenav.messages import (
+    MAX_SPEED_MPS,
+    Announcement,
+    DiscFootprint,
     FieldDeltaMsg,
     FieldMsg,
     FilterMode,
     FilterStatus,
+    FilterStep,
     MeasuredVelocity,
     Message,
     Pose2D,
@@ -119,6 +144,8 @@ COUNT_NAMES = (
     "relaxed",
     "stale_source",
     "contact",
+    "stale_neighbour",
+    "announcements",
 )
 
 
@@ -154,7 +181,12 @@ class SafetyFilterNode(NodeBase):
     ) -> None:
         super().__init__(bus, robot=robot)
         self.config = config
-        self.core = build_filter(config.filter, config.plant, max_pose_age_s=config.pose_timeout_s)
+        self.core = build_filter(
+            config.filter,
+            config.plant,
+            max_pose_age_s=config.pose_timeout_s,
+            max_velocity_age_s=config.velocity_timeout_s,
+        )
         self.pose: Inbox[Pose2D] = Inbox(config.pose_timeout_s, check_stamps=config.check_stamps)
         self.ref: Inbox[VelocityCommand] = Inbox(
             config.ref_timeout_s, check_stamps=config.check_stamps
@@ -170,9 +202,9 @@ class SafetyFilterNode(NodeBase):
             **{f"plant_{k}": v for k, v in config.plant.model_dump().items()},
         }
         self._period_s = 1.0 / config.rate_hz
-        #: Every u_safe's window: begun within the jitter, held until the horizon the step
+        #: Every u_safe's window: begun within the latency, held until the horizon the step
         #: certified (its period plus the jitter), then the base brakes.
-        self._jitter_s = config.command_jitter_s
+        self._latency_s = config.command_latency_s
         self._horizon_s = config.horizon_s
         self._refilter_s = 1.0 / (config.refilter_max_hz or config.rate_hz)
         self._published_s = -math.inf
@@ -184,11 +216,30 @@ class SafetyFilterNode(NodeBase):
         #: the held one's producer fell silent (safenav.versions).
         self.versions = VersionGate(config.field_origin_timeout_s)
         self.field_rx_s = -math.inf
+        #: (origin, version) of a newer field refused for its reach (None: none since the
+        #: field in use): the filter stops in mode field_refused until it can use one.
+        self._refused: tuple[str, int] | None = None
         self._base_checksum: str | None = None
         self._pending_delta: bytes | None = None
+        #: The other robots' announcements (with ``neighbours``).
+        self.neighbours = NeighbourTable(
+            robot,
+            config.fleet,
+            timeout_s=config.neighbour_timeout_s,
+            capacity=config.max_neighbours,
+            check_stamps=config.check_stamps,
+        )
+        self._announce_seq = 0
         self.mode = FilterMode.NO_FIELD
         self.last_result: FilterResult | None = None
         self.last_command: VelocityCommand | None = None
+        #: The arguments of the last step that ran (pose, its age, u_ref, v_now, v_now's
+        #: age): what its FilterStep reports; None where the rules stopped before the step.
+        self.step_args: (
+            tuple[Pose2D, float, tuple[float, float], tuple[float, float] | None, float] | None
+        ) = None
+        #: The neighbour rows the last step that ran was given (flat), None without them.
+        self.step_rows: list[float] | None = None
         self.counts: Counter[str] = Counter(dict.fromkeys(COUNT_NAMES, 0))
         self.intake = Intake(self.counts, log)
         inline = None if offload is None else not offload
@@ -202,7 +253,7 @@ class SafetyFilterNode(NodeBase):
     def on_start(self) -> None:
         """Compile (or load) the step's kernels, subscribe, ask for the field, start the timers,
         declare liveliness."""
-        log.info("filter step compiled in %.2f s", warm_up())
+        log.info("filter step compiled in %.2f s", warm_up(self.config.filter))
         t = self.topics
         self.subscribe(t.field, self._on_field, history=True)
         self.subscribe(t.field_delta, self._on_delta, history=True)
@@ -213,6 +264,9 @@ class SafetyFilterNode(NodeBase):
         for kind in sorted({s.kind for s in self.sources.specs}):
             topic = Topics.carrying(KINDS[kind].MESSAGE)
             self.subscribe(getattr(t, topic.name), self._on_source)
+        if self.config.neighbours:
+            self.subscribe(t.readable(Topics.announce), self._on_announce)
+        self.every(1.0 / self.config.announce_rate_hz, self.announce)
         self.request_field()
         self.every(self.config.field_query_period_s, self._maybe_query)
         self._arm_heartbeat()
@@ -245,32 +299,51 @@ class SafetyFilterNode(NodeBase):
         """Apply the rules (module docstring) at ``now`` (default the clock's):
         ``(mode, solver result, u_safe)``."""
         now = self.clock.now() if now is None else now
+        self.step_args = None
         if self.core.field is None:
             return FilterMode.NO_FIELD, None, (0.0, 0.0)
+        if self._refused is not None:
+            return FilterMode.FIELD_REFUSED, None, (0.0, 0.0)
         pose = self.pose.msg
         pose_age = self.pose.age_s(now)
         if pose is None or pose_age is None or pose_age > self.pose.timeout_s:
             return FilterMode.STALE_POSE, None, (0.0, 0.0)
         v_now: tuple[float, float] | None = None
+        v_now_age = 0.0
         if self.core.needs_velocity:
             vel = self.velocity.msg
-            if vel is None or not self.velocity.fresh(now):
+            age = self.velocity.age_s(now)
+            if vel is None or age is None or not self.velocity.fresh(now):
                 return FilterMode.STALE_VELOCITY, None, (0.0, 0.0)
-            v_now = (vel.vx_mps, vel.vy_mps)
+            v_now, v_now_age = (vel.vx_mps, vel.vy_mps), age
         ages: tuple[float, ...] = ()
         if self.sources:
             if self.sources.stale(now) is not None:
                 return FilterMode.STALE_SOURCE, None, (0.0, 0.0)
             ages = self.sources.ages(now)
+        rows = None
+        if self.config.neighbours:
+            if self.neighbours.missing(now):
+                return FilterMode.STALE_NEIGHBOUR, None, (0.0, 0.0)
+            rows = self.neighbours.rows[: self.neighbours.fill(now, pose.x_m, pose.y_m)]
         ref = self.ref.msg
         if ref is not None and self.ref.fresh(now):
             mode, u_ref = FilterMode.FILTERING, (ref.vx_mps, ref.vy_mps)
         else:
             mode, u_ref = FilterMode.STALE_REF, (0.0, 0.0)
+        self.step_args = (pose, pose_age, u_ref, v_now, v_now_age)
+        self.step_rows = None if rows is None else rows.ravel().tolist()
         res = self.core.step(
-            pose.x_m, pose.y_m, u_ref, pose_age_s=pose_age, v_now=v_now, yaw_rad=pose.yaw_rad,
+            pose.x_m,
+            pose.y_m,
+            u_ref,
+            pose_age_s=pose_age,
+            v_now=v_now,
+            v_now_age_s=v_now_age,
+            neighbours=rows,
+            yaw_rad=pose.yaw_rad,
             source_ages_s=ages,
-        )  # fmt: skip
+        )
         ux, uy = float(res.u[0]), float(res.u[1])
         if res.status in _BAD or not (math.isfinite(ux) and math.isfinite(uy)):
             return FilterMode.INVALID, res, (0.0, 0.0)
@@ -320,6 +393,14 @@ class SafetyFilterNode(NodeBase):
                 self.topics.velocity,
                 "missing" if age is None else f"{age:.3f} s old",
             )
+        if mode is FilterMode.STALE_NEIGHBOUR:
+            self.counts["stale_neighbour"] += 1
+            self._ratelog.warning(
+                "neighbour",
+                "stopping: not heard (within %.2f s): %s",
+                self.neighbours.timeout_s,
+                ", ".join(self.neighbours.missing(now)),
+            )
         self.mode, self.last_result = mode, res
         if mode is not FilterMode.FILTERING:
             self.counts["stops"] += 1
@@ -334,7 +415,7 @@ class SafetyFilterNode(NodeBase):
             source=SERVICE,
             seq=self._seq,
             stamp_s=now,
-            start_by_s=now + self._jitter_s,
+            start_by_s=now + self._latency_s,
             deadline_s=now + self._horizon_s,
         )
         self.last_command = cmd
@@ -342,6 +423,29 @@ class SafetyFilterNode(NodeBase):
         self.bus.publish(self.topics.cmd_safe, encode(cmd))
         self._published_s = self.clock.now()
         self._arm_heartbeat(heartbeat)
+        self._publish_step(cmd, mode)
+
+    def _publish_step(self, cmd: VelocityCommand, mode: FilterMode) -> None:
+        """The step's exact inputs (:class:`FilterStep`), after its command went out."""
+        ran = self.step_args
+        pose, age, ref, v_now, v_age = ran if ran is not None else (None,) * 5
+        step = FilterStep(
+            mode=mode,
+            command_seq=cmd.seq,
+            x_m=None if pose is None else pose.x_m,
+            y_m=None if pose is None else pose.y_m,
+            pose_seq=None if pose is None else pose.seq,
+            pose_age_s=age,
+            ref=ref,
+            v_now=v_now,
+            v_now_age_s=v_age if v_now is not None else None,
+            field_version=self.field_version,
+            field_swaps=self.counts["field_swaps"] + self.counts["delta_swaps"],
+            neighbours=self.step_rows if ran is not None else None,
+            seq=cmd.seq,
+            stamp_s=cmd.stamp_s,
+        )
+        self.bus.publish(self.topics.filter_step, encode(step))
 
     def _arm_heartbeat(self, after_heartbeat: bool = False) -> None:
         """Publish again one period after the last command, whatever arrives meanwhile.
@@ -383,6 +487,57 @@ class SafetyFilterNode(NodeBase):
         """Publish :meth:`status` on ``Topics.filter_status``."""
         if not self._closed:
             self.bus.publish(self.topics.filter_status, encode(self.status()))
+
+    # --- the fleet --------------------------------------------------------------------
+
+    def announcement(self, now: float | None = None) -> Announcement | None:
+        """This robot's announcement at ``now`` (None before its first pose)."""
+        now = self.clock.now() if now is None else now
+        pose, age = self.pose.msg, self.pose.age_s(now)
+        if pose is None or age is None:
+            return None
+        cfg = self.config
+        v = cfg.v_max_mps if cfg.v_max_mps is not None else MAX_SPEED_MPS
+        self._announce_seq += 1
+        return Announcement(
+            x_m=pose.x_m,
+            y_m=pose.y_m,
+            frame=pose.frame,
+            epsilon_m=cfg.epsilon_m,
+            pose_age_s=max(0.0, age),
+            v_max_mps=v,
+            footprint=DiscFootprint(radius_m=cfg.radius),
+            cooperative=cfg.neighbours,
+            path_m=cfg.replace(v_max_mps=v).path_bound_m(cfg.plant),
+            seq=self._announce_seq,
+            stamp_s=now,
+        )
+
+    def announce(self) -> None:
+        """Put this robot's announcement on ``Topics.announce`` (nothing before a pose)."""
+        msg = None if self._closed else self.announcement()
+        if msg is not None:
+            self.bus.publish(self.topics.announce, encode(msg))
+            self.counts["announcements"] += 1
+
+    def _on_announce(self, key: str, payload: bytes) -> None:
+        robot = self.topics.robot_of(key)
+        if robot is None or robot == self.topics.robot:
+            return
+        msg = self.intake.decode(payload, Announcement, "announcement")
+        if msg is None:
+            return
+        if msg.frame != "map":
+            self.intake.reject("announcement", f"frame {msg.frame!r} is not 'map'")
+            return
+        held = self.neighbours.heard.get(robot)
+        now = self.clock.now()
+        if held is not None and msg.stamp_s <= held.stamp_s and now - held.rx_s <= 1.0:
+            self.counts["old"] += 1  # an older one (reordered, replayed): ignored
+            return
+        if self.neighbours.hear(robot, Heard.of(msg, now)):
+            log.info("heard %s (cooperative: %s)", robot, msg.cooperative)
+            self.core.neighbour_joined()
 
     # --- inputs ---------------------------------------------------------------------
 
@@ -514,12 +669,16 @@ class SafetyFilterNode(NodeBase):
             # One swap: the field and the solver's margin for it, on the clock thread.
             self.core.set_field(field)
         except FieldReachError as exc:  # built for a smaller reach than this filter's
+            # A newer field exists that this filter cannot use: the one it holds may lack
+            # what the newer one has (a zone). Stop until a field it can use arrives.
+            self._refused = (msg.origin, msg.version)
             self._reject(kind, str(exc))
             return
         except Exception as exc:  # a field with an unusable margin
             self._reject(kind, f"unusable margin {field.margin!r}: {exc}")
             return
         gate.took(msg.origin, msg.version, now)
+        self._refused = None
         self.field_rx_s = now
         if isinstance(msg, FieldMsg):
             self.field_msg = msg

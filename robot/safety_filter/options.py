@@ -135,6 +135,8 @@ class ReachContext(NamedTuple):
     max_pose_age_s: float
     field_margin_m: float
     lipschitz_defect_m: float
+    #: The oldest measured velocity a step is given (s).
+    max_velocity_age_s: float = 0.0
 
     @property
     def v_mps(self) -> float:
@@ -255,6 +257,11 @@ class KernelConstants(NamedTuple):
     #: The braking gate's candidate fractions of the command, and how many there are.
     scales: tuple[float, ...] = braking.SCALES
     nscales: int = len(braking.SCALES)
+    #: A cooperative pair's split of its constraint: each robot enforces this part of α·h
+    #: (Wang, Ames & Egerstedt 2017), dimensionless.
+    neighbour_share: float = 0.5
+    #: The side preference's margin beyond a neighbour's ball: its danger disc (m).
+    side_pad_m: float = 0.1
 
 
 CONSTANTS = KernelConstants()
@@ -270,6 +277,7 @@ STEP_INPUTS: tuple[Input | Rows, ...] = (
     Input("v_now_x"),
     Input("v_now_y"),
     Input("has_v_now"),
+    Input("v_now_age_s"),
     Input("lipschitz_defect_m"),
 )
 

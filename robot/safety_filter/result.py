@@ -45,7 +45,7 @@ class FilterResult(NamedTuple):
     ``certified`` — with the braking check (robot/safety_filter/braking.py):
     whether the applied u is covered by its theorem (None without the check);
     ``contact`` — an obstacle source's reading is within its error of the footprint: the
-    step stopped (docs/robust_constraint.md § 10).
+    step stopped (docs/robust_constraint.md § 11).
     """
 
     u: npt.NDArray[np.float64]

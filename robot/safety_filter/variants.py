@@ -61,6 +61,7 @@ from robot.safety_filter import fast
 from robot.safety_filter.braking import Gate, LagModel, inertia_drift_m
 from robot.safety_filter.config import DECLARED, FilterConfig
 from robot.safety_filter.local_field import ROW_WIDTH, LocalField
+from robot.safety_filter.neighbours import NEIGHBOUR_WIDTH
 from robot.safety_filter.options import CONSTANTS
 from robot.safety_filter.rcbf import (
     STATUS_BY_CODE,
@@ -271,6 +272,11 @@ def gate(
         field.query(float(xy_m[0]), float(xy_m[1]))[0],
         _NO_GATE_ROWS,
         0,
+        _NO_ROWS,
+        0,
+        0,
+        0.0,
+        False,
     )
     if s < 0.0:
         raise FloatingPointError("braking check: path too long to sample")
@@ -301,6 +307,10 @@ def no_map_tables() -> Any:
         np.zeros(2, dtype=np.int64),
         np.zeros(0, dtype=np.int32),
     )
+
+
+#: No neighbour rows (the gate on its own).
+_NO_ROWS = np.zeros(0)
 
 
 # ---------------------------------------------------------------------------
@@ -363,7 +373,11 @@ class _KernelPlan:
         n = config.ball_samples
         self.ring = np.ascontiguousarray(np.stack(_ring(n)))
         samples = config.footprint_shape.samples
-        self.wf, self.wi = fast.workspace(n, config.obstacle_capacity + CONSTANTS.norm_sides)
+        self.wf, self.wi = fast.workspace(
+            n,
+            config.obstacle_capacity + CONSTANTS.norm_sides,
+            config.max_neighbours if config.neighbours else 0,
+        )
         length, rows_at = DECLARED.rows_layout(config, fast.INP_LEN)
         self.inp = np.zeros(length)
         for name, at in rows_at.items():
@@ -417,15 +431,19 @@ def filter_step(
     *,
     pose_age_s: float,
     v_now: tuple[float, float] | None,
+    v_now_age_s: float = 0.0,
+    neighbours: FloatArray | None = None,
     yaw_rad: float = 0.0,
     source_ages_s: tuple[float, ...] = (),
 ) -> FilterResult:
     """One step of a filter with options (called by :meth:`SafetyFilterCore.step`).
 
-    ``yaw_rad``: the estimate's yaw (a polygon footprint, the sources' directions);
-    ``source_ages_s``: the age of each source's local field (s, config order; every source
-    must have one: the caller stops before the step otherwise). Without a map field the
-    step runs against the sources alone (:func:`no_map_tables`).
+    ``neighbours``: the rows of the other robots (k × NEIGHBOUR_WIDTH,
+    :mod:`robot.safety_filter.neighbours`; at most ``max_neighbours`` are taken), read
+    with the ``neighbours`` option. ``yaw_rad``: the estimate's yaw (a polygon footprint,
+    the sources' directions); ``source_ages_s``: the age of each source's local field (s,
+    config order; every source must have one: the caller stops before the step otherwise).
+    Without a map field the step runs against the sources alone (:func:`no_map_tables`).
 
     Compiled (:func:`robot.safety_filter.fast.step`); the Python step it replaced
     is :func:`oracle.safety_filter.filter_step` (the test oracle), whose decisions it
@@ -433,7 +451,8 @@ def filter_step(
     """
     field = core.field
     r = _finite2(u_ref)
-    if r is None or not math.isfinite(pose_age_s) or not math.isfinite(yaw_rad):
+    bad = not (math.isfinite(pose_age_s) and math.isfinite(yaw_rad) and math.isfinite(v_now_age_s))
+    if r is None or bad:
         return stop_result(SolveStatus.INVALID_INPUT)
     vn = _finite2(v_now) if v_now is not None else None
     plan = _kernel_plan(core)
@@ -455,9 +474,16 @@ def filter_step(
     m[_IN.v_now_x] = vn[0] if vn is not None else 0.0
     m[_IN.v_now_y] = vn[1] if vn is not None else 0.0
     m[_IN.has_v_now] = vn is not None
+    m[_IN.v_now_age_s] = v_now_age_s
     m[_IN.lipschitz_defect_m] = lip
     m[_IN.brake_certified] = core.brake_certified
     m[_IN.first_pass_given] = 0.0
+    k = 0
+    if neighbours is not None and plan.config.neighbours:
+        k = min(len(neighbours), plan.config.max_neighbours)
+        at = int(m[_IN.neighbour_at])  # the rows' offset (the plan put it there)
+        plan.inp[at : at + k * NEIGHBOUR_WIDTH] = neighbours[:k].ravel()
+    m[_IN.neighbour_count] = k
     if plan.python_first_pass:
         first = _first_pass_python(core, plan, (x_m, y_m), r, pose_age_s=pose_age_s)
         if first is not None:

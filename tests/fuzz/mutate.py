@@ -23,11 +23,14 @@ from shapely.geometry import box
 
 from safenav.field import DistanceField
 from safenav.messages import (
+    Announcement,
     CostmapMsg,
+    DiscFootprint,
     FieldDeltaMsg,
     FieldMsg,
     FilterMode,
     FilterStatus,
+    FilterStep,
     Goal,
     LaserScanMsg,
     MapMsg,
@@ -62,6 +65,22 @@ def seeds() -> list[Message]:
         VelocityCommand(vx_mps=0.3, vy_mps=-0.1, source="path_follower", seq=7, stamp_s=1.0),
         MeasuredVelocity(vx_mps=0.2, vy_mps=0.05, source="sim", seq=8, stamp_s=1.0),
         FilterStatus(mode=FilterMode.FILTERING, h_m=0.4, counts={"commands": 3}, seq=2),
+        FilterStep(
+            mode=FilterMode.FILTERING,
+            command_seq=4,
+            x_m=1.0,
+            y_m=2.0,
+            pose_seq=3,
+            pose_age_s=0.02,
+            ref=(0.3, -0.1),
+            v_now=(0.2, 0.0),
+            v_now_age_s=0.01,
+            field_version=2,
+            field_swaps=1,
+            seq=4,
+            stamp_s=1.0,
+        ),
+        FilterStep(mode=FilterMode.STALE_POSE, command_seq=5, seq=5),
         Path(poses=[(0.0, 0.0), (1.0, 0.5), (2.0, 1.0)], plan_id=2, seq=1),
         Goal(x_m=4.0, y_m=1.0, goal_id=1),
         ZoneList(zones=[Zone(zone_id="crate", polygon=sq, appear_s=1.0, expire_s=9.0)], seq=5),
@@ -82,6 +101,17 @@ def seeds() -> list[Message]:
         ),
         OccupancyGridMsg(source="grid", width=2, height=2, resolution_m=0.1,
                          data=bytes([0, 100, 255, 50])),
+        Announcement(
+            x_m=1.0,
+            y_m=-2.0,
+            epsilon_m=0.15,
+            pose_age_s=0.01,
+            v_max_mps=0.5,
+            footprint=DiscFootprint(radius_m=0.2),
+            cooperative=True,
+            path_m=0.08,
+            seq=4,
+        ),
     ]  # fmt: skip
 
 

@@ -32,6 +32,7 @@ from robot.safety_filter.braking import LagModel
 from robot.safety_filter.build import build_filter
 from robot.safety_filter.config import FilterConfig
 from robot.safety_filter.core import SafetyFilterCore
+from robot.safety_filter.neighbours import NEIGHBOUR_COLUMNS
 from robot.safety_filter.rcbf import FilterResult, RcbfParams, SolveStatus, solve_halfplanes
 from safenav.field import DistanceField
 from safenav.plantspec import FirstOrderLagSpec
@@ -121,10 +122,12 @@ def _random_fields(seed: int) -> list[tuple[str, list[DistanceField], float, flo
 
 # ------------------------------------------------------------------- configs
 
-#: The robot_fig7 base at 10 Hz, each command held one period (no jitter).
+#: The robot_fig7 base at 10 Hz, each command held one period (no jitter), begun up to
+#: 20 ms late (the switch margin: the steps give velocities of random ages).
 LAG = {
     "rate_hz": 10.0,
     "command_jitter_s": 0.0,
+    "command_latency_s": 0.02,
     "plant": FirstOrderLagSpec(model="first_order_lag", tau_s=0.6, accel_max_mps2=0.3),
 }
 CONFIGS: dict[str, tuple[dict[str, Any], float]] = {
@@ -146,10 +149,43 @@ CONFIGS: dict[str, tuple[dict[str, Any], float]] = {
             "braking": True,
             "rate_hz": 100.0,
             "command_jitter_s": 0.0,
+            "command_latency_s": 0.005,
         },
         0.95,
     ),
+    # the other robots as obstacles (rows of random neighbours at every step, _neighbours)
+    "beta+neighbours": ({"neighbours": True, "rate_hz": 10.0}, 0.95),
+    "ball+neighbours": ({"constraint": "ball", "neighbours": True, "rate_hz": 10.0}, 0.0),
+    "ball+braking+neighbours": (
+        {"constraint": "ball", "latency_aware": True, "braking": True, "neighbours": True, **LAG},
+        0.0,
+    ),
+    "sampled_data+neighbours": ({"sampled_data": True, "neighbours": True, **LAG}, 0.95),
 }
+
+
+def _neighbours(
+    rng: np.random.Generator, xy: tuple[float, float], u_ref: tuple[float, float]
+) -> np.ndarray:
+    """0–4 random neighbours' rows (NEIGHBOUR_COLUMNS) around x̂, some ahead of u_ref (the side
+    preference turns), cooperative or not, some whose ball holds x̂ (the cone's inside case)."""
+    k = int(rng.integers(0, 5))
+    rows = np.zeros((k, len(NEIGHBOUR_COLUMNS)))
+    heading = math.atan2(u_ref[1], u_ref[0])
+    for j in range(k):
+        ang = heading + float(rng.normal(0.0, 0.6)) if rng.random() < 0.5 else rng.uniform(0, 7)
+        dist = float(rng.uniform(0.4, 4.0))
+        rows[j] = (
+            xy[0] + dist * math.cos(ang),
+            xy[1] + dist * math.sin(ang),
+            float(rng.choice([0.0, 0.1, 0.25])),
+            float(rng.uniform(0.0, 0.3)),
+            float(rng.uniform(0.2, 0.8)),
+            float(rng.uniform(0.1, 0.4)),
+            float(rng.random() < 0.7),
+            float(rng.uniform(0.0, 0.6)),
+        )
+    return rows
 
 
 def _cores(
@@ -182,8 +218,9 @@ def _near(rng: np.random.Generator, field: DistanceField) -> tuple[float, float]
 
 def _sequences(
     rng: np.random.Generator, fields: list[DistanceField], n_steps: int, dt: float
-) -> Iterator[tuple[int, int, tuple[float, float], tuple[float, float], float, Any]]:
-    """(sequence, field index, x̂, u_ref, pose age, v_now) of sequences of 1–30 steps.
+) -> Iterator[tuple[int, int, tuple[float, float], tuple[float, float], float, Any, float]]:
+    """(sequence, field index, x̂, u_ref, pose age, v_now, its age) of sequences of 1–30
+    steps.
 
     The caller moves the robot: it sends back the applied command with ``send``.
     """
@@ -206,7 +243,8 @@ def _sequences(
             u_ref = (speed * math.cos(th), speed * math.sin(th))
             age = float(rng.uniform(0.0, 0.2))
             v_now = None if rng.random() < 0.05 else (float(v[0]), float(v[1]))
-            applied = yield seq, fi, (x, y), u_ref, age, v_now
+            v_age = float(rng.uniform(0.0, 0.1))
+            applied = yield seq, fi, (x, y), u_ref, age, v_now, v_age
             u = np.asarray(applied)
             v = v + (u - v) * (1.0 - math.exp(-dt / 0.6)) + rng.normal(size=2) * 0.02
             x += float(u[0]) * dt + float(rng.normal(0.0, 0.01))
@@ -231,6 +269,7 @@ class Tally:
     certified: dict[str, int] = dataclasses.field(default_factory=dict)
     diffs: list[str] = dataclasses.field(default_factory=list)
     fast_better: int = 0
+    with_neighbours: int = 0
 
 
 def _better_relaxation(a: FilterResult, b: FilterResult, u_ref: tuple[float, float]) -> bool:
@@ -291,11 +330,13 @@ def _run(
         v_max = None if (config == "ball" and si % 2 == 1) else V_MAX
         fcore, rcore = _cores(fields[0], gamma, alpha, config, v_max)
         gen = _sequences(rng, fields, per_set, dt)
+        nb_rng = np.random.default_rng([seed, si])  # the old configs' sequences unchanged
+        with_nb = bool(CONFIGS[config][0].get("neighbours"))
         last_seq = -1
         applied: Any = None
         while True:
             try:
-                seq, fi, (x, y), u_ref, age, v_now = gen.send(applied)
+                seq, fi, (x, y), u_ref, age, v_now, v_age = gen.send(applied)
             except StopIteration:
                 break
             if seq != last_seq:  # a new robot: a fresh certificate, on the first field
@@ -307,10 +348,22 @@ def _run(
                 tally.swaps += 1
                 for c in (fcore, rcore):
                     c.set_field(fields[fi])
-            a = fcore.step(x, y, u_ref, pose_age_s=age, v_now=v_now)
-            b = reference.step(rcore, x, y, u_ref, pose_age_s=age, v_now=v_now)
-            case = f"{name} field {fi} x̂=({x!r}, {y!r}) u_ref={u_ref!r} age={age!r} v_now={v_now!r}"
-            _compare(config, (a, b), (fcore, rcore), tally, case, u_ref=u_ref)
+            nb = _neighbours(nb_rng, (x, y), u_ref) if with_nb else None
+            kw = {"pose_age_s": age, "v_now": v_now, "v_now_age_s": v_age, "neighbours": nb}
+            a = fcore.step(x, y, u_ref, **kw)
+            b = reference.step(rcore, x, y, u_ref, **kw)
+            if nb is not None and len(nb):
+                tally.with_neighbours += 1
+            case = (
+                f"{name} field {fi} x̂=({x!r}, {y!r}) u_ref={u_ref!r} age={age!r}"
+                f" v_now={v_now!r} v_age={v_age!r}"
+                f" neighbours={None if nb is None else nb.tolist()!r}"
+            )
+            # the QP's own reference: u_ref as the side preference turned it
+            seen = u_ref
+            if nb is not None and len(nb):
+                seen = reference._side_preference(u_ref, (x, y), nb, rcore.config, age)
+            _compare(config, (a, b), (fcore, rcore), tally, case, u_ref=seen)
             applied = (float(a.u[0]), float(a.u[1]))
     return tally
 
@@ -341,6 +394,10 @@ def field_sets() -> list[tuple[str, list[DistanceField], float, float]]:
         ("ball+latency+sampled", 2_000),
         ("beta+braking", 2_000),
         ("local_beta+all", 2_000),
+        ("beta+neighbours", 10_000),
+        ("ball+neighbours", 10_000),
+        ("ball+braking+neighbours", 10_000),
+        ("sampled_data+neighbours", 2_000),
     ],
 )
 def test_compiled_step_decides_as_todays_implementation(
@@ -353,6 +410,8 @@ def test_compiled_step_decides_as_todays_implementation(
     if "braking" in config:  # the check is exercised both ways
         assert tally.certified.get("True", 0) > 0
         assert tally.certified.get("False", 0) > 0
+    if "neighbours" in config:  # most steps had neighbours, and they changed commands
+        assert tally.with_neighbours >= 0.6 * tally.steps
 
 
 # ------------------------------------------------------- the pieces, one by one
@@ -582,6 +641,15 @@ SHAPED: dict[str, dict[str, Any]] = {
     "ball+sampled+scan": {
         "constraint": "ball", "beta": 0.0, "sampled_data": True, "sources": [SCAN], **LAG,
     },
+    # the other robots beside the footprint and the sources (the pair constraint takes the
+    # polygon's circumscribed disc + γ: FilterConfig.radius)
+    "beta+polygon+scan+neighbours": {
+        "footprint": TB4, "sources": [SCAN], "neighbours": True, "yaw_rate_max_rps": 0.3,
+    },
+    "ball+braking+polygon+neighbours": {
+        "constraint": "ball", "beta": 0.0, "latency_aware": True, "braking": True,
+        "footprint": HEX, "neighbours": True, **LAG,
+    },
 }  # fmt: skip
 
 
@@ -629,6 +697,7 @@ def _run_shaped(config: str, n_steps: int, seed: int) -> Tally:
     per_set = n_steps // (len(sets) + int(bool(SHAPED[config].get("sources"))))
     dt = 1.0 / SHAPED[config].get("rate_hz", 10.0)
     with_sources = bool(SHAPED[config].get("sources"))
+    with_nb = bool(SHAPED[config].get("neighbours"))
     for si in range(len(sets) + int(with_sources)):
         no_map = si == len(sets)  # the sources alone
         name, fields, gamma, alpha = sets[0] if no_map else sets[si]
@@ -643,7 +712,7 @@ def _run_shaped(config: str, n_steps: int, seed: int) -> Tally:
         obstacles: list[Any] = []
         while True:
             try:
-                seq, _fi, (x, y), u_ref, age, v_now = gen.send(applied)
+                seq, _fi, (x, y), u_ref, age, v_now, v_age = gen.send(applied)
             except StopIteration:
                 break
             if seq != last_seq:
@@ -671,7 +740,9 @@ def _run_shaped(config: str, n_steps: int, seed: int) -> Tally:
                     c.set_local_field(lf)
                 ages.append(float(rng.uniform(0.0, src.timeout_s)))
             assert len(ages) == n_src
-            kw = {"pose_age_s": age, "v_now": v_now, "yaw_rad": yaw, "source_ages_s": tuple(ages)}
+            nb = _neighbours(rng, (x, y), u_ref) if with_nb else None
+            kw = {"pose_age_s": age, "v_now": v_now, "v_now_age_s": v_age, "neighbours": nb,
+                  "yaw_rad": yaw, "source_ages_s": tuple(ages)}  # fmt: skip
             a = fcore.step(x, y, u_ref, **kw)
             b = reference.step(rcore, x, y, u_ref, **kw)
             case = f"{name}{' (no map)' if no_map else ''} x̂=({x!r}, {y!r}) yaw={yaw!r} {kw}"

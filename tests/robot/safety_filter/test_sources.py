@@ -1,5 +1,5 @@
 """The obstacle sources' constraint keeps the true footprint clear (docs/robust_constraint.md
-§ 10), and the rules around it: the source timeout, contact, footprint against radius.
+§ 11), and the rules around it: the source timeout, contact, footprint against radius.
 
 The numerical check: random unmapped obstacles, the robot's true pose anywhere in its
 error bounds (the estimate ε away, its yaw ε_θ away), the reading taken ``age`` ago from
