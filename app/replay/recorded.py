@@ -148,6 +148,17 @@ def recorded_filter(
     cfg = configs[-1]
     plant = {k.removeprefix("plant_"): v for k, v in cfg.items() if k.startswith("plant_")}
     data = {k: v for k, v in cfg.items() if not k.startswith("plant_")}
+    # the footprint and the sources are reported in words (FilterConfig.filter_values): a
+    # filter that had them is not rebuilt from its status (nor are the readings recorded)
+    words = {k: data.pop(k) for k in ("footprint", "sources") if k in data}
+    shaped = {k: v for k, v in words.items() if v is not None}
+    if shaped:
+        said = ", ".join(f"{k} {v}" for k, v in shaped.items())
+        raise ConfigError(
+            f"the recorded filter had {said}, which its status reports only in words: give"
+            " the filter with --config or --scenario",
+            source=source,
+        )
     node = SafetyFilterConfig.from_dict({**data, "plant": plant}, source=f"{source} (recorded)")
     return node.filter, node.plant
 
