@@ -810,6 +810,35 @@ class DiscFootprint(Footprint):
         return float(self.radius_m)
 
 
+#: Most vertices an announced polygon may have (safenav.footprint's bound on a config's).
+MAX_FOOTPRINT_VERTICES: Final = 32
+_FootprintCoord = Annotated[
+    float, Strict(), AllowInfNan(False), Field(ge=-MAX_FOOTPRINT_M, le=MAX_FOOTPRINT_M)
+]
+
+
+class PolygonFootprint(Footprint):
+    """A polygon ``points`` (``[[x, y], ...]``, the robot's frame, m: Nav2's ``footprint``)
+    grown by ``padding_m`` (m: the margin it keeps, its γ). It turns with the robot's yaw,
+    which the receiver does not know to better than the sender's yaw error: the pair
+    constraint takes its circumscribed disc about the pose, of radius
+    ``max ‖p‖ + padding_m`` — it holds the padded polygon at every yaw
+    (docs/robust_constraint.md § 11.6)."""
+
+    KIND: ClassVar[str] = "polygon"
+    kind: Literal["polygon"] = "polygon"
+    points: Annotated[
+        list[tuple[_FootprintCoord, _FootprintCoord]],
+        Field(min_length=3, max_length=MAX_FOOTPRINT_VERTICES),
+    ]
+    padding_m: Annotated[float, Strict(), AllowInfNan(False), Field(ge=0.0, le=MAX_FOOTPRINT_M)] = (
+        0.0
+    )
+
+    def bounding_radius_m(self) -> float:
+        return max(math.hypot(x, y) for x, y in self.points) + float(self.padding_m)
+
+
 class Announcement(Message):
     """A robot tells the fleet where it is and how it may move (``safenav/<robot>/announce``;
     the robot is the key's, which only its filter may put).

@@ -92,7 +92,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 from robot.safety_filter.build import build_filter
-from robot.safety_filter.config import SafetyFilterConfig
+from robot.safety_filter.config import FilterConfig, SafetyFilterConfig
 from robot.safety_filter.neighbours import Heard, NeighbourTable
 from robot.safety_filter.rcbf import FilterResult, SolveStatus
 from robot.safety_filter.sources import SourceInputs
@@ -109,8 +109,10 @@ from safenav.messages import (
     FilterMode,
     FilterStatus,
     FilterStep,
+    Footprint,
     MeasuredVelocity,
     Message,
+    PolygonFootprint,
     Pose2D,
     VelocityCommand,
     decode,
@@ -506,7 +508,7 @@ class SafetyFilterNode(NodeBase):
             epsilon_m=cfg.epsilon_m,
             pose_age_s=max(0.0, age),
             v_max_mps=v,
-            footprint=DiscFootprint(radius_m=cfg.radius),
+            footprint=announced_footprint(cfg),
             cooperative=cfg.neighbours,
             path_m=cfg.replace(v_max_mps=v).path_bound_m(cfg.plant),
             seq=self._announce_seq,
@@ -723,6 +725,17 @@ class SafetyFilterNode(NodeBase):
             log.debug("field query: no reply")
         for payload in replies:
             self._on_field(self.topics.field_query, payload)
+
+
+def announced_footprint(cfg: FilterConfig) -> Footprint:
+    """What a robot announces of its shape: its polygon footprint's convex hull grown by γ
+    (its circumscribed disc, the pair constraint's, is ``cfg.radius``), else the disc of
+    ``cfg.radius`` (``radius_m``, or a circle footprint's radius + γ, or γ)."""
+    fp = cfg.footprint_shape
+    if cfg.radius_m is None and fp.is_polygon:
+        pts = [(float(x), float(y)) for x, y in fp.hull]
+        return PolygonFootprint(points=pts, padding_m=float(cfg.gamma_m) + fp.radius_m)
+    return DiscFootprint(radius_m=cfg.radius)
 
 
 def _decode_field(payload: bytes, wanted: Callable[[str, int], bool]) -> _Decoded:

@@ -39,6 +39,7 @@ from safenav.messages import (
     OccupancyGridMsg,
     Path,
     PointCloudMsg,
+    PolygonFootprint,
     Pose2D,
     RunStart,
     TruePose,
@@ -111,6 +112,11 @@ def seeds() -> list[Message]:
             cooperative=True,
             path_m=0.08,
             seq=4,
+        ),
+        Announcement(
+            x_m=-1.0, y_m=2.0, epsilon_m=0.1, v_max_mps=0.4, seq=5,
+            footprint=PolygonFootprint(points=[(0.2, 0.15), (-0.2, 0.15), (-0.2, -0.15)],
+                                       padding_m=0.05),
         ),
     ]  # fmt: skip
 

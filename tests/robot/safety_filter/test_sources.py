@@ -26,11 +26,12 @@ from robot.safety_filter import warmup
 from robot.safety_filter.build import build_filter
 from robot.safety_filter.config import FilterConfig
 from robot.safety_filter.local_field import LocalField
+from robot.safety_filter.node import announced_footprint
 from robot.safety_filter.rcbf import SolveStatus
 from robot.safety_filter.sources import SourceInputs
 from safenav.field import DistanceField
 from safenav.footprint import footprint_of, hull_distance, parse_footprint
-from safenav.messages import LaserScanMsg
+from safenav.messages import Announcement, LaserScanMsg, PolygonFootprint, decode, encode
 from safenav.plantspec import SINGLE_INTEGRATOR
 from safenav.sources import Reading
 
@@ -291,3 +292,24 @@ def test_readings_beyond_the_reach_are_left_out_and_change_nothing() -> None:
         a = core_a.step(0.0, 0.0, u, source_ages_s=(0.3,))
         b = core_b.step(0.0, 0.0, u, source_ages_s=(0.3,))
         assert a.u.tolist() == b.u.tolist()
+
+
+def test_a_polygon_robot_announces_the_disc_that_holds_it_at_every_yaw() -> None:
+    """Against the other robots a polygon counts as its circumscribed disc grown by γ
+    (docs/robust_constraint.md § 11.6): what it announces, what its own rows use."""
+    cfg = FilterConfig(footprint=TB4, gamma_m=0.05)
+    r = math.hypot(0.165, 0.15) + 0.05
+    assert cfg.radius == pytest.approx(r)
+    fp = announced_footprint(cfg)
+    assert isinstance(fp, PolygonFootprint)
+    assert fp.bounding_radius_m() == pytest.approx(r)
+    ann = Announcement(x_m=1.0, y_m=2.0, epsilon_m=0.1, v_max_mps=0.5, footprint=fp)
+    assert decode(encode(ann), Announcement).footprint == fp  # the kind travels
+    for yaw in np.linspace(-math.pi, math.pi, 37):
+        c, s = math.cos(yaw), math.sin(yaw)
+        turned = Polygon([(c * x - s * y, s * x + c * y) for x, y in fp.points])
+        grown = np.asarray(turned.buffer(fp.padding_m).exterior.coords)
+        assert float(np.max(np.hypot(grown[:, 0], grown[:, 1]))) <= r + 1e-9
+    assert FilterConfig(footprint=0.2, gamma_m=0.05).radius == pytest.approx(0.25)
+    with pytest.raises(ValueError, match="circumscribed"):
+        FilterConfig(footprint=TB4, radius_m=0.15)  # its disc would not hold the polygon
