@@ -25,6 +25,9 @@ YAML (``--config FILE``), every key optional (:class:`AdapterConfig`)::
     holonomic: true
     field_from_map: true         # build the distance field from /map here
     ref_timeout_s: 0.5
+    tf_static_topic: /tf_static  # where the sources' sensor frames are mounted
+    sources:                     # the robot's obstacle topics (the filter's ``sources``,
+      - {name: scan, kind: laser_scan, ros_topic: /scan}   # same names: safenav.sources)
 """
 
 from __future__ import annotations
@@ -32,9 +35,10 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 from safenav.runtime.config import load_yaml_mapping, model_from_dict
+from safenav.sources import AnySourceSpec, SourceSpec
 
 TopicName = Annotated[str, Field(pattern=r"^/?[A-Za-z_][A-Za-z0-9_/]*$", max_length=200)]
 #: A TF frame id as tf2 writes it (no leading ``/``).
@@ -70,6 +74,20 @@ class AdapterConfig(BaseModel):
     holonomic: bool = True
     field_from_map: bool = True
     ref_timeout_s: Annotated[float, Field(gt=0.0, allow_inf_nan=False)] = 0.5
+    tf_static_topic: TopicName | None = "/tf_static"
+    #: The robot's obstacle topics, each one of the filter's sources (its ``name`` and
+    #: ``kind``, the ROS 2 topic ``ros_topic``): published as that source's safenav message.
+    sources: tuple[AnySourceSpec, ...] = ()
+
+    @field_validator("sources")
+    @classmethod
+    def _sources_have_topics(cls, v: tuple[SourceSpec, ...]) -> tuple[SourceSpec, ...]:
+        for i, spec in enumerate(v):
+            if spec.ros_topic is None:
+                raise ValueError(f"sources[{i}] ({spec.name}): needs its ros_topic")
+            if spec.name in [s.name for s in v[:i]]:
+                raise ValueError(f"sources[{i}]: the name {spec.name!r} appears twice")
+        return v
 
     @property
     def cmd_in_type(self) -> str:

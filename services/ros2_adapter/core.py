@@ -22,6 +22,7 @@ from safenav.messages import (
     FilterMode,
     MapMsg,
     MeasuredVelocity,
+    Message,
     Path,
     Pose2D,
     VelocityCommand,
@@ -30,6 +31,7 @@ from safenav.messages import (
 from safenav.ros2 import convert
 from safenav.ros2.tf import Planar, compose, planar_transforms
 from safenav.roster import Roster
+from safenav.sources import Mount, SourceSpec, source_of
 from services.ros2_adapter.config import AdapterConfig
 
 log = logging.getLogger(__name__)
@@ -51,6 +53,8 @@ class AdapterCore:
         self.ref_rx_s = -math.inf
         self.filter_mode: FilterMode | None = None
         self._seq: Counter[str] = Counter()
+        #: The sensors' frames in the base frame, from the static TF (frame → planar pose).
+        self.mounts: dict[str, Planar] = {}
 
     def _next(self, what: str) -> int:
         self._seq[what] += 1
@@ -80,6 +84,37 @@ class AdapterCore:
                 if pose is not None:
                     out.append(pose)
         return out
+
+    def mounts_from_tf_static(self, msg: Any) -> None:
+        """Keep every static ``base_frame → sensor`` transform (a sensor's mount)."""
+        for parent, child, _t, value in planar_transforms(msg):
+            if parent == self.config.base_frame:
+                self.mounts[child] = value
+
+    def _mount(self, frame: str) -> Mount | None:
+        f = frame.lstrip("/")
+        if f in (self.config.base_frame, "base_link", "base_footprint"):
+            return Mount()
+        p = self.mounts.get(f)
+        return None if p is None else Mount(p[0], p[1], p[2])
+
+    def source_from_ros(self, spec: SourceSpec, msg: Any, now: float) -> Message | None:
+        """A reading of the robot's own topic ``spec.ros_topic`` as the source's safenav message
+        (:meth:`safenav.sources.ObstacleSource.from_ros`), stamped ``now`` (the filter ages it
+        by arrival); None, counted, when its frame is not placed on the base by the static TF
+        (a reading in an unknown frame is not guessed) or it does not convert."""
+        header = getattr(msg, "header", None)
+        mount = self._mount(header.frame_id if header is not None else "")
+        if mount is None:
+            self.counts[f"unplaced_frame:{spec.name}"] += 1
+            return None
+        try:
+            return source_of(spec).from_ros(
+                msg, spec, stamp_s=now, mount=mount, seq=self._next(f"source:{spec.name}")
+            )
+        except (ValueError, TypeError, MessageError):  # bounds, a malformed message
+            self.counts["rejected"] += 1
+            return None
 
     def _pose_from_odom(self, odom_base: Planar, now: float) -> Pose2D | None:
         if self.map_odom is None:

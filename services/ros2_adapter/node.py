@@ -21,6 +21,9 @@ ROS topic (default)    type                                        safenav key
 ``/map``               OccupancyGrid, transient local              ``Topics.map`` (+ field)
 ``/plan``              nav_msgs/Path                               ``Topics.path``
 ``/keepout_zone``      PolygonStamped (one zone; < 3 points clear) ``Topics.zones``
+each ``sources[i]``    LaserScan, PointCloud2, nav2_msgs/Costmap,  ``Topics.scan``, ``cloud``,
+``.ros_topic``         OccupancyGrid (its kind's), placed on the   ``costmap``,
+                       base by ``/tf_static``                      ``occupancy_grid``
 =====================  ==========================================  =========================
 
 Pose between AMCL updates (≈ 1–2 Hz): as Nav2 composes it, the latest
@@ -71,10 +74,11 @@ from safenav.bus import Bus
 from safenav.clock import wall_time_ns
 from safenav.errors import MessageError
 from safenav.messages import FilterStatus, VelocityCommand, decode, encode
-from safenav.ros2 import convert, wire
+from safenav.ros2 import channels, convert, wire
 from safenav.ros2.graph import RosGraph, open_session
 from safenav.runtime.node import NodeBase
-from safenav.topics import DEFAULT_ROBOT
+from safenav.sources import KINDS, SourceSpec
+from safenav.topics import DEFAULT_ROBOT, Topics
 from services.ros2_adapter.config import AdapterConfig
 from services.ros2_adapter.core import SOURCE, AdapterCore
 
@@ -131,6 +135,14 @@ class Ros2AdapterNode(NodeBase):
             g.subscribe(c.plan_topic, "nav_msgs/msg/Path", self.on_ros_plan)
         if c.zones_topic:
             g.subscribe(c.zones_topic, "geometry_msgs/msg/PolygonStamped", self.on_ros_zone)
+        if c.sources:
+            channels.typestore(c.distro)  # nav2_msgs (a Costmap) is in no distribution's store
+            if c.tf_static_topic:
+                g.subscribe(c.tf_static_topic, "tf2_msgs/msg/TFMessage", self.on_ros_tf_static,
+                            wire.QOS_MAP)  # fmt: skip
+        for spec in c.sources:
+            assert spec.ros_topic is not None  # the config requires it
+            g.subscribe(spec.ros_topic, KINDS[spec.kind].ROS_TYPES[0], self._on_source(spec))
         self.subscribe(t.cmd_safe, self.on_cmd_safe)
         self.subscribe(t.filter_status, self.on_status)
         if c.field_from_map:
@@ -148,6 +160,21 @@ class Ros2AdapterNode(NodeBase):
     def on_ros_tf(self, msg: Any, _att: wire.Attachment | None) -> None:
         for pose in self.core.poses_from_tf(msg, self.clock.now()):
             self.bus.publish(self.topics.pose_estimate, encode(pose))
+
+    def on_ros_tf_static(self, msg: Any, _att: wire.Attachment | None) -> None:
+        self.core.mounts_from_tf_static(msg)
+
+    def _on_source(self, spec: SourceSpec) -> Callable[[Any, wire.Attachment | None], None]:
+        """The callback of one source's ROS topic: its safenav message on its kind's topic."""
+        key = getattr(self.topics, Topics.carrying(KINDS[spec.kind].MESSAGE).name)
+
+        def on_reading(msg: Any, _att: wire.Attachment | None) -> None:
+            out = self.core.source_from_ros(spec, msg, self.clock.now())
+            if out is not None:
+                self.bus.publish(key, encode(out))
+                self.counts[f"source:{spec.name}"] += 1
+
+        return on_reading
 
     def on_ros_odom(self, msg: Any, _att: wire.Attachment | None) -> None:
         mv = self.core.velocity_from_odom(msg, self.clock.now())
