@@ -26,8 +26,8 @@ DESCRIPTION = (
 #: The experiments each option of ``safenav experiment`` is for (its attribute: its value).
 OPTION_FOR: dict[str, tuple[str, ...]] = {
     "betas": ("beta-sweep",),
-    "configs": ("robot", "monte-carlo", "chaos"),
-    "runs": ("monte-carlo", "chaos"),
+    "configs": ("robot", "monte-carlo", "chaos", "unmapped"),
+    "runs": ("monte-carlo", "chaos", "unmapped"),
     "schedule": ("chaos",),
     "kinds": ("chaos",),
     "events": ("chaos",),
@@ -179,7 +179,10 @@ def build_parser() -> argparse.ArgumentParser:
     ex.add_argument("--out", default="out/experiment", help="output folder (results.json, PNGs)")
     ex.add_argument("--betas", type=float, nargs="+", default=None, help="override the β list")
     ex.add_argument(
-        "--configs", nargs="+", default=None, help="filter configurations (robot, monte-carlo)"
+        "--configs",
+        nargs="+",
+        default=None,
+        help="filter configurations (robot, monte-carlo, chaos, unmapped)",
     )
     ex.add_argument(
         "--runs",
