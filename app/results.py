@@ -110,6 +110,8 @@ def robot_results(
         "outcome": outcome,
         "world_outcome": mon.world.outcome if mon.world else None,
         "min_true_h_m": min_h,
+        # against the scenario's unmapped obstacles alone (None: it has none)
+        "min_obstacle_h_m": rec.get("min_obstacle_h_m"),
         "min_estimate_h_m": finite_min(he),
         "true_violation": violated,
         "time_s": float(t[-1]) if len(t) else 0.0,
