@@ -10,6 +10,7 @@ from benchmarks import (
     bench_filter,
     bench_fleet,
     bench_fleet_interaction,
+    bench_sources,
     bench_stack,
     bench_step,
     bench_zones,
@@ -28,6 +29,7 @@ def main(argv: list[str] | None = None) -> int:
         ("zones", bench_zones),
         ("fleet", bench_fleet),
         ("fleet_interaction", bench_fleet_interaction),
+        ("sources", bench_sources),
     ):
         print(f"\n=== {name} ===", flush=True)
         mod.main(["--out", str(args.out / f"{name}.json")])
