@@ -246,7 +246,8 @@ def _zones(msg: ZoneList, ts: int, distro: str) -> RosOut:
     ]
 
 
-def _map(msg: MapMsg, ts: int, distro: str) -> RosOut:
+def _map(msg: MapMsg | OccupancyGridMsg, ts: int, distro: str) -> RosOut:
+    """A map, or a source's local occupancy grid: ``nav_msgs/OccupancyGrid``."""
     cls = wire.msg_class
     info = cls("nav_msgs/msg/MapMetaData", distro)(
         map_load_time=convert.header(ts, "", distro).stamp,
@@ -331,20 +332,6 @@ def _costmap(msg: CostmapMsg, ts: int, distro: str) -> RosOut:
     ]
 
 
-def _local_grid(msg: OccupancyGridMsg, ts: int, distro: str) -> RosOut:
-    cls = wire.msg_class
-    info = cls("nav_msgs/msg/MapMetaData", distro)(
-        map_load_time=convert.header(ts, "", distro).stamp,
-        resolution=msg.resolution_m,
-        width=msg.width,
-        height=msg.height,
-        origin=convert.pose_msg(msg.origin[0], msg.origin[1], msg.origin[2], distro),
-    )
-    t = "nav_msgs/msg/OccupancyGrid"
-    data = np.frombuffer(msg.data, dtype=np.int8).copy()
-    return [(t, cls(t, distro)(header=convert.header(ts, msg.frame, distro), info=info, data=data))]
-
-
 #: The ROS 2 form of each safenav message (None: not recorded): the one lookup table.
 #: Every registered message has an entry (a test checks it).
 TO_ROS: Final[dict[type[Message], Callable[[Any, int, str], RosOut] | None]] = {
@@ -363,7 +350,7 @@ TO_ROS: Final[dict[type[Message], Callable[[Any, int, str], RosOut] | None]] = {
     LaserScanMsg: _laser_scan,
     PointCloudMsg: _point_cloud,
     CostmapMsg: _costmap,
-    OccupancyGridMsg: _local_grid,
+    OccupancyGridMsg: _map,
     FieldMsg: None,  # distance fields are the project's own: views (and, recorded, the data)
     FieldDeltaMsg: None,
     RunStart: None,  # the run's time origin: the stack's own bookkeeping
