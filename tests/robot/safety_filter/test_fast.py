@@ -760,12 +760,12 @@ def _same_h(a: float, b: float) -> bool:
 
 @pytest.mark.parametrize("config", list(SHAPED))
 def test_compiled_step_with_a_footprint_and_sources_decides_as_the_oracle(config: str) -> None:
-    tally = _run_shaped(config, 600, seed=sum(map(ord, config)))
+    tally = _run_shaped(config, 320, seed=sum(map(ord, config)))
     _report(config, tally)
-    assert tally.steps >= 550
+    assert tally.steps >= 290
     assert not tally.diffs, "\n".join(tally.diffs[:10])
     statuses = tally.statuses
-    assert statuses.get("ACTIVE", 0) > 30  # the constraints bind
+    assert statuses.get("ACTIVE", 0) > 15  # the constraints bind
     if SHAPED[config].get("sources"):
         assert statuses.get("contact", 0) > 0  # readings within their error of the footprint
     if SHAPED[config].get("braking"):

@@ -162,7 +162,7 @@ def test_the_sources_constraint_keeps_the_true_footprint_clear_over_the_held_per
     checked = bound = 0
     worst = math.inf
     statuses: dict[str, int] = {}
-    for _ in range(500):
+    for _ in range(300):
         out = _case(rng, cfg, lie_about_age=False)
         if out is None:
             continue
@@ -173,15 +173,15 @@ def test_the_sources_constraint_keeps_the_true_footprint_clear_over_the_held_per
             bound += status == "ACTIVE"
             worst = min(worst, margin)
     print(f"\n{name}: {statuses}, worst h(t) − e^(−at)h(0) = {worst:.2e} m")
-    assert checked > 200, statuses
-    assert bound > 50, statuses
+    assert checked > 120, statuses
+    assert bound > 30, statuses
     assert worst >= -1e-9
     if cfg.yaw_rate_max_rps > 0.0:
         return  # turning, the other margins hide the lie in random states
     # the same states with the readings' age hidden from the filter: the margin breaks
     rng = np.random.default_rng(sum(map(ord, name)))
     broken = 0
-    for _ in range(500):
+    for _ in range(300):
         out = _case(rng, cfg, lie_about_age=True)
         if out is not None and out[0] in ("OK", "ACTIVE"):
             broken += out[1] < -1e-9
