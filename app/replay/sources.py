@@ -183,7 +183,6 @@ def replay_sources(
             f" the bag: {b.describe()}"
         )
     specs = source_specs(obstacle_topics, b.topics, list(opts.filter.sources), b.path)
-    start_s = b.start_ns * 1e-9
     tf_topics = [t for t in ("/tf", "/tf_static") if b.topics.get(t) == TF_TYPE]
     tf = PlanarTf()
     srcs = [_Source(t, s) for t, s in zip(obstacle_topics, specs, strict=True)]
@@ -191,7 +190,10 @@ def replay_sources(
     cmds: list[tuple[float, Any]] = []
     raw: list[tuple[_Source, float, Any]] = []
     counts = {"commands": 0, "source_messages": 0, "unplaced_frames": 0}
-    for m in b.messages({opts.cmd_topic, *obstacle_topics, *tf_topics}):
+    read = list(b.messages({opts.cmd_topic, *obstacle_topics, *tf_topics}))
+    # the bag's first message; a bag read by scanning (cut short) does not say: the first read
+    start_s = (b.start_ns or min((m.log_time_ns for m in read), default=0)) * 1e-9
+    for m in read:
         t = m.log_time_ns * 1e-9 - start_s
         if m.topic in tf_topics:
             tf.add_message(m.msg, static=m.topic == "/tf_static")

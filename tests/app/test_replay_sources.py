@@ -287,3 +287,17 @@ def test_a_costmap_in_a_bare_mcap_is_read_from_the_files_own_definition(
     assert modes[10:] == ["in_contact"] * 10
     with pytest.raises(Exception, match="--obstacle-topic /cmd_vel"):
         replay_sources(path, replay.ReplayOptions(), ["/cmd_vel"])
+
+
+def test_a_bag_that_does_not_say_where_it_starts_starts_at_its_first_message_read(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    import dataclasses
+
+    from app.replay import sources
+
+    real = sources.open_bag
+    monkeypatch.setattr(sources, "open_bag", lambda p: dataclasses.replace(real(p), start_ns=0))
+    rep, _ = replay_sources(SHIPPED, replay.ReplayOptions(), ["/local_costmap/costmap"])
+    # since the first message read (a costmap; the bag's first is a /clock), not since 1970
+    assert 0.0 < rep.rows[0].t_s < 0.01
