@@ -252,12 +252,10 @@ class Topics:
     map = Topic("map", MapMsg, ("launcher",), ("planner",), "latched", "site")
     # The robot's own obstacle sources, robot frame (safenav.sources): the simulator's lidar,
     # or the ROS 2 adapter (no identity: not in the access policy) from the robot's topics.
-    scan = Topic("obstacles/scan", LaserScanMsg, ("sim", "ros2_adapter"), ("safety_filter",))
-    cloud = Topic("obstacles/cloud", PointCloudMsg, ("ros2_adapter",), ("safety_filter",))
-    costmap = Topic("obstacles/costmap", CostmapMsg, ("ros2_adapter",), ("safety_filter",))
-    occupancy_grid = Topic(
-        "obstacles/occupancy", OccupancyGridMsg, ("ros2_adapter",), ("safety_filter",)
-    )
+    scan = Topic("obstacles/scan", LaserScanMsg, ("sim",), ("safety_filter",))
+    cloud = Topic("obstacles/cloud", PointCloudMsg, (), ("safety_filter",))
+    costmap = Topic("obstacles/costmap", CostmapMsg, (), ("safety_filter",))
+    occupancy_grid = Topic("obstacles/occupancy", OccupancyGridMsg, (), ("safety_filter",))
 
     def __init__(self, robot: str = DEFAULT_ROBOT, *, site: str = DEFAULT_SITE) -> None:
         self.robot = validate_name(robot, what="robot")
