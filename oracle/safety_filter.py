@@ -392,7 +392,7 @@ def filter_step(
     if multi:
         eps_b = eps + arm_max * chord
         spin_b = config.yaw_rate_max_rps * arm_max
-    obs = _Obstacles(config, obstacles, yaw_rad)
+    obs = _Obstacles(config, obstacles, yaw_rad, pose_age_s)
     nb_gam = params.gamma - core.params.gamma  # the braking check's inner allowance
     nb_rows, nb_bs, nb_active, nb_nc = _neighbour_rows(
         nb, (x_m, y_m), pose_age_s, core, gamma_extra_m=nb_gam, margin_mps=0.0
@@ -580,10 +580,11 @@ def _implied(rows: list[tuple[float, float]], bs: list[float], v_max: float | No
 class _Obstacles:
     """The sources' rows of one step (§ 11): the constraint's, the braking check's, contact."""
 
-    def __init__(self, config: Any, rows: list[list[float]], yaw: float) -> None:
+    def __init__(self, config: Any, rows: list[list[float]], yaw: float, age_s: float) -> None:
         self.config = config
         self.raw = rows
         self.yaw = yaw
+        self.turn = _fp_turn(config, age_s)
         self.arm = _slots(config)["footprint_arm_m"]
         self.contact = False
         self.h = math.inf
@@ -599,7 +600,7 @@ class _Obstacles:
             psi = math.asin(ddir / dist)
         else:
             psi = 0.0 if ddir <= 0.0 < dist else math.pi
-        th = min(math.pi, psi + cfg.yaw_epsilon_rad + math.pi / cfg.obstacle_sectors)
+        th = min(math.pi, psi + self.turn + math.pi / cfg.obstacle_sectors)
         return dist, cx, cy, delta, th
 
     def _away(self, cx: float, cy: float) -> tuple[float, float]:

@@ -1715,7 +1715,8 @@ def _obstacle_terms(
 ) -> tuple[float, float, float, float, float]:
     """Obstacle row j's (D, cx, cy, δ, Θ): its footprint distance (m), sector direction
     (robot frame), the distance allowance δ = σ + V·t + arm·ω·t (t its age plus ``hold``, m)
-    and the angle Θ its direction may be off by (rad); Θ = π when the direction is unknown:
+    and the angle Θ its direction may be off by (rad: the normal's change, the yaw error and
+    turn of :func:`_fp_turn`, the sector's half-width); Θ = π when the direction is unknown:
     the reading may be touching the footprint, on any side (contact)."""
     at = int(inp[IN.obstacle_at]) + 5 * j
     dist = inp[at]
@@ -1725,7 +1726,9 @@ def _obstacle_terms(
     delta = inp[at + 3] + cfg[C.v_max_mps] * t + arm * spin * t
     ddir = delta + (_pmax(dist, 0.0) + arm) * spin * t
     psi = math.asin(ddir / dist) if 0.0 < ddir < dist else (0.0 if ddir <= 0.0 < dist else math.pi)
-    th = _pmin(math.pi, psi + cfg[C.yaw_epsilon_rad] + cfg[C.sector_half_rad])
+    # the estimate's yaw error, and its turn over the pose's age and the hold (§ 11.4)
+    turn = _fp_turn(cfg, inp[IN.pose_age_s])
+    th = _pmin(math.pi, psi + turn + cfg[C.sector_half_rad])
     return dist, inp[at + 1], inp[at + 2], delta, th
 
 

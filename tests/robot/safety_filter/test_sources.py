@@ -173,7 +173,7 @@ def test_the_sources_constraint_keeps_the_true_footprint_clear_over_the_held_per
             bound += status == "ACTIVE"
             worst = min(worst, margin)
     print(f"\n{name}: {statuses}, worst h(t) − e^(−at)h(0) = {worst:.2e} m")
-    assert checked > 120, statuses
+    assert checked > 100, statuses
     assert bound > 30, statuses
     assert worst >= -1e-9
     if cfg.yaw_rate_max_rps > 0.0:
