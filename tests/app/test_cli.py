@@ -23,8 +23,11 @@ def test_a_bad_beta_is_refused_before_the_header_naming_the_option(
     ("argv", "option"),
     [
         (["robot", "--betas", "0.5"], "--betas: for the beta-sweep experiment only"),
-        (["beta-sweep", "--configs", "robust"], "--configs: for the robot / monte-carlo / chaos"),
-        (["robot", "--runs", "3"], "--runs: for the monte-carlo / chaos experiments only"),
+        (
+            ["beta-sweep", "--configs", "robust"],
+            "--configs: for the robot / monte-carlo / chaos / unmapped",
+        ),
+        (["robot", "--runs", "3"], "--runs: for the monte-carlo / chaos / unmapped experiments"),
     ],
 )
 def test_an_option_an_experiment_would_ignore_is_refused(
