@@ -26,8 +26,8 @@ DESCRIPTION = (
 #: The experiments each option of ``safenav experiment`` is for (its attribute: its value).
 OPTION_FOR: dict[str, tuple[str, ...]] = {
     "betas": ("beta-sweep",),
-    "configs": ("robot", "monte-carlo", "chaos"),
-    "runs": ("monte-carlo", "chaos"),
+    "configs": ("robot", "monte-carlo", "chaos", "unmapped"),
+    "runs": ("monte-carlo", "chaos", "unmapped"),
     "schedule": ("chaos",),
     "kinds": ("chaos",),
     "events": ("chaos",),
@@ -73,7 +73,7 @@ def _experiment(args: argparse.Namespace) -> int:
         raise SafenavError(f"{args.name} takes one scenario (got {len(args.scenario)})")
     args.scenario = args.scenario[0] if args.scenario else None
     if args.runs is None:
-        args.runs = 200
+        args.runs = 50 if args.name == "unmapped" else 200
     if args.name == "beta-sweep":
         from sim.experiments import beta_sweep
 
@@ -95,6 +95,17 @@ def _experiment(args: argparse.Namespace) -> int:
             configs=args.configs,
             start_delay_s=args.start_delay,
             workers=args.workers,
+        )
+        return 0
+    if args.name == "unmapped":
+        from sim.experiments import unmapped
+
+        unmapped.main(
+            args.scenario,
+            Path(args.out),
+            runs=args.runs,
+            workers=args.workers,
+            configs=args.configs,
         )
         return 0
     if args.name == "monte-carlo":
@@ -158,7 +169,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     ex = sub.add_parser("experiment", help="reproduce one of the paper's experiments")
     ex.add_argument(
-        "name", choices=["beta-sweep", "robot", "monte-carlo", "chaos"], help="which experiment"
+        "name",
+        choices=["beta-sweep", "robot", "monte-carlo", "chaos", "unmapped"],
+        help="which experiment",
     )
     ex.add_argument(
         "scenario", nargs="*", default=[], help="scenario YAML or shipped name (chaos: several)"
@@ -166,13 +179,17 @@ def build_parser() -> argparse.ArgumentParser:
     ex.add_argument("--out", default="out/experiment", help="output folder (results.json, PNGs)")
     ex.add_argument("--betas", type=float, nargs="+", default=None, help="override the β list")
     ex.add_argument(
-        "--configs", nargs="+", default=None, help="filter configurations (robot, monte-carlo)"
+        "--configs",
+        nargs="+",
+        default=None,
+        help="filter configurations (robot, monte-carlo, chaos, unmapped)",
     )
     ex.add_argument(
         "--runs",
         type=int,
         default=None,
-        help="seeds per configuration (monte-carlo, default 200) or per scenario (chaos, 34)",
+        help="seeds per configuration (monte-carlo, default 200; unmapped, 50) or per scenario"
+        " (chaos, 34)",
     )
     ex.add_argument("--workers", type=int, default=2, help="worker processes (monte-carlo)")
     ex.add_argument(

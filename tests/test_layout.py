@@ -35,6 +35,9 @@ NARROWER: dict[str, tuple[str, ...]] = {
     "app.replay.core": ("safenav", "robot", "app.replay.scancheck"),
     "app.replay.scancheck": ("safenav", "robot"),
     "app.replay.figure": ("safenav", "robot", "app.replay.core"),
+    "app.replay.sources": ("safenav", "robot", "app.replay.core"),
+    "app.replay.score": ("safenav", "robot", "app.replay.core", "app.replay.sources"),
+    "app.replay.source_figure": ("safenav", "robot", "app.replay.core", "app.replay.sources"),
     "app.replay.recorded": ("safenav", "robot", "app.replay.core"),
 }
 
