@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import json
 import threading
+import time
 from pathlib import Path
 
 import numpy as np
@@ -62,6 +63,24 @@ def _mcap_channels(path: Path) -> dict[str, str]:
     return {c.topic: summary.schemas[c.schema_id].name for c in summary.channels.values()}
 
 
+def _watch_all(url: str, least_s: float) -> client.Report:
+    """Watch ``url`` for at least ``least_s`` and until every channel advertised so far has
+    delivered a decodable message and every channel a viewer must see is there (at most
+    60 s: a loaded machine takes longer, never fewer; a channel that never delivers fails
+    the checks after the watch)."""
+    t0 = time.monotonic()
+
+    def done(rep: client.Report) -> bool:
+        got = rep.by_topic()
+        return (
+            time.monotonic() - t0 >= least_s
+            and set(got) >= MUST_SHOW
+            and all(rec.decoded > 0 for _, rec in got.values())
+        )
+
+    return client.watch(url, 60.0, until=done)
+
+
 def _assert_every_channel_decodes(rep: client.Report) -> dict[str, str]:
     """Every advertised channel delivered messages, all decoded from its schema; its types."""
     assert rep.subprotocol == "foxglove.sdk.v1"
@@ -81,7 +100,7 @@ def test_up_live_serves_every_channel_and_one_layout_fits_the_live_run_and_its_r
     mcap = tmp_path / "run.mcap"
     stack = start_stack(Net.corridor, live=f"127.0.0.1:{free_port()}", record=mcap)
     Net.wait_moving(stack)
-    rep = client.watch(_url(stack), 8.0)
+    rep = _watch_all(_url(stack), 8.0)
     live = _assert_every_channel_decodes(rep)
     assert set(live) >= MUST_SHOW, sorted(MUST_SHOW - set(live))
     state = rep.by_topic()[f"/{T.filter_status}/state"][1].last
@@ -150,7 +169,7 @@ def test_view_attaches_to_a_running_stack_through_its_router(
         argv = ["view", str(stack.out), "--live", f"127.0.0.1:{port}"]
         view = group.start("view", "app.cli", argv)
         client.connect_when_up(f"ws://127.0.0.1:{port}", Net.wait_s)
-        rep = client.watch(f"ws://127.0.0.1:{port}", 4.0)
+        rep = _watch_all(f"ws://127.0.0.1:{port}", 4.0)
         live = _assert_every_channel_decodes(rep)
         assert set(live) >= MUST_SHOW, sorted(MUST_SHOW - set(live))
         stack.stop()  # the stack's stack.json goes: the view stops by itself
@@ -169,6 +188,6 @@ def test_up_secure_live_serves_every_channel_through_the_access_controlled_route
     caches too) and nothing else."""
     stack = start_stack(Net.corridor, live=f"127.0.0.1:{free_port()}", secure=tmp_path / "certs")
     Net.wait_moving(stack)
-    live = _assert_every_channel_decodes(client.watch(_url(stack), 4.0))
+    live = _assert_every_channel_decodes(_watch_all(_url(stack), 4.0))
     assert set(live) >= MUST_SHOW, sorted(MUST_SHOW - set(live))
     assert "mutual TLS as 'recorder'" in (stack.out / "logs" / "live.log").read_text()
