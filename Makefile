@@ -5,6 +5,9 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 OUT    ?= out
+# make test's pytest workers: the real-process tests (network, docker) run one after
+# another on one of them (tests/conftest.py), the other tests on all
+TEST_WORKERS ?= 2
 
 .PHONY: demo test lint check bench clean venv beta-sweep
 
@@ -21,7 +24,7 @@ demo: $(STAMP)
 	$(BIN)/safenav up --out $(OUT)/up
 
 test: $(STAMP)
-	$(BIN)/python -m pytest -q $(PYTEST_ARGS)
+	$(BIN)/python -m pytest -q -n $(TEST_WORKERS) --dist loadgroup $(PYTEST_ARGS)
 
 beta-sweep: $(STAMP)
 	$(BIN)/safenav experiment beta-sweep --out $(OUT)/beta-sweep

@@ -20,3 +20,13 @@ def _compiled_filter_step() -> None:
     from robot.safety_filter.warmup import warm_up
 
     log.info("filter kernels ready in %.1f s", warm_up())
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """Under ``pytest -n N --dist loadgroup`` (``make test``), the tests that start real
+    stacks (marked network or docker) run one after another on one worker, as they would
+    alone, while the others share the remaining workers; without xdist this changes
+    nothing."""
+    for item in items:
+        if item.get_closest_marker("network") or item.get_closest_marker("docker"):
+            item.add_marker(pytest.mark.xdist_group("stacks"))
