@@ -50,7 +50,10 @@ def test_up_with_three_robots_runs_them_all_on_one_edge(tmp_path: Path) -> None:
     for r in robots:
         if r["robot"] in broken:
             continue
-        assert r["outcome"] in ("reached", "stuck"), r
+        # deadlock: r1's route passes r2's goal; when r2 is parked there first, r1 may
+        # find no passage wide enough for both uncertainties (README, "Left, measured"):
+        # reported as such, never driven through
+        assert r["outcome"] in ("reached", "stuck", "deadlock"), r
         assert not r["true_violation"], r
         assert r["min_true_h_m"] >= 0.0, r
     assert sum(r["outcome"] == "reached" for r in robots) >= 2 - len(broken)
