@@ -286,6 +286,9 @@ class WorldNode(NodeBase):
         arrival time of every ``u_safe`` taken during the run (``cmd_rx_t_s``, s since t0)
         and the longest silence between two of them (``max_cmd_gap_s``)."""
         h = self._h
+        # the gap from the recorded (rounded) arrivals, so that a gap an analysis finds in
+        # ``cmd_rx_t_s`` is never larger than the run's
+        rx = [round(t, 4) for t in self._cmd_rx]
         return {
             "scenario": self.name,
             "robot": self.topics.robot,
@@ -312,8 +315,8 @@ class WorldNode(NodeBase):
             "xhat_m": [[round(a, 6), round(b, 6)] for a, b in self._xh],
             "u_safe_mps": [[round(a, 6), round(b, 6)] for a, b in self._u],
             "true_h_m": [round(v, 6) for v in h],
-            "cmd_rx_t_s": [round(t, 4) for t in self._cmd_rx],
-            "max_cmd_gap_s": round(max_gap_s(self._cmd_rx), 4),
+            "cmd_rx_t_s": rx,
+            "max_cmd_gap_s": round(max_gap_s(rx), 4),
         }
 
     # --- the timer ------------------------------------------------------------------

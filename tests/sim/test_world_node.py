@@ -374,3 +374,18 @@ def test_the_world_runs_the_scenarios_plant_as_the_simulator_does(tmp_path: FsPa
     assert all(v.frame == "map" and v.source == "sim" for v in vel)
     rec = json.loads((tmp_path / "rec.json").read_text())
     assert rec["plant"] == {"model": "first_order_lag", "tau_s": 0.4, "accel_max_mps2": 0.5}
+
+
+def test_the_longest_silence_is_the_longest_gap_between_the_recorded_arrivals() -> None:
+    # arrivals at 0.00004 s and 0.63618 s: 0.63614 s apart, 0.6362 s as recorded (0.0, 0.6362)
+    rig = Rig(room())
+    rig.start()
+    rig.clock.advance(0.00004)
+    rig.cmd(0.0, 0.0)
+    rig.clock.advance(0.63614)
+    rig.cmd(0.0, 0.0)
+    rig.clock.advance(0.0)  # delivered
+    rec = rig.node.record()
+    rx = rec["cmd_rx_t_s"]
+    assert rx == [0.0, 0.6362]
+    assert rec["max_cmd_gap_s"] == round(rx[1] - rx[0], 4)  # what an analysis of rx finds
