@@ -108,8 +108,9 @@ class _Features:
         d, gx, gy = field.query_many(xs, ys)
         self.d = d
         self.g = np.stack((gx, gy), axis=1)
-        self.p = np.stack((xs - d * gx, ys - d * gy), axis=1)
         self.ok = np.isfinite(d) & (d > 0.0)
+        dk = np.where(self.ok, d, 0.0)  # no obstacle point where the field found none
+        self.p = np.stack((xs - dk * gx, ys - dk * gy), axis=1)
         p = self.p[self.ok]
         g = self.g[self.ok]
         m = len(p)

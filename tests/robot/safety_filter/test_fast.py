@@ -759,6 +759,7 @@ def _same_h(a: float, b: float) -> bool:
 
 
 @pytest.mark.parametrize("config", list(SHAPED))
+@pytest.mark.filterwarnings("error::RuntimeWarning")  # the oracle once took inf × 0 there
 def test_compiled_step_with_a_footprint_and_sources_decides_as_the_oracle(config: str) -> None:
     tally = _run_shaped(config, 320, seed=sum(map(ord, config)))
     _report(config, tally)
