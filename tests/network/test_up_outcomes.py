@@ -17,12 +17,23 @@ from sim.scenario import SCENARIO_DIR
 
 pytestmark = [pytest.mark.network, pytest.mark.timeout(260)]
 
+# The launcher with SIGINT as a terminal's foreground job has it. A harness started in the
+# background of a script (``cmd &``, ``nohup``) ignores SIGINT, an ignored signal stays
+# ignored across exec, and Python then installs no Ctrl-C handler: the launcher would not
+# hear this test's SIGINT (a fresh-clone run under such a harness failed so).
+AS_IN_A_TERMINAL = (
+    "import runpy, signal; "
+    "signal.signal(signal.SIGINT, signal.default_int_handler); "
+    "signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT}); "
+    "runpy.run_module('app.cli', run_name='__main__', alter_sys=True)"
+)
+
 
 def test_ctrl_c_reports_interrupted_exits_130_and_writes_the_results(tmp_path: Path) -> None:
     out = tmp_path / "up"
     log = (tmp_path / "up.log").open("wb")
     proc = subprocess.Popen(
-        [sys.executable, "-m", "app.cli", "up", str(SCENARIO_DIR / "net_corridor.yaml"),
+        [sys.executable, "-c", AS_IN_A_TERMINAL, "up", str(SCENARIO_DIR / "net_corridor.yaml"),
          "--out", str(out)],
         stdout=log,
         stderr=subprocess.STDOUT,
