@@ -14,6 +14,7 @@ import sys
 from pathlib import Path
 
 from safenav.errors import SafenavError
+from safenav.procs import sigterm_interrupts
 from services.live import DEFAULT_ADDRESS as DEFAULT_LIVE
 
 #: What the top-level help says the command is.
@@ -362,7 +363,10 @@ def main(argv: list[str] | None = None) -> int:
         format="%(asctime)s %(name)s %(levelname)s: %(message)s",
     )
     try:
-        return int(args.func(args))
+        # SIGTERM (kill, docker stop, systemd) ends a command as Ctrl-C does: the stacks it
+        # started are stopped and the results written, never left running as orphans
+        with sigterm_interrupts():
+            return int(args.func(args))
     except SafenavError as exc:
         print(f"safenav: error: {exc}", file=sys.stderr)
         return 2

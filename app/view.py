@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import json
 import logging
-import threading
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -22,7 +21,7 @@ from typing import Any
 
 from app.stack import RECORDER, STACK_FILE, listens, live_banner
 from safenav.errors import ConfigError, SafenavError
-from safenav.procs import ProcessGroup, interrupt_on_sigterm
+from safenav.procs import ProcessGroup
 from services.live.config import parse_address
 
 log = logging.getLogger(__name__)
@@ -69,8 +68,6 @@ def view(
     host, port = parse_address(live)
     if listens(host, port):
         raise ConfigError("something listens there already", field="--live", value=live)
-    if threading.current_thread() is threading.main_thread():
-        interrupt_on_sigterm()  # SIGTERM too stops the live view before this process ends
     stack_file: Path | None = None
     robots: list[str] = []
     if router is None:

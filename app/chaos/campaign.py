@@ -34,14 +34,12 @@ the original.
 
 from __future__ import annotations
 
-import contextlib
 import json
 import logging
 import math
-import signal
 import sys
 import time
-from collections.abc import Iterator, Sequence
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any, TextIO
 
@@ -55,7 +53,7 @@ from app.chaos.schedule import KINDS, DrawSpace, Schedule, draw, load_schedule
 from app.stack import SERVICES
 from safenav.errors import ConfigError, SafenavError
 from safenav.io import atomic_write_json, atomic_write_text
-from safenav.procs import interrupt_on_sigterm
+from safenav.procs import sigterm_interrupts
 from safenav.runtime.config import model_from_dict
 from sim.experiments import monte_carlo
 from sim.experiments.robot import CONFIGS
@@ -556,13 +554,13 @@ def main(
                 "takes no scenario, --runs or --schedule: the run's own are used",
                 field="--replay",
             )
-        with _sigterm_interrupts():
+        with sigterm_interrupts():
             return replay(replay_run, out, start_delay_s=start_delay_s)
     paths = [scenario_path(s) for s in (scenarios or DEFAULT_SCENARIOS)]
     ev = tuple(events) if events is not None else DEFAULT_EVENTS
     if len(ev) != 2:
         raise ConfigError("needs MIN MAX", field="--events", value=list(ev))
-    with _sigterm_interrupts():
+    with sigterm_interrupts():
         return campaign(
             paths,
             out,
@@ -573,14 +571,3 @@ def main(
             events=(int(ev[0]), int(ev[1])),
             start_delay_s=start_delay_s,
         )
-
-
-@contextlib.contextmanager
-def _sigterm_interrupts() -> Iterator[None]:
-    """SIGTERM raises KeyboardInterrupt meanwhile (the previous handler is put back)."""
-    before = signal.getsignal(signal.SIGTERM)
-    interrupt_on_sigterm()
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGTERM, before)

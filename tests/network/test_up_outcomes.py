@@ -1,9 +1,12 @@
-"""``safenav up`` as a user runs it: Ctrl-C ends the run ``interrupted`` with exit 130 and
-the results written as far as the run went."""
+"""``safenav up`` as a user runs it: Ctrl-C, or a SIGTERM (``kill``, ``docker stop``), ends
+the run ``interrupted`` with exit 130, the results written as far as the run went and
+every process it started stopped."""
 
 from __future__ import annotations
 
+import contextlib
 import json
+import os
 import re
 import signal
 import subprocess
@@ -29,8 +32,30 @@ AS_IN_A_TERMINAL = (
 )
 
 
-def test_ctrl_c_reports_interrupted_exits_130_and_writes_the_results(tmp_path: Path) -> None:
+def _started_by(router: str) -> list[int]:
+    """The processes whose command line names the stack's router endpoint (host:port):
+    its router and every service it started."""
+    address = router.split("/", 1)[-1]
+    pids = []
+    for proc_dir in Path("/proc").iterdir():
+        if proc_dir.name.isdigit():
+            try:
+                argv = (proc_dir / "cmdline").read_bytes().split(b"\0")
+            except OSError:
+                continue  # gone meanwhile
+            if any(address.encode() in a for a in argv):
+                pids.append(int(proc_dir.name))
+    return pids
+
+
+@pytest.mark.parametrize(
+    "sig", [signal.SIGINT, signal.SIGTERM], ids=["ctrl_c", "sigterm"]
+)  # fmt: skip
+def test_an_interrupt_reports_interrupted_exits_130_writes_the_results_and_leaves_nothing(
+    tmp_path: Path, sig: signal.Signals
+) -> None:
     out = tmp_path / "up"
+    router = ""
     log = (tmp_path / "up.log").open("wb")
     proc = subprocess.Popen(
         [sys.executable, "-c", AS_IN_A_TERMINAL, "up", str(SCENARIO_DIR / "net_corridor.yaml"),
@@ -49,13 +74,21 @@ def test_ctrl_c_reports_interrupted_exits_130_and_writes_the_results(tmp_path: P
                 break
             time.sleep(0.2)
         assert proc.poll() is None, text
-        proc.send_signal(signal.SIGINT)  # what Ctrl-C in the terminal sends the launcher
+        router = str(json.loads((out / "stack.json").read_text())["router"])
+        started = _started_by(router)
+        assert len(started) >= 7, started  # the router and the six services
+        # SIGINT: what Ctrl-C in the terminal sends the launcher; SIGTERM: kill's default
+        proc.send_signal(sig)
         code = proc.wait(timeout=60.0)
     finally:
         if proc.poll() is None:
             proc.kill()
             proc.wait()
         log.close()
+        left = _started_by(router) if router else []
+        for pid in left:  # what the launcher left behind, so that a failure leaves nothing
+            with contextlib.suppress(ProcessLookupError):
+                os.kill(pid, signal.SIGKILL)
     text = (tmp_path / "up.log").read_text(errors="replace")
     assert code == 130, text[-2000:]
     doc = json.loads((out / "results.json").read_text())
@@ -65,3 +98,4 @@ def test_ctrl_c_reports_interrupted_exits_130_and_writes_the_results(tmp_path: P
     assert doc["world_outcome"] is None  # the world had not finished: stopped early
     assert (out / "run.png").is_file()
     assert "outcome: interrupted" in text
+    assert left == [], f"left running after the launcher exited: {left}"
