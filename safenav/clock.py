@@ -14,7 +14,9 @@ Thread-safety and execution model:
 - :class:`WallClock` runs every timer on **one** scheduler thread (started on
   first use). ``call_later`` / ``call_every`` / ``cancel`` may be called from
   any thread. Because timers never run concurrently with each other, code
-  whose callbacks all go through one WallClock needs no locks. An exception
+  whose callbacks all go through one WallClock needs no locks;
+  :meth:`WallClock.run_serially` runs other code (a node's start) in that
+  same series. An exception
   raised by a timer is logged and the scheduler goes on; a periodic timer
   keeps running. ``now()`` is ``time.monotonic()``, which on Linux is shared
   by all processes of one host.
@@ -250,6 +252,35 @@ class WallClock:
     def in_scheduler_thread(self) -> bool:
         """True when called from this clock's scheduler thread."""
         return threading.current_thread() is self._thread
+
+    def run_serially(self, fn: Callable[[], object]) -> None:
+        """Run ``fn`` on the scheduler thread, after the timers already due, and return when
+        it has run; its exception is raised here. So ``fn`` never runs concurrently with
+        this clock's timers (nor, on a bus that dispatches to this clock, with its sample
+        callbacks). From the scheduler thread, ``fn`` runs at once. Raises RuntimeError if
+        the clock closes before ``fn`` has run."""
+        if self.in_scheduler_thread():
+            fn()
+            return
+        started, done = threading.Event(), threading.Event()
+        failure: list[BaseException] = []
+
+        def run() -> None:
+            started.set()
+            try:
+                fn()
+            except BaseException as exc:  # re-raised in the caller's thread
+                failure.append(exc)
+            finally:
+                done.set()
+
+        if self.call_later(0.0, run).cancelled:
+            raise RuntimeError("WallClock closed before the call had run")
+        while not done.wait(0.5):
+            if self._closed and not started.is_set():  # the pending run was dropped
+                raise RuntimeError("WallClock closed before the call had run")
+        if failure:
+            raise failure[0]
 
     def _run(self) -> None:
         while True:

@@ -19,9 +19,10 @@ Threads: Zenoh calls back on its own threads. With ``dispatch="clock"``
 (default) every sample and liveliness callback is handed to the bus's clock
 (``clock.call_later(0, ...)``), so with a :class:`~safenav.clock.WallClock`
 all callbacks *and* timers of a node run serially on the clock's one
-scheduler thread — nodes need no locks. With ``dispatch="direct"`` callbacks
-run on Zenoh threads. Queryable handlers always run on a Zenoh thread (a
-reply must be produced before the callback returns) and must be thread-safe;
+scheduler thread, and ``run_node`` starts the node there too — nodes need no
+locks. With ``dispatch="direct"`` callbacks run on Zenoh threads. Queryable
+handlers always run on a Zenoh thread (a reply must be produced before the
+callback returns) and must be thread-safe;
 ``query`` and ``liveliness_get`` block the caller for up to ``timeout_s``.
 Every method may be called from any thread.
 

@@ -32,6 +32,7 @@ from types import FrameType
 from typing import Literal, Protocol
 
 from safenav.bus import Bus, FaultyBus
+from safenav.clock import WallClock
 from safenav.errors import MessageError, SafenavError
 from safenav.messages import RunStart, decode
 from safenav.runtime.options import CommonOptions, common_options, open_bus
@@ -97,7 +98,7 @@ def run_node(
         try:
             _fault_time_base_from_run_start(bus, opts)
             node = make_node(bus)
-            node.start()
+            start_node(node, bus, dispatch)
             log.info("%s: running for robot %s", service, opts.robot)
             run_until_stopped(stop)
         finally:
@@ -106,6 +107,20 @@ def run_node(
             bus.close()
     log.info("%s: stopped", service)
     return 0
+
+
+def start_node(node: Node, bus: Bus, dispatch: Literal["clock", "direct"]) -> None:
+    """Start ``node``: when the bus hands its callbacks to a WallClock (``dispatch="clock"``),
+    on that clock's thread, so the callbacks of what the start subscribes to (latched
+    samples arrive at once) run after it, never beside it. That is the bus's promise
+    that a node needs no locks. Started on the caller's thread instead, a planner's
+    first-pose callback planned while its start was planning (two first plans, and
+    ``plan_id += 1`` from two threads)."""
+    clock = bus.clock
+    if dispatch == "clock" and isinstance(clock, WallClock):
+        clock.run_serially(node.start)
+    else:
+        node.start()
 
 
 def _fault_time_base_from_run_start(bus: Bus, opts: CommonOptions) -> None:

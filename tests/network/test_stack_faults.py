@@ -183,14 +183,20 @@ def test_partition_that_heals_stack_recovers_without_restarts(start_stack, net, 
     )
     st = start_stack(scn, extra_args={"path_follower": ["--speed", "0.3"]})
     assert st.alive_at - st.t0 < window[0] - 1.0, "start-up too slow for the window"
-    assert st.wait_until(lambda _m: net.field_version(st) is not None, net.wait_s)
-    v1 = net.field_version(st)
-    heal = st.t0 + window[1]
-    assert st.wait_until(lambda _m: (net.field_version(st) or 0) > v1, net.wait_s)
-    assert st.wait_until(lambda m: m.path is not None and m.path.plan_id >= 2, net.wait_s)
+    opens, heal = st.t0 + window[0], st.t0 + window[1]
+    # What the stack held when the window opened, taken from every message before it: a
+    # start-up may give more than one plan (the configured start, then the first pose)
+    # or field, so "the second one" is not "the one after the heal".
     m = st.monitor
-    t_field = next(t for t, s in m.since(m.filter_history) if s.field_version != v1)
-    t_path = next(t for t, p in m.since(m.path_history) if p.plan_id >= 2)
+    assert st.wait_until(lambda _m: time.monotonic() >= opens, net.wait_s + window[0])
+    v1 = max((v for v in net.held_versions(st, -math.inf, opens) if v is not None), default=0)
+    p1 = max((p.plan_id for t, p in m.since(m.path_history) if t < opens), default=0)
+    assert v1 > 0, "no field before the window"
+    assert p1 > 0, "no path before the window"
+    assert st.wait_until(lambda _m: (net.field_version(st) or 0) > v1, net.wait_s)
+    assert st.wait_until(lambda m: m.path is not None and m.path.plan_id > p1, net.wait_s)
+    t_field = next(t for t, s in m.since(m.filter_history) if (s.field_version or 0) > v1)
+    t_path = next(t for t, p in m.since(m.path_history) if p.plan_id > p1)
     st.say(
         f"after the partition: field update {t_field - heal:+.2f} s, "
         f"new path {t_path - heal:+.2f} s after the window's end (stack time)"

@@ -90,3 +90,23 @@ def test_wallclock_runs_timers_on_one_thread_and_survives_exceptions() -> None:
         assert len(threads) == 1
         assert threading.get_ident() not in threads
         assert clock.now() <= clock.now()
+
+
+def test_wallclock_run_serially_runs_in_the_timers_series_and_raises_here() -> None:
+    with WallClock() as clock:
+        seen: list[str] = []
+        clock.call_later(0.0, lambda: seen.append("due timer"))
+        clock.run_serially(lambda: seen.append(threading.current_thread().name))
+        assert seen == ["due timer", "safenav-clock"]
+
+        def boom() -> None:
+            raise ValueError("from the start")
+
+        with pytest.raises(ValueError, match="from the start"):
+            clock.run_serially(boom)
+        inner: list[bool] = []  # from the scheduler thread itself: at once, no deadlock
+        inside = lambda: inner.append(clock.in_scheduler_thread())  # noqa: E731
+        clock.run_serially(lambda: clock.run_serially(inside))
+        assert inner == [True]
+    with pytest.raises(RuntimeError, match="closed"):
+        clock.run_serially(lambda: None)

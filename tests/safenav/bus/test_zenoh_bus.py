@@ -13,6 +13,7 @@ from safenav.bus import FaultSpec, FaultyBus
 from safenav.bus.zenoh_bus import ZenohBus, ZenohBusConfig, run_router
 from safenav.errors import ConfigError
 from safenav.messages import Pose2D, decode, encode
+from safenav.runtime.main import start_node
 
 pytestmark = pytest.mark.timeout(60)
 
@@ -176,3 +177,51 @@ def test_closed_bus_drops_publishes_silently(peers: tuple[ZenohBus, ZenohBus]) -
     a.publish("safenav/r1/cmd_vel/ref", b"x")  # hot path: no exception
     assert a.query("safenav/r1/field/query") == []
     assert a.closed
+
+
+def test_a_node_started_by_run_node_never_runs_its_start_beside_its_callbacks(
+    peers: tuple[ZenohBus, ZenohBus],
+) -> None:
+    """The start subscribes to a topic a peer keeps publishing on, then stays in its start for
+    a while: no callback may run before the start has returned (seen before the fix: the
+    planner's first-pose callback planned while its start was planning)."""
+    a, b = peers
+    key = "safenav/r1/pose/estimate"
+    stop = threading.Event()
+
+    def publish() -> None:
+        while not stop.is_set():
+            a.publish(key, encode(Pose2D(x_m=1.0, y_m=2.0, seq=1)))
+            time.sleep(0.02)
+
+    class Node:
+        def __init__(self) -> None:
+            self.starting = False
+            self.during_start: list[str] = []
+            self.after_start: list[str] = []
+
+        def on_sample(self, _key: str, _payload: bytes) -> None:
+            (self.during_start if self.starting else self.after_start).append(
+                threading.current_thread().name
+            )
+
+        def start(self) -> None:
+            self.starting = True
+            b.subscribe(key, self.on_sample, history=True)
+            _wait_for(lambda: bool(self.during_start), timeout_s=3.0)  # a start's own work
+            self.starting = False
+
+        def close(self) -> None:
+            pass
+
+    publisher = threading.Thread(target=publish, daemon=True)
+    publisher.start()
+    try:
+        node = Node()
+        start_node(node, b, "clock")
+        assert node.during_start == []
+        assert _wait_for(lambda: bool(node.after_start))
+        assert set(node.after_start) == {"safenav-clock"}
+    finally:
+        stop.set()
+        publisher.join(2.0)
