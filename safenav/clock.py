@@ -142,6 +142,12 @@ class _Queue:
     def pop(self) -> TimerHandle:
         return heapq.heappop(self._heap)[2]
 
+    def drop_all(self) -> None:
+        """Cancel and forget every queued timer (not one already popped to run)."""
+        for _, _, handle in self._heap:
+            handle.cancel()
+        self._heap.clear()
+
     def __len__(self) -> int:
         return sum(1 for _, _, h in self._heap if not h.cancelled)
 
@@ -262,11 +268,10 @@ class WallClock:
         if self.in_scheduler_thread():
             fn()
             return
-        started, done = threading.Event(), threading.Event()
+        done = threading.Event()
         failure: list[BaseException] = []
 
         def run() -> None:
-            started.set()
             try:
                 fn()
             except BaseException as exc:  # re-raised in the caller's thread
@@ -274,11 +279,13 @@ class WallClock:
             finally:
                 done.set()
 
-        if self.call_later(0.0, run).cancelled:
-            raise RuntimeError("WallClock closed before the call had run")
-        while not done.wait(0.5):
-            if self._closed and not started.is_set():  # the pending run was dropped
+        handle = self.call_later(0.0, run)
+        # close() cancels what is still queued, never a call the scheduler has taken: so a
+        # cancelled handle will not run, and one not cancelled will.
+        while not done.is_set():
+            if handle.cancelled:
                 raise RuntimeError("WallClock closed before the call had run")
+            done.wait(0.5)
         if failure:
             raise failure[0]
 
@@ -311,6 +318,7 @@ class WallClock:
         """Stop the scheduler thread; pending timers are dropped. Idempotent."""
         with self._cv:
             self._closed = True
+            self._queue.drop_all()
             self._cv.notify_all()
             thread = self._thread
         if thread is not None and thread is not threading.current_thread():

@@ -185,8 +185,8 @@ def test_partition_that_heals_stack_recovers_without_restarts(start_stack, net, 
     assert st.alive_at - st.t0 < window[0] - 1.0, "start-up too slow for the window"
     opens, heal = st.t0 + window[0], st.t0 + window[1]
     # What the stack held when the window opened, taken from every message before it: a
-    # start-up may give more than one plan (the configured start, then the first pose)
-    # or field, so "the second one" is not "the one after the heal".
+    # start-up may give more than one plan or field (a zone list heard after the first
+    # plan), so "the second one" is not "the one after the heal".
     m = st.monitor
     assert st.wait_until(lambda _m: time.monotonic() >= opens, net.wait_s + window[0])
     v1 = max((v for v in net.held_versions(st, -math.inf, opens) if v is not None), default=0)

@@ -1,10 +1,12 @@
 from __future__ import annotations
 
 import threading
+import time
+from collections.abc import Callable
 
 import pytest
 
-from safenav.clock import Clock, SimClock, WallClock
+from safenav.clock import Clock, SimClock, TimerHandle, WallClock
 from safenav.errors import ConfigError
 
 
@@ -110,3 +112,72 @@ def test_wallclock_run_serially_runs_in_the_timers_series_and_raises_here() -> N
         assert inner == [True]
     with pytest.raises(RuntimeError, match="closed"):
         clock.run_serially(lambda: None)
+
+
+def _run_serially_in_thread(clock: WallClock, fn: Callable[[], object]) -> Callable[[], str]:
+    """Call ``clock.run_serially(fn)`` in a thread; returns a join that gives "ran" or the
+    error's message."""
+    outcome: list[str] = []
+
+    def call() -> None:
+        try:
+            clock.run_serially(fn)
+            outcome.append("ran")
+        except RuntimeError as exc:
+            outcome.append(str(exc))
+
+    thread = threading.Thread(target=call)
+    thread.start()
+
+    def join() -> str:
+        thread.join(10.0)
+        assert not thread.is_alive(), "run_serially never returned"
+        return outcome[0]
+
+    return join
+
+
+def test_wallclock_run_serially_dropped_by_close_raises_and_never_runs() -> None:
+    clock = WallClock()
+    busy, release = threading.Event(), threading.Event()
+
+    def hold_the_scheduler() -> None:
+        busy.set()
+        release.wait(10.0)
+
+    clock.call_later(0.0, hold_the_scheduler)
+    assert busy.wait(5.0)
+    ran: list[bool] = []
+    join = _run_serially_in_thread(clock, lambda: ran.append(True))  # queued behind the timer
+    clock.close(timeout_s=0.1)  # the scheduler is still in the timer
+    assert "closed" in join()
+    release.set()
+    time.sleep(0.2)
+    assert ran == []
+
+
+def test_wallclock_run_serially_taken_by_the_scheduler_runs_even_if_the_clock_closes(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """The scheduler took the call, then the clock closed before the call began: the call
+    runs, and its caller hears that it ran, not "closed"."""
+    clock = WallClock()
+    taken, go = threading.Event(), threading.Event()
+    schedule = clock.call_later
+
+    def gated(delay_s: float, fn: Callable[[], object]) -> TimerHandle:
+        def taken_then_run() -> None:
+            taken.set()
+            go.wait(10.0)
+            fn()
+
+        return schedule(delay_s, taken_then_run)
+
+    monkeypatch.setattr(clock, "call_later", gated)
+    ran: list[bool] = []
+    join = _run_serially_in_thread(clock, lambda: ran.append(True))
+    assert taken.wait(5.0)
+    clock.close(timeout_s=1.2)  # longer than the caller's 0.5 s poll; then the call begins
+    go.set()
+    assert join() == "ran"
+    assert ran == [True]
