@@ -53,7 +53,6 @@ from app.chaos.schedule import KINDS, DrawSpace, Schedule, draw, load_schedule
 from app.stack import SERVICES
 from safenav.errors import ConfigError, SafenavError
 from safenav.io import atomic_write_json, atomic_write_text
-from safenav.procs import sigterm_interrupts
 from safenav.runtime.config import model_from_dict
 from sim.experiments import monte_carlo
 from sim.experiments.robot import CONFIGS
@@ -536,9 +535,9 @@ def main(
     replay_run: str | None = None,
     reanalyse_only: bool = False,
 ) -> dict[str, Any]:
-    """``safenav experiment chaos``: default the three certified scenarios. A SIGTERM
-    stops the run under way as Ctrl-C does (its processes stopped, what it paused
-    continued); the campaign resumes where it stopped. ``reanalyse_only``: no run;
+    """``safenav experiment chaos``: default the three certified scenarios. A Ctrl-C, or a
+    SIGTERM (which the CLI takes as one), stops the run under way (its processes stopped,
+    what it paused continued); the campaign resumes where it stopped. ``reanalyse_only``: no run;
     the records in ``out`` get their (Z)-at-delivery analysis again and the tables and
     the figure are rewritten."""
     if reanalyse_only:
@@ -554,20 +553,18 @@ def main(
                 "takes no scenario, --runs or --schedule: the run's own are used",
                 field="--replay",
             )
-        with sigterm_interrupts():
-            return replay(replay_run, out, start_delay_s=start_delay_s)
+        return replay(replay_run, out, start_delay_s=start_delay_s)
     paths = [scenario_path(s) for s in (scenarios or DEFAULT_SCENARIOS)]
     ev = tuple(events) if events is not None else DEFAULT_EVENTS
     if len(ev) != 2:
         raise ConfigError("needs MIN MAX", field="--events", value=list(ev))
-    with sigterm_interrupts():
-        return campaign(
-            paths,
-            out,
-            runs=DEFAULT_RUNS if runs is None else runs,
-            configs=configs,
-            schedule=schedule,
-            kinds=kinds,
-            events=(int(ev[0]), int(ev[1])),
-            start_delay_s=start_delay_s,
-        )
+    return campaign(
+        paths,
+        out,
+        runs=DEFAULT_RUNS if runs is None else runs,
+        configs=configs,
+        schedule=schedule,
+        kinds=kinds,
+        events=(int(ev[0]), int(ev[1])),
+        start_delay_s=start_delay_s,
+    )
