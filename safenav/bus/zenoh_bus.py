@@ -26,6 +26,12 @@ callback returns) and must be thread-safe;
 ``query`` and ``liveliness_get`` block the caller for up to ``timeout_s``.
 Every method may be called from any thread.
 
+A client waits for its router: ``open()`` retries the connect endpoints for up to
+``connect_timeout_s`` (30 s; Zenoh's own default for a client is to fail at once),
+so a node started beside its router (docker-compose starts containers in order,
+not when the router listens) does not die of the race. A peer connects in the
+background and never waits.
+
 Errors: a session that cannot be opened raises ConfigError naming the
 endpoints; transport errors on publish are logged, never raised.
 """
@@ -55,13 +61,32 @@ from safenav.errors import ConfigError
 log = logging.getLogger(__name__)
 
 _ENDPOINT_PROTOCOLS = ("tcp", "udp", "tls", "quic", "ws", "unixsock-stream")
+#: How long a client's ``open()`` waits for a router at its connect endpoints (s).
+CONNECT_TIMEOUT_S = 30.0
+
+
+def connect_entries(retry_period_init_ms: int, retry_period_max_ms: int) -> dict[str, Any]:
+    """Zenoh's connect retry entries: every ``init`` ms, doubling up to ``max`` ms."""
+    return {
+        "connect/retry": {
+            "period_init_ms": retry_period_init_ms,
+            "period_max_ms": retry_period_max_ms,
+            "period_increase_factor": 2,
+        }
+    }
+
+
+def client_wait_entries(timeout_s: float) -> dict[str, Any]:
+    """A client's ``open()`` retries its connect endpoints for ``timeout_s`` (0: fail at once)."""
+    return {"connect/timeout_ms": round(timeout_s * 1000.0)}
 
 
 class ZenohBusConfig(BaseModel):
     """How to open a Zenoh session (frozen, validated).
 
     ``extra`` holds raw Zenoh config entries (``{"json/path": value}``)
-    applied last, e.g. access control or TLS settings.
+    applied last, e.g. access control or TLS settings. ``connect_timeout_s``: how
+    long a client's ``open()`` waits for a router (0: fail at once).
     """
 
     model_config = ConfigDict(frozen=True, extra="forbid")
@@ -72,6 +97,7 @@ class ZenohBusConfig(BaseModel):
     timestamping: bool = True
     retry_period_init_ms: Annotated[int, Field(ge=1)] = 100
     retry_period_max_ms: Annotated[int, Field(ge=1)] = 400
+    connect_timeout_s: Annotated[float, Field(ge=0.0, le=3600.0)] = CONNECT_TIMEOUT_S
     dispatch: Literal["clock", "direct"] = "clock"
     latched_history: Annotated[int, Field(ge=1, le=1000)] = 1
     extra: dict[str, Any] = Field(default_factory=dict)
@@ -105,12 +131,10 @@ class ZenohBusConfig(BaseModel):
             "mode": self.mode,
             "scouting/multicast/enabled": self.multicast_scouting,
             "timestamping/enabled": self.timestamping,
-            "connect/retry": {
-                "period_init_ms": self.retry_period_init_ms,
-                "period_max_ms": self.retry_period_max_ms,
-                "period_increase_factor": 2,
-            },
+            **connect_entries(self.retry_period_init_ms, self.retry_period_max_ms),
         }
+        if self.mode == "client":
+            entries.update(client_wait_entries(self.connect_timeout_s))
         if self.listen:
             entries["listen/endpoints"] = list(self.listen)
         if self.connect:

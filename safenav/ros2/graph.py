@@ -28,6 +28,7 @@ from typing import Any
 import zenoh
 import zenoh.ext
 
+from safenav.bus.zenoh_bus import CONNECT_TIMEOUT_S, client_wait_entries, connect_entries
 from safenav.clock import wall_time_ns
 from safenav.errors import ConfigError
 from safenav.ros2 import wire
@@ -46,14 +47,16 @@ def _inline(fn: Callable[[], None]) -> None:
 def open_session(
     connect: Sequence[str] = ("tcp/localhost:7447",), *, mode: str = "client"
 ) -> zenoh.Session:
-    """A Zenoh session for the ROS side (multicast scouting off, timestamping on)."""
+    """A Zenoh session for the ROS side (multicast scouting off, timestamping on); a client
+    waits for its router as a :class:`~safenav.bus.zenoh_bus.ZenohBus` does."""
     conf = zenoh.Config()
     entries: dict[str, Any] = {
         "mode": mode,
         "connect/endpoints": list(connect),
         "scouting/multicast/enabled": False,
         "timestamping/enabled": True,
-        "connect/retry": {"period_init_ms": 100, "period_max_ms": 400, "period_increase_factor": 2},
+        **connect_entries(100, 400),
+        **(client_wait_entries(CONNECT_TIMEOUT_S) if mode == "client" else {}),
     }
     try:
         for key, value in entries.items():

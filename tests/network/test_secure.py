@@ -20,7 +20,7 @@ from pathlib import Path
 
 import pytest
 
-from safenav.bus.zenoh_bus import ZenohBus, ZenohBusConfig
+from safenav.bus.zenoh_bus import CONNECT_TIMEOUT_S, ZenohBus, ZenohBusConfig
 from safenav.errors import ConfigError
 from safenav.field import DistanceField
 from safenav.messages import (
@@ -60,13 +60,20 @@ def _wait(cond: Callable[[], bool], timeout_s: float) -> bool:
     return cond()
 
 
-def _client(endpoint: str, certs: Path, identity: str) -> ZenohBus:
+#: How long a refused client keeps trying (s): retries do not get it in either.
+REFUSED_WAIT_S = 2.0
+
+
+def _client(
+    endpoint: str, certs: Path, identity: str, *, wait_s: float = CONNECT_TIMEOUT_S
+) -> ZenohBus:
     return ZenohBus.open(
         ZenohBusConfig(
             mode="client",
             connect=(endpoint,),
             dispatch="direct",
             retry_period_init_ms=100,
+            connect_timeout_s=wait_s,
             extra=tls_entries(load_identity(certs, identity)),
         )
     )
@@ -177,12 +184,17 @@ def test_a_process_without_a_certificate_cannot_connect(stack: SecureStack) -> N
     no_cert = ZenohBusConfig(
         mode="client",
         connect=(stack.endpoint,),
+        connect_timeout_s=REFUSED_WAIT_S,
         extra={"transport/link/tls/root_ca_certificate": str(stack.certs / "ca.pem")},
     )
     with pytest.raises(ConfigError, match="cannot open Zenoh session"):
         ZenohBus.open(no_cert)
     # Plain TCP to the TLS port does not give a session either.
-    plain = ZenohBusConfig(mode="client", connect=(stack.endpoint.replace("tls/", "tcp/"),))
+    plain = ZenohBusConfig(
+        mode="client",
+        connect=(stack.endpoint.replace("tls/", "tcp/"),),
+        connect_timeout_s=REFUSED_WAIT_S,
+    )
     with pytest.raises(ConfigError, match="cannot open Zenoh session"):
         ZenohBus.open(plain)
 
@@ -191,7 +203,7 @@ def test_a_certificate_from_another_ca_is_refused(stack: SecureStack, tmp_path: 
     other = tmp_path / "rogue-ca"
     init_certs(other, identities=("safety_filter",))
     with pytest.raises(ConfigError, match="cannot open Zenoh session"):
-        _client(stack.endpoint, other, "safety_filter")
+        _client(stack.endpoint, other, "safety_filter", wait_s=REFUSED_WAIT_S)
 
 
 def test_a_valid_certificate_of_the_wrong_identity_cannot_drive_the_robot(

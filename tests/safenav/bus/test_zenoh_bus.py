@@ -171,6 +171,65 @@ def test_listening_on_a_busy_port_raises_config_error(
         open_bus(ZenohBusConfig(mode="peer", listen=(ep,)))
 
 
+def _accept_and_close(port: int, until: threading.Event) -> None:
+    """What a container's published port does before its router listens (docker-proxy):
+    accept each connection and close it at once."""
+    with socket.socket() as srv:
+        srv.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        srv.bind(("127.0.0.1", port))
+        srv.listen(16)
+        srv.settimeout(0.05)
+        while not until.is_set():
+            try:
+                conn, _ = srv.accept()
+            except TimeoutError:
+                continue
+            conn.close()
+
+
+def test_a_client_opened_before_its_router_listens_waits_for_it(
+    open_bus: Callable[[ZenohBusConfig], ZenohBus],
+) -> None:
+    """A compose container's client starts before the router in the next container listens:
+    its open() retries (through a port that accepts and drops, then refuses) until the
+    router is up, instead of failing at once as a Zenoh client does by default."""
+    ep = _free_endpoint()
+    port = int(ep.rsplit(":", 1)[1])
+    router_up, proxy_done = threading.Event(), threading.Event()
+    proxy = threading.Thread(target=_accept_and_close, args=(port, proxy_done))
+    proxy.start()
+
+    def router_late() -> None:
+        time.sleep(1.0)
+        proxy_done.set()
+        proxy.join()
+        time.sleep(0.3)  # a moment of "connection refused" too
+        router_up.set()  # from here on a client may get in
+        open_bus(ZenohBusConfig(mode="router", listen=(ep,)))
+
+    late = threading.Thread(target=router_late)
+    late.start()
+    try:
+        client = open_bus(ZenohBusConfig(mode="client", connect=(ep,)))
+        assert router_up.is_set(), "open() returned before any router listened"
+        other = open_bus(ZenohBusConfig(mode="client", connect=(ep,)))
+        rec = _Recorder()
+        other.subscribe("safenav/test/late", rec)
+        _publish_until(client, "safenav/test/late", b"through the late router", rec)
+    finally:
+        proxy_done.set()
+        late.join(10.0)
+
+
+def test_a_client_with_no_router_fails_after_its_wait_naming_the_endpoint() -> None:
+    ep = _free_endpoint()
+    with pytest.raises(ConfigError, match="cannot open Zenoh session") as err:
+        ZenohBus.open(ZenohBusConfig(mode="client", connect=(ep,), connect_timeout_s=0.5))
+    assert ep in str(err.value)
+    with pytest.raises(ConfigError, match="connect_timeout_s"):
+        ZenohBusConfig.from_dict({"mode": "client", "connect_timeout_s": -1})
+
+
 def test_closed_bus_drops_publishes_silently(peers: tuple[ZenohBus, ZenohBus]) -> None:
     a, _ = peers
     a.close()
