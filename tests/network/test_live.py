@@ -146,11 +146,17 @@ def test_a_stalled_client_does_not_delay_the_filter(start_stack: StartStack) -> 
     assert statuses
     assert all(Net.filtering(s) for s in statuses), [s.mode.value for s in statuses]
     rec = stack.record()
-    # the drive never went silent, as the base saw it (not as this test's process heard
-    # the commands: a loaded machine delays its callbacks, not the world's): no brake at
-    # a command's deadline, no watchdog stop
-    assert rec["counts"].get("deadline", 0) == 0, rec["counts"]
-    assert rec["counts"]["watchdog"] == 0, rec["counts"]
+    # The drive never went silent, as the base saw it (not as this test's process heard
+    # the commands: a loaded machine delays its callbacks, not the world's): no watchdog
+    # stop, no gap near the 25 s stall. A starved machine may still deliver a command past
+    # its start-by (20 ms after its stamp): the base drops it and brakes at the previous
+    # one's deadline, the certified behaviour (seen once in 837 ticks at a load of about 4
+    # on 2 cores). A filter the stalled client held up would miss start-bys all along.
+    counts, commands = rec["counts"], len(rec["cmd_rx_t_s"])
+    assert commands > 100, counts
+    assert rec["max_cmd_gap_s"] < 1.0, rec["max_cmd_gap_s"]
+    assert counts["watchdog"] == 0, counts
+    assert counts.get("deadline", 0) <= max(2, commands // 100), (counts, commands)
     Net.assert_safe(rec)
     assert rec["outcome"] == "reached"
 
