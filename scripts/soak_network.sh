@@ -1,0 +1,132 @@
+#!/usr/bin/env bash
+# Soak the network tests: run `pytest -q tests/network` again and again on one commit,
+# LANES runs side by side, and stop at the first run that fails. This is the proof a
+# fixed intermittent network test asks for ("N consecutive passing runs"), under the load
+# that shows such defects: every one found so far failed only with a second run beside
+# the first (load 4-6 on 2 cores), never on an idle machine.
+#
+# Each lane is its own clone of the commit under $OUT (own .venv, TMPDIR, Docker images
+# and certificates: the compose tests build and run from the checkout), so lanes share
+# nothing but the Docker engine, which scripts/ci_setup.sh starts when none answers and
+# scripts/ci_teardown.sh stops at the end (only that one).
+#
+# Progress: a line per run on stdout and in $OUT/soak.log; $OUT/soak.json (written
+# atomically) holds the commit, the tests and every run (lane, seconds, load, pytest's summary).
+# Interrupted, it resumes: run again on the same commit and it goes on counting; on
+# another commit, or after a failure, it starts over; the runs an interrupt cuts short
+# do not count. Every run's log is kept as $OUT/runN.log.
+#
+# Usage (root for the docker and netns tests, no stdin):
+#   scripts/soak_network.sh [RUNS]          RUNS consecutive passes wanted (default 20)
+# Environment: LANES (default 2), OUT (default out/soak), COMMIT (default HEAD),
+#              TESTS (default tests/network: what each run gives pytest, split on spaces).
+set -euo pipefail
+exec </dev/null
+cd "$(dirname "$0")/.."
+ROOT=$PWD
+RUNS=${1:-20}
+LANES=${LANES:-2}
+OUT=$(realpath -m "${OUT:-out/soak}")
+TESTS=${TESTS:-tests/network}
+for v in RUNS LANES; do
+    [[ ${!v} =~ ^[1-9][0-9]*$ ]] || { echo "soak_network: $v must be a positive integer, not '${!v}'" >&2; exit 2; }
+done
+want=${COMMIT:-HEAD}
+COMMIT=$(git rev-parse --verify -q "$want^{commit}") || {
+    echo "soak_network: COMMIT '$want' is not a commit of $ROOT" >&2; exit 2; }
+mkdir -p "$OUT"
+LOG=$OUT/soak.log
+STATE=$OUT/soak.json
+say() { echo "$(date -u +%FT%TZ) $*" | tee -a "$LOG"; }
+
+# the runs so far count when they ran the same tests on this commit and none failed
+[ ! -f "$STATE" ] || python3 - "$STATE" "$COMMIT" "$TESTS" <<'EOF' || { say "starting over (other tests or commit, or a failure)"; rm -f "$STATE"; }
+import json, sys
+doc = json.load(open(sys.argv[1]))
+ok = [doc["commit"], doc.get("tests")] == sys.argv[2:] and all(r["rc"] == 0 for r in doc["runs"])
+sys.exit(0 if ok else 1)
+EOF
+[ -f "$STATE" ] || python3 -c 'import json, sys; json.dump({"commit": sys.argv[1], "tests": sys.argv[2], "runs": []}, open(sys.argv[3], "w"))' "$COMMIT" "$TESTS" "$STATE"
+done_runs() { python3 -c 'import json,sys; print(len(json.load(open(sys.argv[1]))["runs"]))' "$STATE"; }
+
+record() {  # lane rc secs summary: append one run to soak.json, atomically (lanes take turns)
+    flock "$OUT/.lock" python3 - "$STATE" "$@" "$(cut -d' ' -f1-3 /proc/loadavg)" <<'EOF'
+import json, os, sys
+path, lane, rc, secs, summary, load = sys.argv[1:]
+doc = json.load(open(path))
+doc["runs"].append({"lane": int(lane), "rc": int(rc), "seconds": int(secs),
+                    "load": load, "summary": summary})
+tmp = path + ".tmp"
+with open(tmp, "w") as f:
+    json.dump(doc, f, indent=1)
+os.replace(tmp, path)
+EOF
+}
+
+teardown=:
+if [ "$(id -u)" -eq 0 ]; then
+    export SAFENAV_CI_STATE=${SAFENAV_CI_STATE:-$OUT/ci-state}
+    scripts/ci_setup.sh >> "$LOG" 2>&1 || say "ci_setup failed: the docker tests will skip"
+    teardown='scripts/ci_teardown.sh >> "$LOG" 2>&1 || true'
+else
+    say "not root: the docker and netns tests will skip"
+fi
+trap 'eval "$teardown"' EXIT
+
+for lane in $(seq 1 "$LANES"); do
+    dir=$OUT/lane$lane
+    if [ "$(git -C "$dir" rev-parse HEAD 2>/dev/null || true)" != "$COMMIT" ]; then
+        rm -rf "$dir"
+        git clone -q "$ROOT" "$dir"
+        git -C "$dir" checkout -q --detach "$COMMIT"
+    fi
+    say "lane $lane: $dir at ${COMMIT:0:12}, installing"
+    make -C "$dir" venv >> "$LOG" 2>&1
+done
+
+n=$(done_runs)
+say "soak of ${COMMIT:0:12}: $n of $RUNS passes already; $LANES lane(s)"
+one() {  # lane run
+    local dir=$OUT/lane$1 s rc summary
+    mkdir -p "$dir/tmp"
+    s=$SECONDS
+    set +e
+    (cd "$dir" && TMPDIR=$dir/tmp .venv/bin/python -m pytest -q $TESTS) > "$OUT/run$2.log" 2>&1
+    rc=$?
+    set -e
+    [ ! -e "$OUT/.stopping" ] || return 0  # cut short: neither a pass nor a failure
+    summary=$(grep -E ' in [0-9.]+s' "$OUT/run$2.log" | tail -1 | tr -d '=' | xargs || true)
+    record "$1" "$rc" "$((SECONDS - s))" "$summary"
+    say "run $2 (lane $1): rc=$rc, $((SECONDS - s)) s, load $(cut -d' ' -f1-3 /proc/loadavg): $summary"
+    return "$rc"
+}
+# Each lane is its own process group with SIGINT as pytest expects it (a background job of
+# a script without job control ignores SIGINT): Ctrl-C or SIGTERM reaches every lane's
+# pytest as Ctrl-C, so its fixtures stop what the tests started; the cut runs do not count.
+set -m
+rm -f "$OUT/.stopping"
+pids=()
+stop_lanes() {
+    touch "$OUT/.stopping"
+    say "interrupted: stopping the lanes; the cut runs do not count"
+    for p in "${pids[@]}"; do kill -INT -- "-$p" 2>/dev/null || true; done
+    wait || true
+    rm -f "$OUT/.stopping"
+    exit 130
+}
+trap stop_lanes INT TERM
+failed=0
+while [ "$n" -lt "$RUNS" ] && [ "$failed" -eq 0 ]; do
+    pids=()
+    for lane in $(seq 1 "$LANES"); do
+        [ $((n + lane)) -le "$RUNS" ] || break
+        one "$lane" $((n + lane)) & pids+=($!)
+    done
+    for p in "${pids[@]}"; do wait "$p" || failed=1; done
+    n=$(done_runs)
+done
+if [ "$failed" -ne 0 ]; then
+    say "FAILED: see the run*.log with rc != 0 in $STATE"
+    exit 1
+fi
+say "PASSED: $n consecutive runs of pytest -q $TESTS on ${COMMIT:0:12}"
