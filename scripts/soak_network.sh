@@ -65,7 +65,8 @@ EOF
 
 teardown=:
 if [ "$(id -u)" -eq 0 ]; then
-    export SAFENAV_CI_STATE=${SAFENAV_CI_STATE:-$OUT/ci-state}
+    # its own state, never an inherited one: ci_teardown stops the engine its state names
+    export SAFENAV_CI_STATE=$OUT/ci-state
     scripts/ci_setup.sh >> "$LOG" 2>&1 || say "ci_setup failed: the docker tests will skip"
     teardown='scripts/ci_teardown.sh >> "$LOG" 2>&1 || true'
 else
