@@ -39,29 +39,50 @@ LOG=$OUT/soak.log
 STATE=$OUT/soak.json
 say() { echo "$(date -u +%FT%TZ) $*" | tee -a "$LOG"; }
 
-# the runs so far count when they ran the same tests on this commit and none failed
-[ ! -f "$STATE" ] || python3 - "$STATE" "$COMMIT" "$TESTS" <<'EOF' || { say "starting over (other tests or commit, or a failure)"; rm -f "$STATE"; }
-import json, sys
-doc = json.load(open(sys.argv[1]))
-ok = [doc["commit"], doc.get("tests")] == sys.argv[2:] and all(r["rc"] == 0 for r in doc["runs"])
-sys.exit(0 if ok else 1)
-EOF
-[ -f "$STATE" ] || python3 -c 'import json, sys; json.dump({"commit": sys.argv[1], "tests": sys.argv[2], "runs": []}, open(sys.argv[3], "w"))' "$COMMIT" "$TESTS" "$STATE"
-done_runs() { python3 -c 'import json,sys; print(len(json.load(open(sys.argv[1]))["runs"]))' "$STATE"; }
-
-record() {  # lane rc secs summary: append one run to soak.json, atomically (lanes take turns)
-    flock "$OUT/.lock" python3 - "$STATE" "$@" "$(cut -d' ' -f1-3 /proc/loadavg)" <<'EOF'
+# soak.json, read and written in one place, atomically (temp file + rename), the lanes
+# taking turns. `state begin` keeps the runs so far when they ran the same tests on this
+# commit and none failed, else starts a new record; `state add LANE RC SECONDS LOAD
+# SUMMARY` appends a run; `state count`. Each prints the runs recorded, and begin whether
+# it kept them, started a record or started over ("<n> kept|new|over").
+state() {
+    flock "$OUT/.lock" python3 - "$STATE" "$COMMIT" "$TESTS" "$@" <<'EOF'
 import json, os, sys
-path, lane, rc, secs, summary, load = sys.argv[1:]
-doc = json.load(open(path))
-doc["runs"].append({"lane": int(lane), "rc": int(rc), "seconds": int(secs),
-                    "load": load, "summary": summary})
-tmp = path + ".tmp"
-with open(tmp, "w") as f:
-    json.dump(doc, f, indent=1)
-os.replace(tmp, path)
+path, commit, tests, op, *args = sys.argv[1:]
+try:
+    with open(path) as f:
+        doc = json.load(f)
+    how = "over"
+except FileNotFoundError:
+    doc, how = None, "new"
+except ValueError:  # cut short or not JSON: begin starts over, the others fail
+    if op != "begin":
+        raise
+    doc, how = None, "over"
+if op == "begin":
+    if doc is not None and [doc.get("commit"), doc.get("tests")] == [commit, tests] and all(
+        r["rc"] == 0 for r in doc["runs"]
+    ):
+        how = "kept"
+    else:
+        doc = {"commit": commit, "tests": tests, "runs": []}
+elif op == "add":
+    lane, rc, secs, load, summary = args
+    doc["runs"].append({"lane": int(lane), "rc": int(rc), "seconds": int(secs),
+                        "load": load, "summary": summary})
+if op != "count":
+    tmp = path + ".tmp"
+    with open(tmp, "w") as f:
+        json.dump(doc, f, indent=1)
+    os.replace(tmp, path)
+if op == "begin":
+    print(len(doc["runs"]), how)
+else:
+    print(len(doc["runs"]))
 EOF
 }
+began=$(state begin)
+read -r n how <<<"$began"
+[ "$how" != over ] || say "starting over (other tests or commit, or a failure)"
 
 teardown=:
 if [ "$(id -u)" -eq 0 ]; then
@@ -85,10 +106,9 @@ for lane in $(seq 1 "$LANES"); do
     make -C "$dir" venv >> "$LOG" 2>&1
 done
 
-n=$(done_runs)
 say "soak of ${COMMIT:0:12}: $n of $RUNS passes already; $LANES lane(s)"
 one() {  # lane run
-    local dir=$OUT/lane$1 s rc summary
+    local dir=$OUT/lane$1 s rc summary load
     mkdir -p "$dir/tmp"
     s=$SECONDS
     set +e
@@ -97,8 +117,9 @@ one() {  # lane run
     set -e
     [ ! -e "$OUT/.stopping" ] || return 0  # cut short: neither a pass nor a failure
     summary=$(grep -E ' in [0-9.]+s' "$OUT/run$2.log" | tail -1 | tr -d '=' | xargs || true)
-    record "$1" "$rc" "$((SECONDS - s))" "$summary"
-    say "run $2 (lane $1): rc=$rc, $((SECONDS - s)) s, load $(cut -d' ' -f1-3 /proc/loadavg): $summary"
+    load=$(cut -d' ' -f1-3 /proc/loadavg)
+    state add "$1" "$rc" "$((SECONDS - s))" "$load" "$summary" >/dev/null
+    say "run $2 (lane $1): rc=$rc, $((SECONDS - s)) s, load $load: $summary"
     return "$rc"
 }
 # Each lane is its own process group with SIGINT as pytest expects it (a background job of
@@ -124,7 +145,7 @@ while [ "$n" -lt "$RUNS" ] && [ "$failed" -eq 0 ]; do
         one "$lane" $((n + lane)) & pids+=($!)
     done
     for p in "${pids[@]}"; do wait "$p" || failed=1; done
-    n=$(done_runs)
+    n=$(state count)
 done
 if [ "$failed" -ne 0 ]; then
     say "FAILED: see the run*.log with rc != 0 in $STATE"
